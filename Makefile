@@ -1,0 +1,35 @@
+# The README's two commands: `make demo` and `make test`. Both set up .venv first.
+PY      := .venv/bin/python
+STAMP   := .venv/.soaprl-installed
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
+
+.PHONY: setup demo test bench lint clean
+
+setup: $(STAMP)
+
+# torch comes first and pinned to the CPU build on this machine's disk; stable-baselines3
+# (the sb3 extra) would otherwise pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "torch==2.13.0"
+	$(PY) -m pip install -q -e ".[dev,ray,sb3]"
+	touch $(STAMP)
+
+demo: setup
+	$(PY) -m soaprl demo --out runs/demo
+
+test: setup
+	$(PY) -m pytest -q -x --durations=15 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+bench: setup
+	$(PY) benchmarks/rollout_throughput.py
+
+lint: setup
+	.venv/bin/ruff check src tests benchmarks
+
+clean:
+	rm -rf .venv runs

@@ -1,0 +1,253 @@
+"""Normalized Gaussian RBF grids over chosen state dimensions, computed separably.
+
+A tensor-product grid's feature k is a product of 1-D Gaussians, one per dimension, so the
+grid needs sum(n_d) exponentials per state instead of prod(n_d); its normalizing sum is the
+product of the 1-D sums, so normalizing each 1-D factor normalizes the product. The kernel
+:func:`rbf_into` does that; :func:`rbf_reference` is the plain definition tests compare to.
+Feature order is row-major: the last dimension varies fastest.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from soaprl.errors import SoaprlError
+
+SPEC_KIND = "rbf-grid"
+
+
+@dataclass(frozen=True)
+class RBFSpec:
+    """A tensor-product grid of Gaussian RBFs over ``dims`` of the state."""
+
+    dims: tuple[int, ...]
+    """Indices of the state entries the grid covers."""
+    centers: tuple[tuple[float, ...], ...]
+    """Centers along each covered dimension."""
+    widths: tuple[float, ...]
+    """Standard deviation of the Gaussians along each covered dimension."""
+    state_size: int
+    """Length of the full state vector the spec applies to."""
+    normalized: bool = True
+    """Divide by the sum of all features, so they sum to 1."""
+    names: tuple[str, ...] = ()
+    """Optional names of the covered dimensions (for plots and messages)."""
+
+    def __post_init__(self) -> None:
+        if not self.dims:
+            raise SoaprlError("an RBF grid needs at least one dimension")
+        if len(self.centers) != len(self.dims) or len(self.widths) != len(self.dims):
+            raise SoaprlError("RBF spec: dims, centers and widths must have the same length")
+        if any(d < 0 or d >= self.state_size for d in self.dims):
+            raise SoaprlError(f"RBF spec: dims {self.dims} out of range for state size {self.state_size}")
+        if any(len(c) == 0 for c in self.centers):
+            raise SoaprlError("RBF spec: every dimension needs at least one center")
+        if any(not np.isfinite(w) or w <= 0 for w in self.widths):
+            raise SoaprlError(f"RBF spec: widths must be positive, got {self.widths}")
+        if self.names and len(self.names) != len(self.dims):
+            raise SoaprlError("RBF spec: names must match dims")
+
+    @classmethod
+    def grid(
+        cls,
+        dims: Sequence[int],
+        lows: Sequence[float],
+        highs: Sequence[float],
+        counts: Sequence[int],
+        state_size: int,
+        *,
+        width_scale: float = 1.0,
+        normalized: bool = True,
+        names: Sequence[str] = (),
+    ) -> RBFSpec:
+        """Evenly spaced centers from low to high; width = spacing * width_scale."""
+        centers, widths = [], []
+        for lo, hi, n in zip(lows, highs, counts, strict=True):
+            c = np.linspace(lo, hi, int(n))
+            centers.append(tuple(float(v) for v in c))
+            spacing = (hi - lo) / (n - 1) if n > 1 else (hi - lo or 1.0)
+            widths.append(float(spacing * width_scale))
+        return cls(
+            tuple(int(d) for d in dims),
+            tuple(centers),
+            tuple(widths),
+            int(state_size),
+            normalized,
+            tuple(names),
+        )
+
+    @property
+    def counts(self) -> tuple[int, ...]:
+        """Number of centers along each covered dimension."""
+        return tuple(len(c) for c in self.centers)
+
+    @property
+    def n_features(self) -> int:
+        """Total number of features, the product of the counts."""
+        return int(np.prod(self.counts))
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(dims, centers padded to a 2-D array, counts, widths) for the numba kernels."""
+        n_max = max(self.counts)
+        centers = np.zeros((len(self.dims), n_max))
+        for i, c in enumerate(self.centers):
+            centers[i, : len(c)] = c
+        return (
+            np.asarray(self.dims, dtype=np.int64),
+            centers,
+            np.asarray(self.counts, dtype=np.int64),
+            np.asarray(self.widths, dtype=np.float64),
+        )
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        """Features of one state, shape (n_features,)."""
+        out = np.empty(self.n_features)
+        dims, centers, counts, widths = self._arrays
+        rbf_into(np.asarray(state, dtype=np.float64), dims, centers, counts, widths,
+                 self.normalized, out)
+        return out
+
+    def batch(self, states: np.ndarray) -> np.ndarray:
+        """Features of many states, shape (n_states, n_features)."""
+        states = np.ascontiguousarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self.state_size:
+            raise SoaprlError(f"expected states of shape (n, {self.state_size}), got {states.shape}")
+        out = np.empty((states.shape[0], self.n_features))
+        dims, centers, counts, widths = self._arrays
+        rbf_batch_into(states, dims, centers, counts, widths, self.normalized, out)
+        return out
+
+    def summed(self, states: np.ndarray) -> np.ndarray:
+        """Phi(zeta): the features summed over the states of one trajectory."""
+        if len(states) == 0:
+            return np.zeros(self.n_features)
+        return self.batch(states).sum(axis=0)
+
+    @property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        cached = self.__dict__.get("_kernel_cache")
+        if cached is None:
+            cached = self.kernel_arrays()
+            object.__setattr__(self, "_kernel_cache", cached)
+        return cached
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (round-trips through :meth:`from_dict`)."""
+        return {
+            "kind": SPEC_KIND,
+            "dims": list(self.dims),
+            "centers": [list(c) for c in self.centers],
+            "widths": list(self.widths),
+            "state_size": self.state_size,
+            "normalized": self.normalized,
+            "names": list(self.names),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RBFSpec:
+        """Inverse of :meth:`to_dict`; a malformed dict raises :class:`SoaprlError`."""
+        try:
+            if data.get("kind", SPEC_KIND) != SPEC_KIND:
+                raise SoaprlError(f"unknown feature spec kind {data.get('kind')!r}")
+            return cls(
+                tuple(int(d) for d in data["dims"]),
+                tuple(tuple(float(v) for v in c) for c in data["centers"]),
+                tuple(float(w) for w in data["widths"]),
+                int(data["state_size"]),
+                bool(data.get("normalized", True)),
+                tuple(str(n) for n in data.get("names", ())),
+            )
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise SoaprlError(f"malformed feature spec: {exc}") from None
+
+    def to_json(self) -> str:
+        """The spec as a JSON string."""
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> RBFSpec:
+        """Parse a spec written by :meth:`to_json`."""
+        return cls.from_dict(json.loads(text))
+
+    def same_as(self, other: RBFSpec) -> bool:
+        """True when both specs produce identical features."""
+        return self.to_dict() == other.to_dict()
+
+
+@njit(cache=True)
+def rbf_into(state, dims, centers, counts, widths, normalized, out):  # noqa: ANN001
+    """Separable tensor-product RBF features of ``state`` written into ``out``."""
+    n_dims = dims.shape[0]
+    n_max = centers.shape[1]
+    g = np.empty((n_dims, n_max))
+    for i in range(n_dims):
+        s = state[dims[i]]
+        total = 0.0
+        for c in range(counts[i]):
+            z = (s - centers[i, c]) / widths[i]
+            v = np.exp(-0.5 * z * z)
+            g[i, c] = v
+            total += v
+        if normalized:
+            if total <= 0.0:  # far outside the grid: fall back to the nearest center
+                best = 0
+                for c in range(counts[i]):
+                    if abs(s - centers[i, c]) < abs(s - centers[i, best]):
+                        best = c
+                for c in range(counts[i]):
+                    g[i, c] = 1.0 if c == best else 0.0
+            else:
+                for c in range(counts[i]):
+                    g[i, c] /= total
+    # Row-major tensor product: out[k] = prod_i g[i, idx_i(k)].
+    out[0] = 1.0
+    size = 1
+    for i in range(n_dims):
+        n = counts[i]
+        for k in range(size - 1, -1, -1):
+            base = out[k]
+            for c in range(n - 1, -1, -1):
+                out[k * n + c] = base * g[i, c]
+        size *= n
+
+
+@njit(cache=True)
+def rbf_batch_into(states, dims, centers, counts, widths, normalized, out):  # noqa: ANN001
+    """:func:`rbf_into` for every row of ``states``."""
+    for r in range(states.shape[0]):
+        rbf_into(states[r], dims, centers, counts, widths, normalized, out[r])
+
+
+def rbf_reference(spec: RBFSpec, state: np.ndarray) -> np.ndarray:
+    """The plain definition: one n-D Gaussian per grid point, then normalize (for tests)."""
+    grids = np.meshgrid(*[np.asarray(c) for c in spec.centers], indexing="ij")
+    points = np.stack([g.reshape(-1) for g in grids], axis=1)
+    x = np.asarray(state, dtype=np.float64)[list(spec.dims)]
+    z = (x - points) / np.asarray(spec.widths)
+    phi = np.exp(-0.5 * np.sum(z * z, axis=1))
+    if spec.normalized:
+        phi = phi / phi.sum()
+    return phi
+
+
+def cartpole_policy_features() -> RBFSpec:
+    """The 4x4x4x4 normalized grid (256 features) over (x, xdot, theta, thetadot)."""
+    return RBFSpec.grid(
+        dims=(0, 1, 2, 3),
+        lows=(-1.5, -2.0, -0.2, -2.0),
+        highs=(1.5, 2.0, 0.2, 2.0),
+        counts=(4, 4, 4, 4),
+        state_size=4,
+        names=("x", "xdot", "theta", "thetadot"),
+    )
+
+
+def cartpole_reward_features() -> RBFSpec:
+    """Reward features of the cart-pole: the same grid over the full state."""
+    return cartpole_policy_features()

@@ -1,0 +1,116 @@
+"""`LinearReward`: r(s) = w . phi(s) over an RBF feature spec, with provenance, as JSON."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec
+from soaprl.jsonio import read_artifact, write_artifact
+
+REWARD_KIND = "soaprl-linear-reward"
+REWARD_FORMAT = 1
+
+
+@dataclass
+class LinearReward:
+    """A linear reward over state features; ``scale`` multiplies w . phi (normalization)."""
+
+    spec: RBFSpec
+    """Reward features."""
+    w: np.ndarray
+    """Weights, shape (n_features,)."""
+    task: str
+    """Task the reward belongs to (``cartpole``, ``visual-servo``)."""
+    method: str = "soap"
+    """How it was learned."""
+    scale: float = 1.0
+    """Normalization factor applied to w . phi (the learners report theirs)."""
+    sessions: list[str] = field(default_factory=list)
+    """Content hashes of the sessions it came from."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """The learner's configuration and diagnostics."""
+
+    def __post_init__(self) -> None:
+        self.w = np.asarray(self.w, dtype=np.float64).reshape(-1)
+        if self.w.shape[0] != self.spec.n_features:
+            raise SoaprlError(
+                f"reward has {self.w.shape[0]} weights, its feature spec has {self.spec.n_features}"
+            )
+        if not np.all(np.isfinite(self.w)) or not np.isfinite(self.scale):
+            raise SoaprlError("reward weights must be finite")
+
+    @property
+    def effective_w(self) -> np.ndarray:
+        """scale * w, the weights actually applied to the features."""
+        return self.scale * self.w
+
+    def __call__(self, state: np.ndarray) -> float:
+        """r(s) for one state."""
+        return float(self.effective_w @ self.spec(state))
+
+    def batch(self, states: np.ndarray) -> np.ndarray:
+        """r(s) for each row of ``states``."""
+        return self.spec.batch(states) @ self.effective_w
+
+    def episode_return(self, states: np.ndarray) -> float:
+        """Sum of r over a trajectory's states."""
+        return float(self.batch(states).sum()) if len(states) else 0.0
+
+    def check_task(self, task: str, spec: RBFSpec | None = None) -> None:
+        """Refuse, in one line, a reward that belongs to another task or feature spec."""
+        if self.task != task:
+            raise SoaprlError(f"reward is for task {self.task!r}, not {task!r}")
+        if spec is not None and not self.spec.same_as(spec):
+            raise SoaprlError(
+                f"reward feature spec ({self.spec.n_features} features over dims "
+                f"{list(self.spec.dims)}) does not match the {task} task's "
+                f"({spec.n_features} over {list(spec.dims)})"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready body."""
+        return {
+            "task": self.task,
+            "method": self.method,
+            "spec": self.spec.to_dict(),
+            "w": self.w.tolist(),
+            "scale": self.scale,
+            "sessions": list(self.sessions),
+            "config": self.config,
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write as a versioned JSON file."""
+        return write_artifact(path, REWARD_KIND, REWARD_FORMAT, self.to_dict())
+
+    @classmethod
+    def load(
+        cls, path: str | Path, *, task: str | None = None, spec: RBFSpec | None = None
+    ) -> LinearReward:
+        """Read a reward file; with ``task``/``spec`` given, refuse one that does not fit."""
+        doc = read_artifact(path, REWARD_KIND, REWARD_FORMAT)
+        try:
+            reward = cls(
+                spec=RBFSpec.from_dict(doc["spec"]),
+                w=np.asarray(doc["w"], dtype=np.float64),
+                task=str(doc["task"]),
+                method=str(doc.get("method", "unknown")),
+                scale=float(doc.get("scale", 1.0)),
+                sessions=list(doc.get("sessions", [])),
+                config=dict(doc.get("config", {})),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, SoaprlError):
+                raise SoaprlError(f"{path}: {exc}") from None
+            raise SoaprlError(f"{path}: malformed reward file ({exc})") from None
+        if task is not None:
+            try:
+                reward.check_task(task, spec)
+            except SoaprlError as exc:
+                raise SoaprlError(f"{path}: {exc}") from None
+        return reward
