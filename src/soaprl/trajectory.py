@@ -43,3 +43,29 @@ class Episode:
     def n_corrections(self) -> int:
         """Number of nonzero corrections over all action dimensions."""
         return int(np.count_nonzero(self.corrections))
+
+
+@dataclass(frozen=True)
+class Session:
+    """A recorded teaching run (Algorithm 3) as read back from its session file."""
+
+    task: str
+    """Task name (``cartpole``, ``visual-servo``)."""
+    episodes: tuple[Episode, ...]
+    """The finished episodes zeta_0 .. zeta_E, in order."""
+    weights: tuple[np.ndarray, ...]
+    """SOAP weights w after each episode (w_1 repeated after the first episode)."""
+    w_init: np.ndarray
+    """w_1, the SOAP weights the run started from (zero, or an earlier run's reward)."""
+    soap_alpha: float
+    """The SOAP step size alpha of eq. 5."""
+    policy_theta: np.ndarray | None
+    """Policy weights after the last finished episode (None if no episode finished)."""
+    psi: np.ndarray | None
+    """Human-feedback model weights after the last finished episode."""
+    config: dict
+    """The run's full configuration (task, teacher, COACH, features, seed, version)."""
+    content_hash: str
+    """SHA-256 over the recorded episodes, to name the session in provenance."""
+    path: str = ""
+    """Where it was read from."""

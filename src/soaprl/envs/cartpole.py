@@ -59,16 +59,12 @@ class ContinuousCartPoleEnv(gym.Env):
             raise SoaprlError("init_low must not exceed init_high")
         self.render_mode = render_mode
         self._param_array = self.params.as_array()
+        # float64 observations: the policy, the recorded sessions and the compiled kernels
+        # all see the exact simulator state.
         high = np.array(
-            [
-                self.params.x_threshold * 2,
-                np.finfo(np.float32).max,
-                self.params.theta_threshold * 2,
-                np.finfo(np.float32).max,
-            ],
-            dtype=np.float32,
+            [self.params.x_threshold * 2, np.inf, self.params.theta_threshold * 2, np.inf]
         )
-        self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.state = np.zeros(4)
         self._next = np.zeros(4)
@@ -86,7 +82,7 @@ class ContinuousCartPoleEnv(gym.Env):
         else:
             self.state = self.np_random.uniform(self.init_low, self.init_high)
         self.steps = 0
-        return self.state.astype(np.float32), {"state": self.state.copy()}
+        return self.state.copy(), {"state": self.state.copy()}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply force ``force_mag * clip(action, -1, 1)`` for one time step."""
@@ -97,7 +93,7 @@ class ContinuousCartPoleEnv(gym.Env):
         self.state, self._next = self._next, self.state
         self.steps += 1
         truncated = not terminated and self.steps >= self.max_steps
-        return self.state.astype(np.float32), 1.0, terminated, truncated, {"state": self.state.copy()}
+        return self.state.copy(), 1.0, terminated, truncated, {"state": self.state.copy()}
 
     def render(self) -> np.ndarray | None:
         """An RGB image of the cart and pole (rgb_array mode)."""
