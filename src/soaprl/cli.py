@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib
 import sys
 
-import click
 import typer
 
 from soaprl.commands import app
@@ -24,24 +23,37 @@ def _load_commands() -> None:
                 raise
 
 
+def _kind(exc: BaseException) -> str | None:
+    # Typer may vendor its own click, so match click's exception classes by name.
+    names = {cls.__name__ for cls in type(exc).__mro__}
+    for kind in ("Exit", "Abort", "ClickException"):
+        if kind in names:
+            return kind
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C."""
     _load_commands()
     command = typer.main.get_command(app)
     try:
         rv = command.main(args=argv, prog_name="soaprl", standalone_mode=False)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except click.ClickException as exc:
-        click.echo(f"error: {exc.format_message()}", err=True)
-        sys.exit(exc.exit_code or 2)
-    except click.exceptions.Abort:
-        click.echo("error: aborted", err=True)
-        sys.exit(130)
     except SoaprlError as exc:
-        click.echo(f"error: {exc}", err=True)
+        print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
-        click.echo("error: interrupted; finished episodes and runs are kept", err=True)
+        print("error: interrupted; finished episodes and runs are kept", file=sys.stderr)
         sys.exit(130)
+    except Exception as exc:
+        kind = _kind(exc)
+        if kind == "Exit":
+            sys.exit(getattr(exc, "exit_code", 0))
+        if kind == "Abort":
+            print("error: aborted", file=sys.stderr)
+            sys.exit(130)
+        if kind == "ClickException":
+            message = exc.format_message().splitlines()[0]  # type: ignore[attr-defined]
+            print(f"error: {message}", file=sys.stderr)
+            sys.exit(getattr(exc, "exit_code", 2) or 2)
+        raise
     sys.exit(rv if isinstance(rv, int) else 0)

@@ -1,0 +1,134 @@
+"""COACH (Celemin & Ruiz-del-Solar): policy learning from binary corrections (Algorithm 2).
+
+Per action dimension i with a correction h_i != 0, on the credited feature vector f:
+  H_i = psi_i . f;  psi_i += beta (h_i - H_i) f          (human-feedback model)
+  alpha_i = min(|psi_i . f| + alpha_floor, 1)             (adaptive rate, after the update)
+  theta_i += alpha_i * h_i * e * f                        (policy)
+Credit assignment: people react late, so f is a weighted average of the feature vectors
+of the steps ``credit_delays`` back, not the current one.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from soaprl.errors import SoaprlError
+from soaprl.policy import LinearPolicy
+
+#: Reaction delays of people correcting a robot, seconds (credit-assignment window).
+CREDIT_WINDOW_S = (0.1, 0.3)
+
+
+@dataclass(frozen=True)
+class CoachConfig:
+    """COACH settings; defaults follow the authors' cart-pole code."""
+
+    error_magnitude: float = 5.0
+    """e, the assumed constant error magnitude of a correction. The authors' code uses 1 with
+    features of larger overlap; with the 256 normalized RBFs here f . f is about 0.03, and
+    e = 5 gives the noisy teacher's 12-16 episodes to balance (e = 1 rarely balances)."""
+    beta: float = 0.4
+    """Learning rate of the human-feedback model H = psi . f."""
+    alpha_floor: float = 0.05
+    """Added to |H| so the policy still learns while H is still near zero."""
+    credit_delays: tuple[int, ...] = ()
+    """Delays (steps back) whose features share the credit of a correction; (0,) = off;
+    empty = automatic (see :meth:`resolved`): 0.1-0.3 s back for a teacher who reacts late
+    (a person, ``human-like``), off for a simulated teacher without delay."""
+    credit_weights: tuple[float, ...] = ()
+    """Weights of ``credit_delays`` (normalized to sum 1); empty = uniform."""
+
+    def __post_init__(self) -> None:
+        if self.credit_delays and min(self.credit_delays) < 0:
+            raise SoaprlError("credit_delays must be delays >= 0")
+        if self.credit_weights and len(self.credit_weights) != len(self.credit_delays):
+            raise SoaprlError("credit_weights must match credit_delays")
+        if self.credit_weights and (min(self.credit_weights) < 0 or sum(self.credit_weights) <= 0):
+            raise SoaprlError("credit_weights must be >= 0 with a positive sum")
+        if self.beta <= 0 or self.error_magnitude <= 0 or self.alpha_floor < 0:
+            raise SoaprlError("COACH needs beta > 0, error_magnitude > 0, alpha_floor >= 0")
+
+    def resolved(self, dt: float, teacher_reacts_late: bool) -> CoachConfig:
+        """Fill automatic credit delays for a task stepping every ``dt`` seconds."""
+        if self.credit_delays:
+            return self
+        if not teacher_reacts_late:
+            return replace(self, credit_delays=(0,), credit_weights=())
+        lo, hi = round(CREDIT_WINDOW_S[0] / dt), round(CREDIT_WINDOW_S[1] / dt)
+        return replace(self, credit_delays=tuple(range(lo, hi + 1)), credit_weights=())
+
+    @classmethod
+    def without_credit_assignment(cls, **kwargs: object) -> CoachConfig:
+        """Credit only the current step's features."""
+        return cls(credit_delays=(0,), **kwargs)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> CoachConfig:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            **{
+                **data,
+                "credit_delays": tuple(data.get("credit_delays", (0,))),
+                "credit_weights": tuple(data.get("credit_weights", ())),
+            }
+        )
+
+
+class Coach:
+    """Online COACH learner updating ``policy.theta`` in place."""
+
+    def __init__(
+        self, policy: LinearPolicy, config: CoachConfig, psi: np.ndarray | None = None
+    ) -> None:
+        self.policy = policy
+        self.config = config
+        self.psi = np.zeros_like(policy.theta) if psi is None else np.array(psi, dtype=float)
+        if self.psi.shape != policy.theta.shape:
+            raise SoaprlError(
+                f"human model shape {self.psi.shape} does not match policy {policy.theta.shape}"
+            )
+        if not config.credit_delays:
+            raise SoaprlError("resolve automatic credit delays first (CoachConfig.resolved)")
+        delays = np.asarray(config.credit_delays)
+        weights = np.asarray(config.credit_weights or np.ones(len(delays)), dtype=float)
+        self._delays = delays
+        self._weights = weights / weights.sum()
+        self._history: deque[np.ndarray] = deque(maxlen=int(delays.max()) + 1)
+
+    def start_episode(self) -> None:
+        """Forget the previous episode's features (credit never crosses episodes)."""
+        self._history.clear()
+
+    def credited_features(self) -> np.ndarray:
+        """Weighted average of the remembered features at the credit delays."""
+        n = len(self._history)
+        total, wsum = None, 0.0
+        for d, w in zip(self._delays, self._weights, strict=True):
+            if d < n:
+                f = self._history[n - 1 - d]
+                total = w * f if total is None else total + w * f
+                wsum += w
+        return total / wsum
+
+    def step(self, features: np.ndarray, h: np.ndarray) -> bool:
+        """Remember this step's features and apply correction ``h``; True if it changed theta."""
+        self._history.append(features)
+        h = np.asarray(h)
+        if not np.any(h):
+            return False
+        f = self.credited_features()
+        cfg = self.config
+        for i in np.flatnonzero(h):
+            hi = float(h[i])
+            predicted = self.psi[i] @ f
+            self.psi[i] += cfg.beta * (hi - predicted) * f
+            alpha = min(abs(self.psi[i] @ f) + cfg.alpha_floor, 1.0)
+            self.policy.theta[i] += alpha * hi * cfg.error_magnitude * f
+        return True

@@ -1,0 +1,143 @@
+"""`soaprl teach TASK`: a teaching session (Algorithm 3) with a simulated teacher or a person."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from soaprl.commands import app, emit, err_console, parse_floats
+from soaprl.errors import SoaprlError
+
+
+def parse_env_options(items: list[str]) -> dict[str, object]:
+    """Parse repeated ``--env KEY=VALUE`` (numbers, or comma-separated numbers)."""
+    options: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SoaprlError(f"--env expects KEY=VALUE, got {item!r}")
+        values = parse_floats(value, None, f"--env {key}")
+        options[key.strip()] = values[0] if len(values) == 1 and "," not in value else values
+    return options
+
+
+def default_session_path(task: str, teacher: str, seed: int) -> Path:
+    """runs/sessions/<task>-<teacher>-seed<N>-<time>.db."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / "sessions" / f"{task}-{teacher}-seed{seed}-{stamp}.db"
+
+
+@app.command()
+def teach(
+    task: str = typer.Argument(..., help="Task to teach: cartpole or visual-servo."),
+    teacher: str = typer.Option("noisy", help="oracle, noisy, human-like, or keyboard."),
+    seed: int = typer.Option(0, help="Seed of the simulated teacher's noise."),
+    init_state: str = typer.Option(
+        None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot)."
+    ),
+    init_reward: Path = typer.Option(None, help="Reward file whose w starts SOAP (w_1)."),
+    init_policy: Path = typer.Option(None, help="Session whose final policy to continue from."),
+    resume: Path = typer.Option(None, help="Continue this unfinished session file."),
+    max_episodes: int = typer.Option(100, help="Stop after this many episodes."),
+    session: Path = typer.Option(None, help="Session file to write (default under runs/)."),
+    reward_out: Path = typer.Option(None, help="SOAP reward file (default: next to the session)."),
+    credit_assignment: bool = typer.Option(
+        None, "--credit-assignment/--no-credit-assignment",
+        help="Spread each correction over 0.1-0.3 s of past steps (default: on for teachers "
+        "who react late).",
+    ),
+    env: list[str] = typer.Option([], help="Env parameter KEY=VALUE, e.g. masspole=0.2."),
+    speed: float = typer.Option(0.5, help="Keyboard teacher: playback speed (1 = real time)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
+) -> None:
+    """Teach TASK with corrections; record the session and learn the SOAP reward."""
+    from soaprl.coach import CoachConfig
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.storage import read_session
+    from soaprl.tasks import get_task
+    from soaprl.teachers.base import PRESETS
+    from soaprl.teaching import TeachConfig
+    from soaprl.teaching import teach as run_teach
+
+    spec_task = get_task(task)
+    if teacher not in (*PRESETS, "keyboard"):
+        raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
+    if max_episodes < 1:
+        raise SoaprlError("--max-episodes must be at least 1")
+    env_options: dict[str, object] = parse_env_options(env)
+    if init_state is not None:
+        size = spec_task.policy_features().state_size if task == "cartpole" else None
+        env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
+    coach = CoachConfig()
+    if credit_assignment is False:
+        coach = CoachConfig.without_credit_assignment()
+    elif credit_assignment is True:
+        coach = CoachConfig().resolved(spec_task.dt, teacher_reacts_late=True)
+    config = TeachConfig(
+        task=task, teacher=teacher, seed=seed, env_options=env_options,
+        max_episodes=max_episodes, coach=coach,
+    )
+    # Build the env once up front so bad parameters fail before any file is written.
+    _check_env_options(spec_task, env_options)
+    reward0 = (
+        LinearReward.load(init_reward, task=task, spec=spec_task.reward_features())
+        if init_reward is not None else None
+    )
+    policy0 = read_session(init_policy) if init_policy is not None else None
+    if resume is not None:
+        session_path = resume
+    else:
+        session_path = session or default_session_path(task, teacher, seed)
+        if session_path.exists():
+            raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
+    person = None
+    if teacher == "keyboard":
+        from soaprl.teachers.keyboard import KeyboardTeacher
+
+        person = KeyboardTeacher.for_task(spec_task, speed=speed)
+
+    def progress(ep, w) -> None:  # noqa: ANN001
+        pref = {1: "better", -1: "worse", 0: "-"}[ep.preference]
+        err_console.print(
+            f"episode {ep.index:3d}: {ep.length:5d} steps, return {ep.baseline_return:9.1f}, "
+            f"{ep.n_corrections:4d} corrections, preference {pref}"
+            + ("  [green light]" if ep.green_light else "")
+        )
+
+    result = run_teach(
+        config, session_path, teacher=person, init_reward=reward0, init_policy=policy0,
+        resume=resume is not None, on_episode=progress,
+    )
+    reward_path = reward_out or session_path.with_suffix(".reward.json")
+    result.reward.save(reward_path)
+    eps = result.session.episodes
+    solved = bool(eps) and spec_task.solved(eps[-1])
+    summary = {
+        "task": task,
+        "teacher": teacher,
+        "seed": seed,
+        "episodes": len(eps),
+        "episode_lengths": [e.length for e in eps],
+        "returns": [e.baseline_return for e in eps],
+        "corrections": int(sum(e.n_corrections for e in eps)),
+        "solved": solved,
+        "session": str(session_path),
+        "reward": str(reward_path),
+        "reward_norm": float(np.linalg.norm(result.reward.w)),
+    }
+    human = (
+        f"taught {task} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "
+        f"last episode {eps[-1].length if eps else 0} steps\n"
+        f"session: {session_path}\nSOAP reward: {reward_path}"
+    )
+    emit(summary, as_json, human)
+
+
+def _check_env_options(task, options: dict[str, object]) -> None:  # noqa: ANN001
+    try:
+        task.make_env(**{**task.default_env_options, **options})
+    except TypeError as exc:
+        raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
