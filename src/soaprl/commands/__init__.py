@@ -24,8 +24,8 @@ app = typer.Typer(
 )
 
 #: Progress and human-readable messages go to stderr so stdout stays clean for --json.
-err_console = Console(stderr=True, highlight=False)
-out_console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+out_console = Console(highlight=False, soft_wrap=True)
 
 
 def emit(summary: dict[str, Any], as_json: bool, human: str) -> None:

@@ -62,7 +62,8 @@ class ContinuousCartPoleEnv(gym.Env):
         # float64 observations: the policy, the recorded sessions and the compiled kernels
         # all see the exact simulator state.
         high = np.array(
-            [self.params.x_threshold * 2, np.inf, self.params.theta_threshold * 2, np.inf]
+            [self.params.x_threshold * 2, np.finfo(np.float64).max, self.params.theta_threshold * 2,
+             np.finfo(np.float64).max]
         )
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

@@ -1,0 +1,109 @@
+"""Session files: round trip, refusal of damaged or newer files, survival of kill -9."""
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from soaprl.errors import SoaprlError
+from soaprl.storage import SessionWriter, read_session
+from soaprl.trajectory import Episode
+
+
+def _episode(i, rng, length=50):
+    return Episode(
+        index=i,
+        states=rng.normal(size=(length, 4)),
+        actions=rng.uniform(-1, 1, size=(length, 1)),
+        corrections=rng.integers(-1, 2, size=(length, 1)).astype(np.int8),
+        baseline_return=float(length),
+        terminated=True,
+        preference=0 if i == 0 else 1,
+    )
+
+
+def _write(path, n=3):
+    rng = np.random.default_rng(0)
+    w = SessionWriter.create(path, {"task": "cartpole", "soap_alpha": 1.0, "w_init": [0.0, 0.0]})
+    eps = [_episode(i, rng) for i in range(n)]
+    for ep in eps:
+        w.append(ep, np.arange(2.0) + ep.index, np.ones((1, 3)) * ep.index, np.zeros((1, 3)))
+    w.close()
+    return eps
+
+
+def test_round_trip_is_exact(tmp_path):
+    path = tmp_path / "s.db"
+    eps = _write(path)
+    s = read_session(path)
+    assert s.task == "cartpole" and len(s.episodes) == 3
+    for a, b in zip(eps, s.episodes, strict=True):
+        np.testing.assert_array_equal(a.states, b.states)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.corrections, b.corrections)
+        assert a.preference == b.preference
+    np.testing.assert_array_equal(s.weights[-1], [2.0, 3.0])
+    np.testing.assert_array_equal(s.policy_theta, np.full((1, 3), 2.0))
+    assert s.config["schema_version"] == 1 and "soaprl_version" in s.config
+    assert read_session(path).content_hash == s.content_hash
+
+
+def test_refuses_to_overwrite(tmp_path):
+    path = tmp_path / "s.db"
+    _write(path)
+    with pytest.raises(SoaprlError):
+        SessionWriter.create(path, {"task": "cartpole"})
+
+
+def test_not_sqlite_and_truncated_files(tmp_path):
+    bad = tmp_path / "bad.db"
+    bad.write_text("hello")
+    with pytest.raises(SoaprlError, match="not an SQLite"):
+        read_session(bad)
+    path = tmp_path / "s.db"
+    _write(path)
+    data = path.read_bytes()
+    trunc = tmp_path / "trunc.db"
+    trunc.write_bytes(data[: len(data) // 3])
+    with pytest.raises(SoaprlError):
+        read_session(trunc)
+    with pytest.raises(SoaprlError):
+        read_session(tmp_path / "missing.db")
+
+
+def test_newer_schema_is_refused(tmp_path):
+    path = tmp_path / "s.db"
+    _write(path)
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (json.dumps(99),))
+    with pytest.raises(SoaprlError, match="newer"):
+        read_session(path)
+
+
+def test_kill_9_mid_episode_keeps_finished_episodes(tmp_path):
+    path = tmp_path / "killed.db"
+    # A real teaching process with an oracle teacher; killed while an episode runs.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "soaprl", "teach", "cartpole", "--teacher", "oracle",
+         "--session", str(path), "--max-episodes", "60"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    seen = 0
+    deadline = time.time() + 120
+    while seen < 4 and time.time() < deadline:
+        line = proc.stderr.readline()
+        seen += line.startswith("episode")
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert seen >= 4
+    s = read_session(path)
+    assert len(s.episodes) >= seen
+    for i, ep in enumerate(s.episodes):
+        assert ep.index == i and ep.length == ep.states.shape[0] > 0
+    assert not s.episodes[-1].green_light
