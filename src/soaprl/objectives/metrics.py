@@ -21,7 +21,8 @@ is the indicator of the non-failed box (|x| <= 2.4, |theta| <= 12 deg); on recor
 (which only hold non-failed states) its return is the episode length. On states inside the
 box it is constant and EPIC is undefined, so the cart-pole's documented distribution is
 uniform over twice the failure box (x in +-4.8 m, theta in +-24 deg; velocities in +-3):
-a quarter of it is alive.
+a quarter of it is alive. The visual-servo baseline (eq. 8) is -100 sqrt(x^2 + y^2) of the
+target's image position; its distribution is uniform over the image.
 """
 
 from __future__ import annotations
@@ -180,6 +181,17 @@ def cartpole_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(-half, half, size=(int(n), 4))
 
 
+def visual_servo_baseline_reward(states: np.ndarray) -> np.ndarray:
+    """Eq. 8: -100 times the target's distance from the image centre, per state."""
+    s = np.atleast_2d(np.asarray(states, dtype=np.float64))
+    return -100.0 * np.hypot(s[:, 0], s[:, 1])
+
+
+def visual_servo_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n observations uniform over the image (x, y in [-1, 1]), image velocities in [-1, 1]."""
+    return rng.uniform(-1.0, 1.0, size=(int(n), 4))
+
+
 @dataclass(frozen=True)
 class Baseline:
     """A task's engineered reward and the state distribution EPIC compares over."""
@@ -197,6 +209,11 @@ _BASELINES: dict[str, Baseline] = {
         cartpole_baseline_reward,
         cartpole_reference_states,
         "+1 per step while the pole is up; EPIC over uniform states in twice the failure box",
+    ),
+    "visual-servo": Baseline(
+        visual_servo_baseline_reward,
+        visual_servo_reference_states,
+        "-100 |image position| (eq. 8); EPIC over uniform positions in the image",
     ),
 }
 
