@@ -1,0 +1,107 @@
+"""The ``visual-servo`` task: env, features, reference teacher and success test in one `Task`.
+
+Teaching drives joints A1 and A4 (indices 0, 3: pan and tilt); transfer locks them and drives
+A3 and A6 (indices 2, 5), which can still pan and tilt the camera but make the taught policy
+useless. See docs/visual_servo.md for the measurements behind the choice.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from soaprl.envs.visual_servo import DT, TEACH_JOINTS, TRANSFER_JOINTS, VisualServoEnv
+from soaprl.features import RBFSpec
+from soaprl.tasks import Task
+from soaprl.teachers.visual_servo import (
+    SATISFIED_FACTOR,
+    make_visual_servo_teacher,
+    mean_tracking_error,
+    reference_tracking_error,
+)
+from soaprl.trajectory import Episode
+
+TASK_NAME = "visual-servo"
+#: Options of the teaching env (two active joints: A1, A4).
+TEACH_ENV_OPTIONS: dict[str, Any] = {"active_joints": TEACH_JOINTS}
+#: Options of the transfer env: the taught joints locked, A3 and A6 active.
+TRANSFER_ENV_OPTIONS: dict[str, Any] = {
+    "active_joints": TRANSFER_JOINTS,
+    "locked_joints": TEACH_JOINTS,
+}
+#: Range of the image-velocity features (normalized units per second); the target moves at
+#: up to ~0.9/s in the image when nothing tracks it and far slower under tracking.
+VELOCITY_RANGE = 1.0
+
+
+def visual_servo_policy_features() -> RBFSpec:
+    """5 x 5 x 3 x 3 normalized grid (225 features) over (x, y, xdot, ydot)."""
+    v = VELOCITY_RANGE
+    return RBFSpec.grid(
+        dims=(0, 1, 2, 3),
+        lows=(-1.0, -1.0, -v, -v),
+        highs=(1.0, 1.0, v, v),
+        counts=(5, 5, 3, 3),
+        state_size=4,
+        names=("x", "y", "xdot", "ydot"),
+    )
+
+
+def visual_servo_reward_features() -> RBFSpec:
+    """5 x 5 normalized grid (25 features) over the image position (x, y) only."""
+    return RBFSpec.grid(
+        dims=(0, 1),
+        lows=(-1.0, -1.0),
+        highs=(1.0, 1.0),
+        counts=(5, 5),
+        state_size=4,
+        names=("x", "y"),
+    )
+
+
+def make_visual_servo_env(**options: Any) -> VisualServoEnv:
+    """The env with task options (``active_joints``, ``locked_joints``, scene overrides...)."""
+    return VisualServoEnv(**options)
+
+
+@lru_cache(maxsize=1)
+def teaching_reference_error() -> float:
+    """Mean tracking error of the reference controller on the default teaching env."""
+    return reference_tracking_error(make_visual_servo_env(**TEACH_ENV_OPTIONS))
+
+
+def solved(episode: Episode) -> bool:
+    """Tracks within ``SATISFIED_FACTOR`` x the reference's error on the teaching env."""
+    return mean_tracking_error(episode.states) <= SATISFIED_FACTOR * teaching_reference_error()
+
+
+def episode_extras(episode: Episode) -> dict[str, float]:
+    """Task scalars recorded with each taught episode (proposed ``Task.episode_extras``)."""
+    return {"mean_tracking_error": mean_tracking_error(episode.states)}
+
+
+def visual_servo_task() -> Task:
+    """The ``visual-servo`` :class:`Task` (teaching on A1 + A4 at 30 Hz)."""
+    return Task(
+        name=TASK_NAME,
+        dt=DT,
+        action_dim=len(TEACH_JOINTS),
+        policy_features=visual_servo_policy_features,
+        reward_features=visual_servo_reward_features,
+        make_env=make_visual_servo_env,
+        make_teacher=make_visual_servo_teacher,
+        solved=solved,
+        default_env_options=dict(TEACH_ENV_OPTIONS),
+    )
+
+
+__all__ = [
+    "TEACH_ENV_OPTIONS",
+    "TRANSFER_ENV_OPTIONS",
+    "episode_extras",
+    "make_visual_servo_env",
+    "mean_tracking_error",
+    "visual_servo_policy_features",
+    "visual_servo_reward_features",
+    "visual_servo_task",
+]
