@@ -1,0 +1,663 @@
+"""A person at the keyboard as a :class:`~soaprl.teachers.base.Teacher`: a live pygame window.
+
+The teaching loop calls :meth:`KeyboardTeacher.correction` once per env step. That call
+draws the task from the state alone, shows it for ``dt / speed`` seconds while reading the
+keyboard, and returns the correction h the person gave during that time: a direction key
+held down (or tapped within the frame) gives -1 or +1 on its action dimension. After each
+episode the window asks whether it was better or worse than the previous one and whether
+to continue or finish (the green light).
+
+Nothing here touches the env: the window draws from ``info["state"]`` (what the loop passes
+to ``correction``) with the task's own drawing code, so the same loop runs a simulated
+teacher or a person. Key presses come from pygame's event queue, which is also how tests
+and the screenshot script drive it: :class:`ScriptedKeys` posts ``KEYDOWN``/``KEYUP`` events
+from the per-frame ``on_frame`` hook.
+
+Ending early: Esc (or closing the window) raises :class:`TeachingStopped`. The session file
+already holds every finished episode; ``soaprl teach ... --resume SESSION.db`` continues it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # keep stdout clean for --json
+
+import numpy as np  # noqa: E402
+import pygame  # noqa: E402
+
+from soaprl.errors import SoaprlError  # noqa: E402
+from soaprl.features import RBFSpec  # noqa: E402
+from soaprl.teachers.keys import KeyMap  # noqa: E402
+from soaprl.trajectory import Episode  # noqa: E402
+
+#: Any of these set means SDL has somewhere to open a window (or is told not to need one).
+DISPLAY_VARS = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+NO_DISPLAY = (
+    "the keyboard teacher needs a display and none was found (DISPLAY and WAYLAND_DISPLAY "
+    "are unset); run it in a desktop session, or set SDL_VIDEODRIVER=dummy for a headless run"
+)
+DIRECTIONS = ("left", "right", "up", "down")
+BAR_HEIGHT = 66
+MIN_WINDOW_WIDTH = 600
+PROMPT_FPS = 30.0
+#: While waiting out a slow frame, read the keyboard at least this often (s).
+POLL_S = 0.005
+
+BAR_COLOUR = (30, 32, 38)
+TEXT_COLOUR = (235, 235, 235)
+DIM_TEXT = (160, 164, 172)
+ACTIVE_COLOUR = (255, 196, 0)
+IDLE_ARROW = (90, 94, 104)
+PAUSE_COLOUR = (80, 160, 255)
+
+
+def check_display(environ: Mapping[str, str] | None = None, platform: str | None = None) -> None:
+    """Refuse, in one line, to open a window where there is no display (X11/Wayland systems).
+
+    Checked before ``pygame.display.init()``, which would otherwise fail with an SDL message
+    (or, with some SDL builds, silently fall back to an offscreen driver).
+    """
+    env = os.environ if environ is None else environ
+    plat = sys.platform if platform is None else platform
+    if plat.startswith(("win", "cygwin", "darwin")):
+        return  # these always have their native window system
+    if not any(env.get(name) for name in DISPLAY_VARS):
+        raise SoaprlError(NO_DISPLAY)
+
+
+class TeachingStopped(SoaprlError):
+    """The person ended the session (Esc, or closed the window); finished episodes are saved.
+
+    ``episode`` is the index of the episode that was running (and is not kept) or, when the
+    person stopped at the green-light question, of the episode that would have come next.
+    """
+
+    def __init__(self, episode: int, during_episode: bool) -> None:
+        self.episode = episode
+        self.during_episode = during_episode
+        saved = "no episode is saved yet" if episode == 0 else f"episodes 0-{episode - 1} are saved"
+        where = (f"during episode {episode}, which is not kept" if during_episode
+                 else f"before episode {episode}")
+        super().__init__(
+            f"teaching ended by the teacher {where}; {saved}; continue with --resume SESSION.db"
+        )
+
+
+@dataclass(frozen=True)
+class TaskView:
+    """How the window shows one task, and what the direction keys mean for it."""
+
+    task: str
+    """Task name, for the caption."""
+    size: tuple[int, int]
+    """(width, height) of the images ``draw`` returns."""
+    draw: Callable[[np.ndarray], np.ndarray]
+    """The task's picture for a full state (``info["state"]``): (height, width, 3) uint8."""
+    observe: Callable[[np.ndarray], np.ndarray]
+    """The observation (what the reward features take) inside a full state."""
+    directions: Mapping[str, tuple[int, int]]
+    """Direction action (left, right, up, down) -> (action dimension, sign of h)."""
+    hints: Mapping[str, str]
+    """Axis (``horizontal``: left/right, ``vertical``: up/down) -> what its keys do."""
+
+
+def _prefix(n: int) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda state: np.asarray(state, dtype=np.float64)[:n]
+
+
+def cartpole_view(env: Any) -> TaskView:
+    """The cart and pole drawn for a state; left/right push the cart (h = -1/+1)."""
+    from soaprl.envs.cartpole_render import HEIGHT, WIDTH, draw_cartpole
+
+    params = env.unwrapped.params
+    return TaskView(
+        task="cartpole",
+        size=(WIDTH, HEIGHT),
+        draw=lambda state: draw_cartpole(state, params),
+        observe=_prefix(4),
+        directions={"left": (0, -1), "right": (0, +1)},
+        hints={"horizontal": "push the cart"},
+    )
+
+
+def visual_servo_view(env: Any) -> TaskView:
+    """The camera image; the arrows turn the camera the way they point.
+
+    Which sign of h turns the camera which way depends on the joints driven, so it is read
+    off the env itself: one step from home per action dimension, and the target moving right
+    in the image means the camera turned left.
+    """
+    from soaprl.envs.visual_servo import OBS_SIZE
+    from soaprl.envs.visual_servo_render import draw_camera_image
+
+    inner = env.unwrapped
+    params, (width, height) = inner.params, inner.image_size
+    probe = type(inner)(params, active_joints=inner.active_joints, max_steps=2)
+    n_dims = len(inner.active_joints)
+    response = []
+    for k in range(min(n_dims, 2)):
+        obs0, _ = probe.reset()
+        a = np.zeros(n_dims)
+        a[k] = 1.0
+        obs1, *_ = probe.step(a)
+        response.append(float(obs1[k] - obs0[k]))  # dim 0 -> image x, dim 1 -> image y
+    joint = [f"A{j + 1}" for j in inner.active_joints]
+    # h = +1 on dim 0 moves the target right (x up) iff it turns the camera left.
+    left = +1 if response[0] >= 0 else -1
+    directions = {"left": (0, left), "right": (0, -left)}
+    hints = {"horizontal": f"turn the camera ({joint[0]})"}
+    if n_dims >= 2:
+        # image y points down: the target moving down means the camera tilted up.
+        up = +1 if response[1] >= 0 else -1
+        directions |= {"up": (1, up), "down": (1, -up)}
+        hints |= {"vertical": f"tilt the camera ({joint[1]})"}
+    return TaskView(
+        task="visual-servo",
+        size=(width, height),
+        draw=lambda state: draw_camera_image(state, params, width, height),
+        observe=_prefix(OBS_SIZE),
+        directions=directions,
+        hints=hints,
+    )
+
+
+def generic_view(name: str, env: Any) -> TaskView:
+    """Any env that renders ``rgb_array`` from its ``state`` attribute."""
+    inner = env.unwrapped
+    if getattr(inner, "render_mode", None) != "rgb_array":
+        raise SoaprlError(f"the keyboard teacher cannot draw task {name!r}: its env must be made "
+                          "with render_mode='rgb_array'")
+
+    def draw(state: np.ndarray) -> np.ndarray:
+        inner.state = np.array(state, dtype=np.float64)
+        return np.asarray(inner.render(), dtype=np.uint8)
+
+    obs_size = int(np.prod(inner.observation_space.shape))
+    height, width = draw(np.zeros(obs_size)).shape[:2]
+    return TaskView(
+        task=name,
+        size=(width, height),
+        draw=draw,
+        observe=_prefix(obs_size),
+        directions={"left": (0, -1), "right": (0, +1), "down": (1, -1), "up": (1, +1)},
+        hints={"horizontal": "correct action 0", "vertical": "correct action 1"},
+    )
+
+
+#: Views by task name; other tasks get :func:`generic_view`.
+VIEWS: dict[str, Callable[[Any], TaskView]] = {
+    "cartpole": cartpole_view,
+    "visual-servo": visual_servo_view,
+}
+
+
+@dataclass(frozen=True)
+class Frame:
+    """What the window is showing, passed to the ``on_frame`` hook every frame."""
+
+    phase: str
+    """``ready``, ``step``, ``paused``, ``preference``, ``confirm_quit`` or ``green_light``."""
+    episode: int
+    """Index of the current (or just finished) episode."""
+    step: int
+    """Steps taken so far in that episode (the step about to be corrected, in ``step``)."""
+
+
+FrameHook = Callable[["KeyboardTeacher", Frame], None]
+
+
+@dataclass(frozen=True)
+class ScriptedKey:
+    """One scripted key event: ``kind`` (press, release, tap) of ``action``'s key at a frame."""
+
+    action: str
+    """Keymap action whose first key is used (left, better, finish...)."""
+    kind: str
+    """``press`` (KEYDOWN), ``release`` (KEYUP) or ``tap`` (both in the same frame)."""
+    episode: int
+    """Episode index of the frame."""
+    phase: str = "step"
+    """Phase of the frame (see :class:`Frame`)."""
+    step: int | None = None
+    """Step of the frame; None matches the first frame of that phase."""
+
+    def matches(self, frame: Frame) -> bool:
+        """True when this event belongs to ``frame``."""
+        return (frame.phase == self.phase and frame.episode == self.episode
+                and (self.step is None or self.step == frame.step))
+
+
+class ScriptedKeys:
+    """A scripted person: posts real pygame key events from the ``on_frame`` hook.
+
+    For tests, demos and screenshots. Each event fires once, at the first frame it matches.
+    """
+
+    def __init__(self, events: Iterable[ScriptedKey | Mapping[str, Any]]) -> None:
+        self.pending: list[ScriptedKey] = [
+            e if isinstance(e, ScriptedKey) else ScriptedKey(**e) for e in events
+        ]
+        for e in self.pending:
+            if e.kind not in ("press", "release", "tap"):
+                raise SoaprlError(f"scripted key: kind must be press, release or tap, got {e.kind!r}")
+
+    def __call__(self, teacher: KeyboardTeacher, frame: Frame) -> None:
+        """Post the events due at ``frame``."""
+        due = [e for e in self.pending if e.matches(frame)]
+        for e in due:
+            self.pending.remove(e)
+            key = teacher.keymap.key_for(e.action)
+            if e.kind in ("press", "tap"):
+                pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=key, mod=0, unicode=""))
+            if e.kind in ("release", "tap"):
+                pygame.event.post(pygame.event.Event(pygame.KEYUP, key=key, mod=0, unicode=""))
+
+
+class KeyboardTeacher:
+    """A person teaching through a pygame window (see the module docstring).
+
+    ``speed`` is the playback rate: each step is shown for ``dt / speed`` seconds (0.5 shows
+    the cart-pole's 50 Hz at 25 steps per second). ``clock`` and ``sleep`` are injectable so
+    pacing can be tested without waiting.
+    """
+
+    def __init__(
+        self,
+        view: TaskView,
+        *,
+        dt: float,
+        action_dim: int,
+        reward_features: RBFSpec | None = None,
+        speed: float = 0.5,
+        keymap: KeyMap | None = None,
+        on_frame: FrameHook | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise SoaprlError(f"--speed must be a positive number, got {speed}")
+        if not (math.isfinite(dt) and dt > 0) or action_dim < 1:
+            raise SoaprlError("keyboard teacher: dt must be positive and action_dim >= 1")
+        self.view = view
+        self.dt = float(dt)
+        self.action_dim = int(action_dim)
+        self.reward_features = reward_features
+        self.speed = float(speed)
+        self.keymap = keymap or KeyMap.default()
+        self.on_frame = on_frame
+        self.clock = clock
+        self.sleep = sleep
+        self.scale = max(1, MIN_WINDOW_WIDTH // view.size[0])
+        self.screen: pygame.Surface | None = None
+        self._font: pygame.font.Font | None = None
+        self._big: pygame.font.Font | None = None
+        self._task_surface: pygame.Surface | None = None
+        self._w: np.ndarray | None = None
+        self._need_ready = True
+        self._stop_before_next = False
+        self._held: set[str] = set()
+        self._pressed: set[str] = set()
+        self._paused = False
+        self._deadline: float | None = None
+        self.episode = 0
+        self.step = 0
+        self.corrections = 0
+        self.last_correction: tuple[int, np.ndarray] | None = None
+        self.reward_now: float | None = None
+        self.reward_sum = 0.0
+        self._active = np.zeros(self.action_dim, dtype=np.int8)
+
+    # --- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def for_task(
+        cls,
+        task: Any,
+        *,
+        speed: float = 0.5,
+        keymap: KeyMap | str | Path | None = None,
+        env_options: Mapping[str, Any] | None = None,
+        on_frame: FrameHook | None = None,
+    ) -> KeyboardTeacher:
+        """The keyboard teacher for a :class:`soaprl.tasks.Task`, with its window open.
+
+        ``env_options`` should be the teaching env's (so a longer pole is drawn longer);
+        ``keymap`` a :class:`KeyMap` or a TOML file, else :meth:`KeyMap.load`'s lookup.
+        Fails in one line without a display, before anything is written.
+        """
+        check_display()
+        keys = keymap if isinstance(keymap, KeyMap) else KeyMap.load(keymap)
+        options = {**task.default_env_options, **dict(env_options or {})}
+        try:
+            env = task.make_env(**options, render_mode="rgb_array")
+        except TypeError as exc:
+            raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
+        make_view = VIEWS.get(task.name)
+        view = make_view(env) if make_view else generic_view(task.name, env)
+        teacher = cls(view, dt=task.dt, action_dim=task.action_dim,
+                      reward_features=task.reward_features(), speed=speed, keymap=keys,
+                      on_frame=on_frame)
+        teacher.open()
+        return teacher
+
+    def open(self) -> None:
+        """Open the window (checks for a display first)."""
+        if self.screen is not None:
+            return
+        check_display()
+        try:
+            pygame.display.init()
+            pygame.font.init()
+            w, h = self.view.size
+            self.screen = pygame.display.set_mode((w * self.scale, h * self.scale + BAR_HEIGHT))
+        except pygame.error as exc:
+            raise SoaprlError(f"cannot open the keyboard teacher's window: {exc}") from None
+        pygame.display.set_caption(f"soaprl: teach {self.view.task}")
+        self._font = pygame.font.Font(None, 22)
+        self._big = pygame.font.Font(None, 30)
+
+    def close(self) -> None:
+        """Close the window."""
+        if self.screen is not None:
+            pygame.display.quit()
+            self.screen = None
+
+    def __enter__(self) -> KeyboardTeacher:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- the Teacher protocol -------------------------------------------------------------
+
+    def set_reward_weights(self, w: np.ndarray) -> None:
+        """The current SOAP weights w, for the overlay's r(s) = w . phi(s)."""
+        w = np.asarray(w, dtype=np.float64).reshape(-1)
+        if self.reward_features is not None and w.shape[0] != self.reward_features.n_features:
+            raise SoaprlError(f"reward weights have {w.shape[0]} entries, the reward features "
+                              f"{self.reward_features.n_features}")
+        self._w = w.copy()
+
+    def start_episode(self, index: int, initial_state: np.ndarray) -> None:
+        """Reset the per-episode overlay; stops here if the person chose to at the last question."""
+        if self._stop_before_next:
+            raise TeachingStopped(index, during_episode=False)
+        self.open()
+        self.episode = int(index)
+        self.step = 0
+        self.corrections = 0
+        self.last_correction = None
+        self.reward_now = None
+        self.reward_sum = 0.0
+        self._held.clear()
+        self._pressed.clear()
+        self._paused = False
+        self._deadline = None
+        self._active[:] = 0
+
+    def correction(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Show ``state`` for one step's time and return the keys' h per action dimension."""
+        state = np.asarray(state, dtype=np.float64)
+        self._set_state(state)
+        if self._need_ready:
+            # The person gets to look at the start position before anything moves.
+            self._need_ready = False
+            self._ask("ready", [f"Episode {self.episode} is about to start.",
+                                f"Press {self.keymap.label('continue')} to start "
+                                f"({self._direction_hint()})."],
+                      {"continue"})
+        budget = self.dt / self.speed
+        now = self.clock()
+        if self._deadline is None or now - self._deadline > budget:
+            self._deadline = now  # fell behind (or just started): do not rush to catch up
+        self._deadline += budget
+        self._pressed.clear()
+        self._render("step")
+        self._hook("step")
+        self._read_step_keys()
+        while True:
+            if self._paused:
+                self._wait_paused()
+                self._deadline = self.clock() + budget
+            remaining = self._deadline - self.clock()
+            if remaining <= 0:
+                break
+            self.sleep(min(remaining, POLL_S))
+            self._read_step_keys()
+        h = self._h()
+        self._active = h
+        if np.any(h):
+            self.corrections += int(np.count_nonzero(h))
+            self.last_correction = (self.step, h.copy())
+        self.step += 1
+        return h
+
+    def preference(self, episode: Episode, previous: Episode) -> int:
+        """Ask: better (+1), worse (-1) than the previous episode, or can't tell (0)."""
+        k = self.keymap
+        lines = [
+            f"Episode {episode.index}: {episode.length} steps, {episode.n_corrections} corrections"
+            f"  (episode {previous.index}: {previous.length} steps).",
+            "Better or worse than the previous episode?",
+            f"[{k.label('better')}] better    [{k.label('worse')}] worse    "
+            f"[{k.label('cant_tell')}] can't tell",
+        ]
+        answers = {"better": 1, "worse": -1, "cant_tell": 0}
+        while True:
+            got = self._ask("preference", lines, {*answers, "quit"})
+            if got in answers:
+                return answers[got]
+            if got == "close":
+                raise TeachingStopped(episode.index, during_episode=True)
+            # Esc here would lose a finished episode: make the person say so twice.
+            confirm = [*lines[:1],
+                       f"{k.label('quit')} again ends now and drops this episode;",
+                       "answer to keep it: " + lines[2]]
+            got = self._ask("confirm_quit", confirm, {*answers, "quit"})
+            if got in answers:
+                return answers[got]
+            raise TeachingStopped(episode.index, during_episode=True)
+
+    def green_light(self, episodes: Sequence[Episode]) -> bool:
+        """Ask: another episode, or finish (True: the policy is good enough)?"""
+        k = self.keymap
+        last = episodes[-1]
+        lines = [
+            f"Episode {last.index} done: {last.length} steps, {last.n_corrections} corrections.",
+            f"[{k.label('continue')}] teach another episode    "
+            f"[{k.label('finish')}] finish: the policy is good enough",
+            f"[{k.label('quit')}] stop here and resume later",
+        ]
+        got = self._ask("green_light", lines, {"continue", "finish", "quit"})
+        if got in ("quit", "close"):
+            # The episode is kept (the loop commits it); the session stops before the next.
+            self._stop_before_next = True
+            return False
+        return got == "finish"
+
+    # --- drawing --------------------------------------------------------------------------
+
+    def show(self, state: np.ndarray, phase: str = "step") -> None:
+        """Draw ``state`` with the overlay now, without waiting (screenshots, tests)."""
+        self.open()
+        self._set_state(np.asarray(state, dtype=np.float64))
+        self._render(phase)
+
+    def snapshot(self) -> np.ndarray:
+        """The window's pixels, (height, width, 3) uint8."""
+        if self.screen is None:
+            raise SoaprlError("the keyboard teacher's window is not open")
+        return np.ascontiguousarray(pygame.surfarray.array3d(self.screen).swapaxes(0, 1))
+
+    def _set_state(self, state: np.ndarray) -> None:
+        image = np.ascontiguousarray(self.view.draw(state)[:, :, :3].swapaxes(0, 1))
+        surface = pygame.surfarray.make_surface(image)
+        if self.scale != 1:
+            w, h = self.view.size
+            surface = pygame.transform.scale(surface, (w * self.scale, h * self.scale))
+        self._task_surface = surface
+        self.reward_now = None
+        if self._w is not None and self.reward_features is not None:
+            self.reward_now = float(self._w @ self.reward_features(self.view.observe(state)))
+            self.reward_sum += self.reward_now
+
+    def _render(self, phase: str, lines: Sequence[str] = ()) -> None:
+        assert self.screen is not None and self._font is not None and self._big is not None
+        screen = self.screen
+        screen.fill(BAR_COLOUR)
+        if self._task_surface is not None:
+            screen.blit(self._task_surface, (0, 0))
+        width, height = screen.get_size()
+        top = height - BAR_HEIGHT
+        self._draw_arrows(width, top)
+        self._draw_bar(top)
+        if phase == "paused":
+            lines = [f"Paused: {self.keymap.label('pause')} resumes, "
+                     f"{self.keymap.label('quit')} ends the session."]
+        if lines:
+            self._draw_prompt(lines, width, top)
+        pygame.display.flip()
+
+    def _draw_bar(self, top: int) -> None:
+        assert self.screen is not None and self._font is not None
+        if self.last_correction is None:
+            last = "none"
+        else:
+            t, h = self.last_correction
+            last = f"h = {_signs(h)} at step {t}"
+        reward = ("SOAP reward w·φ(s): none yet" if self.reward_now is None else
+                  f"SOAP reward w·φ(s) {self.reward_now:+.3f}  (episode sum {self.reward_sum:+.2f})")
+        rows = [
+            (f"episode {self.episode}   step {self.step}   corrections {self.corrections}   "
+             f"last correction {last}", TEXT_COLOUR),
+            (f"{reward}   speed {self.speed:g}x", TEXT_COLOUR),
+            (f"{self._direction_hint()}   {self.keymap.label('pause')} pause   "
+             f"{self.keymap.label('quit')} end", DIM_TEXT),
+        ]
+        for i, (text, colour) in enumerate(rows):
+            self.screen.blit(self._font.render(text, True, colour), (8, top + 5 + 20 * i))
+
+    def _draw_arrows(self, width: int, top: int) -> None:
+        # Arrow heads at the picture's edges light up while their key's correction is on.
+        assert self.screen is not None
+        mid_x, mid_y, r = width // 2, top // 2, 14
+        tips = {
+            "left": [(6, mid_y), (6 + r, mid_y - r), (6 + r, mid_y + r)],
+            "right": [(width - 6, mid_y), (width - 6 - r, mid_y - r), (width - 6 - r, mid_y + r)],
+            "up": [(mid_x, 6), (mid_x - r, 6 + r), (mid_x + r, 6 + r)],
+            "down": [(mid_x, top - 6), (mid_x - r, top - 6 - r), (mid_x + r, top - 6 - r)],
+        }
+        for direction, (dim, sign) in self.view.directions.items():
+            if dim >= self.action_dim:
+                continue
+            on = self._active[dim] == sign
+            pygame.draw.polygon(self.screen, ACTIVE_COLOUR if on else IDLE_ARROW, tips[direction],
+                                0 if on else 2)
+
+    def _draw_prompt(self, lines: Sequence[str], width: int, top: int) -> None:
+        assert self.screen is not None and self._big is not None and self._font is not None
+        box_h = 24 + 30 * len(lines)
+        box = pygame.Surface((width - 40, box_h), pygame.SRCALPHA)
+        box.fill((20, 22, 28, 225))
+        self.screen.blit(box, (20, (top - box_h) // 2))
+        y = (top - box_h) // 2 + 14
+        for i, text in enumerate(lines):
+            font = self._big if i == 0 or len(lines) == 1 else self._font
+            img = font.render(text, True, TEXT_COLOUR if i == 0 else ACTIVE_COLOUR)
+            self.screen.blit(img, ((width - img.get_width()) // 2, y))
+            y += 30
+
+    def _direction_hint(self) -> str:
+        parts = []
+        for axis, (a, b) in (("horizontal", ("left", "right")), ("vertical", ("up", "down"))):
+            dims = [self.view.directions[d][0] for d in (a, b) if d in self.view.directions]
+            if dims and all(d < self.action_dim for d in dims) and axis in self.view.hints:
+                parts.append(f"{self.keymap.label(a)}/{self.keymap.label(b)} {self.view.hints[axis]}")
+        return ", ".join(parts)
+
+    # --- keys -----------------------------------------------------------------------------
+
+    def _hook(self, phase: str) -> None:
+        if self.on_frame is not None:
+            self.on_frame(self, Frame(phase, self.episode, self.step))
+
+    def _events(self) -> list[tuple[str, str | None]]:
+        """("down" | "up", action) per key event, ("close", None) for the window's close box."""
+        out: list[tuple[str, str | None]] = []
+        for event in pygame.event.get():
+            if event.type == pygame.QUIT:
+                out.append(("close", None))
+            elif event.type in (pygame.KEYDOWN, pygame.KEYUP):
+                action = self.keymap.action_of(event.key)
+                if action is not None:
+                    out.append(("down" if event.type == pygame.KEYDOWN else "up", action))
+            elif event.type == pygame.WINDOWFOCUSLOST:
+                # The KEYUP of a key held while focus leaves never arrives: drop held keys.
+                self._held.clear()
+        return out
+
+    def _read_step_keys(self) -> None:
+        for kind, action in self._events():
+            if kind == "close" or (kind == "down" and action == "quit"):
+                raise TeachingStopped(self.episode, during_episode=True)
+            if action in DIRECTIONS:
+                if kind == "down":
+                    self._held.add(action)
+                    self._pressed.add(action)  # a tap shorter than a frame still counts
+                else:
+                    self._held.discard(action)
+            elif kind == "down" and action == "pause":
+                self._paused = not self._paused
+
+    def _wait_paused(self) -> None:
+        while self._paused:
+            self._render("paused")
+            self._hook("paused")
+            self._read_step_keys()
+            self.sleep(1.0 / PROMPT_FPS)
+        # Keys tapped while paused do not correct the step shown when the pause ends.
+        self._pressed.clear()
+
+    def _ask(self, phase: str, lines: Sequence[str], allowed: set[str]) -> str:
+        """Show ``lines`` over the last picture until a key of ``allowed`` (or close) comes."""
+        while True:
+            self._render(phase, lines)
+            self._hook(phase)
+            for kind, action in self._events():
+                if kind == "close":
+                    if phase == "ready":
+                        raise TeachingStopped(self.episode, during_episode=True)
+                    return "close"
+                if action in DIRECTIONS:
+                    if kind == "down":
+                        self._held.add(action)
+                    else:
+                        self._held.discard(action)
+                elif kind == "down" and action == "quit" and phase == "ready":
+                    raise TeachingStopped(self.episode, during_episode=True)
+                elif kind == "down" and action in allowed:
+                    return str(action)
+            self.sleep(1.0 / PROMPT_FPS)
+
+    def _h(self) -> np.ndarray:
+        h = np.zeros(self.action_dim, dtype=np.int64)
+        for direction in self._held | self._pressed:
+            dim, sign = self.view.directions.get(direction, (-1, 0))
+            if 0 <= dim < self.action_dim:
+                h[dim] += sign
+        # Opposite keys together cancel out.
+        return np.clip(h, -1, 1).astype(np.int8)
+
+
+def _signs(h: np.ndarray) -> str:
+    text = ", ".join(f"{int(v):+d}" if v else "0" for v in h)
+    return text if h.shape[0] == 1 else f"({text})"
