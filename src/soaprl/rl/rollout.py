@@ -1,0 +1,114 @@
+"""`CartPoleRollout`: one compiled cart-pole episode per call, for a given scenario and reward."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from soaprl.envs.cartpole import DEFAULT_MAX_STEPS, check_state
+from soaprl.envs.cartpole_physics import CartPoleParams
+from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec, cartpole_policy_features
+from soaprl.objectives.reward import LinearReward
+from soaprl.rl.kernels import REWARD_BASELINE, REWARD_LINEAR, cartpole_episode
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What one episode measured."""
+
+    steps: int
+    """Steps balanced (the engineered task measure; the baseline return)."""
+    ret: float
+    """Return under the reward being optimized (equals ``steps`` for the baseline)."""
+    states: np.ndarray | None = None
+    """Visited states s_0 .. s_{T-1}, shape (T, 4), when recorded."""
+
+
+def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
+    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.rl.kernels`.
+
+    ``steps[i] = (h, exp(-h^2))`` with h the center spacing over the width when dimension i's
+    centers are evenly spaced and increasing (the kernel then takes a two-exp recurrence),
+    else (0, 0).
+    """
+    dims, centers, counts, widths = spec.kernel_arrays()
+    steps = np.zeros((len(spec.dims), 2))
+    for i, c in enumerate(spec.centers):
+        d = np.diff(np.asarray(c, dtype=np.float64))
+        if d.size and d[0] > 0 and np.allclose(d, d[0], rtol=1e-12, atol=0.0):
+            h = d[0] / widths[i]
+            steps[i] = (h, np.exp(-h * h))
+    return dims, centers, counts, 1.0 / widths, steps
+
+
+class CartPoleRollout:
+    """Runs cart-pole episodes of a linear RBF policy through :func:`cartpole_episode`.
+
+    ``reward=None`` is the baseline (+1 per step). The kernel's arrays are built once here,
+    so a call costs only the episode itself.
+    """
+
+    def __init__(
+        self,
+        params: CartPoleParams,
+        init_state: np.ndarray | tuple[float, ...],
+        *,
+        policy_spec: RBFSpec | None = None,
+        reward: LinearReward | None = None,
+        max_steps: int = DEFAULT_MAX_STEPS,
+    ) -> None:
+        if max_steps < 1:
+            raise SoaprlError(f"max_steps must be >= 1, got {max_steps}")
+        self.params = params
+        self.init_state = check_state(init_state, "initial state")
+        self.policy_spec = policy_spec or cartpole_policy_features()
+        if self.policy_spec.state_size != 4:
+            raise SoaprlError("the cart-pole policy features must be over a 4-entry state")
+        self.reward = reward
+        self.max_steps = int(max_steps)
+        self._params = params.as_array()
+        self._p = kernel_grid(self.policy_spec)
+        if reward is None:
+            self._kind = REWARD_BASELINE
+            self._w = np.zeros(1)
+            self._r = self._p
+            self._shared = True
+        else:
+            if reward.spec.state_size != 4:
+                raise SoaprlError("the cart-pole reward features must be over a 4-entry state")
+            self._kind = REWARD_LINEAR
+            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
+            self._r = kernel_grid(reward.spec)
+            self._shared = reward.spec.same_as(self.policy_spec)
+        self._no_record = np.empty((0, 4))
+
+    @property
+    def n_params(self) -> int:
+        """Length of the flat policy weight vector (one action dimension)."""
+        return self.policy_spec.n_features
+
+    def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
+        """One episode of a = clip(theta . f(s), -1, 1) from the scenario's initial state."""
+        theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(-1)
+        if theta.shape[0] != self.n_params:
+            raise SoaprlError(
+                f"policy weights have {theta.shape[0]} entries, the features {self.n_params}"
+            )
+        out = np.empty((self.max_steps, 4)) if record else self._no_record
+        steps, ret = cartpole_episode(
+            self.init_state,
+            self._params,
+            theta,
+            *self._p,
+            self.policy_spec.normalized,
+            self._kind,
+            self._w,
+            *self._r,
+            self.reward.spec.normalized if self.reward is not None else True,
+            self._shared,
+            self.max_steps,
+            out,
+        )
+        return EpisodeOutcome(int(steps), float(ret), out[:steps].copy() if record else None)
