@@ -30,7 +30,7 @@ map (soft-thresholding), step 1/L with L a bound on the curvature of ln Z. Plain
 subgradient steps zig-zag around theta_i = 0 and never reach a small subgradient; the
 proximal step keeps exact zeros and makes the minimal-norm subgradient a usable stopping
 test. It stops when that norm falls below ``tol`` (relative to its value at theta = 0), when
-theta stops moving, when P has collapsed onto one sample (below), or after ``max_iter``
+theta stops moving, when P over the samples has settled (below), or after ``max_iter``
 iterations; the reason, the iterations and the final norm go into the reward's config.
 
 No maximum: the primal (min KL(P || Q) with |E_P[f] - f_hat| <= eps, P on the samples) is
@@ -38,10 +38,12 @@ infeasible when the experts' features lie farther than eps from everything the s
 mix, and then the dual grows without bound. With taught episodes this is the rule, not the
 exception: the expert is the longest episode, so its normalized counts have more total
 mass than any mixture of the shorter samples. Along the ascent P then concentrates on the
-sample closest to the expert; once it rests on one sample (effective sample size below
-``collapse_ess``) the iterates mostly scale theta along a slowly turning ray, sharpening P
-without new information, so the solver stops there and reports ``collapsed``. The reward
-metrics are scale-free, so only the direction matters.
+few samples closest to the experts (often one) and converges to a fixed distribution while
+|theta| grows along a slowly turning ray and the subgradient tends to a nonzero constant.
+Once an iteration changes P by less than ``p_tol`` in total variation the solver stops and
+reports ``settled``: further steps would only sharpen P, not change which samples it
+rests on. In a dual with a maximum P settles only at convergence, where the residual test
+fires first. The reward metrics are scale-free, so only theta's direction matters.
 """
 
 from __future__ import annotations
@@ -74,9 +76,9 @@ class ReirlConfig:
     """Stop when the minimal-norm subgradient is below tol times its norm at theta = 0."""
     step_tol: float = 1e-12
     """Stop when an iteration moves theta by less than this times (1 + |theta|)."""
-    collapse_ess: float = 1.01
-    """Stop when P's effective number of samples falls below this (0 = never): the dual
-    has no maximum then, and further ascent mostly grows |theta| along a near-fixed ray."""
+    p_tol: float = 1e-6
+    """Stop when an iteration changes P over the samples by less than this in total
+    variation (0 = never): past that point, in a dual without maximum, only |theta| grows."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.delta < 1.0:
@@ -85,8 +87,8 @@ class ReirlConfig:
             raise SoaprlError(f"REIRL eps_scale must be >= 0, got {self.eps_scale}")
         if self.max_iter < 1 or not self.tol > 0 or not self.step_tol >= 0:
             raise SoaprlError("REIRL needs max_iter >= 1, tol > 0, step_tol >= 0")
-        if not (self.collapse_ess == 0 or self.collapse_ess > 1):
-            raise SoaprlError(f"REIRL collapse_ess must be 0 or > 1, got {self.collapse_ess}")
+        if not self.p_tol >= 0:
+            raise SoaprlError(f"REIRL p_tol must be >= 0, got {self.p_tol}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -147,13 +149,13 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
         x = theta + step * g
         new = np.sign(x) * np.maximum(np.abs(x) - step * problem.eps, 0.0)
         moved = float(np.linalg.norm(new - theta))
-        theta = new
+        theta, p_old = new, p
         _, g, p = problem.smooth(theta)
         norm = float(np.linalg.norm(problem.residual(theta, g)))
         if norm <= config.tol * r0:
             reason = "converged"
-        elif 1.0 / float(np.sum(p * p)) < config.collapse_ess:
-            reason = "collapsed"
+        elif float(np.abs(p - p_old).sum()) < config.p_tol:
+            reason = "settled"
         elif moved <= config.step_tol * (1.0 + float(np.linalg.norm(theta))):
             reason = "stalled"
     _, _, p = problem.smooth(theta)

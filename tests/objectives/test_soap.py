@@ -1,0 +1,64 @@
+"""SOAP: the batch recomputation of eq. 5 equals the online weights bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from soaprl.objectives.learners import get_learner
+from soaprl.objectives.soap import soap_update, soap_weights
+
+from .synth import make_session, small_spec
+
+
+def test_soap_update_is_eq5() -> None:
+    rng = np.random.default_rng(0)
+    w, a, b = rng.normal(size=(3, 7))
+    for p in (-1, 0, 1):
+        np.testing.assert_array_equal(soap_update(w, a, b, p, 0.3), w + 0.3 * (b - a) * p)
+    assert soap_update(w, a, b, 1, 0.3) is not w
+
+
+def test_batch_equals_online_synthetic_chain() -> None:
+    rng = np.random.default_rng(1)
+    spec = small_spec()
+    first = make_session(rng, spec, n_episodes=9, alpha=0.7)
+    second = make_session(rng, spec, n_episodes=6, alpha=0.7, w_init=first.weights[-1],
+                          start=(0.9, -0.9))
+    for s in (first, second):
+        trace = soap_weights(s, spec, s.w_init)
+        assert len(trace) == len(s.weights)
+        for batch, online in zip(trace, s.weights, strict=True):
+            np.testing.assert_array_equal(batch, online)
+    reward = get_learner("soap").learn([first, second], spec)
+    np.testing.assert_array_equal(reward.w, second.weights[-1])
+    assert all(r["chained"] and r["matches_online"] for r in reward.config["sessions"])
+    assert reward.sessions == [first.content_hash, second.content_hash]
+
+
+def test_independent_sessions_add_their_updates() -> None:
+    rng = np.random.default_rng(2)
+    spec = small_spec()
+    a = make_session(rng, spec, n_episodes=5)
+    b = make_session(rng, spec, n_episodes=5)  # also taught from zero, not chained
+    reward = get_learner("soap").learn([a, b], spec)
+    expected = a.weights[-1] + (b.weights[-1] - b.w_init)
+    np.testing.assert_allclose(reward.w, expected, rtol=1e-12, atol=1e-12)
+    report = reward.config["sessions"]
+    assert report[0]["chained"] and not report[1]["chained"]
+
+
+def test_batch_equals_online_teaching_loop(tmp_path) -> None:
+    teaching = pytest.importorskip("soaprl.teaching")
+    from soaprl.tasks import get_task
+
+    spec = get_task("cartpole").reward_features()
+    cfg = teaching.TeachConfig(seed=3, max_episodes=4)
+    first = teaching.teach(cfg, tmp_path / "run1.db")
+    cfg2 = teaching.TeachConfig(seed=4, max_episodes=3,
+                                env_options={"init_state": [0.0, 0.0, 0.0, -0.6]})
+    second = teaching.teach(cfg2, tmp_path / "run2.db", init_reward=first.reward)
+    reward = get_learner("soap").learn([first.session, second.session], spec)
+    np.testing.assert_array_equal(reward.w, second.session.weights[-1])
+    np.testing.assert_array_equal(reward.w, second.reward.w)
+    assert all(r["matches_online"] for r in reward.config["sessions"])
