@@ -1,0 +1,1 @@
+"""Experiments of the paper: TOML configs, the sweep runner (local or Ray), figures, report."""

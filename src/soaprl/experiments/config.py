@@ -1,0 +1,202 @@
+"""Experiment configs (TOML), parsed strictly: an unknown key is an error, not a silent default."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from soaprl.errors import SoaprlError
+
+REWARDS = ("soap", "reirl", "reirlp", "baseline")
+#: Names and order of the curves in legends and tables.
+REWARD_LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline"}
+
+
+@dataclass(frozen=True)
+class TeachingStage:
+    """The teaching stage: chained SOAP runs per teacher seed."""
+
+    teacher: str = "noisy"
+    """Simulated teacher preset."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Teacher seeds; each curve's runs are spread evenly over them."""
+    init_states: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0, 0.01), (0.0, 0.0, 0.0, -0.6))
+    """Start state of each chained run (w of one run starts the next)."""
+    max_episodes: tuple[int, ...] = (40, 60)
+    """Episode budget of each run."""
+
+
+@dataclass(frozen=True)
+class RLStage:
+    """The RL stage: policy search runs per curve."""
+
+    runs: int = 50
+    """Runs per curve."""
+    episodes: int = 1000
+    """Episodes per run."""
+    method: str = "power"
+    """Policy search method."""
+    eval_every: int = 50
+    """Evaluate the mean policy without exploration every this many episodes."""
+    seed: int = 0
+    """Root seed of the RL runs."""
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One learning curve: a reward on a scenario, from scratch or from the taught policy."""
+
+    reward: str
+    """soap, reirl, reirlp or baseline."""
+    scenario: str = "nominal"
+    """Transfer scenario name."""
+    reuse: bool = False
+    """Start the search from the taught policy (dashed in the figures)."""
+
+    @property
+    def label(self) -> str:
+        """Legend name."""
+        return REWARD_LABELS[self.reward] + (" (reuse)" if self.reuse else "")
+
+    @property
+    def key(self) -> str:
+        """Short stable identifier."""
+        return f"{self.reward}-{self.scenario}" + ("-reuse" if self.reuse else "")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A qualitative claim of the paper, checked from the measured curves."""
+
+    text: str
+    """The claim as the paper words it."""
+    check: str
+    """Name of the check in :mod:`soaprl.experiments.claims`."""
+    args: dict[str, Any] = field(default_factory=dict)
+    """Arguments of the check."""
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One figure's experiment."""
+
+    name: str
+    """Identifier (fig2, fig3a, ...)."""
+    task: str
+    """Task name."""
+    figure: str
+    """Paper figure number."""
+    title: str
+    """Figure title."""
+    teaching: TeachingStage
+    """How the rewards and taught policies are obtained."""
+    rl: RLStage
+    """How each curve's runs are trained."""
+    curves: tuple[Curve, ...]
+    """The curves of the figure."""
+    claims: tuple[Claim, ...] = ()
+    """The paper's claims about this figure."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+def _strict(cls: type, data: Any, where: str) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise SoaprlError(f"{where}: expected a table, got {type(data).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise SoaprlError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    return data
+
+
+def _tuple(value: Any) -> Any:
+    if isinstance(value, list):
+        return tuple(_tuple(v) for v in value)
+    return value
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    data = {k: _tuple(v) for k, v in _strict(cls, data, where).items()}
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise SoaprlError(f"{where}: {exc}") from None
+
+
+def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConfig:
+    """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
+    from soaprl.tasks import get_task
+
+    top = _strict(ExperimentConfig, {k: v for k, v in data.items()}, source)
+    for key in ("name", "task", "figure", "title", "curves"):
+        if key not in top:
+            raise SoaprlError(f"{source}: missing key {key!r}")
+    get_task(str(top["task"]))
+    teaching = _build(TeachingStage, top.get("teaching", {}), f"{source} [teaching]")
+    rl = _build(RLStage, top.get("rl", {}), f"{source} [rl]")
+    if not isinstance(top["curves"], list) or not top["curves"]:
+        raise SoaprlError(f"{source}: [[curves]] must list at least one curve")
+    curves = tuple(_build(Curve, c, f"{source} [[curves]] #{i + 1}") for i, c in enumerate(top["curves"]))
+    claims = tuple(
+        _build(Claim, c, f"{source} [[claims]] #{i + 1}") for i, c in enumerate(top.get("claims", []))
+    )
+    config = ExperimentConfig(
+        name=str(top["name"]), task=str(top["task"]), figure=str(top["figure"]),
+        title=str(top["title"]), teaching=teaching, rl=rl, curves=curves, claims=claims,
+    )
+    validate(config, source)
+    return config
+
+
+def validate(config: ExperimentConfig, source: str) -> None:
+    """Check names and ranges that the dataclasses cannot."""
+    from soaprl.scenarios import scenario_names
+    from soaprl.teachers.base import PRESETS
+
+    if config.teaching.teacher not in PRESETS:
+        raise SoaprlError(f"{source}: unknown teacher {config.teaching.teacher!r}")
+    if not config.teaching.seeds:
+        raise SoaprlError(f"{source}: [teaching] seeds must not be empty")
+    if len(config.teaching.init_states) != len(config.teaching.max_episodes):
+        raise SoaprlError(f"{source}: [teaching] init_states and max_episodes differ in length")
+    if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
+        raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
+    names = scenario_names(config.task) if config.task == "cartpole" else None
+    for curve in config.curves:
+        if curve.reward not in REWARDS:
+            raise SoaprlError(f"{source}: unknown reward {curve.reward!r}; choose from {', '.join(REWARDS)}")
+        if names is not None and curve.scenario not in names:
+            raise SoaprlError(f"{source}: unknown scenario {curve.scenario!r}; choose from {', '.join(names)}")
+    from soaprl.experiments.claims import CHECKS
+
+    for claim in config.claims:
+        if claim.check not in CHECKS:
+            raise SoaprlError(f"{source}: unknown claim check {claim.check!r}")
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read and validate a TOML experiment config file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SoaprlError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SoaprlError(f"{path}: malformed TOML ({exc})") from None
+    return parse_config(data, str(path))
+
+
+def builtin_config(name: str) -> ExperimentConfig:
+    """A config shipped with the package, e.g. ``cartpole-fig2`` or ``cartpole-fig2-quick``."""
+    root = resources.files("soaprl.experiments") / "configs"
+    path = root / f"{name}.toml"
+    if not path.is_file():
+        known = sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+        raise SoaprlError(f"no built-in experiment {name!r}; known: {', '.join(known)}")
+    return parse_config(tomllib.loads(path.read_text()), name)

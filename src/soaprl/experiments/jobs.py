@@ -1,0 +1,94 @@
+"""The two kinds of sweep job: a teaching stage and one RL run. Top-level, JSON in and out.
+
+A job's payload holds everything that decides its numbers (and so its key); ``files`` holds
+where to read and write, which does not change the numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+REWARD_NAMES_LEARNED = ("soap", "reirl", "reirlp")
+
+
+def teaching_payload(task: str, teacher: str, seed: int, init_states, max_episodes) -> dict[str, Any]:  # noqa: ANN001
+    """The payload of one teaching stage (chained SOAP runs of one teacher seed)."""
+    return {
+        "kind": "teach",
+        "task": task,
+        "teacher": teacher,
+        "seed": int(seed),
+        "init_states": [list(map(float, s)) for s in init_states],
+        "max_episodes": [int(m) for m in max_episodes],
+    }
+
+
+def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
+    """Teach the chained runs, then learn REIRL and REIRLp from all of them; save the rewards."""
+    from soaprl.objectives.learners import get_learner
+    from soaprl.tasks import get_task
+    from soaprl.teaching import TeachConfig, teach
+
+    t0 = time.time()
+    p, out = job["payload"], Path(job["files"]["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    task = get_task(p["task"])
+    reward, sessions, episodes, solved = None, [], [], []
+    for run, (s0, budget) in enumerate(zip(p["init_states"], p["max_episodes"], strict=True), start=1):
+        path = out / f"run{run}.db"
+        # A job that died half-way left a partial session; it is redone from scratch.
+        for stale in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+            stale.unlink(missing_ok=True)
+        cfg = TeachConfig(task=p["task"], teacher=p["teacher"], seed=p["seed"], max_episodes=budget,
+                          env_options={"init_state": tuple(s0)})
+        r = teach(cfg, path, init_reward=reward)
+        reward = r.reward
+        sessions.append(r.session)
+        episodes.append(len(r.session.episodes))
+        solved.append(bool(task.solved(r.session.episodes[-1])))
+    rewards = {"soap": reward}
+    for name in ("reirl", "reirlp"):
+        rewards[name] = get_learner(name).learn(sessions, task.reward_features())
+    files = {}
+    for name, rw in rewards.items():
+        files[name] = str(rw.save(out / f"reward-{name}.json").name)
+    return {
+        "episodes": episodes,
+        "solved": solved,
+        "rewards": files,
+        "policy_session": f"run{len(sessions)}.db",
+        "session_hashes": [s.content_hash for s in sessions],
+        "seconds": time.time() - t0,
+    }
+
+
+def train_payload(
+    *, task: str, reward: str, reward_hash: str | None, teacher_seed: int, scenario: str, reuse: bool,
+    episodes: int, method: str, eval_every: int, seed: list[int], policy_hash: str | None,
+) -> dict[str, Any]:
+    """The payload of one RL run."""
+    return {
+        "kind": "train", "task": task, "reward": reward, "reward_hash": reward_hash,
+        "teacher_seed": teacher_seed, "scenario": scenario, "reuse": reuse,
+        "policy_hash": policy_hash if reuse else None, "episodes": episodes, "method": method,
+        "eval_every": eval_every, "seed": seed,
+    }
+
+
+def run_train(job: dict[str, Any]) -> dict[str, Any]:
+    """One RL run: returns per-episode steps balanced and returns, and the evaluations."""
+    from soaprl.experiments.rl_adapter import train_one
+
+    return train_one(job["payload"], job["files"])
+
+
+def run_job(job: dict[str, Any]) -> dict[str, Any]:
+    """Dispatch on the payload's kind (the one function the executors run)."""
+    kind = job["payload"]["kind"]
+    if kind == "teach":
+        return run_teaching(job)
+    if kind == "train":
+        return run_train(job)
+    raise ValueError(f"unknown job kind {kind!r}")
