@@ -44,7 +44,8 @@ def similar(finals: Finals, a: str, b: str, tol: float = 0.1) -> tuple[bool, str
     """|final(a) - final(b)| <= tol * max(final(a), final(b))."""
     fa, fb = _get(finals, a), _get(finals, b)
     rel = abs(fa - fb) / max(fa, fb, 1e-12)
-    return rel <= tol, f"{a} {fa:.0f} vs {b} {fb:.0f}: differ by {100 * rel:.0f}% (claim: <= {100 * tol:.0f}%)"
+    detail = f"{a} {fa:.0f} vs {b} {fb:.0f}: differ by {100 * rel:.0f}% (claim: <= {100 * tol:.0f}%)"
+    return rel <= tol, detail
 
 
 CHECKS: dict[str, Check] = {

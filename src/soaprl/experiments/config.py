@@ -172,7 +172,8 @@ def validate(config: ExperimentConfig, source: str) -> None:
         if curve.reward not in REWARDS:
             raise SoaprlError(f"{source}: unknown reward {curve.reward!r}; choose from {', '.join(REWARDS)}")
         if names is not None and curve.scenario not in names:
-            raise SoaprlError(f"{source}: unknown scenario {curve.scenario!r}; choose from {', '.join(names)}")
+            choices = ", ".join(names)
+            raise SoaprlError(f"{source}: unknown scenario {curve.scenario!r}; choose from {choices}")
     from soaprl.experiments.claims import CHECKS
 
     for claim in config.claims:

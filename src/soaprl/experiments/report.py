@@ -95,7 +95,8 @@ def write_report(
         for c in s["curves"]:
             pct = "-" if c["pct_of_baseline"] is None else f"{c['pct_of_baseline']:.0f}%"
             solved = "-" if c["eval_solved_runs"] is None else f"{c['eval_solved_runs']}/{c['runs']}"
-            lines.append(f"| {c['label']} | {c['final_mean']:.0f} +- {c['final_std']:.0f} | {pct} | {solved} |")
+            final = f"{c['final_mean']:.0f} +- {c['final_std']:.0f}"
+            lines.append(f"| {c['label']} | {final} | {pct} | {solved} |")
         lines += ["", "Claims of the paper (section IV-A):", ""]
         for c in s["claims"]:
             mark = "reproduced" if c["reproduced"] else "NOT reproduced"
@@ -117,5 +118,6 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
              "|---|---|---|---|"]
     for seed, t in sorted(result.teaching.items()):
         eps = t["episodes"]
-        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {'yes' if all(t['solved']) else 'no'} |")
+        solved = "yes" if all(t["solved"]) else "no"
+        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} |")
     return [*lines, ""]

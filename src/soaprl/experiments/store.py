@@ -68,7 +68,9 @@ class SweepStore:
         row = self._conn.execute("SELECT result FROM jobs WHERE key = ?", (key,)).fetchone()
         return None if row is None else json.loads(row[0])
 
-    def put(self, key: str, kind: str, payload: dict[str, Any], result: dict[str, Any], seconds: float) -> None:
+    def put(
+        self, key: str, kind: str, payload: dict[str, Any], result: dict[str, Any], seconds: float
+    ) -> None:
         """Record a finished job (a no-op if another writer recorded it first)."""
         self._conn.execute(
             "INSERT OR IGNORE INTO jobs VALUES (?, ?, ?, ?, ?, ?, ?)",

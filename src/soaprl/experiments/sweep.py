@@ -56,7 +56,8 @@ def _sha256(path: Path) -> str:
 
 
 def _teaching_dir(out: Path, payload: dict[str, Any]) -> Path:
-    return out / "teaching" / f"{payload['task']}-{payload['teacher']}-seed{payload['seed']}-{job_key(payload)[:10]}"
+    name = f"{payload['task']}-{payload['teacher']}-seed{payload['seed']}-{job_key(payload)[:10]}"
+    return out / "teaching" / name
 
 
 class _Runner:
