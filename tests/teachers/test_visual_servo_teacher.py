@@ -160,12 +160,12 @@ def test_task_bundle():
     assert task.name == "visual-servo" and task.dt == pytest.approx(1 / 30)
     assert task.action_dim == 2
     pf, rf = task.policy_features(), task.reward_features()
-    assert pf.dims == (0, 1, 2, 3) and pf.state_size == 4 and pf.n_features == 225
+    assert pf.dims == (0, 1, 2, 3) and pf.state_size == 4 and pf.n_features == 441
     assert rf.dims == (0, 1) and rf.state_size == 4 and rf.n_features == 25
     env = task.make_env(**task.default_env_options)
     assert isinstance(env, gym.Env) and env.active_joints == TEACH_JOINTS
     obs, _ = env.reset()
-    assert pf(obs).shape == (225,) and pf.batch(obs[None]).shape == (1, 225)
+    assert pf(obs).shape == (441,) and pf.batch(obs[None]).shape == (1, 441)
     teacher = task.make_teacher(preset("noisy", dt=task.dt), np.random.default_rng(0), env)
     ctrl = IBVSController(env.param_array, env.active_joints)
     assert task.solved(_episode(rollout_states(env, ctrl)))
@@ -174,3 +174,21 @@ def test_task_bundle():
     transfer = task.make_env(**TRANSFER_ENV_OPTIONS)
     assert transfer.active_joints == TRANSFER_JOINTS
     assert visual_servo_task().default_env_options == {"active_joints": TEACH_JOINTS}
+
+
+def test_noisy_teacher_teaches_the_taught_pair(tmp_path):
+    # Integration with the teaching loop (Algorithm 3): the issue asks for a policy within
+    # 2x the reference; the simulated teacher stops at 1.5x. The taught policy is useless on
+    # the transfer pair, which is why transfer needs RL.
+    from soaprl.teaching import TeachConfig, teach
+
+    result = teach(TeachConfig(task="visual-servo", teacher="noisy", seed=0, max_episodes=30),
+                   tmp_path / "session.sqlite")
+    episodes = result.session.episodes
+    reference = reference_tracking_error(VisualServoEnv())
+    assert episodes[-1].green_light and len(episodes) <= 20
+    assert mean_tracking_error(episodes[-1].states) <= 1.5 * reference
+    env = VisualServoEnv(**TRANSFER_ENV_OPTIONS)
+    policy = result.policy
+    reused = mean_tracking_error(rollout_states(env, lambda s: policy.predict(s[:4])))
+    assert reused > 5 * reference

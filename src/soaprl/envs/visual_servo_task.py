@@ -35,13 +35,18 @@ VELOCITY_RANGE = 1.0
 
 
 def visual_servo_policy_features() -> RBFSpec:
-    """5 x 5 x 3 x 3 normalized grid (225 features) over (x, y, xdot, ydot)."""
+    """7 x 7 x 3 x 3 normalized grid (441 features) over (x, y, xdot, ydot).
+
+    Seven centers per image axis: with five, COACH under the ``noisy`` teacher stalls at
+    ~1.6x the reference's tracking error; with seven it passes 1.5x within 7-9 episodes and
+    keeps improving (docs/visual_servo.md).
+    """
     v = VELOCITY_RANGE
     return RBFSpec.grid(
         dims=(0, 1, 2, 3),
         lows=(-1.0, -1.0, -v, -v),
         highs=(1.0, 1.0, v, v),
-        counts=(5, 5, 3, 3),
+        counts=(7, 7, 3, 3),
         state_size=4,
         names=("x", "y", "xdot", "ydot"),
     )
