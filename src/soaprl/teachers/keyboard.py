@@ -295,7 +295,7 @@ class KeyboardTeacher:
         self.on_frame = on_frame
         self.clock = clock
         self.sleep = sleep
-        self.scale = max(1, MIN_WINDOW_WIDTH // view.size[0])
+        self.scale = max(1, math.ceil(MIN_WINDOW_WIDTH / view.size[0]))
         self.screen: pygame.Surface | None = None
         self._font: pygame.font.Font | None = None
         self._big: pygame.font.Font | None = None
