@@ -22,7 +22,7 @@ def learn_reward(
     """Learn a linear reward from recorded teaching sessions."""
     import numpy as np
 
-    from soaprl.objectives.learners import get_learner
+    from soaprl.objectives.learners import check_sessions, get_learner
     from soaprl.objectives.metrics import epic_to_baseline
     from soaprl.storage import read_session
     from soaprl.tasks import get_task
@@ -36,8 +36,10 @@ def learn_reward(
     task = get_task(loaded[0].task) if loaded[0].task else None
     if task is None:
         raise SoaprlError(f"{sessions[0]}: the session does not name its task")
+    spec = task.reward_features()
+    check_sessions(loaded, spec)  # refuse bad input before printing any progress
     err_console.print(f"learning a {method} reward from {len(loaded)} session(s)")
-    reward = learner.learn(loaded, task.reward_features())
+    reward = learner.learn(loaded, spec)
     path = reward.save(out)
     try:
         epic = epic_to_baseline(reward, np.random.default_rng(0), 20000)

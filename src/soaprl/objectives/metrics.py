@@ -31,7 +31,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import spearmanr
 
 from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
@@ -154,6 +153,8 @@ def return_rank_correlation(
 
 def rank_correlation(returns_a: np.ndarray, returns_b: np.ndarray) -> float:
     """Spearman's rho of two return vectors; refuses a constant one (rho undefined)."""
+    from scipy.stats import spearmanr  # scipy.stats takes ~1 s to import: only when needed
+
     a, b = np.asarray(returns_a, dtype=np.float64), np.asarray(returns_b, dtype=np.float64)
     if np.ptp(a) == 0 or np.ptp(b) == 0:
         raise SoaprlError("all rollouts have the same return under one reward; rho undefined")
