@@ -267,3 +267,31 @@ def test_bad_actions_and_reset_options():
         env.step(np.array([0.0, np.nan]))
     with pytest.raises(SoaprlError, match="outside"):
         env.reset(options={"q": [3.0, 0, 0, 0, 0, 0, 0]})
+
+
+def test_kernels_compose_inside_a_compiled_rollout():
+    # the RL engine rolls out whole episodes in numba: the kernels must be callable there
+    from numba import njit
+
+    @njit
+    def rollout(q0, gain, active, params, path, steps):  # noqa: ANN001
+        state = np.zeros(STATE_SIZE)
+        nxt = np.zeros(STATE_SIZE)
+        action = np.zeros(active.shape[0])
+        visual_servo_reset(q0, params, path, state)
+        total = 0.0
+        for _ in range(steps):
+            action[0] = gain * state[0]  # crude P control on x only
+            total += visual_servo_step(state, action, active, params, path, nxt)
+            state, nxt = nxt, state
+        return total, state
+
+    env = VisualServoEnv()
+    total, state = rollout(env.home_q, 2.0, env.active, env.param_array, env.path, 600)
+    env.reset()
+    expected = 0.0
+    for _ in range(600):
+        _, r, *_ = env.step(np.array([2.0 * env.state[0], 0.0]))
+        expected += r
+    assert total == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(state, env.state, atol=1e-12)
