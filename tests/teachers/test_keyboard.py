@@ -424,6 +424,35 @@ def test_visual_servo_arrows_turn_the_camera_the_way_they_point():
         assert np.sign(obs1[axis] - obs0[axis]) == moves, direction
 
 
+def test_scripted_person_teaches_visual_servo_on_two_action_dimensions(tmp_path):
+    pytest.importorskip("soaprl.envs.visual_servo_task")
+    task = get_task("visual-servo")
+    events = ScriptedKeys([
+        _key("continue", "tap", 0, "ready"),
+        _key("right", "press", 0, step=4), _key("up", "press", 0, step=6),
+        _key("right", "release", 0, step=9), _key("up", "release", 0, step=12),
+        _key("continue", "tap", 0, "green_light"),
+        _key("down", "tap", 1, step=20), _key("left", "tap", 1, step=21),
+        _key("better", "tap", 1, "preference"), _key("finish", "tap", 1, "green_light"),
+    ])
+    person = KeyboardTeacher.for_task(task, speed=FAST, env_options={"max_steps": STEPS},
+                                      on_frame=events)
+    config = TeachConfig(task="visual-servo", teacher="keyboard", env_options={"max_steps": STEPS})
+    teach(config, tmp_path / "vs.db", teacher=person)
+    session = read_session(tmp_path / "vs.db")
+    right, up = person.view.directions["right"], person.view.directions["up"]
+    expected0 = np.zeros((STEPS, 2), dtype=np.int8)
+    expected0[4:9, right[0]] = right[1]
+    expected0[6:12, up[0]] = up[1]
+    expected1 = np.zeros((STEPS, 2), dtype=np.int8)
+    expected1[20, up[0]] = -up[1]
+    expected1[21, right[0]] = -right[1]
+    np.testing.assert_array_equal(session.episodes[0].corrections, expected0)
+    np.testing.assert_array_equal(session.episodes[1].corrections, expected1)
+    assert [ep.preference for ep in session.episodes] == [0, 1]
+    np.testing.assert_array_equal(session.weights[-1], _eq5(session))
+
+
 def test_visual_servo_task_window_when_the_task_exists():
     pytest.importorskip("soaprl.envs.visual_servo_task")
     task = get_task("visual-servo")

@@ -107,6 +107,8 @@ class TaskView:
     """Direction action (left, right, up, down) -> (action dimension, sign of h)."""
     hints: Mapping[str, str]
     """Axis (``horizontal``: left/right, ``vertical``: up/down) -> what its keys do."""
+    outcome: Callable[[Episode], str] = lambda ep: f"{ep.length} steps"
+    """How an episode went, in a few words, for the questions after it."""
 
 
 def _prefix(n: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -125,6 +127,7 @@ def cartpole_view(env: Any) -> TaskView:
         observe=_prefix(4),
         directions={"left": (0, -1), "right": (0, +1)},
         hints={"horizontal": "push the cart"},
+        outcome=lambda ep: f"balanced {ep.length} steps",
     )
 
 
@@ -137,6 +140,7 @@ def visual_servo_view(env: Any) -> TaskView:
     """
     from soaprl.envs.visual_servo import OBS_SIZE
     from soaprl.envs.visual_servo_render import draw_camera_image
+    from soaprl.teachers.visual_servo import mean_tracking_error
 
     inner = env.unwrapped
     params, (width, height) = inner.params, inner.image_size
@@ -166,6 +170,7 @@ def visual_servo_view(env: Any) -> TaskView:
         observe=_prefix(OBS_SIZE),
         directions=directions,
         hints=hints,
+        outcome=lambda ep: f"mean distance to the center {mean_tracking_error(ep.states):.2f}",
     )
 
 
@@ -445,8 +450,9 @@ class KeyboardTeacher:
         """Ask: better (+1), worse (-1) than the previous episode, or can't tell (0)."""
         k = self.keymap
         lines = [
-            f"Episode {episode.index}: {episode.length} steps, {episode.n_corrections} corrections"
-            f"  (episode {previous.index}: {previous.length} steps).",
+            f"Episode {episode.index}: {self.view.outcome(episode)}, "
+            f"{episode.n_corrections} corrections",
+            f"(episode {previous.index}: {self.view.outcome(previous)})",
             "Better or worse than the previous episode?",
             f"[{k.label('better')}] better    [{k.label('worse')}] worse    "
             f"[{k.label('cant_tell')}] can't tell",
@@ -459,9 +465,9 @@ class KeyboardTeacher:
             if got == "close":
                 raise TeachingStopped(episode.index, during_episode=True)
             # Esc here would lose a finished episode: make the person say so twice.
-            confirm = [*lines[:1],
+            confirm = [lines[0],
                        f"{k.label('quit')} again ends now and drops this episode;",
-                       "answer to keep it: " + lines[2]]
+                       "answer to keep it: " + lines[-1]]
             got = self._ask("confirm_quit", confirm, {*answers, "quit"})
             if got in answers:
                 return answers[got]
@@ -472,7 +478,7 @@ class KeyboardTeacher:
         k = self.keymap
         last = episodes[-1]
         lines = [
-            f"Episode {last.index} done: {last.length} steps, {last.n_corrections} corrections.",
+            f"Episode {last.index}: {self.view.outcome(last)}, {last.n_corrections} corrections",
             f"[{k.label('continue')}] teach another episode    "
             f"[{k.label('finish')}] finish: the policy is good enough",
             f"[{k.label('quit')}] stop here and resume later",
