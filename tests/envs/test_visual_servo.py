@@ -26,6 +26,7 @@ from soaprl.envs.visual_servo import (
     VisualServoEnv,
     VisualServoParams,
     target_at,
+    target_in_camera,
     visual_servo_reset,
     visual_servo_step,
 )
@@ -107,7 +108,11 @@ def test_target_behind_the_camera_lands_on_an_edge():
     q[0] = math.radians(170.0)  # turned almost all the way round
     obs, info = env.reset(options={"q": q})
     assert not info["in_view"] and info["state"][-1] < 0  # negative depth
-    assert np.all(np.abs(obs[:2]) <= 1.0) and max(abs(obs[0]), abs(obs[1])) == 1.0
+    p = np.empty(3)
+    target_in_camera(q, 0.0, 0.0, env.param_array, p)
+    direction = np.array([p[0] / math.tan(math.radians(30.0)), p[1] / (0.75 * math.tan(
+        math.radians(30.0)))])
+    np.testing.assert_allclose(obs[:2], direction / np.abs(direction).max(), atol=1e-12)
     assert env.observation_space.contains(obs)
 
 
@@ -144,6 +149,13 @@ def test_joint_speeds_limits_and_held_joints():
     _, _, _, _, info = _run(env, 400, [5.0, -5.0])
     q = info["state"][S_Q : S_Q + 7]
     assert q[0] == pytest.approx(Q_MAX[0]) and q[3] == pytest.approx(-Q_MAX[3])
+
+
+def test_json_style_options_are_accepted():
+    env = VisualServoEnv(active_joints=[2, 5], locked_joints=[0, 3], via_points=[[0.1, 0.1]],
+                         image_size=[64, 48])
+    assert env.params.via_points == ((0.1, 0.1),) and env.active_joints == (2, 5)
+    assert env.params == VisualServoParams(via_points=((0.1, 0.1),))
 
 
 def test_locked_joints_leave_the_rest_active():
@@ -244,6 +256,8 @@ def test_reset_noise_uses_the_seeded_generator():
         ({"camera_rpy_deg": (0.0, 50.0, 0.0)}, "cannot see the screen"),
         ({"screen_center": (0.5, 0.0, 0.7)}, "cannot see the screen"),
         ({"hfov_deg": 0.0}, "hfov_deg"),
+        ({"hfov_deg": "wide"}, "must be numbers"),
+        ({"via_points": [[0.1], [0.2, 0.3]]}, "must be numbers"),
         ({"velocity_scale": 1.5}, "velocity_scale"),
         ({"via_points": ((2.0, 0.0),)}, "off the"),
         ({"home_q_deg": (0, 130, 0, 0, 0, 0, 0)}, "outside"),

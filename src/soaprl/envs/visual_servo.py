@@ -10,8 +10,9 @@ Observation (float64): (x, y, xdot, ydot), the target's normalized image coordin
 x = X / (Z tan(hfov/2)), y = Y / (Z tan(vfov/2)) with (X, Y, Z) the target in the camera
 frame, so +-1 are the frame's edges; velocities are finite differences of those per second.
 **Leaving the frame**: each coordinate is clipped to [-1, 1], so the target is reported on the
-edge where it left (a target behind the camera is reported on the corner on its side), and
-``info["in_view"]`` is False; the unclipped values are in ``info["state"]``.
+edge where it left, and ``info["in_view"]`` is False; the unclipped values are in
+``info["state"]``. A target behind the camera (depth <= ``Z_MIN``) is reported where its
+direction (X, Y) meets the frame's edge.
 
 Action: normalized velocities a in [-1, 1] of the active joints; joint i turns at
 a * velocity_scale * QDOT_MAX[i]. Locked and inactive joints hold their angle. Positions are
@@ -50,7 +51,7 @@ TEACH_JOINTS = (0, 3)
 TRANSFER_JOINTS = (2, 5)
 #: Reward scale of eq. 8.
 REWARD_SCALE = 100.0
-#: Depths below this count as this (so a target behind the camera lands on its side's edge).
+#: A target at a depth at or below this (m) is behind the camera.
 Z_MIN = 1e-6
 
 # --- full simulator state, ``info["state"]``: the observation is its prefix ---------------
@@ -93,6 +94,10 @@ def _default_vfov() -> float:
     return math.degrees(2.0 * math.atan(0.75 * math.tan(math.radians(30.0))))
 
 
+def _as_tuples(arr: np.ndarray) -> tuple:
+    return tuple(_as_tuples(a) if a.ndim else float(a) for a in arr)
+
+
 @dataclass(frozen=True)
 class VisualServoParams:
     """Geometry and timing of the visual-servoing scene (see the module docstring)."""
@@ -126,9 +131,18 @@ class VisualServoParams:
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            flat = np.asarray(value, dtype=np.float64).reshape(-1)
-            if not np.all(np.isfinite(flat)):
+            try:
+                arr = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise SoaprlError(
+                    f"visual-servo parameter {name} must be numbers, got {value!r}"
+                ) from None
+            if not np.all(np.isfinite(arr)):
                 raise SoaprlError(f"visual-servo parameter {name} must be finite, got {value}")
+            # JSON gives lists: store tuples so the frozen params stay hashable and comparable
+            object.__setattr__(
+                self, name, float(arr) if arr.ndim == 0 else _as_tuples(arr)
+            )
         if len(self.home_q_deg) != N_JOINTS:
             raise SoaprlError(f"home_q_deg must have {N_JOINTS} entries")
         check_within_limits(np.deg2rad(self.home_q_deg), "home_q_deg")
@@ -253,9 +267,20 @@ def _observe(state: np.ndarray, params: np.ndarray) -> None:
     # Projection of the target for the joints and target already in ``state``.
     p = np.empty(3)
     target_in_camera(state[S_Q : S_Q + 7], state[S_TU], state[S_TV], params, p)
-    z = p[2] if p[2] > Z_MIN else Z_MIN
-    xr = p[0] / (z * params[P_TANX])
-    yr = p[1] / (z * params[P_TANY])
+    if p[2] > Z_MIN:
+        xr = p[0] / (p[2] * params[P_TANX])
+        yr = p[1] / (p[2] * params[P_TANY])
+    else:
+        # Behind the camera there is no projection; report where the target's direction
+        # meets the frame's edge, so the error stays maximal along that axis instead of
+        # shrinking near the optical axis (which would reward looking away).
+        xr = p[0] / params[P_TANX]
+        yr = p[1] / params[P_TANY]
+        m = max(abs(xr), abs(yr))
+        if m < 1e-300:
+            xr, yr, m = 1.0, 0.0, 1.0
+        xr /= m
+        yr /= m
     state[S_XRAW] = xr
     state[S_YRAW] = yr
     state[S_DEPTH] = p[2]
