@@ -214,6 +214,8 @@ class Frame:
     """Index of the current (or just finished) episode."""
     step: int
     """Steps taken so far in that episode (the step about to be corrected, in ``step``)."""
+    state: np.ndarray | None = None
+    """The full state on screen (what a scripted person reacts to)."""
 
 
 FrameHook = Callable[["KeyboardTeacher", Frame], None]
@@ -305,6 +307,7 @@ class KeyboardTeacher:
         self._font: pygame.font.Font | None = None
         self._big: pygame.font.Font | None = None
         self._task_surface: pygame.Surface | None = None
+        self._state: np.ndarray | None = None
         self._w: np.ndarray | None = None
         self._need_ready = True
         self._stop_before_next = False
@@ -511,6 +514,7 @@ class KeyboardTeacher:
             w, h = self.view.size
             surface = pygame.transform.scale(surface, (w * self.scale, h * self.scale))
         self._task_surface = surface
+        self._state = state
         self.reward_now = None
         if self._w is not None and self.reward_features is not None:
             self.reward_now = float(self._w @ self.reward_features(self.view.observe(state)))
@@ -539,7 +543,7 @@ class KeyboardTeacher:
             last = "none"
         else:
             t, h = self.last_correction
-            last = f"h = {_signs(h)} at step {t}"
+            last = f"{self._describe(h)} at step {t}"
         reward = ("SOAP reward w·φ(s): none yet" if self.reward_now is None else
                   f"SOAP reward w·φ(s) {self.reward_now:+.3f}  (episode sum {self.reward_sum:+.2f})")
         rows = [
@@ -582,6 +586,14 @@ class KeyboardTeacher:
             self.screen.blit(img, ((width - img.get_width()) // 2, y))
             y += 30
 
+    def _describe(self, h: np.ndarray) -> str:
+        # In the words of the keys (left, up...), which is how the person thinks of it.
+        words = [d for d in DIRECTIONS
+                 if d in self.view.directions
+                 and 0 <= self.view.directions[d][0] < self.action_dim
+                 and h[self.view.directions[d][0]] == self.view.directions[d][1]]
+        return " + ".join(words) + f" (h = {_signs(h)})"
+
     def _direction_hint(self) -> str:
         parts = []
         for axis, (a, b) in (("horizontal", ("left", "right")), ("vertical", ("up", "down"))):
@@ -594,7 +606,7 @@ class KeyboardTeacher:
 
     def _hook(self, phase: str) -> None:
         if self.on_frame is not None:
-            self.on_frame(self, Frame(phase, self.episode, self.step))
+            self.on_frame(self, Frame(phase, self.episode, self.step, self._state))
 
     def _events(self) -> list[tuple[str, str | None]]:
         """("down" | "up", action) per key event, ("close", None) for the window's close box."""
