@@ -11,7 +11,8 @@ step while the pole is up):
   start states (uniform in +-0.05, the env's default, never used in teaching);
 - ``rho_other_seeds``: Spearman's rho of returns on the taught episodes of all other seeds.
 
-A ``random`` row (w ~ N(0, 1) over the same features) gives the chance level.
+A ``random`` row (w ~ N(0, 1) over the same features) gives the chance level, and the
+least-squares fit of the baseline over the features the best EPIC these features allow.
 
 Run: ``python -m soaprl.objectives.evaluate --seeds 10 --out runs/objectives-eval``.
 """
@@ -179,6 +180,7 @@ def evaluate(config: EvalConfig, log: Any = None) -> dict[str, Any]:
         }
     task = get_task("cartpole")
     return {
+        "best_fit_epic": best_fit_epic(spec, base, config),
         "config": config.to_dict(),
         "task": task.name,
         "baseline": base.description,
@@ -186,6 +188,18 @@ def evaluate(config: EvalConfig, log: Any = None) -> dict[str, Any]:
         "rows": rows,
         "summary": summary,
     }
+
+
+def best_fit_epic(spec: Any, base: Any, config: EvalConfig) -> float:
+    """EPIC of the least-squares fit of the baseline over the features: the floor for them.
+
+    Fitted on one draw of the EPIC distribution and measured on another, so it is what the
+    best reward over these features could reach, not a learner's result.
+    """
+    fit_states = base.states(np.random.default_rng(config.epic_seed + 1), config.epic_states)
+    w, *_ = np.linalg.lstsq(spec.batch(fit_states), base.reward(fit_states), rcond=None)
+    test_states = base.states(np.random.default_rng(config.epic_seed), config.epic_states)
+    return epic_distance(LinearReward(spec, w, "cartpole"), base.reward, test_states)
 
 
 def markdown_table(result: dict[str, Any]) -> str:
@@ -202,6 +216,9 @@ def markdown_table(result: dict[str, Any]) -> str:
             for s in (stats["epic"], stats["rho_rollouts"], stats["rho_other_seeds"])
         ]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    if "best_fit_epic" in result:
+        lines.append(f"| least-squares fit of the baseline (floor) | {result['best_fit_epic']:.3f}"
+                     " | | |")
     return "\n".join(lines)
 
 
