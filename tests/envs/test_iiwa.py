@@ -142,4 +142,9 @@ def test_input_checks_are_one_line_errors():
         with pytest.raises(SoaprlError, match=bad) as info:
             call()
         assert "\n" not in str(info.value)
-    assert check_joint_indices([np.int64(2), 5], "x") == (2, 5)
+    assert check_joint_indices([np.int64(2), 5, 6.0], "x") == (2, 5, 6)
+    assert check_joint_indices(3.0, "x") == (3,)
+    with pytest.raises(SoaprlError, match="not an integer"):
+        check_joint_indices([True], "x")
+    with pytest.raises(SoaprlError, match="not an integer"):
+        check_joint_indices(["1"], "x")

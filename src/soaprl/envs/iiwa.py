@@ -138,11 +138,17 @@ def check_within_limits(q: np.ndarray, what: str = "joint angles") -> None:
         )
 
 
-def check_joint_indices(joints: Sequence[int], what: str) -> tuple[int, ...]:
-    """Distinct joint indices in 0..6, or a one-line :class:`SoaprlError`."""
+def check_joint_indices(joints: Sequence[int] | int, what: str) -> tuple[int, ...]:
+    """Distinct joint indices in 0..6 (a single index counts as one), or a one-line error."""
+    if isinstance(joints, int | float | np.number):
+        joints = (joints,)
     out = []
     for j in joints:
-        if isinstance(j, bool) or not isinstance(j, int | np.integer):
+        # integral floats pass: command lines and some JSON writers give 3.0 for 3
+        integral = isinstance(j, int | np.integer) or (
+            isinstance(j, float | np.floating) and float(j).is_integer()
+        )
+        if isinstance(j, bool) or not integral:
             raise SoaprlError(f"{what}: joint index {j!r} is not an integer (0..{N_JOINTS - 1})")
         j = int(j)
         if not 0 <= j < N_JOINTS:

@@ -416,10 +416,12 @@ class VisualServoEnv(gym.Env):
         cam = self.camera_pose(state)
         if float(np.dot(cam[:3, 3] - center, normal)) <= 0.0:
             raise SoaprlError("camera pose cannot see the screen: the camera is behind it")
-        if state[S_DEPTH] <= Z_MIN or state[S_IN_VIEW] < 0.5:
+        where = "at the home configuration the screen center is"
+        if state[S_DEPTH] <= Z_MIN:
+            raise SoaprlError(f"camera pose cannot see the screen: {where} behind the camera")
+        if state[S_IN_VIEW] < 0.5:
             raise SoaprlError(
-                "camera pose cannot see the screen: at the home configuration the screen center "
-                f"is {'behind the camera' if state[S_DEPTH] <= Z_MIN else 'outside the frame'} "
+                f"camera pose cannot see the screen: {where} outside the frame "
                 f"(x={state[S_XRAW]:.2f}, y={state[S_YRAW]:.2f})"
             )
 
