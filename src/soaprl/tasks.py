@@ -41,6 +41,10 @@ class Task:
     """True when an episode shows the task done (the simulated teacher's green light)."""
     default_env_options: dict[str, Any]
     """Options of the teaching env used when none are given."""
+    episode_extras: Callable[[Episode], dict[str, float]] | None = None
+    """Task scalars recorded with each taught episode (e.g. mean tracking error)."""
+    transfer_env_options: dict[str, Any] | None = None
+    """Options of the transfer env where the taught policy cannot be reused, if any."""
 
 
 def _cartpole() -> Task:

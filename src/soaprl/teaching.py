@@ -67,6 +67,8 @@ class TeachResult:
     """The SOAP reward after the last episode."""
     policy: LinearPolicy
     """The taught policy."""
+    solved: bool
+    """The teacher was satisfied with the last episode (not merely out of episodes)."""
 
 
 EpisodeCallback = Callable[[Episode, np.ndarray], None]
@@ -116,7 +118,9 @@ def run_episode(
     )
 
 
-def _session_meta(config: TeachConfig, task: Task, w_init: np.ndarray, extra: dict) -> dict:
+def _session_meta(
+    config: TeachConfig, task: Task, w_init: np.ndarray, action_dim: int, extra: dict
+) -> dict:
     return {
         "task": task.name,
         "config": config.to_dict(),
@@ -127,7 +131,7 @@ def _session_meta(config: TeachConfig, task: Task, w_init: np.ndarray, extra: di
         "policy_features": task.policy_features().to_dict(),
         "reward_features": task.reward_features().to_dict(),
         "state_size": task.policy_features().state_size,
-        "action_dim": task.action_dim,
+        "action_dim": action_dim,
         **extra,
     }
 
@@ -158,7 +162,9 @@ def teach(
     task = get_task(config.task)
     env = task.make_env(**{**task.default_env_options, **config.env_options})
     policy_spec, reward_spec = task.policy_features(), task.reward_features()
-    policy = LinearPolicy(policy_spec, action_dim=task.action_dim)
+    # The env decides the action size: a task's env options may change the active joints.
+    action_dim = int(np.prod(env.action_space.shape))
+    policy = LinearPolicy(policy_spec, action_dim=action_dim)
     psi = None
     w = np.zeros(reward_spec.n_features)
     if init_reward is not None:
@@ -168,6 +174,10 @@ def teach(
         if init_policy.task != task.name or init_policy.policy_theta is None:
             raise SoaprlError("--init-policy needs a finished session of the same task")
         policy = LinearPolicy(policy_spec, init_policy.policy_theta.copy())
+        if policy.action_dim != action_dim:
+            raise SoaprlError(
+                f"--init-policy has {policy.action_dim} action dims, this env has {action_dim}"
+            )
         psi = init_policy.psi
     episodes: list[Episode] = []
     if resume:
@@ -183,7 +193,7 @@ def teach(
     else:
         extra = {"init_reward": init_reward.sessions if init_reward else None,
                  "init_policy": init_policy.content_hash if init_policy else None}
-        writer = SessionWriter.create(session_path, _session_meta(config, task, w, extra))
+        writer = SessionWriter.create(session_path, _session_meta(config, task, w, action_dim, extra))
     noise = None
     if teacher is None:
         noise = preset(config.teacher, dt=task.dt, max_episodes=config.max_episodes,
@@ -232,9 +242,16 @@ def teach(
         sessions=[*(init_reward.sessions if init_reward else []), session.content_hash],
         config={"soap_alpha": config.soap_alpha, "teach": config.to_dict()},
     )
-    return TeachResult(session=session, reward=reward, policy=policy)
+    last = session.episodes[-1] if session.episodes else None
+    satisfied = getattr(teacher, "satisfied", None)
+    if last is None:
+        solved = False
+    elif satisfied is not None:
+        solved = bool(satisfied(last))
+    else:  # a person: the green light is the verdict
+        solved = last.green_light
+    return TeachResult(session=session, reward=reward, policy=policy, solved=solved)
 
 
 def _episode_extras(task: Task, episode: Episode) -> dict:
-    hook = getattr(task, "episode_extras", None)
-    return dict(hook(episode)) if hook is not None else {}
+    return dict(task.episode_extras(episode)) if task.episode_extras is not None else {}

@@ -114,7 +114,7 @@ def teach(
     reward_path = reward_out or session_path.with_suffix(".reward.json")
     result.reward.save(reward_path)
     eps = result.session.episodes
-    solved = bool(eps) and spec_task.solved(eps[-1])
+    solved = result.solved
     summary = {
         "task": task,
         "teacher": teacher,

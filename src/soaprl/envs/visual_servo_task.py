@@ -97,6 +97,8 @@ def visual_servo_task() -> Task:
         make_teacher=make_visual_servo_teacher,
         solved=solved,
         default_env_options=dict(TEACH_ENV_OPTIONS),
+        episode_extras=episode_extras,
+        transfer_env_options=dict(TRANSFER_ENV_OPTIONS),
     )
 
 
