@@ -23,7 +23,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -31,8 +31,11 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec
 from soaprl.objectives.learners import get_learner, learner_names
 from soaprl.objectives.metrics import (
+    Baseline,
+    StateReward,
     baseline_for,
     epic_distance,
     return_rank_correlation,
@@ -124,7 +127,7 @@ def heldout_rollouts(
     return rollouts
 
 
-def evaluate(config: EvalConfig, log: Any = None) -> dict[str, Any]:
+def evaluate(config: EvalConfig, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Teach, learn, measure; returns per-seed rows and per-method summaries."""
     from soaprl.tasks import get_task
 
@@ -190,7 +193,7 @@ def evaluate(config: EvalConfig, log: Any = None) -> dict[str, Any]:
     }
 
 
-def best_fit_epic(spec: Any, base: Any, config: EvalConfig) -> float:
+def best_fit_epic(spec: RBFSpec, base: Baseline, config: EvalConfig) -> float:
     """EPIC of the least-squares fit of the baseline over the features: the floor for them.
 
     Fitted on one draw of the EPIC distribution and measured on another, so it is what the
@@ -222,13 +225,15 @@ def markdown_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _spec():  # noqa: ANN202
+def _spec() -> RBFSpec:
     from soaprl.tasks import get_task
 
     return get_task("cartpole").reward_features()
 
 
-def _rho(reward: LinearReward, baseline: Any, rollouts: Sequence[np.ndarray]) -> float | None:
+def _rho(
+    reward: LinearReward, baseline: StateReward, rollouts: Sequence[np.ndarray]
+) -> float | None:
     try:
         return return_rank_correlation(reward, baseline, rollouts)
     except SoaprlError:
