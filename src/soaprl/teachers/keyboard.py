@@ -83,7 +83,8 @@ class TeachingStopped(SoaprlError):
     def __init__(self, episode: int, during_episode: bool) -> None:
         self.episode = episode
         self.during_episode = during_episode
-        saved = "no episode is saved yet" if episode == 0 else f"episodes 0-{episode - 1} are saved"
+        saved = ("no episode is saved yet" if episode == 0 else "episode 0 is saved" if episode == 1
+                 else f"episodes 0-{episode - 1} are saved")
         where = (f"during episode {episode}, which is not kept" if during_episode
                  else f"before episode {episode}")
         super().__init__(
