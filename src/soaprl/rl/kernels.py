@@ -199,7 +199,7 @@ def cartpole_episode(
     max_steps,
     states_out,
 ):  # noqa: ANN001
-    """Run one episode from ``s0``; return (steps balanced, return under the reward).
+    """Run one episode from ``s0``; return (steps balanced, return, ended by failure).
 
     The return sums r(s_t) over the states the actions were taken in, s_0 .. s_{T-1} (the
     states SOAP sums features over); the baseline reward is +1 per step, so its return equals
@@ -218,6 +218,7 @@ def cartpole_episode(
     nxt = np.empty(4)
     ret = 0.0
     steps = 0
+    failed = False
     for t in range(max_steps):
         if record:
             for j in range(4):
@@ -245,4 +246,4 @@ def cartpole_episode(
         steps = t + 1
         if failed:
             break
-    return steps, ret
+    return steps, ret, failed

@@ -41,4 +41,4 @@ def reference_episode(
         steps += 1
         if terminated or truncated:
             break
-    return EpisodeOutcome(steps, ret, np.array(states))
+    return EpisodeOutcome(steps, ret, bool(terminated), np.array(states))

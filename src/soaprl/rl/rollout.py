@@ -22,6 +22,8 @@ class EpisodeOutcome:
     """Steps balanced (the engineered task measure; the baseline return)."""
     ret: float
     """Return under the reward being optimized (equals ``steps`` for the baseline)."""
+    terminated: bool
+    """True when the episode ended by failure (a threshold crossed), not at the step cap."""
     states: np.ndarray | None = None
     """Visited states s_0 .. s_{T-1}, shape (T, 4), when recorded."""
 
@@ -97,7 +99,7 @@ class CartPoleRollout:
                 f"policy weights have {theta.shape[0]} entries, the features {self.n_params}"
             )
         out = np.empty((self.max_steps, 4)) if record else self._no_record
-        steps, ret = cartpole_episode(
+        steps, ret, failed = cartpole_episode(
             self.init_state,
             self._params,
             theta,
@@ -111,4 +113,5 @@ class CartPoleRollout:
             self.max_steps,
             out,
         )
-        return EpisodeOutcome(int(steps), float(ret), out[:steps].copy() if record else None)
+        states = out[:steps].copy() if record else None
+        return EpisodeOutcome(int(steps), float(ret), bool(failed), states)

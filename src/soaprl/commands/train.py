@@ -1,0 +1,173 @@
+"""`soaprl train TASK`: learning curves of policy search under a learned or baseline reward."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+from soaprl.commands import app, emit, err_console
+from soaprl.errors import SoaprlError
+
+DEFAULT_OUT = Path("runs") / "results.db"
+
+
+def load_init_theta(path: Path, task: str) -> np.ndarray:
+    """Policy reuse: flat weights from a session file (its taught policy) or a policy JSON."""
+    from soaprl.features import cartpole_policy_features
+
+    spec = cartpole_policy_features()
+    if not path.exists():
+        raise SoaprlError(f"{path}: no such file")
+    if path.suffix == ".json":
+        from soaprl.policy import LinearPolicy
+
+        policy = LinearPolicy.load(path)
+        if not policy.spec.same_as(spec):
+            raise SoaprlError(f"{path}: the policy's features do not match the {task} task's")
+        theta = policy.theta
+    else:
+        from soaprl.storage import read_session
+
+        session = read_session(path, with_steps=False)
+        if session.task != task:
+            raise SoaprlError(f"{path}: session is for task {session.task!r}, not {task!r}")
+        if session.policy_theta is None:
+            raise SoaprlError(f"{path}: session has no finished episode, so no taught policy")
+        theta = session.policy_theta
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.size != spec.n_features or not np.all(np.isfinite(theta)):
+        raise SoaprlError(
+            f"{path}: taught policy has {theta.size} weights, the {task} policy needs "
+            f"{spec.n_features}"
+        )
+    return theta.reshape(-1)
+
+
+def build_config(
+    task: str,
+    reward: str,
+    scenario: str,
+    init_policy: Path | None,
+    episodes: int,
+    seed: int,
+    method: str,
+    eval_every: int,
+) -> Any:
+    """Validate the options into a :class:`TrainConfig` (one-line errors)."""
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.rl.training import TrainConfig
+    from soaprl.scenarios import get_scenario
+    from soaprl.tasks import get_task
+
+    get_task(task)
+    if task != "cartpole":
+        raise SoaprlError(f"train is implemented for the cartpole task so far, not {task!r}")
+    get_scenario(scenario)
+    reward_body = None
+    reward_name = "baseline"
+    if reward != "baseline":
+        loaded = LinearReward.load(Path(reward), task=task)
+        reward_body = loaded.to_dict()
+        reward_name = loaded.method
+    init_theta = None
+    if init_policy is not None:
+        init_theta = tuple(float(v) for v in load_init_theta(init_policy, task))
+    return TrainConfig(
+        scenario=scenario,
+        reward=reward_body,
+        reward_name=reward_name,
+        init_theta=init_theta,
+        method=method,
+        episodes=episodes,
+        eval_every=eval_every,
+        seed=seed,
+        task=task,
+    )
+
+
+@app.command()
+def train(
+    task: str = typer.Argument(..., help="Task: cartpole."),
+    reward: str = typer.Option("baseline", help="Reward file (JSON) or 'baseline'."),
+    scenario: str = typer.Option(
+        "nominal", help="nominal, cart-position, cart-velocity, heavy-pole, heavy-cart."
+    ),
+    init_policy: Path = typer.Option(
+        None, help="Start from a taught policy: a session file or a policy JSON."
+    ),
+    runs: int = typer.Option(50, help="Independent runs (seeds)."),
+    episodes: int = typer.Option(1000, help="Episodes per run."),
+    seed: int = typer.Option(0, help="Root seed; run i uses SeedSequence(seed, spawn_key=(i,))."),
+    workers: int = typer.Option(None, help="Processes (default: all cores)."),
+    method: str = typer.Option("power", help="Policy search: power or cem."),
+    eval_every: int = typer.Option(10, help="Evaluate the mean policy every N episodes."),
+    out: Path = typer.Option(DEFAULT_OUT, help="Results file (SQLite); finished runs are skipped."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
+) -> None:
+    """Run policy search on TASK under a reward; store the learning curves."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from soaprl.results import ResultsStore
+    from soaprl.rl.training import train as run_all
+
+    if runs < 1:
+        raise SoaprlError(f"--runs must be >= 1, got {runs}")
+    if workers is None:
+        workers = max(1, os.cpu_count() or 1)
+    if workers < 1:
+        raise SoaprlError(f"--workers must be >= 1, got {workers}")
+    config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every)
+    start = time.perf_counter()
+    with ResultsStore(out) as store:
+        done = store.done_keys(config)
+        todo = [i for i in range(runs) if config.run_key(i) not in done]
+        with Progress(
+            TextColumn("[bold]train[/] {task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=err_console,
+            transient=as_json,
+        ) as progress:
+            bar = progress.add_task(f"{scenario} / {config.reward_name}", total=runs,
+                                    completed=runs - len(todo))
+            for result in run_all(config, todo, workers=workers):
+                store.write_run(config, result)
+                progress.advance(bar)
+        stored = [r.result for r in store.read_runs(config) if r.result.run_index < runs]
+    wall = time.perf_counter() - start
+    last = min(100, episodes)
+    mean_last = float(np.mean([r.steps[-last:].mean() for r in stored]))
+    solved = sum(int(r.eval_steps[-1] >= config.max_steps) for r in stored)
+    summary = {
+        "task": task,
+        "scenario": scenario,
+        "reward": config.reward_name,
+        "reward_file": None if reward == "baseline" else str(reward),
+        "init_policy": None if init_policy is None else str(init_policy),
+        "method": method,
+        "runs": runs,
+        "episodes": episodes,
+        "seed": seed,
+        "workers": workers,
+        "skipped": runs - len(todo),
+        "out": str(out),
+        "config_hash": config.config_hash(),
+        "mean_steps_last_100": mean_last,
+        "final_eval_solved": solved,
+        "mean_final_eval_steps": float(np.mean([r.eval_steps[-1] for r in stored])),
+        "restarts": int(sum(r.restarts for r in stored)),
+        "wall_time_s": wall,
+    }
+    human = (
+        f"{runs} runs x {episodes} episodes, {scenario}, reward {config.reward_name}: "
+        f"mean steps over the last {last} episodes {mean_last:.0f}, final mean policy "
+        f"balances {config.max_steps} steps in {solved}/{runs} runs "
+        f"({summary['skipped']} runs already stored; {wall:.1f} s); results in {out}"
+    )
+    emit(summary, as_json, human)

@@ -1,0 +1,298 @@
+"""Episodic policy search over linear-policy weights: PoWER (default) and CEM, one seam.
+
+Both explore in parameter space: every episode rolls out theta + eps with eps ~ N(0, diag
+sigma^2) held fixed for the whole episode, so the compiled episode stays deterministic and the
+searches need only (theta, return) pairs. The seam is ask/tell, one episode at a time:
+
+    theta = search.ask(rng); search.tell(theta, episode_return); search.mean  # no exploration
+
+**Return transform.** PoWER weights rollouts by their returns, which must be non-negative, and
+a learned reward's returns can be negative or arbitrarily scaled. So the returns of the
+rollouts kept in memory are mapped to weights u_i = exp(beta (R_i - R_max) / (R_max - R_min)),
+which is positive, equals 1 for the best rollout and exp(-beta) for the worst kept one, and is
+invariant to shifting and (positive) scaling of the reward; with all kept returns equal every
+weight is 1. ``transform="shift"`` uses u_i = R_i - R_min (+ a tiny floor) instead.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from soaprl.errors import SoaprlError
+
+
+@runtime_checkable
+class PolicySearch(Protocol):
+    """An episodic search over a flat parameter vector, one rollout at a time."""
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """The parameters to roll out next (exploration included)."""
+
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+        """Report a rollout of ``theta`` (from :meth:`ask`): its return, whether it failed."""
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The current policy without exploration."""
+
+
+def return_weights(returns: np.ndarray, transform: str, beta: float) -> np.ndarray:
+    """Non-negative weights for ``returns`` (see the module docstring)."""
+    returns = np.asarray(returns, dtype=np.float64)
+    hi, lo = float(returns.max()), float(returns.min())
+    spread = hi - lo
+    if spread <= 1e-12 * max(1.0, abs(hi)):
+        return np.ones_like(returns)
+    if transform == "exp":
+        return np.exp(beta * (returns - hi) / spread)
+    if transform == "shift":
+        return (returns - lo) / spread + 1e-6
+    raise SoaprlError(f"unknown return transform {transform!r}; choose exp or shift")
+
+
+@dataclass(frozen=True)
+class PowerConfig:
+    """PoWER with importance sampling over the best rollouts kept in memory."""
+
+    sigma: float = 0.5
+    """Initial exploration standard deviation of every weight."""
+    sigma_min: float = 0.02
+    """Floor of the exploration standard deviation."""
+    sigma_decay: float = 0.99
+    """Multiplies sigma after every episode (before adaptation)."""
+    adapt: bool = True
+    """Also adapt sigma to the return-weighted spread of the best rollouts around the mean."""
+    n_best: int = 10
+    """Rollouts the update averages over (the importance-sampling memory)."""
+    transform: str = "exp"
+    """Return transform to non-negative weights: ``exp`` or ``shift``."""
+    beta: float = 3.0
+    """Sharpness of the ``exp`` transform."""
+
+    def __post_init__(self) -> None:
+        if not (self.sigma > 0 and self.sigma_min > 0 and 0 < self.sigma_decay <= 1):
+            raise SoaprlError("PoWER: sigma, sigma_min > 0 and 0 < sigma_decay <= 1 required")
+        if self.n_best < 1 or self.beta <= 0 or self.transform not in ("exp", "shift"):
+            raise SoaprlError("PoWER: n_best >= 1, beta > 0, transform exp|shift required")
+
+
+class Power:
+    """PoWER (Kober & Peters): theta <- sum_i u_i theta_i / sum_i u_i over the best rollouts.
+
+    With parameter-space exploration held for the episode this is the importance-sampled
+    PoWER update theta + <u (theta_i - theta)> / <u>, the average taken over the ``n_best``
+    highest-return rollouts seen so far (old rollouts stay as long as they rank).
+    """
+
+    def __init__(self, theta0: np.ndarray, config: PowerConfig | None = None) -> None:
+        self.config = config or PowerConfig()
+        self._mean = np.array(theta0, dtype=np.float64).reshape(-1)
+        self.sigma = np.full(self._mean.shape, self.config.sigma)
+        # Min-heap on return: the root is the worst rollout kept. The counter breaks ties
+        # by age (older first out), so the memory never compares arrays.
+        self._memory: list[tuple[float, int, np.ndarray]] = []
+        self._count = 0
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The current policy without exploration."""
+        return self._mean
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """theta + sigma * N(0, I)."""
+        return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
+
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+        """Keep the rollout if it ranks among the best, then re-average and adapt sigma."""
+        cfg = self.config
+        item = (float(ret), self._count, np.asarray(theta, dtype=np.float64))
+        self._count += 1
+        if len(self._memory) < cfg.n_best:
+            heapq.heappush(self._memory, item)
+        elif item[0] > self._memory[0][0]:
+            heapq.heapreplace(self._memory, item)
+        returns = np.array([m[0] for m in self._memory])
+        thetas = np.stack([m[2] for m in self._memory])
+        u = return_weights(returns, cfg.transform, cfg.beta)
+        u = u / u.sum()
+        old = self._mean
+        self._mean = u @ thetas
+        sigma = self.sigma * cfg.sigma_decay
+        if cfg.adapt and len(self._memory) >= cfg.n_best:
+            spread = np.sqrt(u @ (thetas - old) ** 2)
+            sigma = np.minimum(sigma, spread)
+        self.sigma = np.maximum(sigma, cfg.sigma_min)
+
+    def state(self) -> dict[str, Any]:
+        """Diagnostics: mean sigma and the best return kept."""
+        best = max((m[0] for m in self._memory), default=math.nan)
+        return {"sigma": float(self.sigma.mean()), "best_return": best}
+
+
+@dataclass(frozen=True)
+class CEMConfig:
+    """Cross-entropy method with a diagonal Gaussian."""
+
+    sigma: float = 0.5
+    """Initial standard deviation of every weight."""
+    sigma_min: float = 0.02
+    """Floor added to the refitted standard deviation (keeps exploring)."""
+    population: int = 20
+    """Rollouts per generation."""
+    elite_frac: float = 0.25
+    """Fraction of a generation the refit uses."""
+    smoothing: float = 0.5
+    """New mean/std = smoothing * refit + (1 - smoothing) * old."""
+
+    def __post_init__(self) -> None:
+        if self.sigma <= 0 or self.sigma_min < 0 or self.population < 2:
+            raise SoaprlError("CEM: sigma > 0, sigma_min >= 0 and population >= 2 required")
+        if not 0 < self.elite_frac <= 1 or not 0 < self.smoothing <= 1:
+            raise SoaprlError("CEM: elite_frac and smoothing must be in (0, 1]")
+
+
+class CEM:
+    """The cross-entropy method: refit a diagonal Gaussian to each generation's elite."""
+
+    def __init__(self, theta0: np.ndarray, config: CEMConfig | None = None) -> None:
+        self.config = config or CEMConfig()
+        self._mean = np.array(theta0, dtype=np.float64).reshape(-1)
+        self.sigma = np.full(self._mean.shape, self.config.sigma)
+        self._batch: list[tuple[float, np.ndarray]] = []
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The current policy without exploration."""
+        return self._mean
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """A sample of the current generation."""
+        return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
+
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+        """Collect the rollout; at the end of a generation refit to its elite."""
+        cfg = self.config
+        self._batch.append((float(ret), np.asarray(theta, dtype=np.float64)))
+        if len(self._batch) < cfg.population:
+            return
+        # Stable sort on return only: ties keep sampling order, so results never depend on
+        # comparing arrays.
+        order = sorted(range(len(self._batch)), key=lambda i: -self._batch[i][0])
+        n_elite = max(1, int(round(cfg.elite_frac * cfg.population)))
+        elite = np.stack([self._batch[i][1] for i in order[:n_elite]])
+        k = cfg.smoothing
+        self._mean = k * elite.mean(axis=0) + (1 - k) * self._mean
+        self.sigma = k * (elite.std(axis=0) + cfg.sigma_min) + (1 - k) * self.sigma
+        self._batch = []
+
+    def state(self) -> dict[str, Any]:
+        """Diagnostics: mean sigma."""
+        return {"sigma": float(self.sigma.mean())}
+
+
+@dataclass(frozen=True)
+class RestartConfig:
+    """When a search that keeps failing has stalled, start it afresh (as IPOP-CMA-ES does)."""
+
+    patience: int = 100
+    """Episodes over which progress is judged; 0 disables restarts."""
+    tol: float = 0.1
+    """Stalled: the best return rose by less than tol * (best - worst) over ``patience``."""
+
+    def __post_init__(self) -> None:
+        if self.patience < 0 or self.tol < 0:
+            raise SoaprlError("restarts: patience and tol must be >= 0")
+
+
+class Restarting:
+    """Wraps a search; restarts it from its initial state when it stalls on failures.
+
+    The test is scale- and shift-free, so it works the same for learned rewards: since the
+    last (re)start, the best return B_t has risen by less than ``tol`` times the spread
+    B_t - W_t (W_t the worst return seen) over the last ``patience`` episodes, and the best
+    rollout still ended by failure (``terminated``). A search that balances to the step cap
+    has non-terminated best rollouts and is never restarted.
+    """
+
+    def __init__(self, make: Any, config: RestartConfig | None = None) -> None:
+        self._make = make
+        self.config = config or RestartConfig()
+        self.restarts = 0
+        self._start()
+
+    def _start(self) -> None:
+        self.search = self._make()
+        self._best = -math.inf
+        self._worst = math.inf
+        self._best_failed = True
+        self._history: list[float] = []
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The current policy without exploration."""
+        return self.search.mean
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """Delegates to the wrapped search."""
+        return self.search.ask(rng)
+
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+        """Delegate, then restart if the search has stalled on failing rollouts."""
+        self.search.tell(theta, ret, terminated)
+        if ret > self._best:
+            self._best = float(ret)
+            self._best_failed = bool(terminated)
+        self._worst = min(self._worst, float(ret))
+        self._history.append(self._best)
+        cfg = self.config
+        if cfg.patience <= 0 or len(self._history) <= cfg.patience or not self._best_failed:
+            return
+        gain = self._best - self._history[-1 - cfg.patience]
+        if gain <= cfg.tol * (self._best - self._worst):
+            self.restarts += 1
+            self._start()
+
+    def state(self) -> dict[str, Any]:
+        """The wrapped search's diagnostics and the number of restarts."""
+        return {**self.search.state(), "restarts": self.restarts}
+
+
+METHODS = ("power", "cem")
+
+
+def make_search(
+    method: str,
+    theta0: np.ndarray,
+    options: dict[str, Any] | None = None,
+    restarts: RestartConfig | None = None,
+) -> Restarting:
+    """The search called ``method`` from ``theta0`` (config from ``options``), with restarts."""
+    options = dict(options or {})
+    theta0 = np.array(theta0, dtype=np.float64).reshape(-1)
+    try:
+        if method == "power":
+            config: Any = PowerConfig(**options)
+            cls: Any = Power
+        elif method == "cem":
+            config, cls = CEMConfig(**options), CEM
+        else:
+            raise SoaprlError(
+                f"unknown search method {method!r}; choose from {', '.join(METHODS)}"
+            )
+    except TypeError as exc:
+        raise SoaprlError(f"bad {method} options: {exc}") from None
+    return Restarting(lambda: cls(theta0, config), restarts)
+
+
+def default_options(method: str) -> dict[str, Any]:
+    """The default config of ``method`` as a dict."""
+    if method == "power":
+        return asdict(PowerConfig())
+    if method == "cem":
+        return asdict(CEMConfig())
+    raise SoaprlError(f"unknown search method {method!r}; choose from {', '.join(METHODS)}")

@@ -1,0 +1,304 @@
+"""RL on the visual-servoing task: a compiled whole-episode kernel and one pure training run.
+
+An episode is one call of :func:`visual_servo_episode`: the env's own step kernel
+(:func:`soaprl.envs.visual_servo.visual_servo_step`), the policy a = clip(Theta f(s), -1, 1)
+over :func:`soaprl.features.rbf_into` features (441 over (x, y, xdot, ydot)) and, when a
+learned reward is given, r(s) = w . phi(s) over its features (25 over (x, y)); nothing runs
+in Python per step. :func:`reference_visual_servo_episode` is its plain-Python twin (stepping
+:class:`~soaprl.envs.visual_servo.VisualServoEnv` with a :class:`~soaprl.policy.LinearPolicy`),
+which the tests hold it to.
+
+Return conventions (the same as the rest of the project):
+
+* **baseline return** (eq. 8): the sum of the env's step rewards, -100 |(x, y)| of the state
+  each step leads to, s_1 .. s_T (what ``env.step`` returns and teaching records);
+* **learned return**: the sum of w . phi(s_t) over the states actions were taken in,
+  s_0 .. s_{T-1} (the states SOAP and the IRL learners sum features over).
+
+:func:`train_visual_servo_run` is one RL run from scratch on a (transfer) env: parameter-space
+exploration by the search of :mod:`soaprl.rl.search`, one perturbed Theta per episode, and the
+per-episode baseline return, the return under the optimized reward and the learned reward's
+return. It is pure: the numbers depend only on its arguments.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from soaprl.envs.visual_servo import (
+    OBS_SIZE,
+    STATE_SIZE,
+    VisualServoEnv,
+    visual_servo_reset,
+    visual_servo_step,
+)
+from soaprl.envs.visual_servo_task import (
+    TASK_NAME,
+    TRANSFER_ENV_OPTIONS,
+    make_visual_servo_env,
+    visual_servo_policy_features,
+    visual_servo_reward_features,
+)
+from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec, rbf_into
+from soaprl.objectives.reward import LinearReward
+from soaprl.policy import LinearPolicy
+from soaprl.rl.search import make_search
+
+#: Exploration tuned for this task (docs/visual_servo.md, "Transfer"): the policy's actions
+#: are convex combinations of Theta's columns (normalized features), so sigma is in action
+#: units; 0.5 explores most of [-1, 1] at the start and the decay lets the search settle
+#: within the 100-episode budget.
+VS_SEARCH_OPTIONS: dict[str, dict[str, Any]] = {
+    "power": {"sigma": 0.5, "sigma_min": 0.02, "sigma_decay": 0.98, "n_best": 10, "beta": 3.0},
+    "cem": {"sigma": 0.5, "sigma_min": 0.02, "population": 10, "elite_frac": 0.3},
+}
+
+
+@njit(cache=True)
+def visual_servo_episode(
+    q0,
+    params,
+    path,
+    active,
+    theta,
+    p_dims,
+    p_centers,
+    p_counts,
+    p_widths,
+    p_normalized,
+    w,
+    r_dims,
+    r_centers,
+    r_counts,
+    r_widths,
+    r_normalized,
+    max_steps,
+    states_out,
+):  # noqa: ANN001
+    """One episode from joints ``q0``; returns (baseline return, learned return).
+
+    ``theta`` is (n_active, n_policy_features); ``w`` the learned reward's effective weights
+    (length 0: no learned reward, its return is 0). When ``states_out`` has ``max_steps`` rows
+    the full simulator states s_0 .. s_{T-1} are written there.
+    """
+    record = states_out.shape[0] >= max_steps
+    n_act = theta.shape[0]
+    n_feat = theta.shape[1]
+    has_reward = w.shape[0] > 0
+    f = np.empty(n_feat)
+    phi = np.empty(max(w.shape[0], 1))
+    action = np.empty(n_act)
+    s = np.empty(STATE_SIZE)
+    nxt = np.empty(STATE_SIZE)
+    visual_servo_reset(q0, params, path, s)
+    base = 0.0
+    learned = 0.0
+    for t in range(max_steps):
+        if record:
+            for j in range(STATE_SIZE):
+                states_out[t, j] = s[j]
+        # The observation is the state's prefix, so the feature kernels read s directly.
+        rbf_into(s, p_dims, p_centers, p_counts, p_widths, p_normalized, f)
+        for k in range(n_act):
+            a = 0.0
+            for i in range(n_feat):
+                a += theta[k, i] * f[i]
+            action[k] = min(max(a, -1.0), 1.0)
+        if has_reward:
+            rbf_into(s, r_dims, r_centers, r_counts, r_widths, r_normalized, phi)
+            r = 0.0
+            for i in range(w.shape[0]):
+                r += w[i] * phi[i]
+            learned += r
+        base += visual_servo_step(s, action, active, params, path, nxt)
+        s, nxt = nxt, s
+    return base, learned
+
+
+@dataclass(frozen=True)
+class VSEpisodeOutcome:
+    """What one visual-servoing episode measured."""
+
+    baseline_return: float
+    """Sum of eq. 8 over s_1 .. s_T (the env's step rewards)."""
+    learned_return: float
+    """Sum of the learned reward over s_0 .. s_{T-1} (0.0 without one)."""
+    states: np.ndarray | None = None
+    """Full simulator states s_0 .. s_{T-1}, shape (T, 20), when recorded."""
+
+
+class VisualServoRollout:
+    """Runs visual-servoing episodes of a linear RBF policy through :func:`visual_servo_episode`.
+
+    ``env_options`` are the task env's options (default: the transfer env, A1 + A4 locked,
+    A3 + A6 active); ``reward`` a learned reward to measure every episode by (None: none).
+    The kernel's arrays are built once here, so a call costs only the episode.
+    """
+
+    def __init__(
+        self,
+        env_options: Mapping[str, Any] | None = None,
+        *,
+        policy_spec: RBFSpec | None = None,
+        reward: LinearReward | None = None,
+    ) -> None:
+        options = dict(TRANSFER_ENV_OPTIONS if env_options is None else env_options)
+        if options.get("render_mode") is not None:
+            raise SoaprlError("the compiled visual-servo rollout does not render")
+        self.env: VisualServoEnv = make_visual_servo_env(**options)
+        if self.env.init_q_noise > 0:
+            # The kernel starts every episode at home; a noisy start would need the env's
+            # random stream per episode, which a compiled episode does not have.
+            raise SoaprlError("the compiled visual-servo rollout needs init_q_noise = 0")
+        self.env_options = options
+        self.policy_spec = policy_spec or visual_servo_policy_features()
+        if self.policy_spec.state_size != OBS_SIZE:
+            raise SoaprlError(f"visual-servo policy features must be over a {OBS_SIZE}-entry state")
+        self.reward = reward
+        if reward is not None:
+            reward.check_task(TASK_NAME)
+            if reward.spec.state_size != OBS_SIZE:
+                raise SoaprlError(f"visual-servo reward features must be over a {OBS_SIZE}-entry state")
+            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
+            self._r = reward.spec.kernel_arrays()
+            self._r_norm = reward.spec.normalized
+        else:
+            self._w = np.zeros(0)
+            self._r = visual_servo_reward_features().kernel_arrays()
+            self._r_norm = True
+        self._p = self.policy_spec.kernel_arrays()
+        self.action_dim = len(self.env.active_joints)
+        self.max_steps = self.env.max_steps
+        self._no_record = np.empty((0, STATE_SIZE))
+
+    @property
+    def n_params(self) -> int:
+        """Length of the flat policy vector: action dims x policy features."""
+        return self.action_dim * self.policy_spec.n_features
+
+    def tracking_error(self, baseline_return: float) -> float:
+        """Mean image distance over an episode with this baseline return (eq. 8 inverted)."""
+        return -baseline_return / (100.0 * self.max_steps)
+
+    def run(self, theta: np.ndarray, *, record: bool = False) -> VSEpisodeOutcome:
+        """One episode of a = clip(Theta f(s), -1, 1) from home; Theta flat or (n_act, n_feat)."""
+        theta = np.ascontiguousarray(theta, dtype=np.float64)
+        if theta.size != self.n_params:
+            raise SoaprlError(
+                f"policy weights have {theta.size} entries, expected {self.action_dim} x "
+                f"{self.policy_spec.n_features} = {self.n_params}"
+            )
+        theta = theta.reshape(self.action_dim, self.policy_spec.n_features)
+        out = np.empty((self.max_steps, STATE_SIZE)) if record else self._no_record
+        env = self.env
+        base, learned = visual_servo_episode(
+            env.home_q, env.param_array, env.path, env.active, theta,
+            *self._p, self.policy_spec.normalized,
+            self._w, *self._r, self._r_norm,
+            self.max_steps, out,
+        )
+        return VSEpisodeOutcome(float(base), float(learned), out.copy() if record else None)
+
+
+def reference_visual_servo_episode(
+    env: VisualServoEnv, policy: LinearPolicy, reward: LinearReward | None = None
+) -> VSEpisodeOutcome:
+    """The plain-Python twin: ``env.reset()``, then ``policy.predict`` and ``env.step`` to the end."""
+    obs, info = env.reset()
+    states, base, learned = [], 0.0, 0.0
+    while True:
+        states.append(info["state"])
+        if reward is not None:
+            learned += reward(obs)
+        obs, r, terminated, truncated, info = env.step(policy.predict(obs))
+        base += r
+        if terminated or truncated:
+            break
+    return VSEpisodeOutcome(base, learned, np.array(states))
+
+
+def _seed_sequence(seed: int | Sequence[int]) -> np.random.SeedSequence:
+    entropy = [int(seed)] if isinstance(seed, int | np.integer) else [int(s) for s in seed]
+    if any(s < 0 for s in entropy):
+        raise SoaprlError(f"seeds must be >= 0, got {list(entropy)}")
+    return np.random.SeedSequence(entropy)
+
+
+def train_visual_servo_run(
+    reward: LinearReward | None,
+    env_options: Mapping[str, Any] | None = None,
+    episodes: int = 100,
+    seed: int | Sequence[int] = 0,
+    method: str = "power",
+    *,
+    search_options: Mapping[str, Any] | None = None,
+    theta0: np.ndarray | None = None,
+    measure: LinearReward | None = None,
+) -> dict[str, Any]:
+    """One RL run on the visual-servoing env; JSON-ready per-episode curves.
+
+    ``reward=None`` optimizes the baseline (eq. 8); a learned reward is optimized otherwise.
+    ``env_options`` default to the transfer env (A1 + A4 locked, A3 + A6 active). The search
+    starts from ``theta0`` (default: zeros, the arm holds still) with the task-tuned options of
+    :data:`VS_SEARCH_OPTIONS` updated by ``search_options``. ``measure`` is a learned reward to
+    also measure a baseline-driven run by (default: ``reward`` itself).
+
+    Returns ``baseline_returns`` (eq. 8, every episode), ``returns`` (under the optimized
+    reward), ``learned_returns`` (under the learned/measured reward, or None),
+    ``final_baseline_return`` (the search mean without exploration, after the last episode),
+    the settings, the search's diagnostics and the wall time.
+    """
+    if episodes < 1:
+        raise SoaprlError(f"episodes must be >= 1, got {episodes}")
+    if method not in VS_SEARCH_OPTIONS:
+        raise SoaprlError(f"unknown search method {method!r}; choose from {', '.join(VS_SEARCH_OPTIONS)}")
+    t0 = time.perf_counter()
+    scored = reward if reward is not None else measure
+    rollout = VisualServoRollout(env_options, reward=scored)
+    options = {**VS_SEARCH_OPTIONS[method], **dict(search_options or {})}
+    start = np.zeros(rollout.n_params) if theta0 is None else np.asarray(theta0, dtype=np.float64)
+    if start.size != rollout.n_params:
+        raise SoaprlError(f"theta0 has {start.size} entries, the policy {rollout.n_params}")
+    search = make_search(method, start.reshape(-1), options)
+    rng = np.random.default_rng(_seed_sequence(seed))
+    base_returns, returns, learned_returns = [], [], []
+    for _ in range(episodes):
+        theta = search.ask(rng)
+        out = rollout.run(theta)
+        ret = out.baseline_return if reward is None else out.learned_return
+        search.tell(theta, ret, False)
+        base_returns.append(out.baseline_return)
+        returns.append(ret)
+        learned_returns.append(out.learned_return)
+    final = rollout.run(search.mean)
+    return {
+        "baseline_returns": base_returns,
+        "returns": returns,
+        "learned_returns": learned_returns if scored is not None else None,
+        "final_baseline_return": final.baseline_return,
+        "final_tracking_error": rollout.tracking_error(final.baseline_return),
+        "reward": "baseline" if reward is None else reward.method,
+        "env_options": {k: list(v) if isinstance(v, tuple) else v for k, v in rollout.env_options.items()},
+        "episodes": int(episodes),
+        "method": method,
+        "search_options": options,
+        "search": search.state(),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+__all__ = [
+    "VS_SEARCH_OPTIONS",
+    "VSEpisodeOutcome",
+    "VisualServoRollout",
+    "reference_visual_servo_episode",
+    "train_visual_servo_run",
+    "visual_servo_episode",
+]
