@@ -351,7 +351,9 @@ class KeyboardTeacher:
             raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
         make_view = VIEWS.get(task.name)
         view = make_view(env) if make_view else generic_view(task.name, env)
-        teacher = cls(view, dt=task.dt, action_dim=task.action_dim,
+        # The env decides the action size: its options may change the active joints.
+        action_dim = int(np.prod(env.action_space.shape))
+        teacher = cls(view, dt=task.dt, action_dim=action_dim,
                       reward_features=task.reward_features(), speed=speed, keymap=keys,
                       on_frame=on_frame)
         teacher.open()
