@@ -115,6 +115,10 @@ class Coach:
                 f = self._history[n - 1 - d]
                 total = w * f if total is None else total + w * f
                 wsum += w
+        if total is None:
+            # Fewer steps so far than the shortest delay (a correction at an episode's very
+            # start): the earliest remembered step is the closest to what was reacted to.
+            return self._history[0]
         return total / wsum
 
     def step(self, features: np.ndarray, h: np.ndarray) -> bool:

@@ -22,7 +22,7 @@ from soaprl.objectives.soap import soap_update
 from soaprl.policy import LinearPolicy
 from soaprl.storage import SessionWriter, read_session
 from soaprl.tasks import Task, get_task
-from soaprl.teachers.base import Teacher, preset
+from soaprl.teachers.base import Teacher, TeachingStopped, preset
 from soaprl.trajectory import Episode, Session
 
 
@@ -69,6 +69,8 @@ class TeachResult:
     """The taught policy."""
     solved: bool
     """The teacher was satisfied with the last episode (not merely out of episodes)."""
+    stopped: TeachingStopped | None = None
+    """Why the teacher ended the session early (it can be resumed), or None."""
 
 
 EpisodeCallback = Callable[[Episode, np.ndarray], None]
@@ -205,13 +207,20 @@ def teach(
     coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
     if not resume:
         writer.set_meta("coach_resolved", coach.config.to_dict())
+    stopped: TeachingStopped | None = None
+    theta_start = policy.theta.copy()
     try:
         while len(episodes) < config.max_episodes:
             index = writer.next_index
-            ep = run_episode(env, policy, coach, teacher, index)
-            pref = 0
+            _tell_reward(teacher, w)
+            try:
+                ep = run_episode(env, policy, coach, teacher, index)
+                pref = 0 if previous is None else int(teacher.preference(ep, previous))
+            except TeachingStopped as exc:
+                # Esc: the episode in progress is dropped, every finished one is on disk.
+                stopped = exc
+                break
             if previous is not None:
-                pref = int(teacher.preference(ep, previous))
                 if pref not in (-1, 0, 1):
                     raise SoaprlError(f"a preference must be -1, 0 or +1, got {pref}")
                 w = soap_update(
@@ -234,6 +243,10 @@ def teach(
     finally:
         writer.close()
     session = read_session(session_path)
+    if stopped is not None:
+        # COACH already moved the policy during the dropped episode: return what was saved.
+        theta = session.policy_theta if session.episodes else theta_start
+        policy = LinearPolicy(policy_spec, theta.copy())
     reward = LinearReward(
         spec=reward_spec,
         w=w,
@@ -250,7 +263,15 @@ def teach(
         solved = bool(satisfied(last))
     else:  # a person: the green light is the verdict
         solved = last.green_light
-    return TeachResult(session=session, reward=reward, policy=policy, solved=solved)
+    return TeachResult(session=session, reward=reward, policy=policy, solved=solved,
+                       stopped=stopped)
+
+
+def _tell_reward(teacher: Teacher, w: np.ndarray) -> None:
+    # A person's window shows r(s) = w . phi(s) live; simulated teachers have no use for it.
+    hook = getattr(teacher, "set_reward_weights", None)
+    if hook is not None:
+        hook(w)
 
 
 def _episode_extras(task: Task, episode: Episode) -> dict:

@@ -155,9 +155,6 @@ def test_scripted_person_session_records_exactly_their_keys(tmp_path):
     assert person.corrections == 2 and person.last_correction[0] == STEPS - 1
 
 
-@pytest.mark.xfail(raises=TypeError, strict=False,
-                   reason="coach.py: Coach.credited_features has nothing to credit before the "
-                          "shortest credit delay (5 steps), so a key at an episode's start crashes")
 def test_a_key_held_from_the_very_first_step_is_a_correction(tmp_path):
     person = _teacher([_key("continue", "tap", 0, "ready"), _key("right", "press", 0, step=0),
                        _key("right", "release", 0, step=3), _key("finish", "tap", 0, "green_light")])

@@ -51,6 +51,10 @@ def teach(
     ),
     env: list[str] = typer.Option([], help="Env parameter KEY=VALUE, e.g. masspole=0.2."),
     speed: float = typer.Option(0.5, help="Keyboard teacher: playback speed (1 = real time)."),
+    keys: Path = typer.Option(
+        None, help="Keyboard teacher: TOML keymap (default: $SOAPRL_KEYS, else "
+        "~/.config/soaprl/keys.toml if it exists).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Teach TASK with corrections; record the session and learn the SOAP reward."""
@@ -94,10 +98,19 @@ def teach(
         if session_path.exists():
             raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
     person = None
+    if resume is not None:
+        from soaprl.storage import read_meta
+
+        taught_by = read_meta(resume).get("teacher")
+        if taught_by == "keyboard" and teacher != "keyboard":
+            raise SoaprlError(f"{resume} was taught with --teacher keyboard; resume it with that")
     if teacher == "keyboard":
+        from soaprl.storage import read_meta
         from soaprl.teachers.keyboard import KeyboardTeacher
 
-        person = KeyboardTeacher.for_task(spec_task, speed=speed)
+        # Draw the env the session teaches on (a resumed session keeps its own options).
+        drawn = env_options if resume is None else read_meta(resume)["config"]["env_options"]
+        person = KeyboardTeacher.for_task(spec_task, speed=speed, keymap=keys, env_options=drawn)
 
     def progress(ep, w) -> None:  # noqa: ANN001
         pref = {1: "better", -1: "worse", 0: "-"}[ep.preference]
@@ -107,10 +120,14 @@ def teach(
             + ("  [green light]" if ep.green_light else "")
         )
 
-    result = run_teach(
-        config, session_path, teacher=person, init_reward=reward0, init_policy=policy0,
-        resume=resume is not None, on_episode=progress,
-    )
+    try:
+        result = run_teach(
+            config, session_path, teacher=person, init_reward=reward0, init_policy=policy0,
+            resume=resume is not None, on_episode=progress,
+        )
+    finally:
+        if person is not None:
+            person.close()
     reward_path = reward_out or session_path.with_suffix(".reward.json")
     result.reward.save(reward_path)
     eps = result.session.episodes
@@ -127,12 +144,16 @@ def teach(
         "session": str(session_path),
         "reward": str(reward_path),
         "reward_norm": float(np.linalg.norm(result.reward.w)),
+        "stopped": result.stopped is not None,
     }
     human = (
         f"taught {task} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "
         f"last episode {eps[-1].length if eps else 0} steps\n"
         f"session: {session_path}\nSOAP reward: {reward_path}"
     )
+    if result.stopped is not None:
+        human += (f"\nstopped before the green light; continue with: soaprl teach {task} "
+                  f"--teacher {teacher} --resume {session_path}")
     emit(summary, as_json, human)
 
 

@@ -30,6 +30,28 @@ class Teacher(Protocol):
     def green_light(self, episodes: Sequence[Episode]) -> bool:
         """True when satisfied with the policy after the latest episode."""
 
+    # A teacher may end the session early by raising TeachingStopped from start_episode,
+    # correction or preference (never green_light: by then the episode is to be kept).
+
+
+class TeachingStopped(SoaprlError):
+    """The teacher ended the session early (a person pressed Esc); finished episodes are saved.
+
+    ``episode`` is the index of the episode that was running (and is not kept) or, when the
+    teacher stopped between episodes, of the episode that would have come next.
+    """
+
+    def __init__(self, episode: int, during_episode: bool) -> None:
+        self.episode = episode
+        self.during_episode = during_episode
+        saved = ("no episode is saved yet" if episode == 0 else "episode 0 is saved" if episode == 1
+                 else f"episodes 0-{episode - 1} are saved")
+        where = (f"during episode {episode}, which is not kept" if during_episode
+                 else f"before episode {episode}")
+        super().__init__(
+            f"teaching ended by the teacher {where}; {saved}; continue with --resume SESSION.db"
+        )
+
 
 @dataclass(frozen=True)
 class TeacherNoise:

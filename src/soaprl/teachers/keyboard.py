@@ -35,6 +35,7 @@ import pygame  # noqa: E402
 
 from soaprl.errors import SoaprlError  # noqa: E402
 from soaprl.features import RBFSpec  # noqa: E402
+from soaprl.teachers.base import TeachingStopped  # noqa: E402
 from soaprl.teachers.keys import KeyMap  # noqa: E402
 from soaprl.trajectory import Episode  # noqa: E402
 
@@ -71,25 +72,6 @@ def check_display(environ: Mapping[str, str] | None = None, platform: str | None
         return  # these always have their native window system
     if not any(env.get(name) for name in DISPLAY_VARS):
         raise SoaprlError(NO_DISPLAY)
-
-
-class TeachingStopped(SoaprlError):
-    """The person ended the session (Esc, or closed the window); finished episodes are saved.
-
-    ``episode`` is the index of the episode that was running (and is not kept) or, when the
-    person stopped at the green-light question, of the episode that would have come next.
-    """
-
-    def __init__(self, episode: int, during_episode: bool) -> None:
-        self.episode = episode
-        self.during_episode = during_episode
-        saved = ("no episode is saved yet" if episode == 0 else "episode 0 is saved" if episode == 1
-                 else f"episodes 0-{episode - 1} are saved")
-        where = (f"during episode {episode}, which is not kept" if during_episode
-                 else f"before episode {episode}")
-        super().__init__(
-            f"teaching ended by the teacher {where}; {saved}; continue with --resume SESSION.db"
-        )
 
 
 @dataclass(frozen=True)
