@@ -1,0 +1,61 @@
+"""`LearnedReward`: a gymnasium wrapper that replaces an env's reward with a learned one.
+
+Any RL library that speaks gymnasium (stable-baselines3, CleanRL scripts, ...) can then train
+on a reward learned by SOAP, REIRL or REIRLp. The reward of step t is r(s_t) = w . phi(s_t) on
+the state the action was taken in, the convention of the compiled rollouts and of SOAP's
+Phi(zeta) = sum_t phi(s_t), so an episode's summed wrapper rewards equal
+``reward.episode_return(states)``. The env's own reward is kept in ``info["baseline_reward"]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from soaprl.errors import SoaprlError
+from soaprl.objectives.reward import LinearReward
+
+
+class LearnedReward(gym.Wrapper):
+    """Reward r(s_t) = ``reward(state)`` for each step, the state before the action.
+
+    The state is ``info[state_key]`` when the env reports it (soaprl envs report their exact
+    float64 state there), else the observation.
+    """
+
+    def __init__(self, env: gym.Env, reward: LinearReward, *, state_key: str = "state") -> None:
+        super().__init__(env)
+        shape = getattr(env.observation_space, "shape", None)
+        if shape is None or len(shape) != 1 or shape[0] != reward.spec.state_size:
+            raise SoaprlError(
+                f"the reward's features are over a {reward.spec.state_size}-entry state, the "
+                f"env observes shape {shape}"
+            )
+        self.reward = reward
+        self.state_key = state_key
+        self._w = reward.effective_w
+        self._state: np.ndarray | None = None
+
+    def _state_of(self, obs: Any, info: dict[str, Any]) -> np.ndarray:
+        state = info.get(self.state_key, obs) if isinstance(info, dict) else obs
+        return np.asarray(state, dtype=np.float64).reshape(-1)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and remember the first state."""
+        obs, info = self.env.reset(**kwargs)
+        self._state = self._state_of(obs, info)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step the env; the reward is the learned r of the state the action was taken in."""
+        if self._state is None:
+            raise SoaprlError("call reset() before step()")
+        r = float(self._w @ self.reward.spec(self._state))
+        obs, base, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        info["baseline_reward"] = base
+        info["learned_reward"] = r
+        self._state = self._state_of(obs, info)
+        return obs, r, terminated, truncated, info

@@ -1,0 +1,92 @@
+"""The compiled episode equals the plain-Python gymnasium loop; the factorized grid equals RBFs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from soaprl.features import RBFSpec, cartpole_policy_features, rbf_reference
+from soaprl.objectives.reward import LinearReward
+from soaprl.policy import LinearPolicy
+from soaprl.rl.kernels import grid_value
+from soaprl.rl.reference import reference_episode
+from soaprl.rl.rollout import CartPoleRollout, kernel_grid
+from soaprl.scenarios import get_scenario, scenario_names
+from tests.rl.helpers import lqr_theta
+
+SPEC = cartpole_policy_features()
+
+
+def _rewards() -> list[LinearReward | None]:
+    rng = np.random.default_rng(3)
+    other = RBFSpec.grid((0, 2), (-2.0, -0.2), (2.0, 0.2), (5, 3), 4)
+    irregular = RBFSpec((2, 3), ((-0.2, -0.05, 0.0, 0.2), (-1.0, 1.0)), (0.1, 0.8), 4)
+    return [
+        None,
+        LinearReward(SPEC, rng.normal(size=256), "cartpole", scale=0.7),
+        LinearReward(other, rng.normal(size=15), "cartpole"),
+        LinearReward(irregular, rng.normal(size=8), "cartpole"),
+    ]
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "heavy-pole", "cart-velocity"])
+@pytest.mark.parametrize("reward_index", [0, 1, 2, 3])
+def test_kernel_matches_gymnasium_reference(scenario: str, reward_index: int) -> None:
+    reward = _rewards()[reward_index]
+    sc = get_scenario(scenario)
+    rng = np.random.default_rng(reward_index)
+    for theta in (lqr_theta(), lqr_theta() + 0.3 * rng.normal(size=256), rng.normal(size=256)):
+        fast = CartPoleRollout(sc.params(), sc.init_state, reward=reward, max_steps=1500)
+        got = fast.run(theta, record=True)
+        want = reference_episode(sc.make_env(max_steps=1500), LinearPolicy(SPEC, theta), reward)
+        assert got.steps == want.steps
+        assert got.terminated == want.terminated
+        np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
+        assert got.ret == pytest.approx(want.ret, rel=1e-9, abs=1e-9)
+        if reward is None:
+            assert got.ret == got.steps
+
+
+def test_kernel_is_deterministic_and_baseline_return_is_steps() -> None:
+    sc = get_scenario("nominal")
+    ro = CartPoleRollout(sc.params(), sc.init_state)
+    a, b = ro.run(lqr_theta()), ro.run(lqr_theta())
+    assert (a.steps, a.ret, a.terminated) == (b.steps, b.ret, b.terminated)
+    assert a.steps == 5000 and not a.terminated
+
+
+@pytest.mark.parametrize("normalized", [True, False])
+def test_factorized_grid_value_equals_rbf_features(normalized: bool) -> None:
+    rng = np.random.default_rng(1)
+    specs = [
+        RBFSpec.grid((0, 1, 2, 3), (-1.5, -2, -0.2, -2), (1.5, 2, 0.2, 2), (4, 4, 4, 4), 4,
+                     normalized=normalized),
+        RBFSpec.grid((0, 2, 3), (-1, -0.2, -1), (1, 0.2, 1), (3, 5, 2), 4, normalized=normalized),
+        RBFSpec((1, 2), ((-1.0, 0.5, 2.0), (-0.2, 0.0, 0.05, 0.2)), (0.7, 0.1), 4,
+                normalized=normalized),
+        RBFSpec.grid((2,), (-0.2,), (0.2,), (6,), 4, normalized=normalized),
+    ]
+    for spec in specs:
+        arrays = kernel_grid(spec)
+        w = rng.normal(size=spec.n_features)
+        for _ in range(50):
+            s = rng.normal(size=4) * [2.0, 3.0, 0.3, 3.0]
+            want = float(w @ rbf_reference(spec, s))
+            got = grid_value(w, s, *arrays, spec.normalized)
+            assert got == pytest.approx(want, rel=1e-10, abs=1e-12)
+
+
+def test_far_outside_the_grid_is_finite_and_nearest_center() -> None:
+    arrays = kernel_grid(SPEC)
+    w = np.arange(256, dtype=float)
+    s = np.array([0.0, 80.0, 0.0, 0.0])  # xdot far beyond every center
+    got = grid_value(w, s, *arrays, True)
+    want = float(w @ SPEC(s))
+    assert np.isfinite(got) and got == pytest.approx(want, rel=1e-9)
+
+
+def test_every_scenario_builds_a_rollout() -> None:
+    for name in scenario_names():
+        sc = get_scenario(name)
+        out = CartPoleRollout(sc.params(), sc.init_state, max_steps=50).run(np.zeros(256))
+        assert 1 <= out.steps <= 50
