@@ -56,7 +56,8 @@ from soaprl.rl.search import make_search
 #: units; 0.5 explores most of [-1, 1] at the start and the decay lets the search settle
 #: within the 100-episode budget.
 VS_SEARCH_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": 0.5, "sigma_min": 0.02, "sigma_decay": 0.98, "n_best": 10, "beta": 3.0},
+    "power": {"sigma": 0.3, "sigma_min": 0.02, "sigma_decay": 0.98, "adapt": False, "n_best": 10,
+              "beta": 10.0},
     "cem": {"sigma": 0.5, "sigma_min": 0.02, "population": 10, "elite_frac": 0.3},
 }
 

@@ -1,0 +1,636 @@
+"""`soaprl reproduce visual-servo`: the paper's section IV-B (Figs. 6 and 7) in simulation.
+
+Teaching: per teacher seed, two SOAP runs on the A1 + A4 arm with w chained (the second run
+starts from the first run's reward, the policy afresh), then REIRL and REIRLp learned from
+both sessions. Transfer: A1 + A4 locked, A3 + A6 active, RL from scratch with each learned
+reward and with the baseline (eq. 8); every episode is measured with eq. 8. Then Fig. 6 (the
+SOAP reward's landscape over the image plane), Fig. 7a (mean +- std learning curves of the
+baseline return), Fig. 7b (one SOAP-driven run measured by both rewards) and `report.md`, the
+paper's claims each marked reproduced or not from the numbers.
+
+Jobs are top-level functions on JSON payloads that draw every random number from seeds in the
+payload, so the numbers do not depend on the executor, the worker count or the order. Each
+finished job is committed to ``results.db`` (hash-keyed): a rerun skips what is done.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soaprl.errors import SoaprlError
+
+#: Curve order in legends and tables; learned rewards first.
+REWARDS = ("soap", "reirl", "reirlp", "baseline")
+LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline (eq. 8)"}
+FIGURES = ("6", "7")
+#: Within this factor of the reference controller's tracking error counts as taught (issue 6).
+TAUGHT_FACTOR = 2.0
+#: Fig. 7b: the learned return must correlate with the baseline return at least this much.
+TRACKING_CORRELATION = 0.7
+
+
+@dataclass(frozen=True)
+class VisualServoExperiment:
+    """Settings of the visual-servoing reproduction (full and quick variants below)."""
+
+    teacher: str = "noisy"
+    """Simulated teacher preset."""
+    teacher_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Teacher seeds; seed s teaches its two runs with TeachConfig seeds 2s and 2s + 1."""
+    max_episodes: tuple[int, int] = (60, 60)
+    """Episode budget of each teaching run (the green light usually comes far earlier)."""
+    runs: int = 20
+    """RL runs per reward, spread evenly over the teacher seeds (run j: seed j mod n)."""
+    episodes: int = 100
+    """Episodes per RL run."""
+    method: str = "power"
+    """Policy search method (``power`` or ``cem``)."""
+    search_options: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the task-tuned search options (``soaprl.rl.visual_servo.VS_SEARCH_OPTIONS``)."""
+    rl_seed: int = 0
+    """Root seed of the RL runs; run j of every reward uses [rl_seed, j] (common random numbers)."""
+    window: int = 10
+    """Episodes averaged at the start and at the end of a run."""
+    improve_margin: float = 0.1
+    """'Clearly better': the last window's mean return beats the first's by this fraction of
+    its magnitude (the tracking error is at least this much lower)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+FULL = VisualServoExperiment()
+QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5)
+
+
+def _jsonable(options: dict[str, Any]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# --- jobs -------------------------------------------------------------------------------------
+
+
+def teaching_payload(exp: VisualServoExperiment, seed: int) -> dict[str, Any]:
+    """The payload of one teaching stage: two chained SOAP runs of teacher seed ``seed``."""
+    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS
+
+    return {
+        "kind": "vs-teach",
+        "teacher": exp.teacher,
+        "seed": int(seed),
+        "max_episodes": [int(m) for m in exp.max_episodes],
+        "env_options": _jsonable(TEACH_ENV_OPTIONS),
+    }
+
+
+def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
+    """Teach the two chained runs, learn REIRL and REIRLp from both, save the three rewards.
+
+    Also measures each run's final policy on a fresh episode without the teacher, against the
+    reference controller on the same joints.
+    """
+    from soaprl.envs.visual_servo_task import make_visual_servo_env, visual_servo_reward_features
+    from soaprl.objectives.learners import get_learner
+    from soaprl.rl.visual_servo import VisualServoRollout
+    from soaprl.teachers.visual_servo import reference_tracking_error
+    from soaprl.teaching import TeachConfig, teach
+
+    t0 = time.perf_counter()
+    p, out = job["payload"], Path(job["files"]["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
+    reference = reference_tracking_error(make_visual_servo_env(**env_options))
+    rollout = VisualServoRollout(env_options)
+    reward, sessions = None, []
+    episodes, solved, errors, policy_errors = [], [], [], []
+    for run, budget in enumerate(p["max_episodes"]):
+        path = out / f"run{run + 1}.db"
+        # A job that died half-way left a partial session; it is redone from scratch.
+        for stale in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+            stale.unlink(missing_ok=True)
+        # Both runs see the same deterministic env and start from a zero policy, so they
+        # need different teacher seeds or the second would replay the first.
+        cfg = TeachConfig(task="visual-servo", teacher=p["teacher"], seed=2 * p["seed"] + run,
+                          max_episodes=int(budget), env_options=env_options)
+        result = teach(cfg, path, init_reward=reward)
+        reward = result.reward
+        sessions.append(result.session)
+        episodes.append(len(result.session.episodes))
+        solved.append(bool(result.solved))
+        errors.append([float(ep.extra["mean_tracking_error"]) for ep in result.session.episodes])
+        final = rollout.run(result.policy.theta)
+        policy_errors.append(rollout.tracking_error(final.baseline_return))
+    rewards = {"soap": reward}
+    for name in ("reirl", "reirlp"):
+        rewards[name] = get_learner(name).learn(sessions, visual_servo_reward_features())
+    files, hashes, weights = {}, {}, {}
+    for name, rw in rewards.items():
+        path = rw.save(out / f"reward-{name}.json")
+        files[name] = path.name
+        hashes[name] = _sha256(path)
+        weights[name] = rw.effective_w.tolist()
+    return {
+        "episodes": episodes,
+        "solved": solved,
+        "errors": errors,
+        "policy_errors": policy_errors,
+        "reference_error": reference,
+        "rewards": files,
+        "reward_hashes": hashes,
+        "reward_weights": weights,
+        "session_hashes": [s.content_hash for s in sessions],
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def train_payload(
+    exp: VisualServoExperiment, reward: str, reward_hash: str | None, teacher_seed: int, run: int
+) -> dict[str, Any]:
+    """The payload of one RL run on the locked arm."""
+    from soaprl.envs.visual_servo_task import TRANSFER_ENV_OPTIONS
+
+    return {
+        "kind": "vs-train",
+        "reward": reward,
+        "reward_hash": reward_hash,
+        "teacher_seed": int(teacher_seed),
+        "env_options": _jsonable(TRANSFER_ENV_OPTIONS),
+        "episodes": int(exp.episodes),
+        "method": exp.method,
+        "search_options": dict(exp.search_options),
+        "seed": [int(exp.rl_seed), int(run)],
+    }
+
+
+def run_train(job: dict[str, Any]) -> dict[str, Any]:
+    """One RL run: :func:`soaprl.rl.visual_servo.train_visual_servo_run` on the payload."""
+    from soaprl.envs.visual_servo_task import TASK_NAME, visual_servo_reward_features
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.rl.visual_servo import train_visual_servo_run
+
+    p = job["payload"]
+    reward = None
+    if p["reward"] != "baseline":
+        path = Path(job["files"]["reward"])
+        if _sha256(path) != p["reward_hash"]:
+            raise SoaprlError(f"{path} changed since the teaching stage wrote it; rerun into a new --out")
+        reward = LinearReward.load(path, task=TASK_NAME, spec=visual_servo_reward_features())
+    env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
+    return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
+                                  search_options=p["search_options"])
+
+
+def run_job(job: dict[str, Any]) -> dict[str, Any]:
+    """Dispatch on the payload's kind (the one function the executors run)."""
+    kind = job["payload"]["kind"]
+    if kind == "vs-teach":
+        return run_teaching(job)
+    if kind == "vs-train":
+        return run_train(job)
+    raise ValueError(f"unknown job kind {kind!r}")
+
+
+def _run_jobs(store: Any, executor: Any, jobs: list[dict[str, Any]], what: str, progress: bool) -> None:
+    """Run the jobs whose keys ``store`` lacks, committing each as it finishes."""
+    done = store.done_keys()
+    todo = list({j["key"]: j for j in jobs if j["key"] not in done}.values())
+    if not todo:
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from soaprl.commands import err_console
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console, disable=not progress) as bar:
+        task = bar.add_task(f"visual-servo {what}", total=len(todo))
+        calls = [{"payload": j["payload"], "files": j["files"]} for j in todo]
+        for i, result in executor.run(run_job, calls):
+            job = todo[i]
+            store.put(job["key"], job["payload"]["kind"], job["payload"], result, result["seconds"])
+            bar.advance(task)
+
+
+# --- analysis ---------------------------------------------------------------------------------
+
+
+def improved_runs(returns: np.ndarray, window: int, margin: float) -> np.ndarray:
+    """Per run: the last ``window`` episodes' mean return beats the first's by ``margin`` x |first|."""
+    first = returns[:, :window].mean(axis=1)
+    last = returns[:, -window:].mean(axis=1)
+    return last > first + margin * np.abs(first)
+
+
+def _pearson(a: np.ndarray, b: np.ndarray) -> float:
+    if a.size < 2 or np.std(a) == 0 or np.std(b) == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def center_rank(weights: Sequence[float]) -> dict[str, float]:
+    """Where the reward at the image centre ranks among its values over the frame (61 x 61)."""
+    from soaprl.envs.visual_servo_task import visual_servo_reward_features
+
+    spec = visual_servo_reward_features()
+    axis = np.linspace(-1.0, 1.0, 61)
+    gx, gy = np.meshgrid(axis, axis, indexing="ij")
+    states = np.zeros((gx.size, spec.state_size))
+    states[:, 0], states[:, 1] = gx.ravel(), gy.ravel()
+    values = spec.batch(states) @ np.asarray(weights, dtype=np.float64)
+    centre = float(spec(np.zeros(spec.state_size)) @ np.asarray(weights, dtype=np.float64))
+    return {"centre": centre, "max": float(values.max()), "min": float(values.min()),
+            "percentile": float(100.0 * np.mean(values <= centre))}
+
+
+def via_point_image_positions() -> list[tuple[float, float]]:
+    """Image (x, y) of each via point as the home camera sees it (where early episodes lag)."""
+    from soaprl.envs.visual_servo import S_Q, target_in_camera
+    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, make_visual_servo_env
+
+    env = make_visual_servo_env(**TEACH_ENV_OPTIONS)
+    state = env.initial_state()
+    out = []
+    for u, v in env.params.via_points:
+        p = np.empty(3)
+        target_in_camera(np.ascontiguousarray(state[S_Q : S_Q + 7]), u, v, env.param_array, p)
+        out.append((float(p[0] / (p[2] * env.param_array[31])), float(p[1] / (p[2] * env.param_array[32]))))
+    return out
+
+
+def holding_still_return() -> float:
+    """Baseline return of the zero policy (the arm holds still) on the transfer env."""
+    from soaprl.rl.visual_servo import VisualServoRollout
+
+    rollout = VisualServoRollout()
+    return rollout.run(np.zeros(rollout.n_params)).baseline_return
+
+
+def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
+            runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Every number the figures, the report and the claims use (JSON-ready)."""
+    from soaprl.experiments.claims import evaluate_claim
+
+    steps = runs[next(iter(runs))][0]["episodes"] if runs else exp.episodes
+    per_step = 100.0 * 600  # eq. 8 scale x steps: return -> mean tracking error
+    hold = holding_still_return()
+    curves: dict[str, Any] = {}
+    for name, rows in runs.items():
+        base = np.array([r["baseline_returns"] for r in rows], dtype=float)
+        last = base[:, -exp.window:].mean(axis=1)
+        first = base[:, : exp.window].mean(axis=1)
+        improved = improved_runs(base, exp.window, exp.improve_margin)
+        curves[name] = {
+            "label": LABELS[name],
+            "runs": int(base.shape[0]),
+            "first_mean": float(first.mean()),
+            "final_mean": float(last.mean()),
+            "final_std": float(last.std()),
+            "final_error": float(-last.mean() / per_step),
+            "first_error": float(-first.mean() / per_step),
+            "mean_policy_error": float(np.mean([r["final_tracking_error"] for r in rows])),
+            "improved_runs": int(improved.sum()),
+            # Exploration makes the first episodes worse than holding still, so a run can
+            # "improve" by merely exploring less; beating the zero policy is the stricter bar.
+            "beats_holding_still": int(np.sum(last > hold)),
+            "curve_mean": base.mean(axis=0).tolist(),
+            "curve_std": base.std(axis=0).tolist(),
+        }
+    finals = {k: v["final_mean"] for k, v in curves.items()}
+    base_final = finals.get("baseline")
+    for c in curves.values():
+        # Returns are negative, so the ratio to the baseline's is also the ratio of tracking
+        # errors: below 100% is better than the baseline.
+        c["pct_of_baseline"] = 100.0 * c["final_mean"] / base_final if base_final else None
+
+    seeds = sorted(teaching)
+    ref = {s: teaching[s]["reference_error"] for s in seeds}
+    teach_rows = [{
+        "seed": s,
+        "episodes": teaching[s]["episodes"],
+        "solved": teaching[s]["solved"],
+        "last_episode_ratio": [e[-1] / ref[s] for e in teaching[s]["errors"]],
+        "policy_ratio": [e / ref[s] for e in teaching[s]["policy_errors"]],
+        "reference_error": ref[s],
+    } for s in seeds]
+    centre = {s: center_rank(teaching[s]["reward_weights"]["soap"]) for s in seeds}
+
+    claims: list[dict[str, Any]] = []
+    # Fig. 6: "high reward to situations where the object is in the center of the camera frame".
+    top = [s for s in seeds if centre[s]["percentile"] >= 90.0]
+    fig6_seed = seeds[0]
+    pcts = ", ".join(f"seed {s}: {centre[s]['percentile']:.0f}th pct" for s in seeds)
+    claims.append({
+        "figure": "6",
+        "text": "the SOAP reward is high where the object is at the image centre",
+        "reproduced": centre[fig6_seed]["percentile"] >= 90.0 and 2 * len(top) > len(seeds),
+        "detail": f"the centre is in the top 10% of the frame's rewards for {len(top)} of {len(seeds)} "
+                  f"teacher seeds ({pcts}); Fig. 6 shows seed {fig6_seed}",
+    })
+    fig7: dict[str, Any] = {}
+    if runs:
+        ok, detail = evaluate_claim("greater_all", {"a": ["soap"], "b": [n for n in curves if n != "soap"]},
+                                    finals)
+        claims.append({"figure": "7a", "reproduced": bool(ok), "detail": detail,
+                       "text": "SOAP obtains the highest average return (eq. 8), higher than the baseline's"})
+        # "first decreases, later improved with high rate": the SOAP mean curve's early minimum
+        # (5-episode moving average, first third of the run) lies below its start by more than
+        # the start's standard error over runs, and the end lies above the start.
+        soap = np.array([r["baseline_returns"] for r in runs["soap"]], dtype=float)
+        mean = soap.mean(axis=0)
+        k = max(1, min(5, steps // 10))
+        smooth = np.convolve(mean, np.ones(k) / k, mode="valid")
+        start = float(smooth[0])
+        sem = float(soap[:, :k].mean(axis=1).std() / np.sqrt(soap.shape[0]))
+        early = smooth[: max(1, steps // 3)]
+        dip = float(early.min())
+        end = float(mean[-exp.window:].mean())
+        claims.append({
+            "figure": "7a", "text": "the SOAP curve first decreases, then improves",
+            "reproduced": bool(dip < start - sem and end > start),
+            "detail": f"SOAP mean return: start {start:.0f} (+- {sem:.0f} s.e.), early minimum {dip:.0f} "
+                      f"(episode {int(early.argmin()) + k}), end {end:.0f}",
+        })
+        # Fig. 7b: the learned return follows the baseline return episode by episode
+        # ("excepting the first episodes"): correlation over episodes after the first window.
+        w = exp.window
+        cors = [_pearson(np.asarray(r["baseline_returns"][w:]), np.asarray(r["learned_returns"][w:]))
+                for r in runs["soap"]]
+        med = float(np.nanmedian(cors))
+        shown = cors[0]
+        claims.append({
+            "figure": "7b",
+            "text": "the learned (SOAP) reward tracks the improvements the baseline reward measures",
+            "reproduced": bool(med >= TRACKING_CORRELATION),
+            "detail": f"Pearson r between the SOAP and the baseline return per episode after episode "
+                      f"{exp.window}: median {med:.2f} over {len(cors)} SOAP runs (needs >= "
+                      f"{TRACKING_CORRELATION}), {shown:.2f} in the run shown",
+        })
+        fig7 = {"soap_correlations": cors, "shown_run": 0}
+    return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "claims": claims,
+            "fig7b": fig7, "finals": finals, "holding_still_return": hold}
+
+
+# --- figures and report -----------------------------------------------------------------------
+
+
+def plot_fig6(reward_path: Path, stem: Path) -> list[Path]:
+    """Fig. 6: the SOAP reward over the image plane, surface and top view (PNG and SVG)."""
+    from matplotlib.patches import Rectangle
+
+    from soaprl.objectives.landscape import plot_landscape
+    from soaprl.objectives.reward import LinearReward
+
+    fig = plot_landscape(LinearReward.load(reward_path), ("x", "y"))
+    top = fig.axes[1]
+    # The observation is clipped to the frame: outside the rectangle is extrapolation.
+    top.add_patch(Rectangle((-1, -1), 2, 2, fill=False, ec="white", ls="--", lw=1.0))
+    for x, y in via_point_image_positions():
+        top.plot([x], [y], marker="x", color="red", ms=7)
+    top.invert_yaxis()  # image y grows downward, as the camera shows it
+    fig.suptitle("Fig. 6: SOAP reward over the image plane (frame dashed, via points as seen from home x)")
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    for p in paths:
+        fig.savefig(p, dpi=120)
+    return paths
+
+
+def plot_fig7b(run: dict[str, Any], stem: Path) -> list[Path]:
+    """Fig. 7b: one SOAP-driven run, baseline return on top, learned return below."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 5.0))
+    FigureCanvasAgg(fig)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    x = np.arange(1, len(run["baseline_returns"]) + 1)
+    top.plot(x, run["baseline_returns"], color="tab:gray", lw=1.4)
+    top.set_ylabel("baseline return (eq. 8)")
+    top.set_title("Fig. 7b: one RL run driven by the SOAP reward")
+    bottom.plot(x, run["learned_returns"], color="tab:blue", lw=1.4)
+    bottom.set_ylabel("SOAP return")
+    bottom.set_xlabel("episodes")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    for p in paths:
+        fig.savefig(p, dpi=120)
+    return paths
+
+
+def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, Path],
+                  teaching: dict[int, dict[str, Any]], runs: dict[str, list[dict[str, Any]]],
+                  figures: Iterable[str]) -> None:
+    """Write the chosen figures into ``out``."""
+    from soaprl.experiments.figures import CurveData, plot_curves
+
+    figures = set(figures)
+    if "6" in figures:
+        seed = min(teaching)
+        plot_fig6(teaching_dirs[seed] / teaching[seed]["rewards"]["soap"], out / "fig6")
+    if "7" in figures and runs:
+        data = [CurveData(name, LABELS[name], name, False,
+                          np.array([r["baseline_returns"] for r in rows], dtype=float))
+                for name, rows in runs.items()]
+        plot_curves(data, out / "fig7a", title="Fig. 7a: transfer to the locked arm (A3 + A6)",
+                    ylabel="return (eq. 8)")
+        plot_fig7b(runs["soap"][0], out / "fig7b")
+
+
+def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
+            backend: str, n_ok: int, n_all: int) -> str:
+    from soaprl import __version__
+    from soaprl.rl.visual_servo import VS_SEARCH_OPTIONS
+
+    options = {**VS_SEARCH_OPTIONS[exp.method], **exp.search_options}
+    lines = [
+        "# Visual servoing: the paper's experiments (section IV-B)", "",
+        f"**{n_ok} of {n_all} claims reproduced.**", "",
+        f"soaprl {__version__}; teacher `{exp.teacher}` with seeds {list(exp.teacher_seeds)}; "
+        f"{exp.runs} runs x {exp.episodes} episodes per reward (runs spread evenly over the teacher "
+        f"seeds, run j of every reward with RL seed [{exp.rl_seed}, j]); policy search `{exp.method}` "
+        f"{json.dumps(options, sort_keys=True)} from a zero policy on the locked arm (A1 + A4 locked, "
+        f"A3 + A6 active); backend `{backend}`; wall time {seconds:.0f} s.", "",
+        f"Final performance = mean over runs of each run's mean baseline return (eq. 8) over the last "
+        f"{exp.window} episodes (+- std over runs); the mean tracking error is -return / (100 x 600). "
+        "Returns are negative, so '% of baseline' is also the tracking error relative to the baseline "
+        "reward's curve: below 100% is better. A run has *improved* when its last "
+        f"{exp.window} episodes' mean return beats its first {exp.window}' by at least "
+        f"{100 * exp.improve_margin:.0f}% of the latter's magnitude. A claim is marked reproduced when "
+        "the numbers meet the stated check.", "",
+        "## Teaching stage (A1 + A4)", "",
+        "Two SOAP runs per teacher seed, w chained; the ratio is a mean tracking error over the "
+        "reference IBVS controller's on the same joints (taught: within "
+        f"{TAUGHT_FACTOR:g}x). 'last episode' is the final taught episode, 'policy' the final policy "
+        "on a fresh episode without the teacher.", "",
+        "| teacher seed | episodes run 1 | episodes run 2 | last episode (run 1 / 2) | policy (run 1 / 2) "
+        "| within 2x |", "|---|---|---|---|---|---|",
+    ]
+    for t in a["teaching"]:
+        ok = all(r <= TAUGHT_FACTOR for r in t["policy_ratio"] + t["last_episode_ratio"])
+        lines.append(
+            f"| {t['seed']} | {t['episodes'][0]} | {t['episodes'][1]} | "
+            f"{t['last_episode_ratio'][0]:.2f}x / {t['last_episode_ratio'][1]:.2f}x | "
+            f"{t['policy_ratio'][0]:.2f}x / {t['policy_ratio'][1]:.2f}x | {'yes' if ok else 'no'} |")
+    ref = a["teaching"][0]["reference_error"]
+    lines += ["", f"The paper's person needed 17 and 23 episodes; reference error {ref:.4f}.", ""]
+    claims = {c["figure"]: [] for c in a["claims"]}
+    for c in a["claims"]:
+        claims[c["figure"]].append(c)
+    if "6" in figures:
+        lines += ["## Fig. 6: the SOAP reward over the image plane", "", "![Fig. 6](fig6.png)", "",
+                  "| teacher seed | reward at centre | max | min | centre's percentile |",
+                  "|---|---|---|---|---|"]
+        for s, c in sorted(a["soap_centre"].items(), key=lambda kv: int(kv[0])):
+            lines.append(f"| {s} | {c['centre']:.2f} | {c['max']:.2f} | {c['min']:.2f} | "
+                         f"{c['percentile']:.0f} |")
+        lines += ["", "Claims of the paper (section IV-B):", ""]
+        lines += [_claim_line(c) for c in claims.get("6", [])]
+        lines.append("")
+    if "7" in figures and a["curves"]:
+        lines += ["## Fig. 7a: transfer learning curves, return measured with eq. 8", "",
+                  "![Fig. 7a](fig7a.png)", "",
+                  f"| reward | final return | % of baseline | final tracking error | first {exp.window} "
+                  "episodes | mean policy's error at the end | runs improved | runs beating holding still |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name in REWARDS:
+            if name not in a["curves"]:
+                continue
+            c = a["curves"][name]
+            pct = "-" if c["pct_of_baseline"] is None else f"{c['pct_of_baseline']:.0f}%"
+            lines.append(f"| {c['label']} | {c['final_mean']:.0f} +- {c['final_std']:.0f} | {pct} | "
+                         f"{c['final_error']:.3f} | {c['first_mean']:.0f} ({c['first_error']:.3f}) | "
+                         f"{c['mean_policy_error']:.3f} | {c['improved_runs']}/{c['runs']} | "
+                         f"{c['beats_holding_still']}/{c['runs']} |")
+        hold = a["holding_still_return"]
+        lines += ["", f"Holding still (the zero policy the search starts from) gives return {hold:.0f} "
+                  f"(tracking error {-hold / 60000:.3f}); the reference IBVS controller on A3 + A6 tracks "
+                  "at 0.042.", "", "Claims of the paper (section IV-B):", ""]
+        lines += [_claim_line(c) for c in claims.get("7a", [])]
+        lines += ["", "## Fig. 7b: one SOAP-driven run measured by both rewards", "",
+                  "![Fig. 7b](fig7b.png)", "", "Claims of the paper (section IV-B):", ""]
+        lines += [_claim_line(c) for c in claims.get("7b", [])]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _claim_line(c: dict[str, Any]) -> str:
+    mark = "reproduced" if c["reproduced"] else "NOT reproduced"
+    return f"- **{mark}**: {c['text']} ({c['detail']})"
+
+
+def run_experiment(
+    exp: VisualServoExperiment, out: Path, executor: Any, *, figures: Sequence[str] = FIGURES,
+    progress: bool = True,
+) -> tuple[dict[int, dict[str, Any]], dict[int, Path], dict[str, list[dict[str, Any]]]]:
+    """Teach every seed, then every RL run (skipping finished jobs); returns the results."""
+    from soaprl.experiments.store import SweepStore, job_key
+
+    store = SweepStore(out / "results.db")
+    try:
+        teach_jobs = {}
+        for s in exp.teacher_seeds:
+            payload = teaching_payload(exp, s)
+            key = job_key(payload)
+            tdir = out / "teaching" / f"seed{s}-{key[:10]}"
+            teach_jobs[s] = {"key": key, "payload": payload, "files": {"out": str(tdir)}}
+        _run_jobs(store, executor, list(teach_jobs.values()), "teaching", progress)
+        teaching = {s: store.get(j["key"]) for s, j in teach_jobs.items()}
+        dirs = {s: Path(j["files"]["out"]) for s, j in teach_jobs.items()}
+        runs: dict[str, list[dict[str, Any]]] = {}
+        if "7" in figures:
+            train_jobs: dict[tuple[str, int], dict[str, Any]] = {}
+            for name in REWARDS:
+                for j in range(exp.runs):
+                    s = exp.teacher_seeds[j % len(exp.teacher_seeds)]
+                    learned = name != "baseline"
+                    digest = teaching[s]["reward_hashes"][name] if learned else None
+                    payload = train_payload(exp, name, digest, s if learned else -1, j)
+                    files = {"reward": str(dirs[s] / teaching[s]["rewards"][name]) if learned else None}
+                    train_jobs[(name, j)] = {"key": job_key(payload), "payload": payload, "files": files}
+            _run_jobs(store, executor, list(train_jobs.values()), "RL runs", progress)
+            runs = {name: [store.get(train_jobs[(name, j)]["key"]) for j in range(exp.runs)]
+                    for name in REWARDS}
+        return teaching, dirs, runs
+    finally:
+        store.close()
+
+
+def reproduce_visual_servo(
+    out: Path,
+    quick: bool = False,
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    figures: Sequence[str] | None = None,
+    *,
+    experiment: VisualServoExperiment | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or finish) the reproduction into ``out``: figures, `report.md`, `summary.json`.
+
+    ``figures`` picks among ``6`` and ``7`` (default both); ``experiment`` overrides the full or
+    quick settings. Returns the summary (also written as `summary.json`).
+    """
+    from soaprl import __version__
+    from soaprl.experiments.executors import make_executor
+
+    chosen = list(figures or FIGURES)
+    for f in chosen:
+        if f not in FIGURES:
+            raise SoaprlError(f"unknown figure {f!r} for visual-servo; choose from {', '.join(FIGURES)}")
+    exp = experiment or (QUICK if quick else FULL)
+    if exp.runs < 1 or exp.episodes < 2 * exp.window or not exp.teacher_seeds:
+        raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    executor = make_executor(backend, workers=workers, address=address)
+    t0 = time.time()
+    try:
+        teaching, dirs, runs = run_experiment(exp, out, executor, figures=chosen, progress=progress)
+    finally:
+        executor.close()
+    analysis = analyse(exp, teaching, runs)
+    write_figures(out, analysis, dirs, teaching, runs, chosen)
+    seconds = time.time() - t0
+    n_ok = sum(bool(c["reproduced"]) for c in analysis["claims"])
+    n_all = len(analysis["claims"])
+    (out / "report.md").write_text(_report(exp, analysis, chosen, seconds, backend, n_ok, n_all))
+    summary = {
+        "kind": "soaprl-reproduction", "task": "visual-servo", "soaprl_version": __version__,
+        "quick": bool(quick), "seconds": seconds, "backend": backend, "figures": chosen,
+        "claims_reproduced": n_ok, "claims": n_all, "experiment": exp.to_dict(),
+        "analysis": analysis, "out": str(out), "report": str(out / "report.md"),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
+    return summary
+
+
+__all__ = [
+    "FULL",
+    "QUICK",
+    "VisualServoExperiment",
+    "analyse",
+    "improved_runs",
+    "reproduce_visual_servo",
+    "run_experiment",
+    "run_job",
+    "run_teaching",
+    "run_train",
+    "teaching_payload",
+    "train_payload",
+]
