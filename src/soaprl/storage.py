@@ -154,7 +154,11 @@ class SessionWriter:
             self._conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, _dumps(value)))
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file, leaving it as one self-contained file (no -wal/-shm beside it)."""
+        try:
+            self._conn.execute("PRAGMA journal_mode=DELETE")
+        except sqlite3.Error:
+            pass  # another reader holds it open; the WAL stays valid and is merged later
         self._conn.close()
 
 

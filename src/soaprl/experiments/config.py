@@ -167,7 +167,7 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] init_states and max_episodes differ in length")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
-    names = scenario_names(config.task) if config.task == "cartpole" else None
+    names = scenario_names() if config.task == "cartpole" else None
     for curve in config.curves:
         if curve.reward not in REWARDS:
             raise SoaprlError(f"{source}: unknown reward {curve.reward!r}; choose from {', '.join(REWARDS)}")

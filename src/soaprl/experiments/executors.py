@@ -8,6 +8,7 @@ executor, worker or order ran it.
 from __future__ import annotations
 
 import os
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
@@ -94,6 +95,7 @@ class RayExecutor:
                 "runtime_env": {"env_vars": {k: "1" for k in THREAD_PINS}},
             }
             if address:
+                _check_answers(address)
                 kwargs["address"] = address
             else:
                 kwargs["num_cpus"] = workers or os.cpu_count() or 1
@@ -119,6 +121,20 @@ class RayExecutor:
         if self._started:
             self._ray.shutdown()
             self._started = False
+
+
+def _check_answers(address: str, timeout: float = 3.0) -> None:
+    """Fail fast when a Ray address does not answer (ray.init would retry for minutes)."""
+    if address == "auto":
+        return
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise SoaprlError(f"Ray address must be host:port (or ray://host:port, auto), got {address!r}")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise SoaprlError(f"Ray address {address} does not answer ({exc.strerror or exc})") from None
 
 
 def make_executor(backend: str, *, workers: int | None = None, address: str | None = None) -> Executor:

@@ -32,9 +32,13 @@ class CurveData:
 
 
 def plot_curves(
-    curves: Sequence[CurveData], path_stem: Path, *, title: str, ylabel: str, smooth: int = 1
+    curves: Sequence[CurveData], path_stem: Path, *, title: str, ylabel: str, smooth: int = 1,
+    floor: float | None = None,
 ) -> list[Path]:
-    """Plot mean +- std of each curve; writes PNG and SVG; returns the paths."""
+    """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
+
+    ``floor`` clips the band from below (steps balanced cannot be negative).
+    """
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for c in curves:
         v = np.asarray(c.values, dtype=float)
@@ -46,7 +50,8 @@ def plot_curves(
         x = np.arange(1, mean.size + 1) + (smooth - 1)
         colour = COLOURS.get(c.reward, None)
         ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label, lw=1.6)
-        ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.12)
+        low = mean - std if floor is None else np.maximum(mean - std, floor)
+        ax.fill_between(x, low, mean + std, color=colour, alpha=0.12)
     ax.set_xlabel("episodes")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -6,6 +6,9 @@ where to read and write, which does not change the numbers.
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -33,27 +36,30 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
 
     t0 = time.time()
     p, out = job["payload"], Path(job["files"]["out"])
-    out.mkdir(parents=True, exist_ok=True)
+    # Work in a private directory and move it into place at the end: a killed job leaves no
+    # half-written stage, and two sweeps teaching the same stage never touch each other's files.
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=_mkdir(out.parent)))
     task = get_task(p["task"])
     reward, sessions, episodes, solved = None, [], [], []
     for run, (s0, budget) in enumerate(zip(p["init_states"], p["max_episodes"], strict=True), start=1):
-        path = out / f"run{run}.db"
-        # A job that died half-way left a partial session; it is redone from scratch.
-        for stale in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
-            stale.unlink(missing_ok=True)
         cfg = TeachConfig(task=p["task"], teacher=p["teacher"], seed=p["seed"], max_episodes=budget,
                           env_options={"init_state": tuple(s0)})
-        r = teach(cfg, path, init_reward=reward)
+        r = teach(cfg, work / f"run{run}.db", init_reward=reward)
         reward = r.reward
         sessions.append(r.session)
         episodes.append(len(r.session.episodes))
-        solved.append(bool(task.solved(r.session.episodes[-1])))
+        solved.append(bool(r.solved))
     rewards = {"soap": reward}
     for name in ("reirl", "reirlp"):
         rewards[name] = get_learner(name).learn(sessions, task.reward_features())
     files = {}
     for name, rw in rewards.items():
-        files[name] = str(rw.save(out / f"reward-{name}.json").name)
+        files[name] = str(rw.save(work / f"reward-{name}.json").name)
+    try:
+        os.rename(work, out)
+    except OSError:
+        # Already there: an earlier or concurrent run of this same deterministic job.
+        shutil.rmtree(work, ignore_errors=True)
     return {
         "episodes": episodes,
         "solved": solved,
@@ -62,6 +68,11 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
         "session_hashes": [s.content_hash for s in sessions],
         "seconds": time.time() - t0,
     }
+
+
+def _mkdir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def train_payload(

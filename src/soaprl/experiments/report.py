@@ -87,7 +87,7 @@ def write_report(
                 for c in res.curves]
         smooth = max(1, res.config.rl.episodes // 50)
         plot_curves(data, stem, title=f"Fig. {res.config.figure}: {res.config.title}", ylabel=ylabel,
-                    smooth=smooth)
+                    smooth=smooth, floor=0.0)
         lines += [f"## Fig. {res.config.figure}: {res.config.title}", "",
                   f"![Fig. {res.config.figure}]({stem.name}.png)", "",
                   "| curve | final steps balanced | % of baseline | mean policy at 5000 at the end |",

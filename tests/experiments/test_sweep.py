@@ -1,0 +1,167 @@
+"""The sweep runner: identical numbers on every executor, resumable after SIGKILL, shared files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from soaprl.errors import SoaprlError
+from soaprl.experiments.config import builtin_config, load_config, parse_config
+from soaprl.experiments.executors import LocalExecutor, make_executor
+from soaprl.experiments.sweep import run_sweep
+from tests.conftest import assert_one_line_error, run_cli
+
+SMALL = """
+name = "small"
+task = "cartpole"
+figure = "2"
+title = "small sweep"
+[teaching]
+seeds = [0, 1]
+[rl]
+runs = 4
+episodes = 40
+eval_every = 20
+[[curves]]
+reward = "soap"
+[[curves]]
+reward = "baseline"
+[[curves]]
+reward = "reirlp"
+scenario = "heavy-cart"
+reuse = true
+[[claims]]
+text = "SOAP beats the baseline"
+check = "greater"
+args = { a = "soap", b = "baseline" }
+"""
+
+
+def _small(tmp_path: Path, episodes: int = 40) -> Path:
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL.replace("episodes = 40", f"episodes = {episodes}"))
+    return path
+
+
+def _numbers(results) -> list[np.ndarray]:
+    return [a for r in results for c in r.curves for a in (c.steps, c.returns, c.eval_steps)]
+
+
+def test_same_numbers_on_one_and_two_workers_and_ray(tmp_path):
+    cfg = load_config(_small(tmp_path))
+    one = _numbers(run_sweep([cfg], tmp_path / "w1", LocalExecutor(1), show_progress=False))
+    two = _numbers(run_sweep([cfg], tmp_path / "w2", LocalExecutor(2), show_progress=False))
+    ray = make_executor("ray", workers=2)
+    try:
+        via_ray = _numbers(run_sweep([cfg], tmp_path / "ray", ray, show_progress=False))
+    finally:
+        ray.close()
+    for a, b, c in zip(one, two, via_ray, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    assert one[0].shape == (4, 40)
+    # The runs really differ from each other (seeds are spread), and reuse starts from a policy.
+    assert not np.array_equal(one[0][0], one[0][1])
+
+
+def _sweep_cmd(config: Path, out: Path) -> list[str]:
+    return [sys.executable, "-m", "soaprl", "reproduce", "cartpole", "--config", str(config),
+            "--out", str(out), "--workers", "2"]
+
+
+def test_sigkill_and_restart_equals_uninterrupted(tmp_path):
+    config = _small(tmp_path, episodes=300)
+    whole = tmp_path / "whole"
+    assert subprocess.run(_sweep_cmd(config, whole), capture_output=True).returncode == 0
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(_sweep_cmd(config, killed), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    db = killed / "results.db"
+    deadline = time.time() + 120
+    n = 0
+    while time.time() < deadline:
+        if db.exists():
+            try:
+                with sqlite3.connect(db, timeout=5) as conn:
+                    n = conn.execute("SELECT COUNT(*) FROM jobs WHERE kind = 'train'").fetchone()[0]
+            except sqlite3.Error:
+                n = 0
+            if n >= 2:
+                break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 2 <= n < 12, "the sweep should be killed part-way through its 12 runs"
+    again = subprocess.run(_sweep_cmd(config, killed), capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert "done before" in again.stderr
+    a = json.loads((whole / "summary.json").read_text())["figures"]
+    b = json.loads((killed / "summary.json").read_text())["figures"]
+    assert a == b
+
+
+def test_two_sweeps_on_one_results_file(tmp_path):
+    config = _small(tmp_path, episodes=200)
+    out = tmp_path / "shared"
+    cmd = _sweep_cmd(config, out)
+    procs = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for _ in range(2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    with sqlite3.connect(out / "results.db") as conn:
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        rows = conn.execute("SELECT kind, COUNT(*) FROM jobs GROUP BY kind").fetchall()
+    assert dict(rows) == {"teach": 2, "train": 12}
+    solo = tmp_path / "solo"
+    assert subprocess.run(_sweep_cmd(config, solo), capture_output=True).returncode == 0
+    assert json.loads((out / "summary.json").read_text())["figures"] == json.loads(
+        (solo / "summary.json").read_text())["figures"]
+
+
+def test_builtin_configs_parse():
+    for fig in ("2", "3a", "3b", "4a", "4b"):
+        full, quick = builtin_config(f"cartpole-fig{fig}"), builtin_config(f"cartpole-fig{fig}-quick")
+        assert full.rl.runs == 50 and full.rl.episodes == 1000 and len(full.teaching.seeds) == 5
+        assert [c.reward for c in full.curves] == [c.reward for c in quick.curves]
+        assert full.claims
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[[curves]]\nreward = 'soap'\n"
+         "colour = 'red'", "unknown key 'colour'"),
+        ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[[curves]]\nreward = 'gail'",
+         "unknown reward"),
+        ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[[curves]]\nreward = 'soap'\n"
+         "scenario = 'moon'", "unknown scenario"),
+        ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[rl]\nrunz = 3\n[[curves]]\n"
+         "reward = 'soap'", "unknown key 'runz'"),
+        ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'", "missing key 'curves'"),
+    ],
+)
+def test_bad_configs(text, match):
+    import tomllib
+
+    with pytest.raises(SoaprlError, match=match):
+        parse_config(tomllib.loads(text))
+
+
+def test_cli_bad_input_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x\n[[curves]")
+    out = tmp_path / "out"
+    for args in (["--config", str(bad)], ["--figure", "9"], ["--backend", "slurm"],
+                 ["--backend", "ray", "--address", "127.0.0.1:9"], ["--workers", "0"]):
+        proc = run_cli("reproduce", "cartpole", "--quick", "--out", str(out), *args, timeout=120)
+        assert_one_line_error(proc)
+        assert not out.exists()
+    assert_one_line_error(run_cli("reproduce", "mars", "--out", str(out)))
