@@ -68,3 +68,11 @@ def test_stable_baselines3_ppo_learns_on_the_learned_reward() -> None:
     before = _mean_length(lambda obs: np.zeros(1))
     after = _mean_length(lambda obs: model.predict(obs, deterministic=True)[0])
     assert after > 2 * before
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")
+def test_wrapped_env_passes_the_gymnasium_checker() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(LearnedReward(ContinuousCartPoleEnv(max_steps=200), _upright_reward()),
+              skip_render_check=True)

@@ -59,14 +59,16 @@ def return_weights(returns: np.ndarray, transform: str, beta: float) -> np.ndarr
 class PowerConfig:
     """PoWER with importance sampling over the best rollouts kept in memory."""
 
-    sigma: float = 0.5
-    """Initial exploration standard deviation of every weight."""
-    sigma_min: float = 0.02
+    sigma: float = 3.0
+    """Initial exploration standard deviation of every weight (actions saturate at +-1, so
+    large weights are fine; 0.5 stalled in a drifting-cart basin, see docs/rl.md)."""
+    sigma_min: float = 0.3
     """Floor of the exploration standard deviation."""
-    sigma_decay: float = 0.99
+    sigma_decay: float = 0.999
     """Multiplies sigma after every episode (before adaptation)."""
-    adapt: bool = True
-    """Also adapt sigma to the return-weighted spread of the best rollouts around the mean."""
+    adapt: bool = False
+    """Also shrink sigma to the return-weighted spread of the best rollouts around the mean
+    (off: it collapsed exploration within tens of episodes on the cart-pole)."""
     n_best: int = 10
     """Rollouts the update averages over (the importance-sampling memory)."""
     transform: str = "exp"
@@ -138,15 +140,15 @@ class Power:
 class CEMConfig:
     """Cross-entropy method with a diagonal Gaussian."""
 
-    sigma: float = 0.5
+    sigma: float = 3.0
     """Initial standard deviation of every weight."""
-    sigma_min: float = 0.02
-    """Floor added to the refitted standard deviation (keeps exploring)."""
-    population: int = 20
+    sigma_min: float = 0.5
+    """Added to the refitted standard deviation, so exploration never collapses."""
+    population: int = 10
     """Rollouts per generation."""
-    elite_frac: float = 0.25
+    elite_frac: float = 0.3
     """Fraction of a generation the refit uses."""
-    smoothing: float = 0.5
+    smoothing: float = 1.0
     """New mean/std = smoothing * refit + (1 - smoothing) * old."""
 
     def __post_init__(self) -> None:

@@ -15,7 +15,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,19 +24,17 @@ from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec, cartpole_policy_features
 from soaprl.objectives.reward import LinearReward
 from soaprl.rl.rollout import CartPoleRollout
-from soaprl.rl.search import METHODS, RestartConfig, make_search
+from soaprl.rl.search import METHODS, CEMConfig, PowerConfig, RestartConfig, make_search
 from soaprl.scenarios import get_scenario
 
 #: Environment variables that pin BLAS/OpenMP pools to one thread in worker processes
 #: (multi-threaded BLAS made small batched matmuls 5x slower on this machine).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
-#: The PoWER settings tuned on the baseline/nominal benchmark (see docs/rl.md).
+#: Default settings per method (PoWER's were tuned on the baseline/nominal benchmark).
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
-    "power": {"sigma": 3.0, "sigma_decay": 0.999, "sigma_min": 0.3, "adapt": False,
-              "n_best": 10, "beta": 3.0, "transform": "exp"},
-    "cem": {"sigma": 3.0, "population": 20, "elite_frac": 0.25, "smoothing": 0.5,
-            "sigma_min": 0.02},
+    "power": asdict(PowerConfig()),
+    "cem": asdict(CEMConfig()),
 }
 
 
@@ -310,8 +308,3 @@ def train(
                 raise
     finally:
         _restore_env(old)
-
-
-def with_overrides(config: TrainConfig, **changes: Any) -> TrainConfig:
-    """A copy of ``config`` with some fields changed (validated again)."""
-    return replace(config, **changes)

@@ -51,14 +51,17 @@ from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
 from soaprl.rl.search import make_search
 
-#: Exploration tuned for this task (docs/visual_servo.md, "Transfer"): the policy's actions
-#: are convex combinations of Theta's columns (normalized features), so sigma is in action
-#: units; 0.5 explores most of [-1, 1] at the start and the decay lets the search settle
-#: within the 100-episode budget.
+#: Search settings tuned on the locked arm with the baseline reward, 100 episodes
+#: (docs/visual_servo.md, "Transfer"). The features are normalized and spread over 441 cells,
+#: so a weight perturbation of sigma moves the action at a state by only ~0.1 sigma; larger
+#: sigmas (0.6-3) lose the target for good in some runs (error ~1.0), smaller ones (<= 0.1)
+#: barely leave the start. Without sigma adaptation and with a greedy return transform
+#: (beta 10) the 100-episode budget goes furthest; the decay of 0.98 leaves sigma ~0.04 at the
+#: end, so the last episodes show the learned policy rather than exploration.
 VS_SEARCH_OPTIONS: dict[str, dict[str, Any]] = {
     "power": {"sigma": 0.3, "sigma_min": 0.02, "sigma_decay": 0.98, "adapt": False, "n_best": 10,
               "beta": 10.0},
-    "cem": {"sigma": 0.5, "sigma_min": 0.02, "population": 10, "elite_frac": 0.3},
+    "cem": {"sigma": 0.3, "sigma_min": 0.02, "population": 5, "elite_frac": 0.4, "smoothing": 0.5},
 }
 
 
