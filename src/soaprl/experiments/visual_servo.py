@@ -324,17 +324,18 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         "policy_ratio": [e / ref[s] for e in teaching[s]["policy_errors"]],
         "reference_error": ref[s],
     } for s in seeds]
-    centre = {s: center_rank(teaching[s]["reward_weights"]["soap"]) for s in seeds}
+    # String keys: the summary goes through JSON, which would turn int keys into strings.
+    centre = {str(s): center_rank(teaching[s]["reward_weights"]["soap"]) for s in seeds}
 
     claims: list[dict[str, Any]] = []
     # Fig. 6: "high reward to situations where the object is in the center of the camera frame".
-    top = [s for s in seeds if centre[s]["percentile"] >= 90.0]
+    top = [s for s in seeds if centre[str(s)]["percentile"] >= 90.0]
     fig6_seed = seeds[0]
-    pcts = ", ".join(f"seed {s}: {centre[s]['percentile']:.0f}th pct" for s in seeds)
+    pcts = ", ".join(f"seed {s}: {centre[str(s)]['percentile']:.0f}th pct" for s in seeds)
     claims.append({
         "figure": "6",
         "text": "the SOAP reward is high where the object is at the image centre",
-        "reproduced": centre[fig6_seed]["percentile"] >= 90.0 and 2 * len(top) > len(seeds),
+        "reproduced": centre[str(fig6_seed)]["percentile"] >= 90.0 and 2 * len(top) > len(seeds),
         "detail": f"the centre is in the top 10% of the frame's rewards for {len(top)} of {len(seeds)} "
                   f"teacher seeds ({pcts}); Fig. 6 shows seed {fig6_seed}",
     })
@@ -367,17 +368,19 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         w = exp.window
         cors = [_pearson(np.asarray(r["baseline_returns"][w:]), np.asarray(r["learned_returns"][w:]))
                 for r in runs["soap"]]
-        med = float(np.nanmedian(cors))
+        finite = [c for c in cors if np.isfinite(c)]
+        med = float(np.median(finite)) if finite else float("-inf")
         shown = cors[0]
         claims.append({
             "figure": "7b",
             "text": "the learned (SOAP) reward tracks the improvements the baseline reward measures",
             "reproduced": bool(med >= TRACKING_CORRELATION),
             "detail": f"Pearson r between the SOAP and the baseline return per episode after episode "
-                      f"{exp.window}: median {med:.2f} over {len(cors)} SOAP runs (needs >= "
+                      f"{exp.window}: median {med:.2f} over {len(finite)} SOAP runs (needs >= "
                       f"{TRACKING_CORRELATION}), {shown:.2f} in the run shown",
         })
-        fig7 = {"soap_correlations": cors, "shown_run": 0}
+        # JSON has no NaN: a run whose returns never changed has no correlation.
+        fig7 = {"soap_correlations": [c if np.isfinite(c) else None for c in cors], "shown_run": 0}
     return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "claims": claims,
             "fig7b": fig7, "finals": finals, "holding_still_return": hold}
 

@@ -1,0 +1,106 @@
+"""`soaprl reproduce visual-servo`: teaching within 2x of the reference, identical numbers on 1 and 2
+workers (the second through the CLI), resuming, figures and report, bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from soaprl.errors import SoaprlError
+from soaprl.experiments.visual_servo import (
+    QUICK,
+    TAUGHT_FACTOR,
+    VisualServoExperiment,
+    improved_runs,
+    reproduce_visual_servo,
+    run_teaching,
+    teaching_payload,
+)
+from tests.conftest import assert_one_line_error, run_cli
+
+
+def _numbers(summary: dict) -> dict:
+    """Everything in a summary that the executor must not change (no times, no paths)."""
+    a = summary["analysis"]
+    return {"curves": a["curves"], "teaching": a["teaching"], "claims": a["claims"],
+            "centre": a["soap_centre"], "fig7b": a["fig7b"]}
+
+
+def test_each_teaching_run_ends_within_2x_of_the_reference(tmp_path):
+    job = {"payload": teaching_payload(QUICK, 0), "files": {"out": str(tmp_path / "t")}}
+    result = run_teaching(job)
+    ref = result["reference_error"]
+    assert 0.03 < ref < 0.06
+    assert len(result["episodes"]) == 2 and all(2 <= n < 30 for n in result["episodes"])
+    assert all(result["solved"])
+    for errors, policy_error in zip(result["errors"], result["policy_errors"], strict=True):
+        assert errors[-1] <= TAUGHT_FACTOR * ref
+        assert policy_error <= TAUGHT_FACTOR * ref  # the final policy alone, no teacher
+        assert errors[0] > 5 * ref  # COACH starts from a zero policy, which does not track
+    # The second run started from the first run's w, with another teacher seed.
+    assert result["session_hashes"][0] != result["session_hashes"][1]
+    assert set(result["rewards"]) == {"soap", "reirl", "reirlp"}
+    assert all((tmp_path / "t" / name).is_file() for name in result["rewards"].values())
+
+
+def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
+    one = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=False)
+    for name in ("report.md", "summary.json", "fig6.png", "fig6.svg", "fig7a.png", "fig7a.svg",
+                 "fig7b.png", "fig7b.svg"):
+        assert (tmp_path / "one" / name).is_file(), name
+    assert one["claims"] == 4 and 0 <= one["claims_reproduced"] <= 4 and one["seconds"] > 0
+    report = (tmp_path / "one" / "report.md").read_text()
+    assert f"**{one['claims_reproduced']} of 4 claims reproduced.**" in report
+    assert report.count("reproduced**: ") == 4 and "| SOAP |" in report
+    curves = one["analysis"]["curves"]
+    assert set(curves) == {"soap", "reirl", "reirlp", "baseline"}
+    assert all(c["runs"] == QUICK.runs and len(c["curve_mean"]) == QUICK.episodes for c in curves.values())
+
+    proc = run_cli("reproduce", "visual-servo", "--quick", "--out", str(tmp_path / "two"),
+                   "--workers", "2", "--json", timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    two = json.loads(proc.stdout)
+    assert _numbers(two) == _numbers(one)
+
+    # A rerun into the same directory finds every job done and gives the same numbers.
+    again = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=False)
+    assert _numbers(again) == _numbers(one)
+
+
+def test_figure_6_alone_needs_no_rl(tmp_path):
+    exp = replace(QUICK, teacher_seeds=(0,), max_episodes=(12, 12))
+    s = reproduce_visual_servo(tmp_path, figures=["6"], experiment=exp, progress=False)
+    assert s["claims"] == 1 and s["analysis"]["curves"] == {}
+    assert (tmp_path / "fig6.png").is_file() and not (tmp_path / "fig7a.png").exists()
+
+
+def test_improved_runs_criterion():
+    returns = np.array([[-100.0] * 10 + [-89.0] * 10, [-100.0] * 10 + [-91.0] * 10])
+    assert improved_runs(returns, 10, 0.1).tolist() == [True, False]
+
+
+def test_bad_input_is_a_one_line_error(tmp_path):
+    with pytest.raises(SoaprlError) as exc:
+        reproduce_visual_servo(tmp_path, figures=["8"], progress=False)
+    assert "\n" not in str(exc.value)
+    bad = VisualServoExperiment(runs=0)
+    with pytest.raises(SoaprlError):
+        reproduce_visual_servo(tmp_path, experiment=bad, progress=False)
+    with pytest.raises(SoaprlError):
+        reproduce_visual_servo(tmp_path, quick=True, backend="slurm", progress=False)
+    assert_one_line_error(run_cli("reproduce", "visual-servo", "--figure", "9", "--out", str(tmp_path)))
+    assert_one_line_error(run_cli("reproduce", "visual-servo", "--quick", "--workers", "0",
+                                  "--out", str(tmp_path)))
+
+
+def test_results_file_is_reused_only_for_identical_payloads(tmp_path: Path):
+    exp = replace(QUICK, teacher_seeds=(0,), max_episodes=(12, 12), runs=1, episodes=10, window=2)
+    a = reproduce_visual_servo(tmp_path, experiment=exp, progress=False)
+    b = reproduce_visual_servo(tmp_path, experiment=replace(exp, rl_seed=1), progress=False)
+    assert _numbers(a)["teaching"] == _numbers(b)["teaching"]
+    curve = [s["analysis"]["curves"]["baseline"]["curve_mean"] for s in (a, b)]
+    assert curve[0] != curve[1]
