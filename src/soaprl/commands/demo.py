@@ -52,8 +52,17 @@ def demo(
     t0 = time.time()
     if out.exists():
         shutil.rmtree(out)
-    err_console.print(f"[1/1] teaching the cart-pole with the noisy simulated teacher (seed {seed})")
+    err_console.print(f"[1/3] teaching the cart-pole with the noisy simulated teacher (seed {seed})")
     summary = teach_paper_protocol(out / "teaching", seed)
+    err_console.print("[2/3] the paper's cart-pole experiments, quick variant (Figs. 2, 3a, 3b, 4a, 4b)")
+    from soaprl.commands.reproduce import reproduce_cartpole, reproduce_configs
+
+    cart = reproduce_cartpole(reproduce_configs("cartpole", True, [], []), out / "reproduce-cartpole",
+                              "local", None, None)
+    summary["cartpole_reproduction"] = {k: cart[k] for k in ("report", "claims", "claims_reproduced",
+                                                              "seconds")}
+    err_console.print("[3/3] the visual-servoing experiment, quick variant (Figs. 6, 7)")
+    vs_line = _visual_servo(out / "reproduce-visual-servo", summary)
     summary["seconds"] = round(time.time() - t0, 1)
     r1, r2 = summary["run1"], summary["run2"]
     human = (
@@ -63,6 +72,22 @@ def demo(
         f"{'balanced 5000 steps' if r2['solved'] else 'not solved'}\n"
         f"sessions: {r1['session']}, {r2['session']}\n"
         f"SOAP reward (both runs): {r2['reward']}\n"
-        f"inspect with: soaprl inspect {r2['session']}"
+        f"inspect with: soaprl inspect {r2['session']}\n"
+        f"cart-pole quick reproduction: {cart['claims_reproduced']} of {cart['claims']} claims "
+        f"reproduced; figures and report in {cart['out']} ({cart['report']})\n"
+        f"{vs_line}\n"
+        f"total {summary['seconds']:.0f} s; the full paper-scale run: soaprl reproduce cartpole"
     )
     emit(summary, as_json, human)
+
+
+def _visual_servo(out: Path, summary: dict) -> str:
+    try:
+        from soaprl.experiments.visual_servo import reproduce_visual_servo
+    except ImportError:
+        return "visual-servo reproduction: not available in this build"
+    vs = reproduce_visual_servo(out, quick=True, backend="local", address=None, workers=None, figures=[])
+    summary["visual_servo_reproduction"] = {k: vs.get(k) for k in ("report", "claims", "claims_reproduced",
+                                                                    "seconds")}
+    return (f"visual-servo quick reproduction: {vs['claims_reproduced']} of {vs['claims']} claims "
+            f"reproduced; figures and report in {out}")
