@@ -252,7 +252,8 @@ def train_visual_servo_run(
     ``env_options`` default to the transfer env (A1 + A4 locked, A3 + A6 active). The search
     starts from ``theta0`` (default: zeros, the arm holds still) with the task-tuned options of
     :data:`VS_SEARCH_OPTIONS` updated by ``search_options``. ``measure`` is a learned reward to
-    also measure a baseline-driven run by (default: ``reward`` itself).
+    also score a baseline-driven run by (``reward=None`` only; a learned-reward run is scored
+    by its own reward).
 
     Returns ``baseline_returns`` (eq. 8, every episode), ``returns`` (under the optimized
     reward), ``learned_returns`` (under the learned/measured reward, or None),
@@ -263,6 +264,8 @@ def train_visual_servo_run(
         raise SoaprlError(f"episodes must be >= 1, got {episodes}")
     if method not in VS_SEARCH_OPTIONS:
         raise SoaprlError(f"unknown search method {method!r}; choose from {', '.join(VS_SEARCH_OPTIONS)}")
+    if reward is not None and measure is not None:
+        raise SoaprlError("measure scores a baseline run; a learned-reward run is scored by its reward")
     t0 = time.perf_counter()
     scored = reward if reward is not None else measure
     rollout = VisualServoRollout(env_options, reward=scored)
