@@ -269,6 +269,15 @@ def via_point_image_positions() -> list[tuple[float, float]]:
     return out
 
 
+def _by_teacher_seed(exp: VisualServoExperiment, values: np.ndarray, mean: bool = False) -> dict[str, Any]:
+    # Run j used teacher seed j mod n (the baseline's runs share the RL seeds, not a teacher).
+    out: dict[str, Any] = {}
+    for k, s in enumerate(exp.teacher_seeds):
+        v = values[k :: len(exp.teacher_seeds)]
+        out[str(s)] = float(v.mean()) if mean else f"{int(np.sum(v))}/{v.size}"
+    return out
+
+
 def holding_still_return() -> float:
     """Baseline return of the zero policy (the arm holds still) on the transfer env."""
     from soaprl.rl.visual_servo import VisualServoRollout
@@ -304,6 +313,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
             # Exploration makes the first episodes worse than holding still, so a run can
             # "improve" by merely exploring less; beating the zero policy is the stricter bar.
             "beats_holding_still": int(np.sum(last > hold)),
+            "improved_by_teacher_seed": _by_teacher_seed(exp, improved),
+            "final_error_by_teacher_seed": _by_teacher_seed(exp, -last / per_step, mean=True),
             "curve_mean": base.mean(axis=0).tolist(),
             "curve_std": base.std(axis=0).tolist(),
         }
@@ -318,6 +329,7 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     ref = {s: teaching[s]["reference_error"] for s in seeds}
     teach_rows = [{
         "seed": s,
+        "zero_rewards": [n for n, w in teaching[s]["reward_weights"].items() if not np.any(w)],
         "episodes": teaching[s]["episodes"],
         "solved": teaching[s]["solved"],
         "last_episode_ratio": [e[-1] / ref[s] for e in teaching[s]["errors"]],
@@ -491,6 +503,10 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
             f"{t['policy_ratio'][0]:.2f}x / {t['policy_ratio'][1]:.2f}x | {'yes' if ok else 'no'} |")
     ref = a["teaching"][0]["reference_error"]
     lines += ["", f"The paper's person needed 17 and 23 episodes; reference error {ref:.4f}.", ""]
+    zero = [f"{n} (seed {t['seed']})" for t in a["teaching"] for n in t["zero_rewards"]]
+    if zero:
+        lines += [f"Learned rewards that are identically zero (the learner's optimum is w = 0, so RL "
+                  f"with them has no signal): {', '.join(zero)}.", ""]
     claims = {c["figure"]: [] for c in a["claims"]}
     for c in a["claims"]:
         claims[c["figure"]].append(c)
@@ -519,6 +535,17 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
                          f"{c['final_error']:.3f} | {c['first_mean']:.0f} ({c['first_error']:.3f}) | "
                          f"{c['mean_policy_error']:.3f} | {c['improved_runs']}/{c['runs']} | "
                          f"{c['beats_holding_still']}/{c['runs']} |")
+        seeds = list(next(iter(a["curves"].values()))["improved_by_teacher_seed"])
+        lines += ["", "Runs improved and final tracking error by teacher seed (the baseline's runs use the "
+                  "same RL seeds but no teacher):", "",
+                  "| reward | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+                  "|---|" + "---|" * len(seeds)]
+        for name in REWARDS:
+            if name in a["curves"]:
+                c = a["curves"][name]
+                cells = [f"{c['improved_by_teacher_seed'][s]}, {c['final_error_by_teacher_seed'][s]:.3f}"
+                         for s in seeds]
+                lines.append(f"| {c['label']} | " + " | ".join(cells) + " |")
         hold = a["holding_still_return"]
         lines += ["", f"Holding still (the zero policy the search starts from) gives return {hold:.0f} "
                   f"(tracking error {-hold / 60000:.3f}); the reference IBVS controller on A3 + A6 tracks "
@@ -528,6 +555,19 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
                   "![Fig. 7b](fig7b.png)", "", "Claims of the paper (section IV-B):", ""]
         lines += [_claim_line(c) for c in claims.get("7b", [])]
         lines.append("")
+    lines += ["## Acceptance checks of issue 6", ""]
+    ratios = [r for t in a["teaching"] for r in t["policy_ratio"] + t["last_episode_ratio"]]
+    taught = all(r <= TAUGHT_FACTOR for r in ratios)
+    lines.append(f"- {'met' if taught else 'NOT met'}: every teaching run ends within {TAUGHT_FACTOR:g}x "
+                 "of the reference controller's tracking error (last episode and final policy)")
+    need = int(np.ceil(0.9 * exp.runs))
+    for name in REWARDS:
+        if name in a["curves"]:
+            c = a["curves"][name]
+            ok = c["improved_runs"] >= need
+            lines.append(f"- {'met' if ok else 'NOT met'}: {c['label']}: {c['improved_runs']} of "
+                         f"{c['runs']} runs improved (needs {need})")
+    lines.append("")
     return "\n".join(lines)
 
 
