@@ -36,15 +36,30 @@ def test_kernel_matches_gymnasium_reference(scenario: str, reward_index: int) ->
     sc = get_scenario(scenario)
     rng = np.random.default_rng(reward_index)
     for theta in (lqr_theta(), lqr_theta() + 0.3 * rng.normal(size=256), rng.normal(size=256)):
-        fast = CartPoleRollout(sc.params(), sc.init_state, reward=reward, max_steps=1500)
-        got = fast.run(theta, record=True)
         want = reference_episode(sc.make_env(max_steps=1500), LinearPolicy(SPEC, theta), reward)
-        assert got.steps == want.steps
-        assert got.terminated == want.terminated
-        np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
-        assert got.ret == pytest.approx(want.ret, rel=1e-9, abs=1e-9)
-        if reward is None:
-            assert got.ret == got.steps
+        for generic in (False, True):  # the cart-pole grid's own kernel, and the general one
+            fast = CartPoleRollout(sc.params(), sc.init_state, reward=reward, max_steps=1500,
+                                   generic=generic)
+            assert fast.specialized is not generic
+            got = fast.run(theta, record=True)
+            assert got.steps == want.steps
+            assert got.terminated == want.terminated
+            np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
+            assert got.ret == pytest.approx(want.ret, rel=1e-9, abs=1e-9)
+            if reward is None:
+                assert got.ret == got.steps
+
+
+def test_general_kernel_with_another_policy_grid() -> None:
+    spec = RBFSpec.grid((0, 1, 2, 3), (-2, -2, -0.2, -2), (2, 2, 0.2, 2), (3, 3, 5, 3), 4)
+    theta = np.random.default_rng(4).normal(size=spec.n_features)
+    sc = get_scenario("nominal")
+    fast = CartPoleRollout(sc.params(), sc.init_state, policy_spec=spec, max_steps=500)
+    assert not fast.specialized
+    got = fast.run(theta, record=True)
+    want = reference_episode(sc.make_env(max_steps=500), LinearPolicy(spec, theta))
+    assert got.steps == want.steps
+    np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
 
 
 def test_kernel_is_deterministic_and_baseline_return_is_steps() -> None:
@@ -76,13 +91,14 @@ def test_factorized_grid_value_equals_rbf_features(normalized: bool) -> None:
             assert got == pytest.approx(want, rel=1e-10, abs=1e-12)
 
 
-def test_far_outside_the_grid_is_finite_and_nearest_center() -> None:
+@pytest.mark.parametrize("far", [30.0, 52.0, 80.0, -500.0, 1e6])
+def test_far_outside_the_grid_is_finite_and_matches_rbf_into(far: float) -> None:
     arrays = kernel_grid(SPEC)
     w = np.arange(256, dtype=float)
-    s = np.array([0.0, 80.0, 0.0, 0.0])  # xdot far beyond every center
-    got = grid_value(w, s, *arrays, True)
-    want = float(w @ SPEC(s))
-    assert np.isfinite(got) and got == pytest.approx(want, rel=1e-9)
+    for s in (np.array([0.0, far, 0.0, 0.0]), np.array([0.0, far, 0.1, -far])):
+        got = grid_value(w, s, *arrays, True)
+        want = float(w @ SPEC(s))  # rbf_into: per-row normalization, nearest-center fallback
+        assert np.isfinite(got) and got == pytest.approx(want, rel=1e-9)
 
 
 def test_every_scenario_builds_a_rollout() -> None:
@@ -90,3 +106,21 @@ def test_every_scenario_builds_a_rollout() -> None:
         sc = get_scenario(name)
         out = CartPoleRollout(sc.params(), sc.init_state, max_steps=50).run(np.zeros(256))
         assert 1 <= out.steps <= 50
+
+
+@pytest.mark.parametrize("xdot", [30.0, 52.0, -80.0])
+def test_both_kernels_handle_states_far_outside_the_grid(xdot: float) -> None:
+    from soaprl.envs.cartpole_physics import CartPoleParams
+
+    reward = _rewards()[1]
+    theta = np.random.default_rng(8).normal(size=256)
+    env = get_scenario("nominal").make_env(max_steps=50)
+    want = reference_episode(env, LinearPolicy(SPEC, theta), reward,
+                             init_state=np.array([0.0, xdot, 0.0, 40.0]))
+    for generic in (False, True):
+        ro = CartPoleRollout(CartPoleParams(), (0.0, xdot, 0.0, 40.0), reward=reward,
+                             max_steps=50, generic=generic)
+        got = ro.run(theta, record=True)
+        assert got.steps == want.steps
+        np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
+        assert got.ret == pytest.approx(want.ret, rel=1e-9)

@@ -9,7 +9,10 @@ product of the per-dimension normalizers (8 exps, 32 products and one 16x16 matr
 product per step for the 4x4x4x4 cart-pole grid). The matrix-vector product runs four rows at
 a time so the additions of different rows overlap instead of waiting on one another. With a
 shared grid the reward reuses the policy's factors and outer products. The small helpers are
-inlined into the episode loop (``inline="always"``: 1.5x faster than calls, measured).
+inlined into the episode loop (``inline="always"``: 1.5x faster than calls, measured), and
+the cart-pole's own 4 x 4 x 4 x 4 grid has its own episode kernel with literal loop bounds,
+:func:`cartpole_episode_4x4` (another 1.35x); :func:`cartpole_episode` serves every other
+grid. Both compute the same sums in the same order.
 
 Exploration is in parameter space (one perturbed theta per episode, drawn by the search in
 Python), so the kernel is deterministic: same inputs, same episode. The sums are ordered
@@ -31,13 +34,44 @@ REWARD_BASELINE = 0
 REWARD_LINEAR = 1
 
 
+#: A row sum outside [TINY, 1 / TINY] is recomputed center by center and normalized on its own,
+#: so products of rows can neither underflow nor lose precision in subnormals.
+TINY = 1e-100
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _row_direct(s, centers, i, n, inv_width, normalized, g):  # noqa: ANN001
+    # One exp per center; the row normalized on its own (so it sums to 1), and one-hot at the
+    # nearest center where every Gaussian underflows, the fallback of rbf_into. Inlined: a
+    # call here forces g out of registers and cost 30% per step (measured), even untaken.
+    total = 0.0
+    for c in range(n):
+        z = (s - centers[i, c]) * inv_width
+        v = np.exp(-0.5 * z * z)
+        g[i, c] = v
+        total += v
+    if total <= 0.0:
+        best = 0
+        for c in range(n):
+            if abs(s - centers[i, c]) < abs(s - centers[i, best]):
+                best = c
+        for c in range(n):
+            g[i, c] = 1.0 if c == best else 0.0
+        return 1.0
+    if normalized:
+        for c in range(n):
+            g[i, c] /= total
+        return 1.0
+    return total
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def grid_factors(state, dims, centers, counts, inv_widths, steps, normalized, g):  # noqa: ANN001
     """1-D Gaussian factors into ``g`` (n_dims, n_max); returns their normalizer.
 
-    Row i holds exp(-0.5 ((s_i - c_ik) / width_i)^2) up to a common factor that the returned
-    normalizer (the product of the row sums, i.e. the sum of all grid features) carries, so
-    factors / normalizer are the normalized features. For evenly spaced centers
+    Row i holds exp(-0.5 ((s_i - c_ik) / width_i)^2); the returned normalizer is the product of
+    the row sums (the sum of all grid features), or 1 for an unnormalized grid, so features =
+    outer product of the rows / normalizer. For evenly spaced centers
     (``steps[i] = (h, exp(-h^2))`` with h the spacing over the width, h > 0) the row follows
     the recurrence e_(k+1) = e_k exp(h z_k - h^2 / 2) with z_(k+1) = z_k - h, two exps per row
     instead of one per center and no data-dependent branches (an anchored variant with one
@@ -50,6 +84,7 @@ def grid_factors(state, dims, centers, counts, inv_widths, steps, normalized, g)
         s = state[dims[i]]
         n = counts[i]
         h = steps[i, 0]
+        total = 0.0
         if h > 0.0:
             z = (s - centers[i, 0]) * inv_widths[i]
             v = np.exp(-0.5 * z * z)
@@ -61,23 +96,8 @@ def grid_factors(state, dims, centers, counts, inv_widths, steps, normalized, g)
                 ratio *= steps[i, 1]
                 g[i, k] = v
                 total += v
-            if not total > 0.0 or not total < np.inf:
-                h = 0.0  # far outside the grid: redo the row below, center by center
-        if h <= 0.0:
-            total = 0.0
-            for c in range(n):
-                z = (s - centers[i, c]) * inv_widths[i]
-                v = np.exp(-0.5 * z * z)
-                g[i, c] = v
-                total += v
-            if normalized and total <= 0.0:
-                best = 0
-                for c in range(n):
-                    if abs(s - centers[i, c]) < abs(s - centers[i, best]):
-                        best = c
-                for c in range(n):
-                    g[i, c] = 1.0 if c == best else 0.0
-                total = 1.0
+        if not (total > TINY and total < 1.0 / TINY):
+            total = _row_direct(s, centers, i, n, inv_widths[i], normalized, g)
         norm *= total
     return norm if normalized else 1.0
 
@@ -166,6 +186,15 @@ def grid_outer(g, counts, a, b):  # noqa: ANN001
 
 
 @njit(cache=True, error_model="numpy")
+def _value_on_grid(w, s, dims, centers, counts, inv_widths, steps, normalized, g, a, b):  # noqa: ANN001
+    # A real call, not inlined: a reward on its own grid is the rare case, and inlining it
+    # into the episode loop slowed the shared-grid loop by ~30% (measured).
+    norm = grid_factors(s, dims, centers, counts, inv_widths, steps, normalized, g)
+    n_a, n_b = grid_outer(g, counts, a, b)
+    return bilinear(w, a, n_a, b, n_b) / norm
+
+
+@njit(cache=True, error_model="numpy")
 def grid_value(weights, state, dims, centers, counts, inv_widths, steps, normalized):  # noqa: ANN001
     """weights . features(state) through the kernels' factorization (tests and one-offs)."""
     g = np.empty((dims.shape[0], centers.shape[1]))
@@ -234,11 +263,125 @@ def cartpole_episode(
             if shared:
                 ret += bilinear(w, a_buf, n_a, b_buf, n_b) / norm
             else:
-                rnorm = grid_factors(
-                    s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized, rg
+                ret += _value_on_grid(
+                    w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
+                    rg, ra_buf, rb_buf,
                 )
-                rn_a, rn_b = grid_outer(rg, r_counts, ra_buf, rb_buf)
-                ret += bilinear(w, ra_buf, rn_a, rb_buf, rn_b) / rnorm
+        else:
+            ret += 1.0
+        failed = cartpole_step(s, act, params, nxt)
+        s, nxt = nxt, s
+        steps = t + 1
+        if failed:
+            break
+    return steps, ret, failed
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _factors_4x4(state, dims, centers, inv_widths, steps, g):  # noqa: ANN001
+    # grid_factors for 4 dims x 4 evenly spaced centers, normalized, with literal bounds.
+    norm = 1.0
+    for i in range(4):
+        s = state[dims[i]]
+        h = steps[i, 0]
+        z = (s - centers[i, 0]) * inv_widths[i]
+        v = np.exp(-0.5 * z * z)
+        ratio = np.exp(h * z - 0.5 * h * h)
+        g[i, 0] = v
+        total = v
+        for k in range(1, 4):
+            v *= ratio
+            ratio *= steps[i, 1]
+            g[i, k] = v
+            total += v
+        if not (total > TINY and total < 1.0 / TINY):
+            total = _row_direct(s, centers, i, 4, inv_widths[i], True, g)
+        norm *= total
+    return norm
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _value_4x4(weights, g, a, b):  # noqa: ANN001
+    # grid_outer + bilinear for 4 x 4 x 4 x 4 with literal bounds (same sums, same order).
+    for i in range(4):
+        for j in range(4):
+            a[i * 4 + j] = g[0, i] * g[1, j]
+            b[i * 4 + j] = g[2, i] * g[3, j]
+    total = 0.0
+    for p in range(0, 16, 4):
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        c3 = 0.0
+        for q in range(16):
+            bq = b[q]
+            c0 += weights[p * 16 + q] * bq
+            c1 += weights[p * 16 + 16 + q] * bq
+            c2 += weights[p * 16 + 32 + q] * bq
+            c3 += weights[p * 16 + 48 + q] * bq
+        total += a[p] * c0 + a[p + 1] * c1 + a[p + 2] * c2 + a[p + 3] * c3
+    return total
+
+
+@njit(cache=True, error_model="numpy")
+def cartpole_episode_4x4(
+    s0,
+    params,
+    theta,
+    p_dims,
+    p_centers,
+    p_inv_widths,
+    p_steps,
+    reward_kind,
+    w,
+    r_dims,
+    r_centers,
+    r_counts,
+    r_inv_widths,
+    r_steps,
+    r_normalized,
+    shared,
+    max_steps,
+    states_out,
+):  # noqa: ANN001
+    """:func:`cartpole_episode` for the cart-pole's own policy grid: 4 x 4 x 4 x 4 normalized
+    RBFs on evenly spaced centers.
+
+    Same results as the general kernel (the sums are the same, in the same order); literal
+    loop bounds let the compiler unroll everything, measured 1.3-1.45x faster (7.4M vs 5.1M
+    steps/s with the baseline reward, 5.1M vs 4.0M with a learned reward on the same grid).
+    """
+    record = states_out.shape[0] >= max_steps
+    g = np.empty((4, 4))
+    a_buf = np.empty(16)
+    b_buf = np.empty(16)
+    n_scratch = w.shape[0] + 1
+    rg = np.empty((r_dims.shape[0], r_centers.shape[1]))
+    ra_buf = np.empty(n_scratch)
+    rb_buf = np.empty(n_scratch)
+    s = s0.copy()
+    nxt = np.empty(4)
+    ret = 0.0
+    steps = 0
+    failed = False
+    for t in range(max_steps):
+        if record:
+            for j in range(4):
+                states_out[t, j] = s[j]
+        norm = _factors_4x4(s, p_dims, p_centers, p_inv_widths, p_steps, g)
+        act = _value_4x4(theta, g, a_buf, b_buf) / norm
+        if act > 1.0:
+            act = 1.0
+        elif act < -1.0:
+            act = -1.0
+        if reward_kind == REWARD_LINEAR:
+            if shared:
+                ret += _value_4x4(w, g, a_buf, b_buf) / norm
+            else:
+                ret += _value_on_grid(
+                    w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
+                    rg, ra_buf, rb_buf,
+                )
         else:
             ret += 1.0
         failed = cartpole_step(s, act, params, nxt)

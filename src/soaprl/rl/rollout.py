@@ -11,7 +11,12 @@ from soaprl.envs.cartpole_physics import CartPoleParams
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec, cartpole_policy_features
 from soaprl.objectives.reward import LinearReward
-from soaprl.rl.kernels import REWARD_BASELINE, REWARD_LINEAR, cartpole_episode
+from soaprl.rl.kernels import (
+    REWARD_BASELINE,
+    REWARD_LINEAR,
+    cartpole_episode,
+    cartpole_episode_4x4,
+)
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,7 @@ class CartPoleRollout:
         policy_spec: RBFSpec | None = None,
         reward: LinearReward | None = None,
         max_steps: int = DEFAULT_MAX_STEPS,
+        generic: bool = False,
     ) -> None:
         if max_steps < 1:
             raise SoaprlError(f"max_steps must be >= 1, got {max_steps}")
@@ -85,6 +91,14 @@ class CartPoleRollout:
             self._r = kernel_grid(reward.spec)
             self._shared = reward.spec.same_as(self.policy_spec)
         self._no_record = np.empty((0, 4))
+        # The cart-pole's own grid (4 x 4 x 4 x 4, even centers, normalized) has a kernel with
+        # literal loop bounds; ``generic=True`` forces the general one (tests compare both).
+        self.specialized = (
+            not generic
+            and self.policy_spec.normalized
+            and self.policy_spec.counts == (4, 4, 4, 4)
+            and bool(np.all(self._p[4][:, 0] > 0))
+        )
 
     @property
     def n_params(self) -> int:
@@ -99,19 +113,17 @@ class CartPoleRollout:
                 f"policy weights have {theta.shape[0]} entries, the features {self.n_params}"
             )
         out = np.empty((self.max_steps, 4)) if record else self._no_record
-        steps, ret, failed = cartpole_episode(
-            self.init_state,
-            self._params,
-            theta,
-            *self._p,
-            self.policy_spec.normalized,
-            self._kind,
-            self._w,
-            *self._r,
-            self.reward.spec.normalized if self.reward is not None else True,
-            self._shared,
-            self.max_steps,
-            out,
-        )
+        r_normalized = self.reward.spec.normalized if self.reward is not None else True
+        if self.specialized:
+            dims, centers, _, inv_widths, steps_ = self._p
+            steps, ret, failed = cartpole_episode_4x4(
+                self.init_state, self._params, theta, dims, centers, inv_widths, steps_,
+                self._kind, self._w, *self._r, r_normalized, self._shared, self.max_steps, out,
+            )
+        else:
+            steps, ret, failed = cartpole_episode(
+                self.init_state, self._params, theta, *self._p, self.policy_spec.normalized,
+                self._kind, self._w, *self._r, r_normalized, self._shared, self.max_steps, out,
+            )
         states = out[:steps].copy() if record else None
         return EpisodeOutcome(int(steps), float(ret), bool(failed), states)
