@@ -18,7 +18,7 @@ DEFAULT_OUT = Path("runs") / "results.db"
 
 def load_init_theta(path: Path, task: str) -> np.ndarray:
     """Policy reuse: flat weights from a session file (its taught policy) or a policy JSON."""
-    from soaprl.features import cartpole_policy_features
+    from soaprl.features import RBFSpec, cartpole_policy_features
 
     spec = cartpole_policy_features()
     if not path.exists():
@@ -38,6 +38,10 @@ def load_init_theta(path: Path, task: str) -> np.ndarray:
             raise SoaprlError(f"{path}: session is for task {session.task!r}, not {task!r}")
         if session.policy_theta is None:
             raise SoaprlError(f"{path}: session has no finished episode, so no taught policy")
+        recorded = session.config.get("policy_features")
+        if isinstance(recorded, dict) and not RBFSpec.from_dict(recorded).same_as(spec):
+            raise SoaprlError(f"{path}: the session's policy features do not match the {task} "
+                              "task's")
         theta = session.policy_theta
     theta = np.asarray(theta, dtype=np.float64)
     if theta.size != spec.n_features or not np.all(np.isfinite(theta)):
