@@ -68,8 +68,12 @@ class ReirlConfig:
 
     delta: float = 0.05
     """Confidence of the Hoeffding bounds eps_i (each holds with probability 1 - delta)."""
-    eps_scale: float = 1.0
-    """Multiplies every eps_i (0 turns the L1 term off)."""
+    eps_scale: float = 0.25
+    """Multiplies every eps_i (0 turns the L1 term off). At 1 the bound is wider than the gap
+    between expert and samples when all episodes are equally long (the visual-servo task's
+    fixed 600 steps) and REIRLp's optimum is theta = 0 for most teacher seeds; at 0.25 every
+    seed gives a reward, and the cart-pole rewards barely move (EPIC to the baseline 0.418 -> 0.420
+    over 10 teacher seeds)."""
     max_iter: int = 5000
     """Iteration cap."""
     tol: float = 1e-6
