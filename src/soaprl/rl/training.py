@@ -31,7 +31,7 @@ from soaprl.scenarios import get_scenario
 #: (multi-threaded BLAS made small batched matmuls 5x slower on this machine).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
-#: Default settings per method (PoWER's were tuned on the baseline/nominal benchmark).
+#: Default settings per method (both tuned on the baseline/nominal benchmark, docs/rl.md).
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
     "power": asdict(PowerConfig()),
     "cem": asdict(CEMConfig()),
