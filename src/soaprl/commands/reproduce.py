@@ -55,7 +55,9 @@ def reproduce_cartpole(configs, out: Path, backend: str, address: str | None, wo
 def reproduce(
     task: str = typer.Argument(..., help="cartpole or visual-servo."),
     quick: bool = typer.Option(False, help="The quick variant of each figure (about a minute)."),
-    figure: list[str] = typer.Option([], help="Only this figure (repeatable): 2, 3a, 3b, 4a, 4b."),
+    figure: list[str] = typer.Option(
+        [], help="Only this figure (repeatable): 2, 3a, 3b, 4a, 4b (cartpole); 6, 7 (visual-servo)."
+    ),
     config: list[Path] = typer.Option([], help="Run these TOML experiment configs instead."),
     out: Path = typer.Option(None, help="Output directory (default runs/reproduce/TASK[-quick])."),
     backend: str = typer.Option("local", help="local (process pool) or ray."),
