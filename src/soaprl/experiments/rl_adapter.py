@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
@@ -11,12 +9,14 @@ from soaprl.errors import SoaprlError
 
 def train_config(payload: dict[str, Any], files: dict[str, Any]):  # noqa: ANN201
     """The :class:`TrainConfig` of a payload, with the reward and reused policy loaded."""
+    from soaprl.objectives.reward import LinearReward
     from soaprl.rl.training import TrainConfig
     from soaprl.storage import read_session
 
     reward_body = None
     if payload["reward"] != "baseline":
-        reward_body = json.loads(Path(files["reward"]).read_text())
+        # The reward's body only: the file header's package version must not change run keys.
+        reward_body = LinearReward.load(files["reward"], task=payload["task"]).to_dict()
     init_theta = None
     if payload["reuse"]:
         session = read_session(files["policy_session"])

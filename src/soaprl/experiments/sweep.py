@@ -9,6 +9,7 @@ j of every curve shares the RL seed [rl.seed, j] (common random numbers across r
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -51,8 +52,12 @@ class ExperimentResult:
     """Teaching-stage result per teacher seed."""
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _reward_hash(path: Path) -> str:
+    # Hash the reward's content, not the file: its header names the package version.
+    from soaprl.objectives.reward import LinearReward
+
+    body = LinearReward.load(path).to_dict()
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
 def _teaching_dir(out: Path, payload: dict[str, Any]) -> Path:
@@ -137,7 +142,7 @@ def run_sweep(
                     policy_file = tdir / tres["policy_session"] if curve.reuse else None
                     payload = train_payload(
                         task=cfg.task, reward=curve.reward,
-                        reward_hash=None if reward_file is None else _sha256(reward_file),
+                        reward_hash=None if reward_file is None else _reward_hash(reward_file),
                         teacher_seed=tseed, scenario=curve.scenario, reuse=curve.reuse,
                         episodes=cfg.rl.episodes, method=cfg.rl.method, eval_every=cfg.rl.eval_every,
                         seed=[cfg.rl.seed, j],
