@@ -69,8 +69,6 @@ def build_config(
     from soaprl.tasks import get_task
 
     get_task(task)
-    if task != "cartpole":
-        raise SoaprlError(f"train is implemented for the cartpole task so far, not {task!r}")
     get_scenario(scenario)
     reward_body = None
     reward_name = "baseline"
@@ -96,10 +94,11 @@ def build_config(
 
 @app.command()
 def train(
-    task: str = typer.Argument(..., help="Task: cartpole."),
+    task: str = typer.Argument(..., help="Task: cartpole or visual-servo."),
     reward: str = typer.Option("baseline", help="Reward file (JSON) or 'baseline'."),
     scenario: str = typer.Option(
-        "nominal", help="nominal, cart-position, cart-velocity, heavy-pole, heavy-cart."
+        "nominal", help="cartpole: nominal, cart-position, cart-velocity, heavy-pole, heavy-cart; "
+        "visual-servo: locked-arm (A1 + A4 locked, A3 + A6 active) or taught-joints."
     ),
     init_policy: Path = typer.Option(
         None, help="Start from a taught policy: a session file or a policy JSON."
@@ -125,6 +124,10 @@ def train(
         workers = max(1, os.cpu_count() or 1)
     if workers < 1:
         raise SoaprlError(f"--workers must be >= 1, got {workers}")
+    if task == "visual-servo":
+        _train_visual_servo(reward, scenario, init_policy, runs, episodes, seed, workers, method,
+                            out, as_json)
+        return
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every)
     start = time.perf_counter()
     with ResultsStore(out) as store:
@@ -174,4 +177,99 @@ def train(
         f"balances {config.max_steps} steps in {solved}/{runs} runs "
         f"({summary['skipped']} runs already stored; {wall:.1f} s); results in {out}"
     )
+    emit(summary, as_json, human)
+
+
+#: Visual-servo scenarios: the transfer setting of the paper, and the taught joints themselves.
+VS_SCENARIOS = ("locked-arm", "taught-joints")
+
+
+def _vs_run(job: dict[str, Any]) -> dict[str, Any]:
+    """One visual-servo RL run (a top-level function, so worker processes can run it)."""
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.rl.visual_servo import train_visual_servo_run
+
+    p = job["payload"]
+    reward = None if p["reward"] is None else LinearReward(
+        **{**p["reward"], "spec": _spec(p["reward"]["spec"])}
+    )
+    return train_visual_servo_run(reward, p["env_options"], p["episodes"], p["seed"], p["method"])
+
+
+def _spec(body: dict[str, Any]) -> Any:
+    from soaprl.features import RBFSpec
+
+    return RBFSpec.from_dict(body)
+
+
+def _train_visual_servo(
+    reward: str, scenario: str, init_policy: Path | None, runs: int, episodes: int, seed: int,
+    workers: int, method: str, out: Path, as_json: bool,
+) -> None:
+    """`soaprl train visual-servo`: RL runs on the arm, stored in the sweep results format."""
+    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, TRANSFER_ENV_OPTIONS
+    from soaprl.experiments.executors import LocalExecutor
+    from soaprl.experiments.store import SweepStore, job_key
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.tasks import get_task
+
+    if scenario == "nominal":
+        scenario = "locked-arm"
+    if scenario not in VS_SCENARIOS:
+        choices = ", ".join(VS_SCENARIOS)
+        raise SoaprlError(f"unknown scenario {scenario!r} for visual-servo; choose from {choices}")
+    if init_policy is not None:
+        raise SoaprlError("--init-policy is for the cart-pole; the arm's taught joints are locked")
+    if out == DEFAULT_OUT:
+        out = DEFAULT_OUT.with_name("results-visual-servo.db")
+    if episodes < 1:
+        raise SoaprlError(f"--episodes must be >= 1, got {episodes}")
+    task = get_task("visual-servo")
+    body = None
+    name = "baseline"
+    if reward != "baseline":
+        loaded = LinearReward.load(Path(reward), task="visual-servo", spec=task.reward_features())
+        body, name = loaded.to_dict(), loaded.method
+        body.pop("spec")
+        body["spec"] = loaded.spec.to_dict()
+    env_options = dict(TRANSFER_ENV_OPTIONS if scenario == "locked-arm" else TEACH_ENV_OPTIONS)
+    env_options = {k: list(v) if isinstance(v, tuple) else v for k, v in env_options.items()}
+    jobs = []
+    for i in range(runs):
+        payload = {"kind": "train-visual-servo", "reward": body, "env_options": env_options,
+                   "episodes": episodes, "seed": [seed, i], "method": method}
+        jobs.append({"key": job_key(payload), "payload": payload})
+    start = time.perf_counter()
+    store = SweepStore(out)
+    try:
+        done = store.done_keys()
+        todo = [j for j in jobs if j["key"] not in done]
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]train[/] visual-servo"), BarColumn(), MofNCompleteColumn(),
+                      TimeRemainingColumn(), console=err_console, transient=as_json) as progress:
+            bar = progress.add_task(name, total=runs, completed=runs - len(todo))
+            for i, result in LocalExecutor(workers).run(_vs_run, todo):
+                store.put(todo[i]["key"], "train-visual-servo", todo[i]["payload"], result,
+                          float(result.get("seconds", 0.0)))
+                progress.advance(bar)
+        results = [store.get(j["key"]) for j in jobs]
+    finally:
+        store.close()
+    first = [float(np.mean(r["baseline_returns"][:10])) for r in results]
+    last = [float(np.mean(r["baseline_returns"][-10:])) for r in results]
+    improved = sum(b > a + 0.1 * abs(a) for a, b in zip(first, last, strict=True))
+    summary = {
+        "task": "visual-servo", "scenario": scenario, "reward": name,
+        "reward_file": None if reward == "baseline" else str(reward), "method": method,
+        "runs": runs, "episodes": episodes, "seed": seed, "workers": workers,
+        "skipped": runs - len(todo), "out": str(out),
+        "mean_baseline_return_first_10": float(np.mean(first)),
+        "mean_baseline_return_last_10": float(np.mean(last)),
+        "runs_improved": int(improved),
+        "wall_time_s": time.perf_counter() - start,
+    }
+    human = (f"{runs} runs x {episodes} episodes, {scenario}, reward {name}: mean baseline return "
+             f"(eq. 8) {np.mean(first):.0f} over the first 10 episodes -> {np.mean(last):.0f} over the "
+             f"last 10; {improved}/{runs} runs improved by >= 10%; results in {out}")
     emit(summary, as_json, human)
