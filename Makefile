@@ -29,7 +29,7 @@ bench: setup
 	$(PY) benchmarks/rollout_throughput.py
 
 lint: setup
-	.venv/bin/ruff check src tests benchmarks
+	.venv/bin/ruff check src tests benchmarks examples scripts
 
 clean:
 	rm -rf .venv runs

@@ -190,16 +190,8 @@ def _vs_run(job: dict[str, Any]) -> dict[str, Any]:
     from soaprl.rl.visual_servo import train_visual_servo_run
 
     p = job["payload"]
-    reward = None if p["reward"] is None else LinearReward(
-        **{**p["reward"], "spec": _spec(p["reward"]["spec"])}
-    )
+    reward = None if p["reward"] is None else LinearReward.from_dict(p["reward"])
     return train_visual_servo_run(reward, p["env_options"], p["episodes"], p["seed"], p["method"])
-
-
-def _spec(body: dict[str, Any]) -> Any:
-    from soaprl.features import RBFSpec
-
-    return RBFSpec.from_dict(body)
 
 
 def _train_visual_servo(
@@ -230,8 +222,6 @@ def _train_visual_servo(
     if reward != "baseline":
         loaded = LinearReward.load(Path(reward), task="visual-servo", spec=task.reward_features())
         body, name = loaded.to_dict(), loaded.method
-        body.pop("spec")
-        body["spec"] = loaded.spec.to_dict()
     env_options = dict(TRANSFER_ENV_OPTIONS if scenario == "locked-arm" else TEACH_ENV_OPTIONS)
     env_options = {k: list(v) if isinstance(v, tuple) else v for k, v in env_options.items()}
     jobs = []

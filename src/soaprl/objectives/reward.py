@@ -84,6 +84,24 @@ class LinearReward:
             "config": self.config,
         }
 
+    @classmethod
+    def from_dict(cls, body: dict[str, Any]) -> LinearReward:
+        """Inverse of :meth:`to_dict`; a malformed body raises a one-line SoaprlError."""
+        try:
+            return cls(
+                spec=RBFSpec.from_dict(body["spec"]),
+                w=np.asarray(body["w"], dtype=np.float64),
+                task=str(body["task"]),
+                method=str(body.get("method", "unknown")),
+                scale=float(body.get("scale", 1.0)),
+                sessions=list(body.get("sessions", [])),
+                config=dict(body.get("config", {})),
+            )
+        except SoaprlError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SoaprlError(f"malformed reward ({exc})") from None
+
     def save(self, path: str | Path) -> Path:
         """Write as a versioned JSON file."""
         return write_artifact(path, REWARD_KIND, REWARD_FORMAT, self.to_dict())
@@ -95,19 +113,9 @@ class LinearReward:
         """Read a reward file; with ``task``/``spec`` given, refuse one that does not fit."""
         doc = read_artifact(path, REWARD_KIND, REWARD_FORMAT)
         try:
-            reward = cls(
-                spec=RBFSpec.from_dict(doc["spec"]),
-                w=np.asarray(doc["w"], dtype=np.float64),
-                task=str(doc["task"]),
-                method=str(doc.get("method", "unknown")),
-                scale=float(doc.get("scale", 1.0)),
-                sessions=list(doc.get("sessions", [])),
-                config=dict(doc.get("config", {})),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, SoaprlError):
-                raise SoaprlError(f"{path}: {exc}") from None
-            raise SoaprlError(f"{path}: malformed reward file ({exc})") from None
+            reward = cls.from_dict(doc)
+        except SoaprlError as exc:
+            raise SoaprlError(f"{path}: {exc}") from None
         if task is not None:
             try:
                 reward.check_task(task, spec)

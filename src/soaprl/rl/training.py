@@ -154,19 +154,7 @@ def reward_from_config(config: TrainConfig) -> LinearReward | None:
     """The LinearReward a config optimizes (None = baseline), checked against the task."""
     if config.reward is None:
         return None
-    body = config.reward
-    try:
-        reward = LinearReward(
-            spec=RBFSpec.from_dict(body["spec"]),
-            w=np.asarray(body["w"], dtype=np.float64),
-            task=str(body["task"]),
-            method=str(body.get("method", "unknown")),
-            scale=float(body.get("scale", 1.0)),
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, SoaprlError):
-            raise
-        raise SoaprlError(f"malformed reward in the training config: {exc}") from None
+    reward = LinearReward.from_dict(config.reward)
     reward.check_task(config.task)
     return reward
 
