@@ -39,13 +39,14 @@ def reproduce_cartpole(configs, out: Path, backend: str, address: str | None, wo
 
     executor = make_executor(backend, workers=workers, address=address)
     t0 = time.time()
+    stats: dict = {}
     try:
-        results = run_sweep(configs, out, executor, show_progress=show_progress)
+        results = run_sweep(configs, out, executor, show_progress=show_progress, stats=stats)
     finally:
         executor.close()
     seconds = time.time() - t0
     summary = write_report(results, out, title="Cart-pole: the paper's experiments (section IV-A)",
-                           seconds=seconds, backend=backend)
+                           seconds=seconds, backend=backend, stats=stats)
     summary["out"] = str(out)
     summary["report"] = str(out / "report.md")
     return summary

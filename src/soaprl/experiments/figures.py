@@ -33,11 +33,11 @@ class CurveData:
 
 def plot_curves(
     curves: Sequence[CurveData], path_stem: Path, *, title: str, ylabel: str, smooth: int = 1,
-    floor: float | None = None,
+    floor: float | None = None, ceiling: float | None = None,
 ) -> list[Path]:
     """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
 
-    ``floor`` clips the band from below (steps balanced cannot be negative).
+    ``floor`` and ``ceiling`` clip the band (steps balanced lie in [0, the step cap]).
     """
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for c in curves:
@@ -51,12 +51,13 @@ def plot_curves(
         colour = COLOURS.get(c.reward, None)
         ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label, lw=1.6)
         low = mean - std if floor is None else np.maximum(mean - std, floor)
-        ax.fill_between(x, low, mean + std, color=colour, alpha=0.12)
+        high = mean + std if ceiling is None else np.minimum(mean + std, ceiling)
+        ax.fill_between(x, low, high, color=colour, alpha=0.06 if len(curves) > 4 else 0.12, lw=0)
     ax.set_xlabel("episodes")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
     fig.tight_layout()
     path_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]

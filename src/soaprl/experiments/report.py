@@ -24,10 +24,14 @@ def curve_name(c: CurveResult) -> str:
     return c.curve.reward + ("-reuse" if c.curve.reuse else "")
 
 
+def final_per_run(c: CurveResult) -> np.ndarray:
+    """Each run's mean steps balanced over the final window."""
+    return c.steps[:, -final_window(c.steps.shape[1]):].mean(axis=1)
+
+
 def final_performance(c: CurveResult) -> tuple[float, float]:
     """Mean and std over runs of each run's mean over the final window."""
-    n = final_window(c.steps.shape[1])
-    per_run = c.steps[:, -n:].mean(axis=1)
+    per_run = final_per_run(c)
     return float(per_run.mean()), float(per_run.std())
 
 
@@ -45,10 +49,10 @@ def summarize(result: ExperimentResult) -> dict[str, Any]:
             "runs": int(c.steps.shape[0]),
             "eval_solved_runs": int(np.sum(c.eval_steps[:, -1] >= 5000)) if c.eval_steps.size else None,
         })
-    means = {k: v[0] for k, v in finals.items()}
+    per_run = {curve_name(c): final_per_run(c) for c in result.curves}
     claims = []
     for claim in result.config.claims:
-        ok, detail = evaluate_claim(claim.check, claim.args, means)
+        ok, detail = evaluate_claim(claim.check, claim.args, per_run)
         claims.append({"text": claim.text, "reproduced": bool(ok), "detail": detail})
     return {
         "name": result.config.name, "figure": result.config.figure, "title": result.config.title,
@@ -58,7 +62,7 @@ def summarize(result: ExperimentResult) -> dict[str, Any]:
 
 def write_report(
     results: Sequence[ExperimentResult], out: Path, *, title: str, seconds: float, backend: str,
-    ylabel: str = "steps balanced",
+    ylabel: str = "steps balanced", stats: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write one figure per experiment (PNG, SVG), `report.md` and `summary.json` into ``out``."""
     from soaprl import __version__
@@ -70,12 +74,16 @@ def write_report(
         f"soaprl {__version__}; {len(results)} figure(s); teacher `{first.teaching.teacher}` with seeds "
         f"{list(first.teaching.seeds)}; {first.rl.runs} runs x {first.rl.episodes} episodes per curve "
         f"(runs spread evenly over the teacher seeds); policy search `{first.rl.method}`; "
-        f"backend `{backend}`; wall time {seconds:.0f} s.",
+        f"backend `{backend}`; wall time of this invocation {seconds:.0f} s"
+        + (f" ({stats['ran']} jobs ran now, {stats['skipped']} were already done; all "
+           f"{stats['ran'] + stats['skipped']} jobs took {stats['all_job_seconds']:.0f} s of compute, "
+           "summed over workers)" if stats else "") + ".",
         "",
         "Final performance = mean over runs of each run's mean steps balanced over the last "
         f"{final_window(first.rl.episodes)} episodes (+- std over runs); % is of the baseline "
         "reward's curve from scratch in the same figure. A claim is marked reproduced when the "
-        "numbers meet the stated check.",
+        "numbers meet the stated check; \"outperforms\" also needs a one-sided Welch t-test over "
+        "the runs' final performances at p < 0.05.",
         "",
     ]
     lines += _teaching_table(results[0])
@@ -87,7 +95,7 @@ def write_report(
                 for c in res.curves]
         smooth = max(1, res.config.rl.episodes // 50)
         plot_curves(data, stem, title=f"Fig. {res.config.figure}: {res.config.title}", ylabel=ylabel,
-                    smooth=smooth, floor=0.0)
+                    smooth=smooth, floor=0.0, ceiling=5000.0)
         lines += [f"## Fig. {res.config.figure}: {res.config.title}", "",
                   f"![Fig. {res.config.figure}]({stem.name}.png)", "",
                   "| curve | final steps balanced | % of baseline | mean policy at 5000 at the end |",
@@ -107,7 +115,8 @@ def write_report(
     lines.insert(2, f"**{n_ok} of {n_all} claims reproduced.**\n")
     (out / "report.md").write_text("\n".join(lines))
     summary = {"kind": "soaprl-reproduction", "soaprl_version": __version__, "title": title,
-               "seconds": seconds, "backend": backend, "claims_reproduced": n_ok, "claims": n_all,
+               "seconds": seconds, "backend": backend, "jobs": stats or {},
+               "claims_reproduced": n_ok, "claims": n_all,
                "figures": summaries, "configs": [r.config.to_dict() for r in results]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
     return summary

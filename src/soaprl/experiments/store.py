@@ -68,6 +68,11 @@ class SweepStore:
         row = self._conn.execute("SELECT result FROM jobs WHERE key = ?", (key,)).fetchone()
         return None if row is None else json.loads(row[0])
 
+    def seconds(self, keys: set[str]) -> float:
+        """Compute seconds recorded for the given finished jobs."""
+        rows = self._conn.execute("SELECT key, seconds FROM jobs").fetchall()
+        return float(sum(sec for key, sec in rows if key in keys))
+
     def put(
         self, key: str, kind: str, payload: dict[str, Any], result: dict[str, Any], seconds: float
     ) -> None:

@@ -70,12 +70,15 @@ class _Runner:
         self.store = store
         self.executor = executor
         self.show_progress = show_progress
+        self.stats = {"ran": 0, "skipped": 0, "job_seconds": 0.0}
 
     def run(self, jobs: list[dict[str, Any]], what: str) -> None:
         done = self.store.done_keys()
         todo = [j for j in jobs if j["key"] not in done]
         # Drop duplicates (the same run wanted by two figures) before executing.
         unique = list({j["key"]: j for j in todo}.values())
+        self.stats["skipped"] += len({j["key"] for j in jobs}) - len(unique)
+        self.stats["ran"] += len(unique)
         if not unique:
             return
         from rich.progress import (
@@ -100,8 +103,9 @@ class _Runner:
             for i, result in self.executor.run(run_job, [{"payload": j["payload"], "files": j["files"]}
                                                           for j in unique]):
                 job = unique[i]
-                self.store.put(job["key"], job["payload"]["kind"], job["payload"], result,
-                               result.get("seconds", time.time() - start))
+                seconds = float(result.get("seconds", time.time() - start))
+                self.stats["job_seconds"] += seconds
+                self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds)
                 bar.advance(task)
 
 
@@ -111,8 +115,13 @@ def run_sweep(
     executor: Executor,
     *,
     show_progress: bool = True,
+    stats: dict[str, Any] | None = None,
 ) -> list[ExperimentResult]:
-    """Run (or finish) every experiment into ``out``; returns the collected results."""
+    """Run (or finish) every experiment into ``out``; returns the collected results.
+
+    ``stats``, if given, receives how many jobs ran, how many were already done, and the
+    seconds the jobs that ran took (summed over workers).
+    """
     out = Path(out)
     store = SweepStore(out / "results.db")
     try:
@@ -171,6 +180,9 @@ def run_sweep(
                 config=cfg, curves=tuple(curves),
                 teaching={s: teaching[(cfg.name, s)] for s in cfg.teaching.seeds},
             ))
+        if stats is not None:
+            used = {j["key"] for j in (*teach_jobs.values(), *train_jobs.values())}
+            stats.update(runner.stats, all_job_seconds=store.seconds(used))
         return results
     finally:
         store.close()

@@ -35,6 +35,10 @@ FIGURES = ("6", "7")
 TAUGHT_FACTOR = 2.0
 #: Fig. 7b: the learned return must correlate with the baseline return at least this much.
 TRACKING_CORRELATION = 0.7
+#: How the experiment sets REIRL's and REIRLp's ``eps_scale`` (see :func:`reirl_eps_scale`).
+LEARNER_EPS_RULES = ("critical", "default")
+#: ``critical`` rule: this fraction of the scale at which theta = 0 stops being the dual's optimum.
+CRITICAL_FRACTION = 0.9
 
 
 @dataclass(frozen=True)
@@ -53,8 +57,17 @@ class VisualServoExperiment:
     """Episodes per RL run."""
     method: str = "power"
     """Policy search method (``power`` or ``cem``)."""
+    policy: str = "p"
+    """What the transfer RL explores (``soaprl.rl.visual_servo.VS_POLICIES``): ``p``, four gains
+    of a saturating proportional controller on tanh of the image position; ``pd`` adds the image
+    velocities (8 gains); ``grid``, every weight of the teaching policy's 441 features (882)."""
     search_options: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the task-tuned search options (``soaprl.rl.visual_servo.VS_SEARCH_OPTIONS``)."""
+    """Overrides of the task-tuned search options
+    (``soaprl.rl.visual_servo.VS_SEARCH_OPTIONS[policy][method]``)."""
+    learner_eps: str = "critical"
+    """REIRL/REIRLp ``eps_scale`` per teacher seed: ``critical`` (the Hoeffding bound, or just
+    below the largest scale that still gives a non-zero reward; :func:`reirl_eps_scale`) or
+    ``default`` (the learners' default)."""
     rl_seed: int = 0
     """Root seed of the RL runs; run j of every reward uses [rl_seed, j] (common random numbers)."""
     window: int = 10
@@ -93,7 +106,32 @@ def teaching_payload(exp: VisualServoExperiment, seed: int) -> dict[str, Any]:
         "seed": int(seed),
         "max_episodes": [int(m) for m in exp.max_episodes],
         "env_options": _jsonable(TEACH_ENV_OPTIONS),
+        "learner_eps": exp.learner_eps,
     }
+
+
+def reirl_eps_scale(name: str, sessions: Sequence[Any], spec: Any, rule: str) -> tuple[float | None, float]:
+    """The ``eps_scale`` the experiment gives learner ``name`` (reirl/reirlp), and the critical scale.
+
+    At theta = 0 the REIRL dual's smooth gradient is f_hat - E_Q[f], so theta = 0 is its maximum
+    exactly when |f_hat_i - E_Q[f_i]| <= eps_i for every feature: above the critical scale
+    c* = max_i |f_hat_i - E_Q[f_i]| / eps_i(scale 1) the learned reward is identically zero.
+    ``critical`` takes the Hoeffding bound itself (scale 1) when c* > 1, else
+    :data:`CRITICAL_FRACTION` x c*: the strongest L1 term that still leaves a reward, whose
+    support is the feature the experts lead the samples on most. ``default`` returns None (the
+    learner's own default) and still reports c*.
+    """
+    from soaprl.objectives.reirl import ReirlConfig, build_problem
+
+    if rule not in LEARNER_EPS_RULES:
+        raise SoaprlError(f"unknown learner eps rule {rule!r}; choose from {', '.join(LEARNER_EPS_RULES)}")
+    problem, _ = build_problem(sessions, spec, ReirlConfig(eps_scale=1.0), name == "reirlp")
+    gap = np.abs(problem.f_hat - np.exp(problem.log_q) @ problem.samples)
+    ratios = np.where(problem.eps > 0, gap / np.where(problem.eps > 0, problem.eps, 1.0), np.inf)
+    critical = float(ratios.max())
+    if rule == "default":
+        return None, critical
+    return min(1.0, CRITICAL_FRACTION * critical), critical
 
 
 def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
@@ -104,6 +142,7 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
     """
     from soaprl.envs.visual_servo_task import make_visual_servo_env, visual_servo_reward_features
     from soaprl.objectives.learners import get_learner
+    from soaprl.objectives.reirl import ReirlConfig
     from soaprl.rl.visual_servo import VisualServoRollout
     from soaprl.teachers.visual_servo import reference_tracking_error
     from soaprl.teaching import TeachConfig, teach
@@ -134,8 +173,13 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
         final = rollout.run(result.policy.theta)
         policy_errors.append(rollout.tracking_error(final.baseline_return))
     rewards = {"soap": reward}
+    eps_scales, criticals = {}, {}
+    spec = visual_servo_reward_features()
     for name in ("reirl", "reirlp"):
-        rewards[name] = get_learner(name).learn(sessions, visual_servo_reward_features())
+        scale, criticals[name] = reirl_eps_scale(name, sessions, spec, p.get("learner_eps", "default"))
+        config = ReirlConfig() if scale is None else ReirlConfig(eps_scale=scale)
+        eps_scales[name] = config.eps_scale
+        rewards[name] = get_learner(name, config).learn(sessions, spec)
     files, hashes, weights = {}, {}, {}
     for name, rw in rewards.items():
         path = rw.save(out / f"reward-{name}.json")
@@ -151,6 +195,8 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
         "rewards": files,
         "reward_hashes": hashes,
         "reward_weights": weights,
+        "learner_eps_scale": eps_scales,
+        "learner_critical_scale": criticals,
         "session_hashes": [s.content_hash for s in sessions],
         "seconds": time.perf_counter() - t0,
     }
@@ -170,6 +216,7 @@ def train_payload(
         "env_options": _jsonable(TRANSFER_ENV_OPTIONS),
         "episodes": int(exp.episodes),
         "method": exp.method,
+        "policy": exp.policy,
         "search_options": dict(exp.search_options),
         "seed": [int(exp.rl_seed), int(run)],
     }
@@ -190,7 +237,7 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
         reward = LinearReward.load(path, task=TASK_NAME, spec=visual_servo_reward_features())
     env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
     return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
-                                  search_options=p["search_options"])
+                                  policy=p.get("policy", "grid"), search_options=p["search_options"])
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -233,6 +280,15 @@ def improved_runs(returns: np.ndarray, window: int, margin: float) -> np.ndarray
     return last > first + margin * np.abs(first)
 
 
+def _proportional(a: Sequence[float], b: Sequence[float]) -> bool:
+    """``b`` is a positive multiple of ``a`` (and neither is zero): the same reward up to scale."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if not np.any(a) or not np.any(b):
+        return False
+    k = float(a @ b) / float(a @ a)
+    return k > 0 and bool(np.allclose(k * a, b, rtol=1e-9, atol=1e-12 * float(np.abs(b).max())))
+
+
 def _pearson(a: np.ndarray, b: np.ndarray) -> float:
     if a.size < 2 or np.std(a) == 0 or np.std(b) == 0:
         return float("nan")
@@ -250,8 +306,51 @@ def center_rank(weights: Sequence[float]) -> dict[str, float]:
     states[:, 0], states[:, 1] = gx.ravel(), gy.ravel()
     values = spec.batch(states) @ np.asarray(weights, dtype=np.float64)
     centre = float(spec(np.zeros(spec.state_size)) @ np.asarray(weights, dtype=np.float64))
+    peak = int(values.argmax())
     return {"centre": centre, "max": float(values.max()), "min": float(values.min()),
-            "percentile": float(100.0 * np.mean(values <= centre))}
+            "percentile": float(100.0 * np.mean(values <= centre)),
+            "peak_x": float(states[peak, 0]), "peak_y": float(states[peak, 1])}
+
+
+def reference_behaviours() -> dict[str, np.ndarray]:
+    """Observations s_0 .. s_{T-1} on the locked arm of holding still and of tracking (the IBVS)."""
+    from soaprl.envs.visual_servo_task import TRANSFER_ENV_OPTIONS, make_visual_servo_env
+    from soaprl.rl.visual_servo import VisualServoRollout
+    from soaprl.teachers.visual_servo import IBVSController, rollout_states
+
+    env = make_visual_servo_env(**TRANSFER_ENV_OPTIONS)
+    tracking = rollout_states(env, IBVSController(env.param_array, env.active_joints))
+    rollout = VisualServoRollout()
+    hold = rollout.run(np.zeros(rollout.n_params), record=True).states
+    return {"holding still": hold[:, :4], "tracking": tracking}
+
+
+def reward_signal(weights: Sequence[float], behaviours: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Does a learned reward rank tracking on the locked arm above holding still and above the edge?
+
+    ``margin_over_holding``: the tracking episode's learned return minus holding still's;
+    ``margin_over_edge``: minus keeping the target all episode at the frame edge's best point
+    (where a lost target is reported). Both per step, as a fraction of the reward's range over
+    the frame (scale-free; negative: the reward prefers the other behaviour).
+    """
+    from soaprl.envs.visual_servo_task import visual_servo_reward_features
+
+    spec = visual_servo_reward_features()
+    w = np.asarray(weights, dtype=np.float64)
+    rank = center_rank(w)
+    axis = np.linspace(-1.0, 1.0, 61)
+    ones = np.ones_like(axis)
+    edge = np.zeros((4 * axis.size, spec.state_size))
+    edge[:, 0] = np.concatenate([axis, axis, -ones, ones])
+    edge[:, 1] = np.concatenate([-ones, ones, axis, axis])
+    edge_best = float((spec.batch(edge) @ w).max())
+    steps = len(behaviours["tracking"])
+    track = float(spec.summed(behaviours["tracking"]) @ w) / steps
+    hold = float(spec.summed(behaviours["holding still"]) @ w) / steps
+    span = rank["max"] - rank["min"]
+    return {"margin_over_holding": (track - hold) / span if span > 0 else 0.0,
+            "margin_over_edge": (track - edge_best) / span if span > 0 else 0.0,
+            "zero": not np.any(w)}
 
 
 def via_point_image_positions() -> list[tuple[float, float]]:
@@ -338,6 +437,15 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     } for s in seeds]
     # String keys: the summary goes through JSON, which would turn int keys into strings.
     centre = {str(s): center_rank(teaching[s]["reward_weights"]["soap"]) for s in seeds}
+    behaviours = reference_behaviours()
+    reward_checks = {
+        str(s): {name: {**center_rank(w), **reward_signal(w, behaviours),
+                        "eps_scale": teaching[s].get("learner_eps_scale", {}).get(name)}
+                 for name, w in teaching[s]["reward_weights"].items()}
+        for s in seeds
+    }
+    same = [s for s in seeds if _proportional(teaching[s]["reward_weights"]["reirl"],
+                                              teaching[s]["reward_weights"]["reirlp"])]
 
     claims: list[dict[str, Any]] = []
     # Fig. 6: "high reward to situations where the object is in the center of the camera frame".
@@ -394,7 +502,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         # JSON has no NaN: a run whose returns never changed has no correlation.
         fig7 = {"soap_correlations": [c if np.isfinite(c) else None for c in cors], "shown_run": 0}
     return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "claims": claims,
-            "fig7b": fig7, "finals": finals, "holding_still_return": hold}
+            "fig7b": fig7, "finals": finals, "holding_still_return": hold, "reward_checks": reward_checks,
+            "reirl_equals_reirlp": same}
 
 
 # --- figures and report -----------------------------------------------------------------------
@@ -471,15 +580,16 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
     from soaprl import __version__
     from soaprl.rl.visual_servo import VS_SEARCH_OPTIONS
 
-    options = {**VS_SEARCH_OPTIONS[exp.method], **exp.search_options}
+    options = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
     lines = [
         "# Visual servoing: the paper's experiments (section IV-B)", "",
         f"**{n_ok} of {n_all} claims reproduced.**", "",
         f"soaprl {__version__}; teacher `{exp.teacher}` with seeds {list(exp.teacher_seeds)}; "
         f"{exp.runs} runs x {exp.episodes} episodes per reward (runs spread evenly over the teacher "
         f"seeds, run j of every reward with RL seed [{exp.rl_seed}, j]); policy search `{exp.method}` "
-        f"{json.dumps(options, sort_keys=True)} from a zero policy on the locked arm (A1 + A4 locked, "
-        f"A3 + A6 active); backend `{backend}`; wall time {seconds:.0f} s.", "",
+        f"{json.dumps(options, sort_keys=True)} over the `{exp.policy}` policy parameterization from a "
+        "zero policy on the locked arm (A1 + A4 locked, A3 + A6 active); backend "
+        f"`{backend}`; wall time {seconds:.0f} s.", "",
         f"Final performance = mean over runs of each run's mean baseline return (eq. 8) over the last "
         f"{exp.window} episodes (+- std over runs); the mean tracking error is -return / (100 x 600). "
         "Returns are negative, so '% of baseline' is also the tracking error relative to the baseline "
@@ -507,6 +617,27 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
     if zero:
         lines += [f"Learned rewards that are identically zero (the learner's optimum is w = 0, so RL "
                   f"with them has no signal): {', '.join(zero)}.", ""]
+    lines += ["## Learned rewards: do they point at the image centre?", "",
+              "Over the frame (61 x 61 grid): the centre's percentile among the reward's values and "
+              "where it peaks; on the locked arm (A3 + A6): how much more reward per step the reference "
+              "IBVS's tracking episode earns than holding still, and than keeping the target at the best "
+              "point of the frame's edge (where a lost target is reported), as a fraction of the "
+              "reward's range. A negative margin means the reward prefers that behaviour to tracking. "
+              f"REIRL/REIRLp eps_scale rule: `{exp.learner_eps}`.", "",
+              "| teacher seed | reward | eps_scale | centre's percentile | peak (x, y) | tracking - holding "
+              "still | tracking - edge |", "|---|---|---|---|---|---|---|"]
+    for s, checks in sorted(a["reward_checks"].items(), key=lambda kv: int(kv[0])):
+        for name in ("soap", "reirl", "reirlp"):
+            c = checks[name]
+            eps = "-" if c["eps_scale"] is None else f"{c['eps_scale']:.3g}"
+            peak = "zero reward" if c["zero"] else f"({c['peak_x']:+.2f}, {c['peak_y']:+.2f})"
+            lines.append(f"| {s} | {LABELS[name]} | {eps} | {c['percentile']:.0f} | {peak} | "
+                         f"{c['margin_over_holding']:+.3f} | {c['margin_over_edge']:+.3f} |")
+    if a["reirl_equals_reirlp"]:
+        lines += ["", "REIRL's and REIRLp's rewards are the same up to a positive factor for teacher seeds "
+                  f"{', '.join(str(s) for s in a['reirl_equals_reirlp'])}: their RL runs on those seeds are "
+                  "identical (the search's return transform ignores the reward's scale)."]
+    lines.append("")
     claims = {c["figure"]: [] for c in a["claims"]}
     for c in a["claims"]:
         claims[c["figure"]].append(c)
@@ -639,6 +770,12 @@ def reproduce_visual_servo(
     exp = experiment or (QUICK if quick else FULL)
     if exp.runs < 1 or exp.episodes < 2 * exp.window or not exp.teacher_seeds:
         raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
+    from soaprl.rl.visual_servo import VS_SEARCH_OPTIONS
+
+    if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
+        raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")
+    if exp.learner_eps not in LEARNER_EPS_RULES:
+        raise SoaprlError(f"visual-servo: learner_eps must be one of {', '.join(LEARNER_EPS_RULES)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     executor = make_executor(backend, workers=workers, address=address)
@@ -669,7 +806,9 @@ __all__ = [
     "VisualServoExperiment",
     "analyse",
     "improved_runs",
+    "reirl_eps_scale",
     "reproduce_visual_servo",
+    "reward_signal",
     "run_experiment",
     "run_job",
     "run_teaching",
