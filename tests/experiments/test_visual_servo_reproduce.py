@@ -10,16 +10,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from soaprl.envs.visual_servo_task import visual_servo_reward_features
 from soaprl.errors import SoaprlError
 from soaprl.experiments.visual_servo import (
+    CRITICAL_FRACTION,
     QUICK,
     TAUGHT_FACTOR,
     VisualServoExperiment,
     improved_runs,
+    reirl_eps_scale,
     reproduce_visual_servo,
     run_teaching,
     teaching_payload,
 )
+from soaprl.objectives.learners import get_learner
+from soaprl.objectives.reirl import ReirlConfig
+from soaprl.storage import read_session
 from tests.conftest import assert_one_line_error, run_cli
 
 
@@ -45,6 +51,28 @@ def test_each_teaching_run_ends_within_2x_of_the_reference(tmp_path):
     assert result["session_hashes"][0] != result["session_hashes"][1]
     assert set(result["rewards"]) == {"soap", "reirl", "reirlp"}
     assert all((tmp_path / "t" / name).is_file() for name in result["rewards"].values())
+    # The critical eps rule: the Hoeffding bound where it leaves a reward, else just below the
+    # scale at which theta = 0 becomes the optimum; every learned reward is non-zero.
+    for name in ("reirl", "reirlp"):
+        scale, critical = result["learner_eps_scale"][name], result["learner_critical_scale"][name]
+        assert scale == pytest.approx(min(1.0, CRITICAL_FRACTION * critical))
+        assert any(result["reward_weights"][name])
+
+
+def test_the_critical_eps_scale_is_where_the_learned_reward_vanishes(tmp_path):
+    job = {"payload": teaching_payload(QUICK, 1), "files": {"out": str(tmp_path / "t")}}
+    run_teaching(job)
+    sessions = [read_session(tmp_path / "t" / f"run{k}.db") for k in (1, 2)]
+    spec = visual_servo_reward_features()
+    for name in ("reirl", "reirlp"):
+        scale, critical = reirl_eps_scale(name, sessions, spec, "critical")
+        assert reirl_eps_scale(name, sessions, spec, "default") == (None, critical)
+        above = get_learner(name, ReirlConfig(eps_scale=1.01 * critical)).learn(sessions, spec)
+        below = get_learner(name, ReirlConfig(eps_scale=0.99 * critical)).learn(sessions, spec)
+        assert not np.any(above.w) and np.count_nonzero(below.w) == 1
+    with pytest.raises(SoaprlError) as exc:
+        reirl_eps_scale("reirl", sessions, spec, "smallest")
+    assert "\n" not in str(exc.value)
 
 
 def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
@@ -56,6 +84,9 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     report = (tmp_path / "one" / "report.md").read_text()
     assert f"**{one['claims_reproduced']} of 4 claims reproduced.**" in report
     assert report.count("reproduced**: ") == 4 and "| SOAP |" in report
+    assert "## Learned rewards: do they point at the image centre?" in report
+    checks = one["analysis"]["reward_checks"]
+    assert set(checks) == {"0", "1"} and all(set(c) == {"soap", "reirl", "reirlp"} for c in checks.values())
     curves = one["analysis"]["curves"]
     assert set(curves) == {"soap", "reirl", "reirlp", "baseline"}
     assert all(c["runs"] == QUICK.runs and len(c["curve_mean"]) == QUICK.episodes for c in curves.values())
@@ -90,6 +121,11 @@ def test_bad_input_is_a_one_line_error(tmp_path):
     bad = VisualServoExperiment(runs=0)
     with pytest.raises(SoaprlError):
         reproduce_visual_servo(tmp_path, experiment=bad, progress=False)
+    for change in ({"policy": "rbf"}, {"method": "sgd"}, {"learner_eps": "zero"}):
+        bad = replace(QUICK, **change)
+        with pytest.raises(SoaprlError) as exc:
+            reproduce_visual_servo(tmp_path, experiment=bad, progress=False)
+        assert "\n" not in str(exc.value)
     with pytest.raises(SoaprlError):
         reproduce_visual_servo(tmp_path, quick=True, backend="slurm", progress=False)
     assert_one_line_error(run_cli("reproduce", "visual-servo", "--figure", "9", "--out", str(tmp_path)))

@@ -64,6 +64,9 @@ class VisualServoExperiment:
     search_options: dict[str, Any] = field(default_factory=dict)
     """Overrides of the task-tuned search options
     (``soaprl.rl.visual_servo.VS_SEARCH_OPTIONS[policy][method]``)."""
+    roll_out_start: bool | None = None
+    """The first RL episode rolls out the start policy unperturbed (None: the policy's default,
+    ``soaprl.rl.visual_servo.VS_ROLL_OUT_START``, on for ``p``)."""
     learner_eps: str = "critical"
     """REIRL/REIRLp ``eps_scale`` per teacher seed: ``critical`` (the Hoeffding bound, or just
     below the largest scale that still gives a non-zero reward; :func:`reirl_eps_scale`) or
@@ -207,6 +210,9 @@ def train_payload(
 ) -> dict[str, Any]:
     """The payload of one RL run on the locked arm."""
     from soaprl.envs.visual_servo_task import TRANSFER_ENV_OPTIONS
+    from soaprl.rl.visual_servo import VS_ROLL_OUT_START
+
+    anchor = VS_ROLL_OUT_START.get(exp.policy, False) if exp.roll_out_start is None else exp.roll_out_start
 
     return {
         "kind": "vs-train",
@@ -217,6 +223,7 @@ def train_payload(
         "episodes": int(exp.episodes),
         "method": exp.method,
         "policy": exp.policy,
+        "roll_out_start": bool(anchor),
         "search_options": dict(exp.search_options),
         "seed": [int(exp.rl_seed), int(run)],
     }
@@ -237,7 +244,8 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
         reward = LinearReward.load(path, task=TASK_NAME, spec=visual_servo_reward_features())
     env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
     return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
-                                  policy=p.get("policy", "grid"), search_options=p["search_options"])
+                                  policy=p.get("policy", "grid"), search_options=p["search_options"],
+                                  roll_out_start=p.get("roll_out_start", False))
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -394,9 +402,11 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     per_step = 100.0 * 600  # eq. 8 scale x steps: return -> mean tracking error
     hold = holding_still_return()
     curves: dict[str, Any] = {}
+    per_run: dict[str, np.ndarray] = {}
     for name, rows in runs.items():
         base = np.array([r["baseline_returns"] for r in rows], dtype=float)
         last = base[:, -exp.window:].mean(axis=1)
+        per_run[name] = last
         first = base[:, : exp.window].mean(axis=1)
         improved = improved_runs(base, exp.window, exp.improve_margin)
         curves[name] = {
@@ -462,7 +472,7 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     fig7: dict[str, Any] = {}
     if runs:
         ok, detail = evaluate_claim("greater_all", {"a": ["soap"], "b": [n for n in curves if n != "soap"]},
-                                    finals)
+                                    per_run)
         claims.append({"figure": "7a", "reproduced": bool(ok), "detail": detail,
                        "text": "SOAP obtains the highest average return (eq. 8), higher than the baseline's"})
         # "first decreases, later improved with high rate": the SOAP mean curve's early minimum
@@ -578,9 +588,10 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
 def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
             backend: str, n_ok: int, n_all: int) -> str:
     from soaprl import __version__
-    from soaprl.rl.visual_servo import VS_SEARCH_OPTIONS
+    from soaprl.rl.visual_servo import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
     options = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
+    anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
     lines = [
         "# Visual servoing: the paper's experiments (section IV-B)", "",
         f"**{n_ok} of {n_all} claims reproduced.**", "",
@@ -588,7 +599,8 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
         f"{exp.runs} runs x {exp.episodes} episodes per reward (runs spread evenly over the teacher "
         f"seeds, run j of every reward with RL seed [{exp.rl_seed}, j]); policy search `{exp.method}` "
         f"{json.dumps(options, sort_keys=True)} over the `{exp.policy}` policy parameterization from a "
-        "zero policy on the locked arm (A1 + A4 locked, A3 + A6 active); backend "
+        f"zero policy{' (rolled out unperturbed as the first episode)' if anchor else ''} on the locked arm "
+        "(A1 + A4 locked, A3 + A6 active); backend "
         f"`{backend}`; wall time {seconds:.0f} s.", "",
         f"Final performance = mean over runs of each run's mean baseline return (eq. 8) over the last "
         f"{exp.window} episodes (+- std over runs); the mean tracking error is -return / (100 x 600). "
@@ -596,7 +608,8 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
         "reward's curve: below 100% is better. A run has *improved* when its last "
         f"{exp.window} episodes' mean return beats its first {exp.window}' by at least "
         f"{100 * exp.improve_margin:.0f}% of the latter's magnitude. A claim is marked reproduced when "
-        "the numbers meet the stated check.", "",
+        "the numbers meet the stated check; \"highest\" also needs a one-sided Welch t-test over the "
+        "runs' final returns at p < 0.05.", "",
         "## Teaching stage (A1 + A4)", "",
         "Two SOAP runs per teacher seed, w chained; the ratio is a mean tracking error over the "
         "reference IBVS controller's on the same joints (taught: within "

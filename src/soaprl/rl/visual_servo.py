@@ -16,9 +16,19 @@ Return conventions (the same as the rest of the project):
   s_0 .. s_{T-1} (the states SOAP and the IRL learners sum features over).
 
 :func:`train_visual_servo_run` is one RL run from scratch on a (transfer) env: parameter-space
-exploration by the search of :mod:`soaprl.rl.search`, one perturbed Theta per episode, and the
-per-episode baseline return, the return under the optimized reward and the learned reward's
-return. It is pure: the numbers depend only on its arguments.
+exploration by the search of :mod:`soaprl.rl.search`, one perturbed parameter vector per
+episode, and the per-episode baseline return, the return under the optimized reward and the
+learned reward's return. It is pure: the numbers depend only on its arguments.
+
+**Policy parameterizations** (:data:`VS_POLICIES`, :func:`policy_parameterization`): what the
+search explores. ``grid`` is the teaching policy's own 441 features with every weight free
+(882 parameters on two joints); ``p`` is a saturating proportional controller,
+a_k = clip(sum_d K_kd tanh(s_d), -1, 1) over the image position (x, y) (4 gains), and ``pd``
+adds the image velocities (8 gains). Both gain policies are linear policies over a 2 x 2 (x 2 x 2)
+normalized RBF grid whose weights are a fixed linear map of the gains: with centers at +-1
+and width 1, g_+(s) - g_-(s) = tanh(s) per axis, so the kernel and its Python twin run them
+unchanged. A gain policy has no constant term: the arm holds still when the target is at the
+image centre, and exploration never drives the camera off at a constant speed.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from soaprl.envs.visual_servo import (
 from soaprl.envs.visual_servo_task import (
     TASK_NAME,
     TRANSFER_ENV_OPTIONS,
+    VELOCITY_RANGE,
     make_visual_servo_env,
     visual_servo_policy_features,
     visual_servo_reward_features,
@@ -51,18 +62,138 @@ from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
 from soaprl.rl.search import make_search
 
-#: Search settings tuned on the locked arm with the baseline reward, 100 episodes
-#: (docs/visual_servo.md, "Transfer"). The features are normalized and spread over 441 cells,
-#: so a weight perturbation of sigma moves the action at a state by only ~0.1 sigma; larger
-#: sigmas (0.6-3) lose the target for good in some runs (error ~1.0), smaller ones (<= 0.1)
-#: barely leave the start. Without sigma adaptation and with a greedy return transform
-#: (beta 10) the 100-episode budget goes furthest; the decay of 0.98 leaves sigma ~0.04 at the
-#: end, so the last episodes show the learned policy rather than exploration.
-VS_SEARCH_OPTIONS: dict[str, dict[str, Any]] = {
-    "power": {"sigma": 0.3, "sigma_min": 0.02, "sigma_decay": 0.98, "adapt": False, "n_best": 10,
-              "beta": 10.0},
-    "cem": {"sigma": 0.3, "sigma_min": 0.02, "population": 5, "elite_frac": 0.4, "smoothing": 0.5},
+#: Policy parameterizations of :func:`train_visual_servo_run` (see the module docstring).
+VS_POLICIES = ("grid", "p", "pd")
+
+#: Search settings per policy parameterization and method, tuned on the locked arm with 100
+#: episodes (docs/visual_servo.md, "Transfer").
+#:
+#: ``grid``: the features are normalized and spread over 441 cells, so a weight perturbation of
+#: sigma moves the action at a state by only ~0.1 sigma; larger sigmas (0.6-3) lose the target
+#: for good in some runs (error ~1.0), smaller ones (<= 0.1) barely leave the start. Without
+#: sigma adaptation and with a greedy return transform (beta 10) the 100-episode budget goes
+#: furthest; the decay of 0.98 leaves sigma ~0.04 at the end, so the last episodes show the
+#: learned policy rather than exploration.
+#:
+#: ``p`` / ``pd``: the reference IBVS corresponds to gains of about -3.7 (A3 on x) and +2.5 (A6 on
+#: y), and the best controllers the search finds use gains of 10-25 (near bang-bang; the arm is
+#: kinematic, nothing penalizes that), so sigma starts at 2 and decays to 0.73 over 100 episodes.
+#: A greedy update (the 5 best rollouts, beta 10) converges fastest; with the start rolled out
+#: first (``roll_out_start``) no run loses the target. Measured over 2 x 20 runs per reward
+#: (docs/visual_servo.md): baseline error after 100 episodes 0.006 (sigma 0.5: 0.019, 1: 0.009,
+#: 3-4: 0.005-0.006), CEM 0.04-0.19, ``pd`` 0.10-0.22 (its 8 gains learn more slowly).
+VS_SEARCH_OPTIONS: dict[str, dict[str, dict[str, Any]]] = {
+    "grid": {
+        "power": {"sigma": 0.3, "sigma_min": 0.02, "sigma_decay": 0.98, "adapt": False, "n_best": 10,
+                  "beta": 10.0},
+        "cem": {"sigma": 0.3, "sigma_min": 0.02, "population": 5, "elite_frac": 0.4, "smoothing": 0.5},
+    },
+    "p": {
+        "power": {"sigma": 2.0, "sigma_min": 0.02, "sigma_decay": 0.99, "adapt": False, "n_best": 5,
+                  "beta": 10.0},
+        "cem": {"sigma": 1.0, "sigma_min": 0.05, "population": 5, "elite_frac": 0.4, "smoothing": 0.5},
+    },
+    "pd": {
+        "power": {"sigma": 1.0, "sigma_min": 0.02, "sigma_decay": 0.99, "adapt": False, "n_best": 5,
+                  "beta": 10.0},
+        "cem": {"sigma": 1.0, "sigma_min": 0.05, "population": 5, "elite_frac": 0.4, "smoothing": 0.5},
+    },
 }
+#: Whether a run's first episode rolls out the start policy itself (see
+#: :func:`train_visual_servo_run`), per policy parameterization. Off for ``grid``, whose tuned
+#: settings were measured without it.
+VS_ROLL_OUT_START: dict[str, bool] = {"grid": False, "p": True, "pd": True}
+
+
+@dataclass(frozen=True, eq=False)
+class VSPolicyParameterization:
+    """What the search explores: parameters p mapped to the weights of a = clip(Theta f(s), -1, 1).
+
+    ``basis`` is the (action_dim x n_features, n_params) matrix with flat Theta = basis @ p, or
+    None when every weight is a parameter (Theta = p).
+    """
+
+    name: str
+    """One of :data:`VS_POLICIES`."""
+    spec: RBFSpec
+    """The policy features f(s) the kernel evaluates."""
+    action_dim: int
+    """Number of active joints."""
+    basis: np.ndarray | None = None
+    """Flat Theta = basis @ p; None: the parameters are the weights."""
+
+    @property
+    def n_weights(self) -> int:
+        """Length of the flat Theta: action dims x features."""
+        return self.action_dim * self.spec.n_features
+
+    @property
+    def n_params(self) -> int:
+        """Length of the parameter vector the search explores."""
+        return self.n_weights if self.basis is None else int(self.basis.shape[1])
+
+    def weights(self, params: np.ndarray) -> np.ndarray:
+        """The flat Theta for ``params`` (a copy)."""
+        params = np.asarray(params, dtype=np.float64).reshape(-1)
+        if params.size != self.n_params:
+            raise SoaprlError(f"the {self.name} policy has {self.n_params} parameters, got {params.size}")
+        return params.copy() if self.basis is None else self.basis @ params
+
+    def policy(self, params: np.ndarray) -> LinearPolicy:
+        """The :class:`~soaprl.policy.LinearPolicy` these parameters define."""
+        return LinearPolicy(self.spec, self.weights(params).reshape(self.action_dim, -1))
+
+
+def gain_features(dims: Sequence[int]) -> RBFSpec:
+    """Normalized 2-per-axis RBF grid over observation entries ``dims`` whose odd part is tanh.
+
+    Centers at -r and +r (r = 1 for x, y; :data:`~soaprl.envs.visual_servo_task.VELOCITY_RANGE`
+    for the velocities), width r: along each axis g_+(s) - g_-(s) = tanh(s / r).
+    """
+    ranges = [1.0 if d < 2 else VELOCITY_RANGE for d in dims]
+    names = ("x", "y", "xdot", "ydot")
+    return RBFSpec.grid(
+        dims=tuple(int(d) for d in dims),
+        lows=tuple(-r for r in ranges),
+        highs=tuple(ranges),
+        counts=(2,) * len(dims),
+        state_size=OBS_SIZE,
+        width_scale=0.5,
+        names=tuple(names[d] for d in dims),
+    )
+
+
+def gain_basis(spec: RBFSpec, action_dim: int) -> np.ndarray:
+    """The map from gains K (action_dim x covered dims, row-major) to the flat weights over ``spec``.
+
+    Column (k, d) puts sign(center along d) on joint k's features, so that joint's action is
+    sum_d K_kd (g_+(s_d) - g_-(s_d)) (the other axes' normalized features sum to 1).
+    """
+    grids = np.meshgrid(*[np.sign(np.asarray(c)) for c in spec.centers], indexing="ij")
+    signs = np.stack([g.reshape(-1) for g in grids], axis=1)  # (n_features, n_dims)
+    n_feat, n_dims = signs.shape
+    basis = np.zeros((action_dim * n_feat, action_dim * n_dims))
+    for k in range(action_dim):
+        basis[k * n_feat : (k + 1) * n_feat, k * n_dims : (k + 1) * n_dims] = signs
+    return basis
+
+
+def policy_features(name: str) -> RBFSpec:
+    """The features of the policy parameterization called ``name`` (:data:`VS_POLICIES`)."""
+    if name == "grid":
+        return visual_servo_policy_features()
+    if name in ("p", "pd"):
+        return gain_features((0, 1) if name == "p" else (0, 1, 2, 3))
+    raise SoaprlError(f"unknown visual-servo policy {name!r}; choose from {', '.join(VS_POLICIES)}")
+
+
+def policy_parameterization(name: str, action_dim: int = 2) -> VSPolicyParameterization:
+    """The parameterization called ``name`` (:data:`VS_POLICIES`) for ``action_dim`` joints."""
+    if action_dim < 1:
+        raise SoaprlError(f"action_dim must be >= 1, got {action_dim}")
+    spec = policy_features(name)
+    basis = None if name == "grid" else gain_basis(spec, action_dim)
+    return VSPolicyParameterization(name, spec, action_dim, basis)
 
 
 @njit(cache=True)
@@ -242,59 +373,77 @@ def train_visual_servo_run(
     seed: int | Sequence[int] = 0,
     method: str = "power",
     *,
+    policy: str = "grid",
     search_options: Mapping[str, Any] | None = None,
     theta0: np.ndarray | None = None,
     measure: LinearReward | None = None,
+    roll_out_start: bool | None = None,
 ) -> dict[str, Any]:
     """One RL run on the visual-servoing env; JSON-ready per-episode curves.
 
     ``reward=None`` optimizes the baseline (eq. 8); a learned reward is optimized otherwise.
-    ``env_options`` default to the transfer env (A1 + A4 locked, A3 + A6 active). The search
-    starts from ``theta0`` (default: zeros, the arm holds still) with the task-tuned options of
-    :data:`VS_SEARCH_OPTIONS` updated by ``search_options``. ``measure`` is a learned reward to
-    also score a baseline-driven run by (``reward=None`` only; a learned-reward run is scored
-    by its own reward).
+    ``env_options`` default to the transfer env (A1 + A4 locked, A3 + A6 active). ``policy``
+    names the parameterization the search explores (:data:`VS_POLICIES`: ``grid``, the
+    teaching features with every weight free; ``p`` / ``pd``, proportional (-derivative) gains on
+    tanh of the image error). The search starts from ``theta0`` (that parameterization's
+    parameters; default zeros, the arm holds still) with the task-tuned options
+    ``VS_SEARCH_OPTIONS[policy][method]`` updated by ``search_options``. ``measure`` is a learned
+    reward to also score a baseline-driven run by (``reward=None`` only; a learned-reward run is
+    scored by its own reward). With ``roll_out_start`` (None: :data:`VS_ROLL_OUT_START`) the
+    first episode rolls out the start itself, without exploration, and the search is told its
+    return like any other: the search then knows what the start earns, and samples that do worse
+    (a gain of the wrong sign loses the target) cannot pull its mean away from it.
 
     Returns ``baseline_returns`` (eq. 8, every episode), ``returns`` (under the optimized
     reward), ``learned_returns`` (under the learned/measured reward, or None),
-    ``final_baseline_return`` (the search mean without exploration, after the last episode),
-    the settings, the search's diagnostics and the wall time.
+    ``final_baseline_return`` and ``final_tracking_error`` (the search mean without
+    exploration, after the last episode), ``final_params`` (that mean), the settings, the
+    search's diagnostics and the wall time.
     """
     if episodes < 1:
         raise SoaprlError(f"episodes must be >= 1, got {episodes}")
-    if method not in VS_SEARCH_OPTIONS:
-        raise SoaprlError(f"unknown search method {method!r}; choose from {', '.join(VS_SEARCH_OPTIONS)}")
+    if policy not in VS_SEARCH_OPTIONS:
+        raise SoaprlError(f"unknown visual-servo policy {policy!r}; choose from {', '.join(VS_POLICIES)}")
+    if method not in VS_SEARCH_OPTIONS[policy]:
+        choices = ", ".join(VS_SEARCH_OPTIONS[policy])
+        raise SoaprlError(f"unknown search method {method!r}; choose from {choices}")
     if reward is not None and measure is not None:
         raise SoaprlError("measure scores a baseline run; a learned-reward run is scored by its reward")
     t0 = time.perf_counter()
     scored = reward if reward is not None else measure
-    rollout = VisualServoRollout(env_options, reward=scored)
-    options = {**VS_SEARCH_OPTIONS[method], **dict(search_options or {})}
-    start = np.zeros(rollout.n_params) if theta0 is None else np.asarray(theta0, dtype=np.float64)
-    if start.size != rollout.n_params:
-        raise SoaprlError(f"theta0 has {start.size} entries, the policy {rollout.n_params}")
+    rollout = VisualServoRollout(env_options, policy_spec=policy_features(policy), reward=scored)
+    param = policy_parameterization(policy, rollout.action_dim)
+    options = {**VS_SEARCH_OPTIONS[policy][method], **dict(search_options or {})}
+    start = np.zeros(param.n_params) if theta0 is None else np.asarray(theta0, dtype=np.float64)
+    if start.size != param.n_params:
+        raise SoaprlError(f"theta0 has {start.size} entries, the {policy} policy {param.n_params}")
     search = make_search(method, start.reshape(-1), options)
     rng = np.random.default_rng(_seed_sequence(seed))
+    anchor = VS_ROLL_OUT_START[policy] if roll_out_start is None else bool(roll_out_start)
     base_returns, returns, learned_returns = [], [], []
-    for _ in range(episodes):
-        theta = search.ask(rng)
-        out = rollout.run(theta)
+    for episode in range(episodes):
+        params = search.mean.copy() if anchor and episode == 0 else search.ask(rng)
+        out = rollout.run(param.weights(params))
         ret = out.baseline_return if reward is None else out.learned_return
-        search.tell(theta, ret, False)
+        search.tell(params, ret, False)
         base_returns.append(out.baseline_return)
         returns.append(ret)
         learned_returns.append(out.learned_return)
-    final = rollout.run(search.mean)
+    final = rollout.run(param.weights(search.mean))
     return {
         "baseline_returns": base_returns,
         "returns": returns,
         "learned_returns": learned_returns if scored is not None else None,
         "final_baseline_return": final.baseline_return,
         "final_tracking_error": rollout.tracking_error(final.baseline_return),
+        "final_params": [float(v) for v in search.mean],
         "reward": "baseline" if reward is None else reward.method,
         "env_options": {k: list(v) if isinstance(v, tuple) else v for k, v in rollout.env_options.items()},
         "episodes": int(episodes),
         "method": method,
+        "policy": policy,
+        "n_params": int(param.n_params),
+        "roll_out_start": anchor,
         "search_options": options,
         "search": search.state(),
         "seconds": time.perf_counter() - t0,
@@ -302,9 +451,16 @@ def train_visual_servo_run(
 
 
 __all__ = [
+    "VS_POLICIES",
+    "VS_ROLL_OUT_START",
     "VS_SEARCH_OPTIONS",
     "VSEpisodeOutcome",
+    "VSPolicyParameterization",
     "VisualServoRollout",
+    "gain_basis",
+    "gain_features",
+    "policy_features",
+    "policy_parameterization",
     "reference_visual_servo_episode",
     "train_visual_servo_run",
     "visual_servo_episode",
