@@ -264,9 +264,9 @@ def cartpole_episode(
                 ret += bilinear(w, a_buf, n_a, b_buf, n_b) / norm
             else:
                 ret += _value_on_grid(
-                    w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
-                    rg, ra_buf, rb_buf,
-                )
+                w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
+                rg, ra_buf, rb_buf,
+            )
         else:
             ret += 1.0
         failed = cartpole_step(s, act, params, nxt)
@@ -323,7 +323,41 @@ def _value_4x4(weights, g, a, b):  # noqa: ANN001
     return total
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def _value_pair_4x4(theta, w, g, a, b):  # noqa: ANN001
+    # Two _value_4x4 on one grid in one pass: the outer products once, both weight tables
+    # read in the same sweep. Each sum keeps _value_4x4's order, so the values are identical.
+    for i in range(4):
+        for j in range(4):
+            a[i * 4 + j] = g[0, i] * g[1, j]
+            b[i * 4 + j] = g[2, i] * g[3, j]
+    t_total = 0.0
+    w_total = 0.0
+    for p in range(0, 16, 4):
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        c3 = 0.0
+        d0 = 0.0
+        d1 = 0.0
+        d2 = 0.0
+        d3 = 0.0
+        for q in range(16):
+            bq = b[q]
+            c0 += theta[p * 16 + q] * bq
+            c1 += theta[p * 16 + 16 + q] * bq
+            c2 += theta[p * 16 + 32 + q] * bq
+            c3 += theta[p * 16 + 48 + q] * bq
+            d0 += w[p * 16 + q] * bq
+            d1 += w[p * 16 + 16 + q] * bq
+            d2 += w[p * 16 + 32 + q] * bq
+            d3 += w[p * 16 + 48 + q] * bq
+        t_total += a[p] * c0 + a[p + 1] * c1 + a[p + 2] * c2 + a[p + 3] * c3
+        w_total += a[p] * d0 + a[p + 1] * d1 + a[p + 2] * d2 + a[p + 3] * d3
+    return t_total, w_total
+
+
+@njit(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
 def cartpole_episode_4x4(
     s0,
     params,
@@ -347,9 +381,14 @@ def cartpole_episode_4x4(
     """:func:`cartpole_episode` for the cart-pole's own policy grid: 4 x 4 x 4 x 4 normalized
     RBFs on evenly spaced centers.
 
-    Same results as the general kernel (the sums are the same, in the same order); literal
-    loop bounds let the compiler unroll everything, measured 1.3-1.45x faster (7.4M vs 5.1M
-    steps/s with the baseline reward, 5.1M vs 4.0M with a learned reward on the same grid).
+    Literal loop bounds let the compiler unroll everything, measured 1.3-1.45x faster than
+    the general kernel; a learned reward on the policy's grid shares one pass over the outer
+    products with the policy; and the sums may be reassociated (fastmath without nnan/ninf,
+    so the NaN guards stay), which vectorizes them: another 1.5x (7.7M vs 5.2M steps/s with
+    a learned reward). Reassociation changes results in the last bits against the general
+    kernel and the Python reference (tests compare to 1e-9), and may across CPU types (a
+    cluster of mixed CPUs: set NUMBA_CPU_NAME=generic on every node); on one machine type
+    results stay bit-identical whatever the executor or worker count.
     """
     record = states_out.shape[0] >= max_steps
     g = np.empty((4, 4))
@@ -369,19 +408,24 @@ def cartpole_episode_4x4(
             for j in range(4):
                 states_out[t, j] = s[j]
         norm = _factors_4x4(s, p_dims, p_centers, p_inv_widths, p_steps, g)
-        act = _value_4x4(theta, g, a_buf, b_buf) / norm
+        both = reward_kind == REWARD_LINEAR and shared
+        if both:
+            act, r = _value_pair_4x4(theta, w, g, a_buf, b_buf)
+            act /= norm
+            ret += r / norm
+        else:
+            act = _value_4x4(theta, g, a_buf, b_buf) / norm
         if act > 1.0:
             act = 1.0
         elif act < -1.0:
             act = -1.0
-        if reward_kind == REWARD_LINEAR:
-            if shared:
-                ret += _value_4x4(w, g, a_buf, b_buf) / norm
-            else:
-                ret += _value_on_grid(
-                    w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
-                    rg, ra_buf, rb_buf,
-                )
+        if both:
+            pass
+        elif reward_kind == REWARD_LINEAR:
+            ret += _value_on_grid(
+                w, s, r_dims, r_centers, r_counts, r_inv_widths, r_steps, r_normalized,
+                rg, ra_buf, rb_buf,
+            )
         else:
             ret += 1.0
         failed = cartpole_step(s, act, params, nxt)
