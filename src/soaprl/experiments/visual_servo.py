@@ -580,8 +580,9 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
         data = [CurveData(name, LABELS[name], name, False,
                           np.array([r["baseline_returns"] for r in rows], dtype=float))
                 for name, rows in runs.items()]
+        # Eq. 8 returns lie in [-100 sqrt(2) x 600, 0]: the +- std band is clipped to that range.
         plot_curves(data, out / "fig7a", title="Fig. 7a: transfer to the locked arm (A3 + A6)",
-                    ylabel="return (eq. 8)")
+                    ylabel="return (eq. 8)", floor=-100.0 * np.sqrt(2.0) * 600, ceiling=0.0)
         plot_fig7b(runs["soap"][0], out / "fig7b")
 
 
