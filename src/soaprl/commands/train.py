@@ -191,7 +191,8 @@ def _vs_run(job: dict[str, Any]) -> dict[str, Any]:
 
     p = job["payload"]
     reward = None if p["reward"] is None else LinearReward.from_dict(p["reward"])
-    return train_visual_servo_run(reward, p["env_options"], p["episodes"], p["seed"], p["method"])
+    return train_visual_servo_run(reward, p["env_options"], p["episodes"], p["seed"], p["method"],
+                                  policy=p["policy"], roll_out_start=p["roll_out_start"])
 
 
 def _train_visual_servo(
@@ -203,6 +204,7 @@ def _train_visual_servo(
     from soaprl.experiments.executors import LocalExecutor
     from soaprl.experiments.store import SweepStore, job_key
     from soaprl.objectives.reward import LinearReward
+    from soaprl.rl.visual_servo import VS_ROLL_OUT_START
     from soaprl.tasks import get_task
 
     if scenario == "nominal":
@@ -226,8 +228,11 @@ def _train_visual_servo(
     env_options = {k: list(v) if isinstance(v, tuple) else v for k, v in env_options.items()}
     jobs = []
     for i in range(runs):
+        # The transfer RL's policy: 4 gains on the image error (docs/visual_servo.md), with
+        # the start policy rolled out first, as in the reproduction.
         payload = {"kind": "train-visual-servo", "reward": body, "env_options": env_options,
-                   "episodes": episodes, "seed": [seed, i], "method": method}
+                   "episodes": episodes, "seed": [seed, i], "method": method, "policy": "p",
+                   "roll_out_start": bool(VS_ROLL_OUT_START.get("p", False))}
         jobs.append({"key": job_key(payload), "payload": payload})
     start = time.perf_counter()
     store = SweepStore(out)
