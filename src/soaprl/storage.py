@@ -148,11 +148,6 @@ class SessionWriter:
             raise SoaprlError(f"could not record episode {episode.index} in {self.path}: {exc}") from None
         self.next_index += 1
 
-    def set_meta(self, key: str, value: Any) -> None:
-        """Add or replace a meta entry (e.g. where the final reward was written)."""
-        with self._conn:
-            self._conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, _dumps(value)))
-
     def close(self) -> None:
         """Close the file, leaving it as one self-contained file (no -wal/-shm beside it)."""
         try:

@@ -191,11 +191,6 @@ def teach(
         else:
             w = done.w_init.copy()
         episodes = list(done.episodes)
-        writer = SessionWriter.append_to(session_path)
-    else:
-        extra = {"init_reward": init_reward.sessions if init_reward else None,
-                 "init_policy": init_policy.content_hash if init_policy else None}
-        writer = SessionWriter.create(session_path, _session_meta(config, task, w, action_dim, extra))
     noise = None
     if teacher is None:
         noise = preset(config.teacher, dt=task.dt, max_episodes=config.max_episodes,
@@ -205,8 +200,13 @@ def teach(
         teacher = task.make_teacher(noise, rng, env)
     reacts_late = noise is None or noise.delay_steps > 0
     coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
-    if not resume:
-        writer.set_meta("coach_resolved", coach.config.to_dict())
+    if resume:
+        writer = SessionWriter.append_to(session_path)
+    else:
+        extra = {"init_reward": init_reward.sessions if init_reward else None,
+                 "init_policy": init_policy.content_hash if init_policy else None,
+                 "coach_resolved": coach.config.to_dict()}
+        writer = SessionWriter.create(session_path, _session_meta(config, task, w, action_dim, extra))
     stopped: TeachingStopped | None = None
     theta_start = policy.theta.copy()
     try:
