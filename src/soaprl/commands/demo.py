@@ -44,7 +44,7 @@ def teach_paper_protocol(out: Path, seed: int, teacher: str = "noisy") -> dict:
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("runs/demo"), help="Directory for the demo's files."),
+    out: Path = typer.Option(Path("runs/demo"), help="The demo's directory (replaced on each run)."),
     seed: int = typer.Option(0, help="Teacher seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
