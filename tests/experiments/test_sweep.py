@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
+from soaprl.executors import LocalExecutor, make_executor
 from soaprl.experiments.config import builtin_config, load_config, parse_config
-from soaprl.experiments.executors import LocalExecutor, make_executor
 from soaprl.experiments.sweep import run_sweep
 from tests.conftest import assert_one_line_error, run_cli
 

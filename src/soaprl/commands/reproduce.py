@@ -33,7 +33,7 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
 def reproduce_cartpole(configs, out: Path, backend: str, address: str | None, workers: int | None,
                        show_progress: bool = True) -> dict:  # noqa: ANN001
     """Run the sweep and write the report; returns the summary."""
-    from soaprl.experiments.executors import make_executor
+    from soaprl.executors import make_executor
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import run_sweep
 

@@ -201,7 +201,7 @@ def _train_visual_servo(
 ) -> None:
     """`soaprl train visual-servo`: RL runs on the arm, stored in the sweep results format."""
     from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, TRANSFER_ENV_OPTIONS
-    from soaprl.experiments.executors import LocalExecutor
+    from soaprl.executors import LocalExecutor
     from soaprl.experiments.store import SweepStore, job_key
     from soaprl.objectives.reward import LinearReward
     from soaprl.rl.visual_servo import VS_ROLL_OUT_START

@@ -1,6 +1,6 @@
 """The sweep runner: teaching stages first, then every RL run, skipping what is already done.
 
-Jobs go through an :class:`~soaprl.experiments.executors.Executor`; each finished job is
+Jobs go through an :class:`~soaprl.executors.Executor`; each finished job is
 committed to the results file at once, so a killed sweep loses only the jobs in flight.
 The curves' runs are spread evenly over the teacher seeds (run j uses seed j mod n), and run
 j of every curve shares the RL seed [rl.seed, j] (common random numbers across rewards).
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from soaprl.executors import Executor
 from soaprl.experiments.config import Curve, ExperimentConfig
-from soaprl.experiments.executors import Executor
 from soaprl.experiments.jobs import run_job, teaching_payload, train_payload
 from soaprl.experiments.store import SweepStore, job_key
 

@@ -775,7 +775,7 @@ def reproduce_visual_servo(
     quick settings. Returns the summary (also written as `summary.json`).
     """
     from soaprl import __version__
-    from soaprl.experiments.executors import make_executor
+    from soaprl.executors import make_executor
 
     chosen = list(figures or FIGURES)
     for f in chosen:

@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -29,7 +27,6 @@ from soaprl.scenarios import get_scenario
 
 #: Environment variables that pin BLAS/OpenMP pools to one thread in worker processes
 #: (multi-threaded BLAS made small batched matmuls 5x slower on this machine).
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 #: Default settings per method (both tuned on the baseline/nominal benchmark, docs/rl.md).
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
@@ -233,22 +230,6 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
     )
 
 
-def _pinned_env() -> dict[str, str | None]:
-    """Set the thread variables to 1 for spawned workers; return the old values."""
-    old = {name: os.environ.get(name) for name in THREAD_VARS}
-    for name in THREAD_VARS:
-        os.environ[name] = "1"
-    return old
-
-
-def _restore_env(old: dict[str, str | None]) -> None:
-    for name, value in old.items():
-        if value is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = value
-
-
 def train(
     config: TrainConfig,
     run_indices: Iterable[int],
@@ -258,41 +239,15 @@ def train(
 ) -> Iterator[RunResult]:
     """Yield the results of the given runs as they finish, on ``workers`` processes.
 
-    With one worker the runs execute in this process, in order. With more, fresh processes
-    are spawned (not forked: the BLAS thread variables must be set before numpy is imported
-    there, and forking a process with live threads is unsafe); at most ``workers`` runs are in
-    flight, so an interrupted call loses only those.
+    The runs go through :class:`soaprl.executors.LocalExecutor`: in this process,
+    in order, with one worker; on spawned workers with BLAS pinned to one thread otherwise.
     """
+    from functools import partial
+
+    from soaprl.executors import LocalExecutor
+
     indices = list(run_indices)
     if workers < 1:
         raise SoaprlError(f"--workers must be >= 1, got {workers}")
-    if workers == 1 or len(indices) <= 1:
-        for i in indices:
-            yield runner(config, i)
-        return
-    import multiprocessing
-
-    old = _pinned_env()
-    try:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(indices)), mp_context=ctx) as pool:
-            pending = iter(indices)
-            running = set()
-            for i in pending:
-                running.add(pool.submit(runner, config, i))
-                if len(running) >= workers:
-                    break
-            try:
-                while running:
-                    done, running = wait(running, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        yield fut.result()
-                        nxt = next(pending, None)
-                        if nxt is not None:
-                            running.add(pool.submit(runner, config, nxt))
-            except BaseException:
-                for fut in running:
-                    fut.cancel()
-                raise
-    finally:
-        _restore_env(old)
+    for _, result in LocalExecutor(workers).run(partial(runner, config), indices):
+        yield result

@@ -1,6 +1,6 @@
-"""Where the jobs of a sweep run: a local process pool or a Ray cluster, behind one seam.
+"""Where independent jobs run: a local process pool or a Ray cluster, behind one seam.
 
-A job is a top-level function and a JSON-ready payload; it returns a JSON-ready result and
+A job is a top-level function (or a partial of one) and a picklable payload; it returns a result and
 draws all its randomness from seeds in the payload, so the numbers do not depend on which
 executor, worker or order ran it.
 """
@@ -15,15 +15,33 @@ from typing import Any, Protocol
 
 from soaprl.errors import SoaprlError
 
-JobFn = Callable[[dict[str, Any]], dict[str, Any]]
-#: Environment variables that pin BLAS and friends to one thread per worker process.
-THREAD_PINS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+JobFn = Callable[[Any], Any]
+#: Environment variables that pin BLAS and numba to one thread per worker process.
+THREAD_PINS = (
+    "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+)
 
 
-def pin_threads() -> None:
-    """Pin BLAS to one thread (multi-threaded BLAS on small matrices is slower here)."""
+def pin_threads() -> dict[str, str | None]:
+    """Set every :data:`THREAD_PINS` variable to 1; returns the old values for restoring.
+
+    Multi-threaded BLAS on small matrices was 5x slower here, and many single-threaded
+    workers are what fills the cores.
+    """
+    old = {name: os.environ.get(name) for name in THREAD_PINS}
     for name in THREAD_PINS:
         os.environ[name] = "1"
+    return old
+
+
+def restore_threads(old: dict[str, str | None]) -> None:
+    """Undo :func:`pin_threads`."""
+    for name, value in old.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 class Executor(Protocol):
@@ -31,7 +49,7 @@ class Executor(Protocol):
 
     name: str
 
-    def run(self, fn: JobFn, payloads: Sequence[dict[str, Any]]) -> Iterator[tuple[int, dict[str, Any]]]:
+    def run(self, fn: JobFn, payloads: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Run ``fn`` on every payload."""
 
     def close(self) -> None:
@@ -44,33 +62,48 @@ class LocalExecutor:
     name = "local"
 
     def __init__(self, workers: int | None = None) -> None:
-        self.workers = max(1, workers or os.cpu_count() or 1)
         if workers is not None and workers < 1:
             raise SoaprlError(f"--workers must be >= 1, got {workers}")
+        self.workers = max(1, workers or os.cpu_count() or 1)
 
-    def run(self, fn: JobFn, payloads: Sequence[dict[str, Any]]) -> Iterator[tuple[int, dict[str, Any]]]:
-        """Run in the pool; with one worker, run in this process (no pool overhead)."""
+    def run(self, fn: JobFn, payloads: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """Run in the pool; with one worker, run in this process, in order.
+
+        Workers are spawned, not forked: the thread variables must be set before numpy is
+        imported there, and forking a process with live threads is unsafe. A bounded window
+        of jobs is in flight, so an interruption loses only those and memory stays flat.
+        """
         if self.workers == 1 or len(payloads) <= 1:
             for i, p in enumerate(payloads):
                 yield i, fn(p)
             return
-        pin_threads()
-        with ProcessPoolExecutor(max_workers=self.workers, initializer=pin_threads) as pool:
-            # Keep a bounded window in flight so a kill loses little and memory stays flat.
-            pending: dict[Future, int] = {}
-            todo = iter(enumerate(payloads))
-            for i, p in todo:
-                pending[pool.submit(fn, p)] = i
-                if len(pending) >= 2 * self.workers:
-                    break
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = pending.pop(fut)
-                    yield i, fut.result()
-                    nxt = next(todo, None)
-                    if nxt is not None:
-                        pending[pool.submit(fn, nxt[1])] = nxt[0]
+        import multiprocessing
+
+        old = pin_threads()
+        try:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx) as pool:
+                pending: dict[Future, int] = {}
+                todo = iter(enumerate(payloads))
+                for i, p in todo:
+                    pending[pool.submit(fn, p)] = i
+                    if len(pending) >= 2 * self.workers:
+                        break
+                try:
+                    while pending:
+                        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in done:
+                            i = pending.pop(fut)
+                            yield i, fut.result()
+                            nxt = next(todo, None)
+                            if nxt is not None:
+                                pending[pool.submit(fn, nxt[1])] = nxt[0]
+                except BaseException:
+                    for fut in pending:
+                        fut.cancel()
+                    raise
+        finally:
+            restore_threads(old)
 
     def close(self) -> None:
         """Nothing to release (the pool lives only inside :meth:`run`)."""
@@ -106,7 +139,7 @@ class RayExecutor:
                 raise SoaprlError(f"cannot connect to Ray at {address or 'local'}: {msg}") from None
             self._started = True
 
-    def run(self, fn: JobFn, payloads: Sequence[dict[str, Any]]) -> Iterator[tuple[int, dict[str, Any]]]:
+    def run(self, fn: JobFn, payloads: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Submit every payload as a Ray task and yield results as they arrive."""
         ray = self._ray
         remote = ray.remote(num_cpus=1)(fn)
