@@ -27,10 +27,10 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.rl.training import RunResult, TrainConfig
+from soaprl.sqlite_shared import connect_shared, retry_busy
 
 RESULTS_SCHEMA_VERSION = 1
 RESULTS_KIND = "soaprl-results"
-BUSY_TIMEOUT_MS = 60_000
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -95,33 +95,17 @@ class ResultsStore:
                 f"({exc.strerror})"
             ) from None
         try:
-            self._conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_MS / 1000,
-                                         isolation_level=None)
-            self._conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
-            self._conn.execute("PRAGMA journal_mode = WAL")
-            self._conn.execute("PRAGMA synchronous = NORMAL")
-            self._conn.execute("BEGIN IMMEDIATE")
-            try:
-                self._check_foreign()
-                for statement in _SCHEMA.split(";"):
-                    if statement.strip():
-                        self._conn.execute(statement)
-                row = self._conn.execute(
-                    "SELECT value FROM meta WHERE key = 'schema_version'"
-                ).fetchone()
-                if row is None:
-                    self._conn.executemany(
-                        "INSERT INTO meta (key, value) VALUES (?, ?)",
-                        [("schema_version", str(RESULTS_SCHEMA_VERSION)),
-                         ("kind", RESULTS_KIND), ("created_by", __version__)],
-                    )
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                self._conn.close()
-                raise
+            self._conn = connect_shared(self.path)
         except (OSError, sqlite3.Error) as exc:
             raise SoaprlError(f"cannot write results to {self.path}: {exc}") from None
+        try:
+            retry_busy(lambda: self._set_up(__version__))
+        except (OSError, sqlite3.Error) as exc:
+            self._conn.close()
+            raise SoaprlError(f"cannot write results to {self.path}: {exc}") from None
+        except BaseException:
+            self._conn.close()
+            raise
         version = self._meta("schema_version")
         if self._meta("kind") != RESULTS_KIND or version is None:
             self.close()
@@ -133,6 +117,26 @@ class ResultsStore:
                 f"reads ({RESULTS_SCHEMA_VERSION}); upgrade soaprl"
             )
         self._version = __version__
+
+    def _set_up(self, version: str) -> None:
+        """Create the tables and meta rows in one transaction (a no-op on an existing file)."""
+        self._conn.execute("BEGIN IMMEDIATE")
+        try:
+            self._check_foreign()
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    self._conn.execute(statement)
+            row = self._conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            if row is None:
+                self._conn.executemany(
+                    "INSERT INTO meta (key, value) VALUES (?, ?)",
+                    [("schema_version", str(RESULTS_SCHEMA_VERSION)),
+                     ("kind", RESULTS_KIND), ("created_by", version)],
+                )
+            self._conn.execute("COMMIT")
+        except BaseException:
+            self._conn.execute("ROLLBACK")
+            raise
 
     def _check_foreign(self) -> None:
         """Refuse to add tables to an SQLite file that is not a results file (a session...)."""

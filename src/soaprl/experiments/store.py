@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+from soaprl.sqlite_shared import connect_shared, retry_busy
 
 SWEEP_SCHEMA_VERSION = 1
 _SCHEMA = """
@@ -46,18 +47,19 @@ class SweepStore:
         self.version = __version__
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._conn = sqlite3.connect(self.path, timeout=60, isolation_level=None)
-            self._conn.execute("PRAGMA busy_timeout = 60000")
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.executescript(_SCHEMA)
-            self._conn.execute(
-                "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SWEEP_SCHEMA_VERSION),)
-            )
+            self._conn = connect_shared(self.path)
+            retry_busy(self._set_up)
             (found,) = self._conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except (OSError, sqlite3.Error) as exc:
             raise SoaprlError(f"cannot use results file {self.path}: {exc}") from None
         if int(found) > SWEEP_SCHEMA_VERSION:
             raise SoaprlError(f"{self.path}: results schema {found} is newer than this soaprl reads")
+
+    def _set_up(self) -> None:
+        self._conn.executescript(_SCHEMA)
+        self._conn.execute(
+            "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SWEEP_SCHEMA_VERSION),)
+        )
 
     def done_keys(self) -> set[str]:
         """Keys of every finished job."""

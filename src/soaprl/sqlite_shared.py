@@ -1,0 +1,52 @@
+"""Open an SQLite file that many processes write at once (results of ``train`` and sweeps).
+
+SQLite's busy timeout does not cover every wait: switching a new file to WAL needs an
+exclusive lock, and when two connections that each hold a shared lock both want it, SQLite
+answers one of them "database is locked" at once instead of waiting (it would deadlock).
+Setting a file up is therefore retried as a whole until a deadline.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+BUSY_TIMEOUT_S = 60.0
+"""How long a writer waits for another one before giving up."""
+
+T = TypeVar("T")
+
+
+def _is_busy(exc: sqlite3.OperationalError) -> bool:
+    text = str(exc).lower()
+    return "locked" in text or "busy" in text
+
+
+def retry_busy(action: Callable[[], T], timeout_s: float = BUSY_TIMEOUT_S) -> T:
+    """Run ``action`` again after "database is locked" until ``timeout_s`` has passed."""
+    deadline = time.monotonic() + timeout_s
+    pause = 0.005
+    while True:
+        try:
+            return action()
+        except sqlite3.OperationalError as exc:
+            if not _is_busy(exc) or time.monotonic() + pause > deadline:
+                raise
+        time.sleep(pause)
+        pause = min(pause * 2, 0.25)
+
+
+def connect_shared(path: Path, timeout_s: float = BUSY_TIMEOUT_S) -> sqlite3.Connection:
+    """Connect in autocommit mode with a busy timeout and the WAL journal."""
+    conn = sqlite3.connect(path, timeout=timeout_s, isolation_level=None)
+    try:
+        conn.execute(f"PRAGMA busy_timeout = {int(timeout_s * 1000)}")
+        retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone(), timeout_s)
+        conn.execute("PRAGMA synchronous = NORMAL")
+    except BaseException:
+        conn.close()
+        raise
+    return conn
