@@ -93,13 +93,3 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
     from soaprl.experiments.rl_adapter import train_one
 
     return train_one(job["payload"], job["files"])
-
-
-def run_job(job: dict[str, Any]) -> dict[str, Any]:
-    """Dispatch on the payload's kind (the one function the executors run)."""
-    kind = job["payload"]["kind"]
-    if kind == "teach":
-        return run_teaching(job)
-    if kind == "train":
-        return run_train(job)
-    raise ValueError(f"unknown job kind {kind!r}")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,8 @@ import numpy as np
 
 from soaprl.executors import Executor
 from soaprl.experiments.config import Curve, ExperimentConfig
-from soaprl.experiments.jobs import run_job, teaching_payload, train_payload
+from soaprl.experiments.jobs import teaching_payload, train_payload
+from soaprl.experiments.runner import JobRunner
 from soaprl.experiments.store import SweepStore, job_key
 
 
@@ -65,50 +65,6 @@ def _teaching_dir(out: Path, payload: dict[str, Any]) -> Path:
     return out / "teaching" / name
 
 
-class _Runner:
-    def __init__(self, store: SweepStore, executor: Executor, show_progress: bool) -> None:
-        self.store = store
-        self.executor = executor
-        self.show_progress = show_progress
-        self.stats = {"ran": 0, "skipped": 0, "job_seconds": 0.0}
-
-    def run(self, jobs: list[dict[str, Any]], what: str) -> None:
-        done = self.store.done_keys()
-        todo = [j for j in jobs if j["key"] not in done]
-        # Drop duplicates (the same run wanted by two figures) before executing.
-        unique = list({j["key"]: j for j in todo}.values())
-        self.stats["skipped"] += len({j["key"] for j in jobs}) - len(unique)
-        self.stats["ran"] += len(unique)
-        if not unique:
-            return
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        from soaprl.commands import err_console
-
-        with Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-            console=err_console, disable=not self.show_progress, transient=False,
-        ) as bar:
-            task = bar.add_task(f"{what} ({len(done & {j['key'] for j in jobs})} done before)",
-                                total=len(unique))
-            start = time.time()
-            for i, result in self.executor.run(run_job, [{"payload": j["payload"], "files": j["files"]}
-                                                          for j in unique]):
-                job = unique[i]
-                seconds = float(result.get("seconds", time.time() - start))
-                self.stats["job_seconds"] += seconds
-                self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds)
-                bar.advance(task)
-
-
 def run_sweep(
     configs: Sequence[ExperimentConfig],
     out: Path,
@@ -125,7 +81,7 @@ def run_sweep(
     out = Path(out)
     store = SweepStore(out / "results.db")
     try:
-        runner = _Runner(store, executor, show_progress)
+        runner = JobRunner(store, executor, show_progress)
         teach_jobs: dict[tuple, dict[str, Any]] = {}
         for cfg in configs:
             t = cfg.teaching

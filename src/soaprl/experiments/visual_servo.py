@@ -248,36 +248,6 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
                                   roll_out_start=p.get("roll_out_start", False))
 
 
-def run_job(job: dict[str, Any]) -> dict[str, Any]:
-    """Dispatch on the payload's kind (the one function the executors run)."""
-    kind = job["payload"]["kind"]
-    if kind == "vs-teach":
-        return run_teaching(job)
-    if kind == "vs-train":
-        return run_train(job)
-    raise ValueError(f"unknown job kind {kind!r}")
-
-
-def _run_jobs(store: Any, executor: Any, jobs: list[dict[str, Any]], what: str, progress: bool) -> None:
-    """Run the jobs whose keys ``store`` lacks, committing each as it finishes."""
-    done = store.done_keys()
-    todo = list({j["key"]: j for j in jobs if j["key"] not in done}.values())
-    if not todo:
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from soaprl.commands import err_console
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=err_console, disable=not progress) as bar:
-        task = bar.add_task(f"visual-servo {what}", total=len(todo))
-        calls = [{"payload": j["payload"], "files": j["files"]} for j in todo]
-        for i, result in executor.run(run_job, calls):
-            job = todo[i]
-            store.put(job["key"], job["payload"]["kind"], job["payload"], result, result["seconds"])
-            bar.advance(task)
-
-
 # --- analysis ---------------------------------------------------------------------------------
 
 
@@ -726,17 +696,19 @@ def run_experiment(
     progress: bool = True,
 ) -> tuple[dict[int, dict[str, Any]], dict[int, Path], dict[str, list[dict[str, Any]]]]:
     """Teach every seed, then every RL run (skipping finished jobs); returns the results."""
+    from soaprl.experiments.runner import JobRunner
     from soaprl.experiments.store import SweepStore, job_key
 
     store = SweepStore(out / "results.db")
     try:
+        runner = JobRunner(store, executor, progress)
         teach_jobs = {}
         for s in exp.teacher_seeds:
             payload = teaching_payload(exp, s)
             key = job_key(payload)
             tdir = out / "teaching" / f"seed{s}-{key[:10]}"
             teach_jobs[s] = {"key": key, "payload": payload, "files": {"out": str(tdir)}}
-        _run_jobs(store, executor, list(teach_jobs.values()), "teaching", progress)
+        runner.run(list(teach_jobs.values()), "visual-servo teaching")
         teaching = {s: store.get(j["key"]) for s, j in teach_jobs.items()}
         dirs = {s: Path(j["files"]["out"]) for s, j in teach_jobs.items()}
         runs: dict[str, list[dict[str, Any]]] = {}
@@ -750,7 +722,7 @@ def run_experiment(
                     payload = train_payload(exp, name, digest, s if learned else -1, j)
                     files = {"reward": str(dirs[s] / teaching[s]["rewards"][name]) if learned else None}
                     train_jobs[(name, j)] = {"key": job_key(payload), "payload": payload, "files": files}
-            _run_jobs(store, executor, list(train_jobs.values()), "RL runs", progress)
+            runner.run(list(train_jobs.values()), "visual-servo RL runs")
             runs = {name: [store.get(train_jobs[(name, j)]["key"]) for j in range(exp.runs)]
                     for name in REWARDS}
         return teaching, dirs, runs
@@ -824,7 +796,6 @@ __all__ = [
     "reproduce_visual_servo",
     "reward_signal",
     "run_experiment",
-    "run_job",
     "run_teaching",
     "run_train",
     "teaching_payload",
