@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from soaprl.errors import SoaprlError
+from soaprl.errors import SoaprlError, refuse_newer
 
 
 def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, Any]) -> Path:
@@ -40,10 +40,5 @@ def read_artifact(path: str | Path, kind: str, max_version: int) -> dict[str, An
     if not isinstance(doc, dict) or doc.get("kind") != kind:
         found = doc.get("kind") if isinstance(doc, dict) else type(doc).__name__
         raise SoaprlError(f"{path}: expected a {kind} file, found {found!r}")
-    version = doc.get("format_version")
-    if not isinstance(version, int) or version > max_version:
-        raise SoaprlError(
-            f"{path}: {kind} format version {version} is newer than this soaprl reads "
-            f"({max_version}); upgrade soaprl"
-        )
+    refuse_newer(path, f"{kind} format", doc.get("format_version"), max_version)
     return doc

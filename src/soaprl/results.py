@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from soaprl.errors import SoaprlError
+from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.rl.training import RunResult, TrainConfig
 from soaprl.sqlite_shared import connect_shared, retry_busy
 
@@ -110,12 +110,11 @@ class ResultsStore:
         if self._meta("kind") != RESULTS_KIND or version is None:
             self.close()
             raise SoaprlError(f"{self.path} is not a soaprl results file")
-        if int(version) > RESULTS_SCHEMA_VERSION:
+        try:
+            refuse_newer(self.path, "results schema", version, RESULTS_SCHEMA_VERSION)
+        except SoaprlError:
             self.close()
-            raise SoaprlError(
-                f"{self.path}: results schema version {version} is newer than this soaprl "
-                f"reads ({RESULTS_SCHEMA_VERSION}); upgrade soaprl"
-            )
+            raise
         self._version = __version__
 
     def _set_up(self, version: str) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from soaprl.errors import SoaprlError
+from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.trajectory import Episode, Session
 
 SESSION_SCHEMA_VERSION = 1
@@ -187,12 +187,7 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         conn.close()
     if meta.get("kind") != SESSION_KIND:
         raise SoaprlError(f"{path} is not a soaprl session file")
-    version = meta.get("schema_version")
-    if not isinstance(version, int) or version > SESSION_SCHEMA_VERSION:
-        raise SoaprlError(
-            f"{path}: session schema version {version} is newer than this soaprl reads "
-            f"({SESSION_SCHEMA_VERSION}); upgrade soaprl"
-        )
+    refuse_newer(path, "session schema", meta.get("schema_version"), SESSION_SCHEMA_VERSION)
     return meta
 
 

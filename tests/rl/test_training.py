@@ -90,6 +90,10 @@ def test_results_round_trip_and_skip_stored_runs(tmp_path: Path) -> None:
     conn.close()
     with pytest.raises(SoaprlError, match="newer"):
         ResultsStore(path)
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE meta SET value = 'one' WHERE key = 'schema_version'")
+    with pytest.raises(SoaprlError, match="no valid results schema version"):
+        ResultsStore(path)
 
 
 def _write_runs(path: str, indices: list[int]) -> None:

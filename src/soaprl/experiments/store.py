@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from soaprl.errors import SoaprlError
+from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.sqlite_shared import connect_shared, retry_busy
 
 SWEEP_SCHEMA_VERSION = 1
@@ -52,8 +52,11 @@ class SweepStore:
             (found,) = self._conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except (OSError, sqlite3.Error) as exc:
             raise SoaprlError(f"cannot use results file {self.path}: {exc}") from None
-        if int(found) > SWEEP_SCHEMA_VERSION:
-            raise SoaprlError(f"{self.path}: results schema {found} is newer than this soaprl reads")
+        try:
+            refuse_newer(self.path, "results schema", found, SWEEP_SCHEMA_VERSION)
+        except SoaprlError:
+            self.close()
+            raise
 
     def _set_up(self) -> None:
         self._conn.executescript(_SCHEMA)
