@@ -55,6 +55,23 @@ def return_weights(returns: np.ndarray, transform: str, beta: float) -> np.ndarr
     raise SoaprlError(f"unknown return transform {transform!r}; choose exp or shift")
 
 
+class _GaussianSearch:
+    """Shared by PoWER and CEM: a mean and per-weight sigma, explored by theta + sigma * N(0, I)."""
+
+    def __init__(self, theta0: np.ndarray, sigma: float) -> None:
+        self._mean = np.array(theta0, dtype=np.float64).reshape(-1)
+        self.sigma = np.full(self._mean.shape, sigma)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The current policy without exploration."""
+        return self._mean
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        """theta + sigma * N(0, I)."""
+        return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
+
+
 @dataclass(frozen=True)
 class PowerConfig:
     """PoWER with importance sampling over the best rollouts kept in memory."""
@@ -83,7 +100,7 @@ class PowerConfig:
             raise SoaprlError("PoWER: n_best >= 1, beta > 0, transform exp|shift required")
 
 
-class Power:
+class Power(_GaussianSearch):
     """PoWER (Kober & Peters): theta <- sum_i u_i theta_i / sum_i u_i over the best rollouts.
 
     With parameter-space exploration held for the episode this is the importance-sampled
@@ -93,21 +110,11 @@ class Power:
 
     def __init__(self, theta0: np.ndarray, config: PowerConfig | None = None) -> None:
         self.config = config or PowerConfig()
-        self._mean = np.array(theta0, dtype=np.float64).reshape(-1)
-        self.sigma = np.full(self._mean.shape, self.config.sigma)
+        super().__init__(theta0, self.config.sigma)
         # Min-heap on return: the root is the worst rollout kept. The counter breaks ties
         # by age (older first out), so the memory never compares arrays.
         self._memory: list[tuple[float, int, np.ndarray]] = []
         self._count = 0
-
-    @property
-    def mean(self) -> np.ndarray:
-        """The current policy without exploration."""
-        return self._mean
-
-    def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """theta + sigma * N(0, I)."""
-        return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
 
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
         """Keep the rollout if it ranks among the best, then re-average and adapt sigma."""
@@ -158,23 +165,13 @@ class CEMConfig:
             raise SoaprlError("CEM: elite_frac and smoothing must be in (0, 1]")
 
 
-class CEM:
+class CEM(_GaussianSearch):
     """The cross-entropy method: refit a diagonal Gaussian to each generation's elite."""
 
     def __init__(self, theta0: np.ndarray, config: CEMConfig | None = None) -> None:
         self.config = config or CEMConfig()
-        self._mean = np.array(theta0, dtype=np.float64).reshape(-1)
-        self.sigma = np.full(self._mean.shape, self.config.sigma)
+        super().__init__(theta0, self.config.sigma)
         self._batch: list[tuple[float, np.ndarray]] = []
-
-    @property
-    def mean(self) -> np.ndarray:
-        """The current policy without exploration."""
-        return self._mean
-
-    def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """A sample of the current generation."""
-        return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
 
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
         """Collect the rollout; at the end of a generation refit to its elite."""
