@@ -184,17 +184,6 @@ def train(
 VS_SCENARIOS = ("locked-arm", "taught-joints")
 
 
-def _vs_run(job: dict[str, Any]) -> dict[str, Any]:
-    """One visual-servo RL run (a top-level function, so worker processes can run it)."""
-    from soaprl.objectives.reward import LinearReward
-    from soaprl.rl.visual_servo import train_visual_servo_run
-
-    p = job["payload"]
-    reward = None if p["reward"] is None else LinearReward.from_dict(p["reward"])
-    return train_visual_servo_run(reward, p["env_options"], p["episodes"], p["seed"], p["method"],
-                                  policy=p["policy"], roll_out_start=p["roll_out_start"])
-
-
 def _train_visual_servo(
     reward: str, scenario: str, init_policy: Path | None, runs: int, episodes: int, seed: int,
     workers: int, method: str, out: Path, as_json: bool,
@@ -202,6 +191,7 @@ def _train_visual_servo(
     """`soaprl train visual-servo`: RL runs on the arm, stored in the sweep results format."""
     from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, TRANSFER_ENV_OPTIONS
     from soaprl.executors import LocalExecutor
+    from soaprl.experiments.runner import JobRunner
     from soaprl.experiments.store import SweepStore, job_key
     from soaprl.objectives.reward import LinearReward
     from soaprl.rl.visual_servo import VS_ROLL_OUT_START
@@ -233,21 +223,12 @@ def _train_visual_servo(
         payload = {"kind": "train-visual-servo", "reward": body, "env_options": env_options,
                    "episodes": episodes, "seed": [seed, i], "method": method, "policy": "p",
                    "roll_out_start": bool(VS_ROLL_OUT_START.get("p", False))}
-        jobs.append({"key": job_key(payload), "payload": payload})
+        jobs.append({"key": job_key(payload), "payload": payload, "files": {}})
     start = time.perf_counter()
     store = SweepStore(out)
     try:
-        done = store.done_keys()
-        todo = [j for j in jobs if j["key"] not in done]
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        with Progress(TextColumn("[bold]train[/] visual-servo"), BarColumn(), MofNCompleteColumn(),
-                      TimeRemainingColumn(), console=err_console, transient=as_json) as progress:
-            bar = progress.add_task(name, total=runs, completed=runs - len(todo))
-            for i, result in LocalExecutor(workers).run(_vs_run, todo):
-                store.put(todo[i]["key"], "train-visual-servo", todo[i]["payload"], result,
-                          float(result.get("seconds", 0.0)))
-                progress.advance(bar)
+        runner = JobRunner(store, LocalExecutor(workers), show_progress=True)
+        runner.run(jobs, f"train visual-servo, reward {name}")
         results = [store.get(j["key"]) for j in jobs]
     finally:
         store.close()
@@ -258,7 +239,7 @@ def _train_visual_servo(
         "task": "visual-servo", "scenario": scenario, "reward": name,
         "reward_file": None if reward == "baseline" else str(reward), "method": method,
         "runs": runs, "episodes": episodes, "seed": seed, "workers": workers,
-        "skipped": runs - len(todo), "out": str(out),
+        "skipped": runner.stats["skipped"], "out": str(out),
         "mean_baseline_return_first_10": float(np.mean(first)),
         "mean_baseline_return_last_10": float(np.mean(last)),
         "runs_improved": int(improved),

@@ -19,6 +19,7 @@ _JOB_FUNCTIONS = {
     "train": ("soaprl.experiments.jobs", "run_train"),
     "vs-teach": ("soaprl.experiments.visual_servo", "run_teaching"),
     "vs-train": ("soaprl.experiments.visual_servo", "run_train"),
+    "train-visual-servo": ("soaprl.experiments.visual_servo", "run_train_given_reward"),
 }
 
 

@@ -233,7 +233,6 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
     """One RL run: :func:`soaprl.rl.visual_servo.train_visual_servo_run` on the payload."""
     from soaprl.envs.visual_servo_task import TASK_NAME, visual_servo_reward_features
     from soaprl.objectives.reward import LinearReward
-    from soaprl.rl.visual_servo import train_visual_servo_run
 
     p = job["payload"]
     reward = None
@@ -242,9 +241,23 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
         if _sha256(path) != p["reward_hash"]:
             raise SoaprlError(f"{path} changed since the teaching stage wrote it; rerun into a new --out")
         reward = LinearReward.load(path, task=TASK_NAME, spec=visual_servo_reward_features())
+    return _train_on(p, reward)
+
+
+def run_train_given_reward(job: dict[str, Any]) -> dict[str, Any]:
+    """One ``soaprl train visual-servo`` run: the reward's body travels in the payload."""
+    from soaprl.objectives.reward import LinearReward
+
+    p = job["payload"]
+    return _train_on(p, None if p["reward"] is None else LinearReward.from_dict(p["reward"]))
+
+
+def _train_on(p: dict[str, Any], reward: Any) -> dict[str, Any]:
+    from soaprl.rl.visual_servo import train_visual_servo_run
+
     env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
     return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
-                                  policy=p.get("policy", "grid"), search_options=p["search_options"],
+                                  policy=p.get("policy", "grid"), search_options=p.get("search_options"),
                                   roll_out_start=p.get("roll_out_start", False))
 
 

@@ -19,7 +19,8 @@ Python), so the kernel is deterministic: same inputs, same episode. The sums are
 differently from ``theta @ spec(state)``, so results agree with the plain-Python path of
 :mod:`soaprl.rl.reference` to round-off, not bit for bit; they are bit-identical from run to
 run on one machine. Compiled with ``error_model="numpy"`` so divisions skip Python's
-zero-check branch (measured 30% faster); no fastmath, so IEEE semantics hold.
+zero-check branch (measured 30% faster). The general kernel keeps strict IEEE arithmetic;
+the 4x4 kernel may reassociate its sums (see :func:`cartpole_episode_4x4`).
 """
 
 from __future__ import annotations
