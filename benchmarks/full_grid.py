@@ -16,7 +16,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from soaprl.commands.reproduce import FIGURES
+from soaprl.cli.reproduce import FIGURES
 from soaprl.executors import LocalExecutor
 from soaprl.experiments.config import builtin_config
 from soaprl.experiments.sweep import run_sweep

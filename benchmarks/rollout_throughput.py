@@ -26,12 +26,14 @@ import tracemalloc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from soaprl.envs.cartpole_physics import CartPoleParams  # noqa: E402
-from soaprl.features import RBFSpec, cartpole_policy_features  # noqa: E402
+from soaprl.features import RBFSpec  # noqa: E402
 from soaprl.objectives.reward import LinearReward  # noqa: E402
-from soaprl.rl.rollout import CartPoleRollout  # noqa: E402
-from soaprl.scenarios import get_scenario  # noqa: E402
-from soaprl.teachers.cartpole import LQRController  # noqa: E402
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv  # noqa: E402
+from soaprl.tasks.cartpole.features import cartpole_policy_features  # noqa: E402
+from soaprl.tasks.cartpole.physics import CartPoleParams  # noqa: E402
+from soaprl.tasks.cartpole.rollout import make_cartpole_rollout  # noqa: E402
+from soaprl.tasks.cartpole.scenarios import SCENARIOS  # noqa: E402
+from soaprl.tasks.cartpole.teacher import LQRController  # noqa: E402
 
 REQUIRED_RATIO = 50.0
 
@@ -76,9 +78,9 @@ def main() -> int:
     theta = balancing_theta(spec)
     w = np.random.default_rng(1).normal(size=spec.n_features)
     reward = LinearReward(spec, w, "cartpole")
-    scenario = get_scenario("nominal")
-    env = scenario.make_env()
-    rollout = CartPoleRollout(scenario.params(), scenario.init_state, reward=reward)
+    scenario = SCENARIOS["nominal"]
+    env = ContinuousCartPoleEnv(**scenario.env_options)
+    rollout = make_cartpole_rollout(scenario.env_options, reward=reward)
 
     rollout.run(theta)  # compile / load the cache outside the timing
     t = time.perf_counter()

@@ -5,7 +5,7 @@
 For each teacher seed, the simulated `noisy` teacher teaches the paper's two chained runs
 (s0 = [0, 0, 0, 0.01], then [0, 0, 0, -0.6] with w chained; the policy starts afresh in the
 second run, the default). The second run's taught policy is then rolled out without
-exploration in every scenario of :mod:`soaprl.scenarios`; the table gives steps balanced.
+exploration in every scenario of :mod:`soaprl.tasks.cartpole.scenarios`; the table gives steps balanced.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from soaprl.envs.cartpole import PAPER_INIT_STATES
-from soaprl.rl.rollout import CartPoleRollout
-from soaprl.scenarios import get_scenario, scenario_names
+from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
+from soaprl.tasks.cartpole.rollout import make_cartpole_rollout
+from soaprl.tasks.cartpole.scenarios import SCENARIOS
 from soaprl.teaching import TeachConfig, teach
 
 
@@ -41,9 +41,9 @@ def main() -> None:
                   f"{len(second.session.episodes)} episodes")
     print(f"\n| scenario | s0 | mass factors | steps balanced, seeds 0-{args.seeds - 1} |")
     print("|---|---|---|---|")
-    for name in scenario_names():
-        sc = get_scenario(name)
-        rollout = CartPoleRollout(sc.params(), sc.init_state)
+    for name in SCENARIOS:
+        sc = SCENARIOS[name]
+        rollout = make_cartpole_rollout(sc.env_options)
         steps = [rollout.run(t).steps for t in thetas]
         print(f"| {name} | {list(sc.init_state)} | {sc.param_factors or '-'} | {steps} "
               f"(median {int(np.median(steps))}) |")

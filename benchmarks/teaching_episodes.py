@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from soaprl.coach import CoachConfig
-from soaprl.envs.cartpole import PAPER_INIT_STATES
+from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
 from soaprl.teaching import TeachConfig, teach
 
 BUDGETS = (40, 60)

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from soaprl.envs.cartpole import PAPER_INIT_STATES, ContinuousCartPoleEnv
 from soaprl.objectives.reward import LinearReward
+from soaprl.tasks.cartpole.env import PAPER_INIT_STATES, ContinuousCartPoleEnv
 from soaprl.wrappers import LearnedReward
 
 

@@ -129,7 +129,7 @@ class ReactivePerson:
 
 def capture(task_name: str, out_dir: Path) -> list[Path]:
     """Teach ``task_name`` with its scripted person; save the scene's frames under ``out_dir``."""
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
     from soaprl.teachers.keyboard import KeyboardTeacher
     from soaprl.teaching import TeachConfig, teach
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, cartpole_policy_features, rbf_into, rbf_reference
+from soaprl.features import RBFSpec, rbf_into, rbf_reference
+from soaprl.tasks.cartpole.features import cartpole_policy_features
 
 
 def test_separable_equals_reference_and_normalizes():

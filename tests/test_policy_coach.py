@@ -5,8 +5,9 @@ import pytest
 
 from soaprl.coach import Coach, CoachConfig
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, cartpole_policy_features
+from soaprl.features import RBFSpec
 from soaprl.policy import LinearPolicy
+from soaprl.tasks.cartpole.features import cartpole_policy_features
 
 
 def test_policy_clips_and_round_trips(tmp_path):

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from soaprl.envs.cartpole import PAPER_INIT_STATES
 from soaprl.errors import SoaprlError
-from soaprl.features import cartpole_reward_features
 from soaprl.objectives.reward import LinearReward
 from soaprl.storage import read_session
+from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
+from soaprl.tasks.cartpole.features import cartpole_reward_features
 from soaprl.teaching import TeachConfig, teach
 
 

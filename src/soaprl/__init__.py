@@ -7,8 +7,4 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+local"
 
-from soaprl.envs import register_envs
-
-register_envs()
-
 __all__ = ["__version__"]

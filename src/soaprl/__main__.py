@@ -1,5 +1,5 @@
 """`python -m soaprl` runs the command-line interface."""
 
-from soaprl.cli import main
+from soaprl.cli.main import main
 
 main()

@@ -6,9 +6,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import soaprl  # noqa: F401  (registers the envs)
-from soaprl.envs.cartpole import ContinuousCartPoleEnv
-from soaprl.envs.cartpole_physics import CartPoleParams, cartpole_step
 from soaprl.errors import SoaprlError
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
+from soaprl.tasks.cartpole.physics import CartPoleParams, cartpole_step
 
 
 def test_passes_check_env():
@@ -79,7 +79,7 @@ def test_bad_parameters_are_refused(kwargs):
 
 
 def test_render_shows_the_pole():
-    from soaprl.envs.cartpole_render import POLE_COLOUR
+    from soaprl.tasks.cartpole.render import POLE_COLOUR
 
     env = ContinuousCartPoleEnv(init_state=(0, 0, 0, 0), render_mode="rgb_array")
     env.reset()

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from soaprl.envs.iiwa import (
+from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.iiwa import (
     N_JOINTS,
     Q_MAX,
     QDOT_MAX,
@@ -18,7 +19,6 @@ from soaprl.envs.iiwa import (
     geometric_jacobian,
     tool_pose,
 )
-from soaprl.errors import SoaprlError
 
 # The documented table (DESIGN.md), restated here so the test does not read the module's.
 ALPHA = [-math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, math.pi / 2, 0.0]

@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import soaprl  # noqa: F401  (registers the envs)
-from soaprl.envs.iiwa import Q_MAX, QDOT_MAX
-from soaprl.envs.visual_servo import (
+from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.env import (
     DEFAULT_MAX_STEPS,
     DT,
     S_IN_VIEW,
@@ -30,7 +30,7 @@ from soaprl.envs.visual_servo import (
     visual_servo_reset,
     visual_servo_step,
 )
-from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.iiwa import Q_MAX, QDOT_MAX
 
 HOME_DEPTH = 1.6 - (0.736 + 0.05)  # screen x minus the home camera's x
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from soaprl.envs.visual_servo import VisualServoEnv
-from soaprl.envs.visual_servo_render import (
+from soaprl.tasks.visual_servo.env import VisualServoEnv
+from soaprl.tasks.visual_servo.render import (
     BACKGROUND,
     CENTER_COLOUR,
     LOST_COLOUR,

@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soaprl.envs.visual_servo_task import visual_servo_reward_features
 from soaprl.errors import SoaprlError
-from soaprl.experiments.visual_servo import (
+from soaprl.objectives.learners import get_learner
+from soaprl.objectives.reirl import ReirlConfig
+from soaprl.storage import read_session
+from soaprl.tasks.visual_servo.experiment import (
     CRITICAL_FRACTION,
     QUICK,
     TAUGHT_FACTOR,
@@ -23,9 +25,7 @@ from soaprl.experiments.visual_servo import (
     run_teaching,
     teaching_payload,
 )
-from soaprl.objectives.learners import get_learner
-from soaprl.objectives.reirl import ReirlConfig
-from soaprl.storage import read_session
+from soaprl.tasks.visual_servo.task import visual_servo_reward_features
 from tests.conftest import assert_one_line_error, run_cli
 
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from soaprl.objectives.evaluate import EvalConfig, evaluate, markdown_table
+from soaprl.tasks.cartpole.evaluate_rewards import EvalConfig, evaluate, markdown_table
 
 
 def test_evaluate_smoke(tmp_path) -> None:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.features import cartpole_reward_features
 from soaprl.objectives.landscape import landscape_grid, resolve_dims, save_landscape
 from soaprl.objectives.reward import LinearReward
+from soaprl.tasks.cartpole.features import cartpole_reward_features
 
 
 @pytest.fixture

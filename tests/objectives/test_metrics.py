@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.features import cartpole_reward_features
 from soaprl.objectives.metrics import (
     TransitionReward,
     baseline_for,
     canonicalize,
-    cartpole_baseline_reward,
     epic_distance,
     epic_to_baseline,
     episode_returns,
     return_rank_correlation,
 )
 from soaprl.objectives.reward import LinearReward
+from soaprl.tasks.cartpole.baseline import cartpole_baseline_reward
+from soaprl.tasks.cartpole.features import cartpole_reward_features
 
 from .synth import small_spec
 

@@ -50,7 +50,7 @@ def test_independent_sessions_add_their_updates() -> None:
 
 def test_batch_equals_online_teaching_loop(tmp_path) -> None:
     teaching = pytest.importorskip("soaprl.teaching")
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     spec = get_task("cartpole").reward_features()
     cfg = teaching.TeachConfig(seed=3, max_episodes=4)

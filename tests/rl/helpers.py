@@ -6,9 +6,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from soaprl.envs.cartpole_physics import CartPoleParams
-from soaprl.features import cartpole_policy_features
-from soaprl.teachers.cartpole import LQRController
+from soaprl.tasks.cartpole.features import cartpole_policy_features
+from soaprl.tasks.cartpole.physics import CartPoleParams
+from soaprl.tasks.cartpole.teacher import LQRController
 
 
 @lru_cache(maxsize=1)

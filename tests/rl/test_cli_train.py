@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soaprl.features import RBFSpec, cartpole_policy_features, cartpole_reward_features
+from soaprl.features import RBFSpec
 from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
+from soaprl.tasks.cartpole.features import cartpole_policy_features, cartpole_reward_features
 from tests.conftest import assert_one_line_error
 from tests.rl.helpers import lqr_theta
 

@@ -5,13 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soaprl.features import RBFSpec, cartpole_policy_features, rbf_reference
+from soaprl.features import RBFSpec, rbf_reference
 from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
-from soaprl.rl.kernels import grid_value
-from soaprl.rl.reference import reference_episode
-from soaprl.rl.rollout import CartPoleRollout, kernel_grid
-from soaprl.scenarios import get_scenario, scenario_names
+from soaprl.rl.grid_kernels import grid_value
+from soaprl.rl.rollout import kernel_grid
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
+from soaprl.tasks.cartpole.features import cartpole_policy_features
+from soaprl.tasks.cartpole.reference import reference_episode
+from soaprl.tasks.cartpole.rollout import CartPoleRollout, make_cartpole_rollout
+from soaprl.tasks.cartpole.scenarios import SCENARIOS
 from tests.rl.helpers import lqr_theta
 
 SPEC = cartpole_policy_features()
@@ -33,12 +36,13 @@ def _rewards() -> list[LinearReward | None]:
 @pytest.mark.parametrize("reward_index", [0, 1, 2, 3])
 def test_kernel_matches_gymnasium_reference(scenario: str, reward_index: int) -> None:
     reward = _rewards()[reward_index]
-    sc = get_scenario(scenario)
+    sc = SCENARIOS[scenario]
     rng = np.random.default_rng(reward_index)
     for theta in (lqr_theta(), lqr_theta() + 0.3 * rng.normal(size=256), rng.normal(size=256)):
-        want = reference_episode(sc.make_env(max_steps=1500), LinearPolicy(SPEC, theta), reward)
+        env = ContinuousCartPoleEnv(**sc.env_options, max_steps=1500)
+        want = reference_episode(env, LinearPolicy(SPEC, theta), reward)
         for generic in (False, True):  # the cart-pole grid's own kernel, and the general one
-            fast = CartPoleRollout(sc.params(), sc.init_state, reward=reward, max_steps=1500,
+            fast = make_cartpole_rollout(sc.env_options, reward=reward, max_steps=1500,
                                    generic=generic)
             assert fast.specialized is not generic
             got = fast.run(theta, record=True)
@@ -53,18 +57,19 @@ def test_kernel_matches_gymnasium_reference(scenario: str, reward_index: int) ->
 def test_general_kernel_with_another_policy_grid() -> None:
     spec = RBFSpec.grid((0, 1, 2, 3), (-2, -2, -0.2, -2), (2, 2, 0.2, 2), (3, 3, 5, 3), 4)
     theta = np.random.default_rng(4).normal(size=spec.n_features)
-    sc = get_scenario("nominal")
-    fast = CartPoleRollout(sc.params(), sc.init_state, policy_spec=spec, max_steps=500)
+    sc = SCENARIOS["nominal"]
+    fast = make_cartpole_rollout(sc.env_options, policy_spec=spec, max_steps=500)
     assert not fast.specialized
     got = fast.run(theta, record=True)
-    want = reference_episode(sc.make_env(max_steps=500), LinearPolicy(spec, theta))
+    env = ContinuousCartPoleEnv(**sc.env_options, max_steps=500)
+    want = reference_episode(env, LinearPolicy(spec, theta))
     assert got.steps == want.steps
     np.testing.assert_allclose(got.states, want.states, rtol=0, atol=1e-9)
 
 
 def test_kernel_is_deterministic_and_baseline_return_is_steps() -> None:
-    sc = get_scenario("nominal")
-    ro = CartPoleRollout(sc.params(), sc.init_state)
+    sc = SCENARIOS["nominal"]
+    ro = make_cartpole_rollout(sc.env_options)
     a, b = ro.run(lqr_theta()), ro.run(lqr_theta())
     assert (a.steps, a.ret, a.terminated) == (b.steps, b.ret, b.terminated)
     assert a.steps == 5000 and not a.terminated
@@ -102,19 +107,19 @@ def test_far_outside_the_grid_is_finite_and_matches_rbf_into(far: float) -> None
 
 
 def test_every_scenario_builds_a_rollout() -> None:
-    for name in scenario_names():
-        sc = get_scenario(name)
-        out = CartPoleRollout(sc.params(), sc.init_state, max_steps=50).run(np.zeros(256))
+    for name in SCENARIOS:
+        sc = SCENARIOS[name]
+        out = make_cartpole_rollout(sc.env_options, max_steps=50).run(np.zeros(256))
         assert 1 <= out.steps <= 50
 
 
 @pytest.mark.parametrize("xdot", [30.0, 52.0, -80.0])
 def test_both_kernels_handle_states_far_outside_the_grid(xdot: float) -> None:
-    from soaprl.envs.cartpole_physics import CartPoleParams
+    from soaprl.tasks.cartpole.physics import CartPoleParams
 
     reward = _rewards()[1]
     theta = np.random.default_rng(8).normal(size=256)
-    env = get_scenario("nominal").make_env(max_steps=50)
+    env = ContinuousCartPoleEnv(**SCENARIOS["nominal"].env_options, max_steps=50)
     want = reference_episode(env, LinearPolicy(SPEC, theta), reward,
                              init_state=np.array([0.0, xdot, 0.0, 40.0]))
     for generic in (False, True):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.features import cartpole_reward_features
 from soaprl.rl.search import (
     CEM,
     PolicySearch,
@@ -18,6 +17,7 @@ from soaprl.rl.search import (
     return_weights,
 )
 from soaprl.rl.training import TrainConfig, run_training
+from soaprl.tasks.cartpole.features import cartpole_reward_features
 
 
 def test_return_weights_are_positive_and_shift_scale_invariant() -> None:

@@ -3,25 +3,25 @@
 import numpy as np
 import pytest
 
-from soaprl.envs.visual_servo import S_Q, STATE_SIZE
-from soaprl.envs.visual_servo_task import (
-    TEACH_ENV_OPTIONS,
-    TRANSFER_ENV_OPTIONS,
-    make_visual_servo_env,
-    visual_servo_policy_features,
-    visual_servo_reward_features,
-)
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
-from soaprl.rl.visual_servo import (
+from soaprl.tasks.visual_servo.env import S_Q, STATE_SIZE
+from soaprl.tasks.visual_servo.rollout import (
     VS_POLICIES,
     VisualServoRollout,
     policy_features,
     policy_parameterization,
     reference_visual_servo_episode,
     train_visual_servo_run,
+)
+from soaprl.tasks.visual_servo.task import (
+    TEACH_ENV_OPTIONS,
+    TRANSFER_ENV_OPTIONS,
+    make_visual_servo_env,
+    visual_servo_policy_features,
+    visual_servo_reward_features,
 )
 
 #: Holding still on the locked arm tracks at 0.621 (docs/visual_servo.md).

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soaprl.envs.cartpole import ContinuousCartPoleEnv
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, cartpole_reward_features
+from soaprl.features import RBFSpec
 from soaprl.objectives.reward import LinearReward
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
+from soaprl.tasks.cartpole.features import cartpole_reward_features
 from soaprl.wrappers import LearnedReward
 
 

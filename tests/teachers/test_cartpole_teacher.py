@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from soaprl.envs.cartpole import ContinuousCartPoleEnv
 from soaprl.errors import SoaprlError
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
+from soaprl.tasks.cartpole.teacher import LQRController, make_cartpole_teacher
 from soaprl.teachers.base import TeacherNoise, preset
-from soaprl.teachers.cartpole import LQRController, make_cartpole_teacher
 from soaprl.trajectory import Episode
 
 

@@ -19,13 +19,15 @@ import numpy as np
 import pygame
 import pytest
 
-from soaprl.envs.cartpole_physics import CartPoleParams
-from soaprl.envs.cartpole_render import POLE_COLOUR, WIDTH
 from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
 from soaprl.objectives.soap import soap_weights
 from soaprl.storage import read_session
-from soaprl.tasks import get_task
+from soaprl.task import get_task
+from soaprl.tasks.cartpole.physics import CartPoleParams
+from soaprl.tasks.cartpole.render import POLE_COLOUR, WIDTH
+from soaprl.tasks.cartpole.view import cartpole_view
+from soaprl.tasks.visual_servo.view import visual_servo_view
 from soaprl.teachers.base import Teacher
 from soaprl.teachers.keyboard import (
     BAR_HEIGHT,
@@ -33,9 +35,7 @@ from soaprl.teachers.keyboard import (
     KeyboardTeacher,
     ScriptedKeys,
     TeachingStopped,
-    cartpole_view,
     check_display,
-    visual_servo_view,
 )
 from soaprl.teachers.keys import KeyMap
 from soaprl.teaching import TeachConfig, teach
@@ -405,14 +405,14 @@ def test_arrows_light_up_while_a_correction_is_on():
 
 
 def _vs_env():
-    pytest.importorskip("soaprl.envs.visual_servo_render")
-    from soaprl.envs.visual_servo import VisualServoEnv
+    pytest.importorskip("soaprl.tasks.visual_servo.render")
+    from soaprl.tasks.visual_servo.env import VisualServoEnv
 
     return VisualServoEnv(render_mode="rgb_array")
 
 
 def test_visual_servo_frame_shows_the_target_and_the_image_center():
-    from soaprl.envs.visual_servo_render import CENTER_COLOUR, TARGET_COLOUR
+    from soaprl.tasks.visual_servo.render import CENTER_COLOUR, TARGET_COLOUR
 
     env = _vs_env()
     view = visual_servo_view(env)
@@ -450,7 +450,7 @@ def test_visual_servo_arrows_turn_the_camera_the_way_they_point():
 
 
 def test_scripted_person_teaches_visual_servo_on_two_action_dimensions(tmp_path):
-    pytest.importorskip("soaprl.envs.visual_servo_task")
+    pytest.importorskip("soaprl.tasks.visual_servo.task")
     task = get_task("visual-servo")
     events = ScriptedKeys([
         _key("continue", "tap", 0, "ready"),
@@ -479,7 +479,7 @@ def test_scripted_person_teaches_visual_servo_on_two_action_dimensions(tmp_path)
 
 
 def test_visual_servo_task_window_when_the_task_exists():
-    pytest.importorskip("soaprl.envs.visual_servo_task")
+    pytest.importorskip("soaprl.tasks.visual_servo.task")
     task = get_task("visual-servo")
     person = KeyboardTeacher.for_task(task, speed=FAST)
     assert person.action_dim == task.action_dim == 2
@@ -532,7 +532,7 @@ PERSON_SCRIPT = textwrap.dedent("""
         return original(task, on_frame=hook, **kw)
 
     kb.KeyboardTeacher.for_task = for_task
-    from soaprl.cli import main
+    from soaprl.cli.main import main
     main(sys.argv[2:])
 """)
 

@@ -4,8 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from soaprl.envs.cartpole import ContinuousCartPoleEnv
-from soaprl.envs.visual_servo import (
+from soaprl.errors import SoaprlError
+from soaprl.task import get_task
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
+from soaprl.tasks.visual_servo.env import (
     S_Q,
     S_TU,
     S_TV,
@@ -16,15 +18,12 @@ from soaprl.envs.visual_servo import (
     target_in_camera,
     visual_servo_reset,
 )
-from soaprl.envs.visual_servo_task import (
+from soaprl.tasks.visual_servo.task import (
     TRANSFER_ENV_OPTIONS,
     episode_extras,
     visual_servo_task,
 )
-from soaprl.errors import SoaprlError
-from soaprl.tasks import get_task
-from soaprl.teachers.base import TeacherNoise, preset
-from soaprl.teachers.visual_servo import (
+from soaprl.tasks.visual_servo.teacher import (
     IBVSController,
     image_jacobian,
     make_visual_servo_teacher,
@@ -33,6 +32,7 @@ from soaprl.teachers.visual_servo import (
     rollout_states,
     target_image_velocity,
 )
+from soaprl.teachers.base import TeacherNoise, preset
 from soaprl.trajectory import Episode
 
 #: Measured reference errors are ~0.042 on both pairs; doing nothing gives ~0.62.

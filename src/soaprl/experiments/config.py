@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -131,7 +130,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConfig:
     """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     top = _strict(ExperimentConfig, {k: v for k, v in data.items()}, source)
     for key in ("name", "task", "figure", "title", "curves"):
@@ -156,7 +155,7 @@ def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConf
 
 def validate(config: ExperimentConfig, source: str) -> None:
     """Check names and ranges that the dataclasses cannot."""
-    from soaprl.scenarios import scenario_names
+    from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
 
     if config.teaching.teacher not in PRESETS:
@@ -167,7 +166,7 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] init_states and max_episodes differ in length")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
-    names = scenario_names() if config.task == "cartpole" else None
+    names = tuple(get_task(config.task).scenarios) or ("nominal",)
     for curve in config.curves:
         if curve.reward not in REWARDS:
             raise SoaprlError(f"{source}: unknown reward {curve.reward!r}; choose from {', '.join(REWARDS)}")
@@ -193,11 +192,22 @@ def load_config(path: str | Path) -> ExperimentConfig:
     return parse_config(data, str(path))
 
 
-def builtin_config(name: str) -> ExperimentConfig:
-    """A config shipped with the package, e.g. ``cartpole-fig2`` or ``cartpole-fig2-quick``."""
-    root = resources.files("soaprl.experiments") / "configs"
-    path = root / f"{name}.toml"
-    if not path.is_file():
-        known = sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
-        raise SoaprlError(f"no built-in experiment {name!r}; known: {', '.join(known)}")
+def builtin_config_names(task: str) -> tuple[str, ...]:
+    """Names of the experiment configs a task ships (its :attr:`~soaprl.task.Task.configs`)."""
+    from soaprl.task import get_task
+
+    root = get_task(task).configs
+    if root is None or not root.is_dir():
+        return ()
+    return tuple(sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml")))
+
+
+def builtin_config(name: str, task: str = "cartpole") -> ExperimentConfig:
+    """A config shipped with a task, e.g. ``cartpole-fig2`` or ``cartpole-fig2-quick``."""
+    from soaprl.task import get_task
+
+    known = builtin_config_names(task)
+    if name not in known:
+        raise SoaprlError(f"no built-in experiment {name!r} for {task}; known: {', '.join(known) or 'none'}")
+    path = Path(get_task(task).configs) / f"{name}.toml"
     return parse_config(tomllib.loads(path.read_text()), name)

@@ -31,7 +31,7 @@ def teaching_payload(task: str, teacher: str, seed: int, init_states, max_episod
 def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
     """Teach the chained runs, then learn REIRL and REIRLp from all of them; save the rewards."""
     from soaprl.objectives.learners import get_learner
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
     from soaprl.teaching import TeachConfig, teach
 
     t0 = time.time()

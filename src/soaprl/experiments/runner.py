@@ -17,9 +17,9 @@ from soaprl.experiments.store import SweepStore
 _JOB_FUNCTIONS = {
     "teach": ("soaprl.experiments.jobs", "run_teaching"),
     "train": ("soaprl.experiments.jobs", "run_train"),
-    "vs-teach": ("soaprl.experiments.visual_servo", "run_teaching"),
-    "vs-train": ("soaprl.experiments.visual_servo", "run_train"),
-    "train-visual-servo": ("soaprl.experiments.visual_servo", "run_train_given_reward"),
+    "vs-teach": ("soaprl.tasks.visual_servo.experiment", "run_teaching"),
+    "vs-train": ("soaprl.tasks.visual_servo.experiment", "run_train"),
+    "train-visual-servo": ("soaprl.tasks.visual_servo.experiment", "run_train_given_reward"),
 }
 
 
@@ -60,7 +60,7 @@ class JobRunner:
             TimeRemainingColumn,
         )
 
-        from soaprl.commands import err_console
+        from soaprl.cli import err_console
 
         with Progress(
             TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

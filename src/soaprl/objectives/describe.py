@@ -70,7 +70,7 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
 
 
 def _spec_matches_task(reward: LinearReward) -> bool | None:
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     try:
         return reward.spec.same_as(get_task(reward.task).reward_features())

@@ -34,6 +34,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
+from soaprl.task import ReferenceReward
 
 StateReward = Callable[[np.ndarray], np.ndarray]
 """r(states): (n, state_size) -> (n,) rewards."""
@@ -161,70 +162,14 @@ def rank_correlation(returns_a: np.ndarray, returns_b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
-# --- the engineered rewards and their documented state distributions ----------------------
+def baseline_for(task: str) -> ReferenceReward:
+    """The engineered reward of ``task`` (from its :class:`~soaprl.task.Task`), or a one-line error."""
+    from soaprl.task import get_task
 
-CARTPOLE_X_LIMIT = 2.4
-CARTPOLE_THETA_LIMIT = 12 * 2 * np.pi / 360
-#: Half-widths of the uniform box of the cart-pole's EPIC distribution (x, xdot, theta, thetadot).
-CARTPOLE_EPIC_BOX = (2 * CARTPOLE_X_LIMIT, 3.0, 2 * CARTPOLE_THETA_LIMIT, 3.0)
-
-
-def cartpole_baseline_reward(states: np.ndarray) -> np.ndarray:
-    """+1 while the pole is up (|x| <= 2.4, |theta| <= 12 deg), else 0, per state."""
-    s = np.atleast_2d(np.asarray(states, dtype=np.float64))
-    alive = (np.abs(s[:, 0]) <= CARTPOLE_X_LIMIT) & (np.abs(s[:, 2]) <= CARTPOLE_THETA_LIMIT)
-    return alive.astype(np.float64)
-
-
-def cartpole_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
-    """n states uniform over :data:`CARTPOLE_EPIC_BOX` (the documented EPIC distribution)."""
-    half = np.asarray(CARTPOLE_EPIC_BOX)
-    return rng.uniform(-half, half, size=(int(n), 4))
-
-
-def visual_servo_baseline_reward(states: np.ndarray) -> np.ndarray:
-    """Eq. 8: -100 times the target's distance from the image centre, per state."""
-    s = np.atleast_2d(np.asarray(states, dtype=np.float64))
-    return -100.0 * np.hypot(s[:, 0], s[:, 1])
-
-
-def visual_servo_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
-    """n observations uniform over the image (x, y in [-1, 1]), image velocities in [-1, 1]."""
-    return rng.uniform(-1.0, 1.0, size=(int(n), 4))
-
-
-@dataclass(frozen=True)
-class Baseline:
-    """A task's engineered reward and the state distribution EPIC compares over."""
-
-    reward: StateReward
-    """The engineered reward, batched over states."""
-    states: Callable[[np.random.Generator, int], np.ndarray]
-    """Draw n states of the documented distribution."""
-    description: str
-    """One line for reports."""
-
-
-_BASELINES: dict[str, Baseline] = {
-    "cartpole": Baseline(
-        cartpole_baseline_reward,
-        cartpole_reference_states,
-        "+1 per step while the pole is up; EPIC over uniform states in twice the failure box",
-    ),
-    "visual-servo": Baseline(
-        visual_servo_baseline_reward,
-        visual_servo_reference_states,
-        "-100 |image position| (eq. 8); EPIC over uniform positions in the image",
-    ),
-}
-
-
-def baseline_for(task: str) -> Baseline:
-    """The engineered reward of ``task``, or a one-line error."""
-    if task not in _BASELINES:
-        known = ", ".join(_BASELINES)
-        raise SoaprlError(f"no engineered baseline reward is known for task {task!r} ({known})")
-    return _BASELINES[task]
+    ref = get_task(task).reference_reward
+    if ref is None:
+        raise SoaprlError(f"task {task!r} declares no engineered reference reward")
+    return ref
 
 
 def epic_to_baseline(

@@ -1,22 +1,17 @@
-"""`CartPoleRollout`: one compiled cart-pole episode per call, for a given scenario and reward."""
+"""The `Rollout` seam: one episode of a flat policy-weight vector per call, any task.
+
+Policy search (:mod:`soaprl.rl.loop`) only ever calls ``rollout.run(theta)``; tasks supply
+compiled rollouts (the cart-pole's numba episode, the arm's) or use the generic gymnasium one.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from soaprl.envs.cartpole import DEFAULT_MAX_STEPS, check_state
-from soaprl.envs.cartpole_physics import CartPoleParams
-from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, cartpole_policy_features
-from soaprl.objectives.reward import LinearReward
-from soaprl.rl.kernels import (
-    REWARD_BASELINE,
-    REWARD_LINEAR,
-    cartpole_episode,
-    cartpole_episode_4x4,
-)
+from soaprl.features import RBFSpec
 
 
 @dataclass(frozen=True)
@@ -24,17 +19,38 @@ class EpisodeOutcome:
     """What one episode measured."""
 
     steps: int
-    """Steps balanced (the engineered task measure; the baseline return)."""
+    """Steps the episode lasted."""
     ret: float
-    """Return under the reward being optimized (equals ``steps`` for the baseline)."""
+    """Return under the reward being optimized."""
     terminated: bool
-    """True when the episode ended by failure (a threshold crossed), not at the step cap."""
+    """True when the episode ended by failure, not at the step cap (RL restarts use it)."""
+    env_return: float | None = None
+    """Return under the env's own (engineered) reward, the evaluation measure; None: ``steps``."""
     states: np.ndarray | None = None
-    """Visited states s_0 .. s_{T-1}, shape (T, 4), when recorded."""
+    """Visited states s_0 .. s_{T-1}, when recorded."""
+    measured_return: float | None = None
+    """Return under a second reward the rollout scores alongside (None: none)."""
+
+    @property
+    def measure(self) -> float:
+        """The env's return (the number of steps where the env gives +1 per step)."""
+        return float(self.steps if self.env_return is None else self.env_return)
+
+
+@runtime_checkable
+class Rollout(Protocol):
+    """Runs one deterministic episode of flat policy parameters ``theta`` per call."""
+
+    @property
+    def n_params(self) -> int:
+        """Length of the parameter vector ``run`` takes."""
+
+    def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
+        """One episode of the policy ``theta`` from the rollout's start state."""
 
 
 def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
-    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.rl.kernels`.
+    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.tasks.cartpole.kernels`.
 
     ``steps[i] = (h, exp(-h^2))`` with h the center spacing over the width when dimension i's
     centers are evenly spaced and increasing (the kernel then takes a two-exp recurrence),
@@ -50,80 +66,3 @@ def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
     return dims, centers, counts, 1.0 / widths, steps
 
 
-class CartPoleRollout:
-    """Runs cart-pole episodes of a linear RBF policy through :func:`cartpole_episode`.
-
-    ``reward=None`` is the baseline (+1 per step). The kernel's arrays are built once here,
-    so a call costs only the episode itself.
-    """
-
-    def __init__(
-        self,
-        params: CartPoleParams,
-        init_state: np.ndarray | tuple[float, ...],
-        *,
-        policy_spec: RBFSpec | None = None,
-        reward: LinearReward | None = None,
-        max_steps: int = DEFAULT_MAX_STEPS,
-        generic: bool = False,
-    ) -> None:
-        if max_steps < 1:
-            raise SoaprlError(f"max_steps must be >= 1, got {max_steps}")
-        self.params = params
-        self.init_state = check_state(init_state, "initial state")
-        self.policy_spec = policy_spec or cartpole_policy_features()
-        if self.policy_spec.state_size != 4:
-            raise SoaprlError("the cart-pole policy features must be over a 4-entry state")
-        self.reward = reward
-        self.max_steps = int(max_steps)
-        self._params = params.as_array()
-        self._p = kernel_grid(self.policy_spec)
-        if reward is None:
-            self._kind = REWARD_BASELINE
-            self._w = np.zeros(1)
-            self._r = self._p
-            self._shared = True
-        else:
-            if reward.spec.state_size != 4:
-                raise SoaprlError("the cart-pole reward features must be over a 4-entry state")
-            self._kind = REWARD_LINEAR
-            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
-            self._r = kernel_grid(reward.spec)
-            self._shared = reward.spec.same_as(self.policy_spec)
-        self._no_record = np.empty((0, 4))
-        # The cart-pole's own grid (4 x 4 x 4 x 4, even centers, normalized) has a kernel with
-        # literal loop bounds; ``generic=True`` forces the general one (tests compare both).
-        self.specialized = (
-            not generic
-            and self.policy_spec.normalized
-            and self.policy_spec.counts == (4, 4, 4, 4)
-            and bool(np.all(self._p[4][:, 0] > 0))
-        )
-
-    @property
-    def n_params(self) -> int:
-        """Length of the flat policy weight vector (one action dimension)."""
-        return self.policy_spec.n_features
-
-    def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
-        """One episode of a = clip(theta . f(s), -1, 1) from the scenario's initial state."""
-        theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(-1)
-        if theta.shape[0] != self.n_params:
-            raise SoaprlError(
-                f"policy weights have {theta.shape[0]} entries, the features {self.n_params}"
-            )
-        out = np.empty((self.max_steps, 4)) if record else self._no_record
-        r_normalized = self.reward.spec.normalized if self.reward is not None else True
-        if self.specialized:
-            dims, centers, _, inv_widths, steps_ = self._p
-            steps, ret, failed = cartpole_episode_4x4(
-                self.init_state, self._params, theta, dims, centers, inv_widths, steps_,
-                self._kind, self._w, *self._r, r_normalized, self._shared, self.max_steps, out,
-            )
-        else:
-            steps, ret, failed = cartpole_episode(
-                self.init_state, self._params, theta, *self._p, self.policy_spec.normalized,
-                self._kind, self._w, *self._r, r_normalized, self._shared, self.max_steps, out,
-            )
-        states = out[:steps].copy() if record else None
-        return EpisodeOutcome(int(steps), float(ret), bool(failed), states)

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, cartpole_policy_features
 from soaprl.objectives.reward import LinearReward
-from soaprl.rl.rollout import CartPoleRollout
+from soaprl.rl.loop import run_policy_search
+from soaprl.rl.rollout import Rollout
 from soaprl.rl.search import METHODS, CEMConfig, PowerConfig, RestartConfig, make_search
-from soaprl.scenarios import get_scenario
+from soaprl.task import get_task
 
 #: Environment variables that pin BLAS/OpenMP pools to one thread in worker processes
 #: (multi-threaded BLAS made small batched matmuls 5x slower on this machine).
@@ -40,7 +40,7 @@ class TrainConfig:
     """One learning curve's settings: task, scenario, reward, search, budget and seed."""
 
     scenario: str = "nominal"
-    """Transfer scenario name (:mod:`soaprl.scenarios`)."""
+    """Transfer scenario name (one of the task's :attr:`~soaprl.task.Task.scenarios`)."""
     reward: dict[str, Any] | None = None
     """A :meth:`LinearReward.to_dict` body, or None for the baseline (+1 per step)."""
     reward_name: str = "baseline"
@@ -64,12 +64,10 @@ class TrainConfig:
     seed: int = 0
     """Root seed; run i uses SeedSequence(seed, spawn_key=(i,))."""
     task: str = "cartpole"
-    """Task name (only the cart-pole has compiled rollouts so far)."""
+    """Task name or task-file path (:func:`soaprl.task.get_task`)."""
 
     def __post_init__(self) -> None:
-        if self.task != "cartpole":
-            raise SoaprlError(f"training is implemented for the cartpole task, not {self.task!r}")
-        get_scenario(self.scenario)
+        get_task(self.task).scenario(self.scenario)
         if self.method not in METHODS:
             raise SoaprlError(f"unknown search method {self.method!r}; choose from "
                               f"{', '.join(METHODS)}")
@@ -151,26 +149,25 @@ def reward_from_config(config: TrainConfig) -> LinearReward | None:
     """The LinearReward a config optimizes (None = baseline), checked against the task."""
     if config.reward is None:
         return None
+    task = get_task(config.task)
     reward = LinearReward.from_dict(config.reward)
-    reward.check_task(config.task)
+    reward.check_task(task.name)
     return reward
 
 
-def policy_spec_for(config: TrainConfig) -> RBFSpec:
-    """The policy features of the config's task."""
-    return cartpole_policy_features()
+def make_rollout(config: TrainConfig) -> Rollout:
+    """The episode runner of a config's task, scenario and reward.
 
+    The task's own compiled rollout where it has one, else the generic gymnasium rollout.
+    """
+    task = get_task(config.task)
+    scenario = task.scenario(config.scenario)
+    reward = reward_from_config(config)
+    if task.make_rollout is not None:
+        return task.make_rollout(dict(scenario.env_options), reward=reward, max_steps=config.max_steps)
+    from soaprl.rl.gym_rollout import GymRollout
 
-def make_rollout(config: TrainConfig) -> CartPoleRollout:
-    """The compiled episode runner of a config's scenario and reward."""
-    scenario = get_scenario(config.scenario)
-    return CartPoleRollout(
-        scenario.params(),
-        scenario.init_state,
-        policy_spec=policy_spec_for(config),
-        reward=reward_from_config(config),
-        max_steps=config.max_steps,
-    )
+    return GymRollout(task, dict(scenario.env_options), reward=reward, max_steps=config.max_steps)
 
 
 def initial_theta(config: TrainConfig, n_params: int) -> np.ndarray:
@@ -198,34 +195,17 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
         config.search_options,
         RestartConfig(config.restart_patience, config.restart_tol),
     )
-    n = config.episodes
-    steps = np.zeros(n, dtype=np.int64)
-    returns = np.zeros(n)
-    eval_at = sorted({0, *range(config.eval_every, n + 1, config.eval_every), n})
-    eval_steps = np.zeros(len(eval_at), dtype=np.int64)
-    eval_returns = np.zeros(len(eval_at))
-    k = 0
-    for episode in range(n + 1):
-        if k < len(eval_at) and eval_at[k] == episode:
-            out = rollout.run(search.mean)
-            eval_steps[k], eval_returns[k] = out.steps, out.ret
-            k += 1
-        if episode == n:
-            break
-        theta = search.ask(rng)
-        out = rollout.run(theta)
-        search.tell(theta, out.ret, out.terminated)
-        steps[episode], returns[episode] = out.steps, out.ret
+    curves = run_policy_search(rollout, search, config.episodes, rng, eval_every=config.eval_every)
     return RunResult(
         run_index=run_index,
         key=config.run_key(run_index),
-        steps=steps,
-        returns=returns,
-        eval_episodes=np.asarray(eval_at, dtype=np.int64),
-        eval_steps=eval_steps,
-        eval_returns=eval_returns,
-        final_theta=search.mean.copy(),
-        restarts=search.restarts,
+        steps=curves.steps,
+        returns=curves.returns,
+        eval_episodes=curves.eval_episodes,
+        eval_steps=curves.eval_steps,
+        eval_returns=curves.eval_returns,
+        final_theta=curves.final_theta,
+        restarts=curves.restarts,
         wall_time=time.perf_counter() - start,
     )
 

@@ -37,6 +37,7 @@ from soaprl.errors import SoaprlError  # noqa: E402
 from soaprl.features import RBFSpec  # noqa: E402
 from soaprl.teachers.base import TeachingStopped  # noqa: E402
 from soaprl.teachers.keys import KeyMap  # noqa: E402
+from soaprl.teachers.view import TaskView, generic_view  # noqa: E402
 from soaprl.trajectory import Episode  # noqa: E402
 
 #: Any of these set means SDL has somewhere to open a window (or is told not to need one).
@@ -72,119 +73,6 @@ def check_display(environ: Mapping[str, str] | None = None, platform: str | None
         return  # these always have their native window system
     if not any(env.get(name) for name in DISPLAY_VARS):
         raise SoaprlError(NO_DISPLAY)
-
-
-@dataclass(frozen=True)
-class TaskView:
-    """How the window shows one task, and what the direction keys mean for it."""
-
-    task: str
-    """Task name, for the caption."""
-    size: tuple[int, int]
-    """(width, height) of the images ``draw`` returns."""
-    draw: Callable[[np.ndarray], np.ndarray]
-    """The task's picture for a full state (``info["state"]``): (height, width, 3) uint8."""
-    observe: Callable[[np.ndarray], np.ndarray]
-    """The observation (what the reward features take) inside a full state."""
-    directions: Mapping[str, tuple[int, int]]
-    """Direction action (left, right, up, down) -> (action dimension, sign of h)."""
-    hints: Mapping[str, str]
-    """Axis (``horizontal``: left/right, ``vertical``: up/down) -> what its keys do."""
-    outcome: Callable[[Episode], str] = lambda ep: f"{ep.length} steps"
-    """How an episode went, in a few words, for the questions after it."""
-
-
-def _prefix(n: int) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda state: np.asarray(state, dtype=np.float64)[:n]
-
-
-def cartpole_view(env: Any) -> TaskView:
-    """The cart and pole drawn for a state; left/right push the cart (h = -1/+1)."""
-    from soaprl.envs.cartpole_render import HEIGHT, WIDTH, draw_cartpole
-
-    params = env.unwrapped.params
-    return TaskView(
-        task="cartpole",
-        size=(WIDTH, HEIGHT),
-        draw=lambda state: draw_cartpole(state, params),
-        observe=_prefix(4),
-        directions={"left": (0, -1), "right": (0, +1)},
-        hints={"horizontal": "push the cart"},
-        outcome=lambda ep: f"balanced {ep.length} steps",
-    )
-
-
-def visual_servo_view(env: Any) -> TaskView:
-    """The camera image; the arrows turn the camera the way they point.
-
-    Which sign of h turns the camera which way depends on the joints driven, so it is read
-    off the env itself: one step from home per action dimension, and the target moving right
-    in the image means the camera turned left.
-    """
-    from soaprl.envs.visual_servo import OBS_SIZE
-    from soaprl.envs.visual_servo_render import draw_camera_image
-    from soaprl.teachers.visual_servo import mean_tracking_error
-
-    inner = env.unwrapped
-    params, (width, height) = inner.params, inner.image_size
-    probe = type(inner)(params, active_joints=inner.active_joints, max_steps=2)
-    n_dims = len(inner.active_joints)
-    response = []
-    for k in range(min(n_dims, 2)):
-        obs0, _ = probe.reset()
-        a = np.zeros(n_dims)
-        a[k] = 1.0
-        obs1, *_ = probe.step(a)
-        response.append(float(obs1[k] - obs0[k]))  # dim 0 -> image x, dim 1 -> image y
-    joint = [f"A{j + 1}" for j in inner.active_joints]
-    # h = +1 on dim 0 moves the target right (x up) iff it turns the camera left.
-    left = +1 if response[0] >= 0 else -1
-    directions = {"left": (0, left), "right": (0, -left)}
-    hints = {"horizontal": f"turn the camera ({joint[0]})"}
-    if n_dims >= 2:
-        # image y points down: the target moving down means the camera tilted up.
-        up = +1 if response[1] >= 0 else -1
-        directions |= {"up": (1, up), "down": (1, -up)}
-        hints |= {"vertical": f"tilt the camera ({joint[1]})"}
-    return TaskView(
-        task="visual-servo",
-        size=(width, height),
-        draw=lambda state: draw_camera_image(state, params, width, height),
-        observe=_prefix(OBS_SIZE),
-        directions=directions,
-        hints=hints,
-        outcome=lambda ep: f"mean distance to the center {mean_tracking_error(ep.states):.2f}",
-    )
-
-
-def generic_view(name: str, env: Any) -> TaskView:
-    """Any env that renders ``rgb_array`` from its ``state`` attribute."""
-    inner = env.unwrapped
-    if getattr(inner, "render_mode", None) != "rgb_array":
-        raise SoaprlError(f"the keyboard teacher cannot draw task {name!r}: its env must be made "
-                          "with render_mode='rgb_array'")
-
-    def draw(state: np.ndarray) -> np.ndarray:
-        inner.state = np.array(state, dtype=np.float64)
-        return np.asarray(inner.render(), dtype=np.uint8)
-
-    obs_size = int(np.prod(inner.observation_space.shape))
-    height, width = draw(np.zeros(obs_size)).shape[:2]
-    return TaskView(
-        task=name,
-        size=(width, height),
-        draw=draw,
-        observe=_prefix(obs_size),
-        directions={"left": (0, -1), "right": (0, +1), "down": (1, -1), "up": (1, +1)},
-        hints={"horizontal": "correct action 0", "vertical": "correct action 1"},
-    )
-
-
-#: Views by task name; other tasks get :func:`generic_view`.
-VIEWS: dict[str, Callable[[Any], TaskView]] = {
-    "cartpole": cartpole_view,
-    "visual-servo": visual_servo_view,
-}
 
 
 @dataclass(frozen=True)
@@ -318,7 +206,7 @@ class KeyboardTeacher:
         env_options: Mapping[str, Any] | None = None,
         on_frame: FrameHook | None = None,
     ) -> KeyboardTeacher:
-        """The keyboard teacher for a :class:`soaprl.tasks.Task`, with its window open.
+        """The keyboard teacher for a :class:`soaprl.task.Task`, with its window open.
 
         ``env_options`` should be the teaching env's (so a longer pole is drawn longer);
         ``keymap`` a :class:`KeyMap` or a TOML file, else :meth:`KeyMap.load`'s lookup.
@@ -331,8 +219,10 @@ class KeyboardTeacher:
             env = task.make_env(**options, render_mode="rgb_array")
         except TypeError as exc:
             raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
-        make_view = VIEWS.get(task.name)
-        view = make_view(env) if make_view else generic_view(task.name, env)
+        if task.keyboard_view is not None:
+            view = task.keyboard_view(env)
+        else:
+            view = generic_view(task.name, env, task.keys or None)
         # The env decides the action size: its options may change the active joints.
         action_dim = int(np.prod(env.action_space.shape))
         teacher = cls(view, dt=task.dt, action_dim=action_dim,

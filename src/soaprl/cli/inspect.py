@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.commands import app, emit
+from soaprl.cli import app, emit
 from soaprl.errors import SoaprlError
 
 

@@ -33,7 +33,8 @@ import gymnasium as gym
 import numpy as np
 from numba import njit
 
-from soaprl.envs.iiwa import (
+from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.iiwa import (
     N_JOINTS,
     Q_MAX,
     QDOT_MAX,
@@ -42,7 +43,7 @@ from soaprl.envs.iiwa import (
     check_within_limits,
     tool_pose,
 )
-from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.render import draw_camera_image
 
 DT = 1.0 / 30.0
 DEFAULT_MAX_STEPS = 600
@@ -54,35 +55,37 @@ REWARD_SCALE = 100.0
 #: A target at a depth at or below this (m) is behind the camera.
 Z_MIN = 1e-6
 
-# --- full simulator state, ``info["state"]``: the observation is its prefix ---------------
-STATE_FIELDS = (
-    "x", "y", "xdot", "ydot",  # observation (clipped normalized image coordinates)
-    "q0", "q1", "q2", "q3", "q4", "q5", "q6",  # joint angles (rad)
-    "step",  # steps since reset
-    "target_u", "target_v", "target_du", "target_dv",  # target on the screen (m, m/s)
-    "in_view",  # 1.0 when the target projects inside the frame in front of the camera
-    "x_raw", "y_raw", "depth",  # unclipped image coordinates, depth Z (m)
+from soaprl.tasks.visual_servo.layout import (  # noqa: E402  (re-exported: the env's layout)
+    OBS_SIZE,
+    P_CENTER,
+    P_DT,
+    P_QDOT,
+    P_QMAX,
+    P_TANX,
+    P_TANY,
+    P_TOOL,
+    P_U,
+    P_V,
+    PARAMS_SIZE,
+    S_DEPTH,
+    S_IN_VIEW,
+    S_Q,
+    S_STEP,
+    S_TDU,
+    S_TDV,
+    S_TU,
+    S_TV,
+    S_X,
+    S_XD,
+    S_XRAW,
+    S_Y,
+    S_YD,
+    S_YRAW,
+    SCREEN_U,
+    SCREEN_V,
+    STATE_SIZE,
 )
-S_X, S_Y, S_XD, S_YD = 0, 1, 2, 3
-S_Q = 4
-S_STEP = 11
-S_TU, S_TV, S_TDU, S_TDV = 12, 13, 14, 15
-S_IN_VIEW, S_XRAW, S_YRAW, S_DEPTH = 16, 17, 18, 19
-STATE_SIZE = len(STATE_FIELDS)
-OBS_SIZE = 4
 
-# --- kernel parameter vector layout --------------------------------------------------------
-P_DT = 0
-P_QMAX = 1  # 7 joint limits (rad)
-P_QDOT = 8  # 7 joint speeds at |a| = 1 (rad/s), already scaled
-P_TOOL = 15  # 16: flange -> camera, row-major 4x4
-P_TANX, P_TANY = 31, 32
-P_CENTER, P_U, P_V = 33, 36, 39  # screen center, unit u and v axes (base frame)
-PARAMS_SIZE = 42
-
-#: Screen axes in the base frame: u to the robot's right (-y), v up (+z).
-SCREEN_U = (0.0, -1.0, 0.0)
-SCREEN_V = (0.0, 0.0, 1.0)
 HOME_Q_DEG = (0.0, 30.0, 0.0, -60.0, 0.0, 0.0, -90.0)
 #: At home the forearm is horizontal and the flange looks along +x at this height
 #: (0.36 + 0.42 cos 30 deg), with image x along -y_world and image y down: upright.
@@ -487,6 +490,4 @@ class VisualServoEnv(gym.Env):
         """The camera image (rgb_array mode): screen, via points, target, image center."""
         if self.render_mode != "rgb_array":
             return None
-        from soaprl.envs.visual_servo_render import draw_camera_image
-
         return draw_camera_image(self.state, self.params, *self.image_size)

@@ -22,8 +22,8 @@ from collections.abc import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-from soaprl.envs.iiwa import geometric_jacobian, tool_pose
-from soaprl.envs.visual_servo import (
+from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.env import (
     OBS_SIZE,
     P_QDOT,
     P_TANX,
@@ -42,7 +42,7 @@ from soaprl.envs.visual_servo import (
     visual_servo_reset,
     visual_servo_step,
 )
-from soaprl.errors import SoaprlError
+from soaprl.tasks.visual_servo.iiwa import geometric_jacobian, tool_pose
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode
 

@@ -6,18 +6,15 @@ and y likewise with rows, so x = -1 is the left edge and y = -1 the top edge.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from soaprl.envs.iiwa import tool_pose
-from soaprl.envs.visual_servo import (
-    S_IN_VIEW,
-    S_Q,
-    S_X,
-    S_Y,
-    SCREEN_U,
-    SCREEN_V,
-    VisualServoParams,
-)
+from soaprl.tasks.visual_servo.iiwa import tool_pose
+from soaprl.tasks.visual_servo.layout import S_IN_VIEW, S_Q, S_X, S_Y, SCREEN_U, SCREEN_V
+
+if TYPE_CHECKING:
+    from soaprl.tasks.visual_servo.env import VisualServoParams
 
 BACKGROUND = (214, 214, 220)
 SCREEN_COLOUR = (40, 44, 52)

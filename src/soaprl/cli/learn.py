@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.commands import app, emit, err_console
+from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
 
@@ -25,7 +25,7 @@ def learn_reward(
     from soaprl.objectives.learners import check_sessions, get_learner
     from soaprl.objectives.metrics import epic_to_baseline
     from soaprl.storage import read_session
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     learner = get_learner(method)  # an unknown method fails before any file is read
     if out.suffix != ".json":

@@ -8,8 +8,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from soaprl.envs.cartpole_physics import CartPoleParams, cartpole_step
 from soaprl.errors import SoaprlError
+from soaprl.tasks.cartpole.physics import CartPoleParams, cartpole_step
 
 DEFAULT_MAX_STEPS = 5000
 #: The paper's teaching start states (first run, then second run).
@@ -100,6 +100,6 @@ class ContinuousCartPoleEnv(gym.Env):
         """An RGB image of the cart and pole (rgb_array mode)."""
         if self.render_mode != "rgb_array":
             return None
-        from soaprl.envs.cartpole_render import draw_cartpole
+        from soaprl.tasks.cartpole.render import draw_cartpole
 
         return draw_cartpole(self.state, self.params)

@@ -1,11 +1,11 @@
 """RL on the visual-servoing task: a compiled whole-episode kernel and one pure training run.
 
 An episode is one call of :func:`visual_servo_episode`: the env's own step kernel
-(:func:`soaprl.envs.visual_servo.visual_servo_step`), the policy a = clip(Theta f(s), -1, 1)
+(:func:`soaprl.tasks.visual_servo.env.visual_servo_step`), the policy a = clip(Theta f(s), -1, 1)
 over :func:`soaprl.features.rbf_into` features (441 over (x, y, xdot, ydot)) and, when a
 learned reward is given, r(s) = w . phi(s) over its features (25 over (x, y)); nothing runs
 in Python per step. :func:`reference_visual_servo_episode` is its plain-Python twin (stepping
-:class:`~soaprl.envs.visual_servo.VisualServoEnv` with a :class:`~soaprl.policy.LinearPolicy`),
+:class:`~soaprl.tasks.visual_servo.env.VisualServoEnv` with a :class:`~soaprl.policy.LinearPolicy`),
 which the tests hold it to.
 
 Return conventions (the same as the rest of the project):
@@ -41,14 +41,21 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from soaprl.envs.visual_servo import (
+from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec, rbf_into
+from soaprl.objectives.reward import LinearReward
+from soaprl.policy import LinearPolicy
+from soaprl.rl.loop import run_policy_search
+from soaprl.rl.rollout import EpisodeOutcome
+from soaprl.rl.search import make_search
+from soaprl.tasks.visual_servo.env import (
     OBS_SIZE,
     STATE_SIZE,
     VisualServoEnv,
     visual_servo_reset,
     visual_servo_step,
 )
-from soaprl.envs.visual_servo_task import (
+from soaprl.tasks.visual_servo.task import (
     TASK_NAME,
     TRANSFER_ENV_OPTIONS,
     VELOCITY_RANGE,
@@ -56,11 +63,6 @@ from soaprl.envs.visual_servo_task import (
     visual_servo_policy_features,
     visual_servo_reward_features,
 )
-from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, rbf_into
-from soaprl.objectives.reward import LinearReward
-from soaprl.policy import LinearPolicy
-from soaprl.rl.search import make_search
 
 #: Policy parameterizations of :func:`train_visual_servo_run` (see the module docstring).
 VS_POLICIES = ("grid", "p", "pd")
@@ -147,7 +149,7 @@ class VSPolicyParameterization:
 def gain_features(dims: Sequence[int]) -> RBFSpec:
     """Normalized 2-per-axis RBF grid over observation entries ``dims`` whose odd part is tanh.
 
-    Centers at -r and +r (r = 1 for x, y; :data:`~soaprl.envs.visual_servo_task.VELOCITY_RANGE`
+    Centers at -r and +r (r = 1 for x, y; :data:`~soaprl.tasks.visual_servo.task.VELOCITY_RANGE`
     for the velocities), width r: along each axis g_+(s) - g_-(s) = tanh(s / r).
     """
     ranges = [1.0 if d < 2 else VELOCITY_RANGE for d in dims]
@@ -342,6 +344,60 @@ class VisualServoRollout:
         return VSEpisodeOutcome(float(base), float(learned), out.copy() if record else None)
 
 
+class VisualServoSearchRollout:
+    """The :class:`~soaprl.rl.rollout.Rollout` RL uses on the arm: a parameterization's
+    parameters in, an :class:`~soaprl.rl.rollout.EpisodeOutcome` out.
+
+    ``optimize`` says which return the search maximizes: the learned ``reward``'s (True) or
+    eq. 8's (False, the baseline; a ``reward`` given then is only measured alongside).
+    """
+
+    def __init__(
+        self,
+        env_options: Mapping[str, Any] | None = None,
+        reward: LinearReward | None = None,
+        *,
+        policy: str = "p",
+        optimize: bool | None = None,
+    ) -> None:
+        self.rollout = VisualServoRollout(env_options, policy_spec=policy_features(policy), reward=reward)
+        self.param = policy_parameterization(policy, self.rollout.action_dim)
+        self.optimize = reward is not None if optimize is None else bool(optimize)
+        if self.optimize and reward is None:
+            raise SoaprlError("optimize=True needs a learned reward")
+        self.scored = reward is not None
+
+    @property
+    def n_params(self) -> int:
+        """Length of the parameterization's parameter vector."""
+        return self.param.n_params
+
+    def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
+        """One episode from home of the policy the parameters ``theta`` define."""
+        out = self.rollout.run(self.param.weights(theta), record=record)
+        return EpisodeOutcome(
+            steps=self.rollout.max_steps,
+            ret=out.learned_return if self.optimize else out.baseline_return,
+            terminated=False,
+            env_return=out.baseline_return,
+            states=out.states,
+            measured_return=out.learned_return if self.scored else None,
+        )
+
+
+def make_visual_servo_rollout(
+    env_options: Mapping[str, Any] | None = None,
+    reward: LinearReward | None = None,
+    max_steps: int | None = None,
+    policy: str = "p",
+) -> VisualServoSearchRollout:
+    """The task's :data:`~soaprl.task.RolloutFactory` (the 4-gain transfer policy by default)."""
+    options = dict(env_options or {})
+    if max_steps is not None:
+        options["max_steps"] = int(max_steps)
+    return VisualServoSearchRollout(options, reward, policy=policy)
+
+
 def reference_visual_servo_episode(
     env: VisualServoEnv, policy: LinearPolicy, reward: LinearReward | None = None
 ) -> VSEpisodeOutcome:
@@ -378,6 +434,7 @@ def train_visual_servo_run(
     theta0: np.ndarray | None = None,
     measure: LinearReward | None = None,
     roll_out_start: bool | None = None,
+    eval_every: int = 10,
 ) -> dict[str, Any]:
     """One RL run on the visual-servoing env; JSON-ready per-episode curves.
 
@@ -411,8 +468,8 @@ def train_visual_servo_run(
         raise SoaprlError("measure scores a baseline run; a learned-reward run is scored by its reward")
     t0 = time.perf_counter()
     scored = reward if reward is not None else measure
-    rollout = VisualServoRollout(env_options, policy_spec=policy_features(policy), reward=scored)
-    param = policy_parameterization(policy, rollout.action_dim)
+    rollout = VisualServoSearchRollout(env_options, scored, policy=policy, optimize=reward is not None)
+    param = rollout.param
     options = {**VS_SEARCH_OPTIONS[policy][method], **dict(search_options or {})}
     start = np.zeros(param.n_params) if theta0 is None else np.asarray(theta0, dtype=np.float64)
     if start.size != param.n_params:
@@ -420,25 +477,24 @@ def train_visual_servo_run(
     search = make_search(method, start.reshape(-1), options)
     rng = np.random.default_rng(_seed_sequence(seed))
     anchor = VS_ROLL_OUT_START[policy] if roll_out_start is None else bool(roll_out_start)
-    base_returns, returns, learned_returns = [], [], []
-    for episode in range(episodes):
-        params = search.mean.copy() if anchor and episode == 0 else search.ask(rng)
-        out = rollout.run(param.weights(params))
-        ret = out.baseline_return if reward is None else out.learned_return
-        search.tell(params, ret, False)
-        base_returns.append(out.baseline_return)
-        returns.append(ret)
-        learned_returns.append(out.learned_return)
-    final = rollout.run(param.weights(search.mean))
+    curves = run_policy_search(rollout, search, episodes, rng, eval_every=eval_every,
+                               roll_out_start=anchor)
+    base_returns = curves.env_returns.tolist()
+    returns = curves.returns.tolist()
+    learned_returns = None if curves.measured_returns is None else curves.measured_returns.tolist()
+    final_base = float(curves.eval_env_returns[-1])
     return {
         "baseline_returns": base_returns,
         "returns": returns,
-        "learned_returns": learned_returns if scored is not None else None,
-        "final_baseline_return": final.baseline_return,
-        "final_tracking_error": rollout.tracking_error(final.baseline_return),
+        "learned_returns": learned_returns,
+        "eval_episodes": curves.eval_episodes.tolist(),
+        "eval_baseline_returns": curves.eval_env_returns.tolist(),
+        "final_baseline_return": final_base,
+        "final_tracking_error": rollout.rollout.tracking_error(final_base),
         "final_params": [float(v) for v in search.mean],
         "reward": "baseline" if reward is None else reward.method,
-        "env_options": {k: list(v) if isinstance(v, tuple) else v for k, v in rollout.env_options.items()},
+        "env_options": {k: list(v) if isinstance(v, tuple) else v
+                        for k, v in rollout.rollout.env_options.items()},
         "episodes": int(episodes),
         "method": method,
         "policy": policy,
@@ -452,6 +508,8 @@ def train_visual_servo_run(
 
 __all__ = [
     "VS_POLICIES",
+    "VisualServoSearchRollout",
+    "make_visual_servo_rollout",
     "VS_ROLL_OUT_START",
     "VS_SEARCH_OPTIONS",
     "VSEpisodeOutcome",

@@ -10,10 +10,11 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Any
 
-from soaprl.envs.visual_servo import DT, TEACH_JOINTS, TRANSFER_JOINTS, VisualServoEnv
 from soaprl.features import RBFSpec
-from soaprl.tasks import Task
-from soaprl.teachers.visual_servo import (
+from soaprl.task import Scenario, Task
+from soaprl.tasks.visual_servo.baseline import REFERENCE
+from soaprl.tasks.visual_servo.env import DT, TEACH_JOINTS, TRANSFER_JOINTS, VisualServoEnv
+from soaprl.tasks.visual_servo.teacher import (
     SATISFIED_FACTOR,
     make_visual_servo_teacher,
     mean_tracking_error,
@@ -22,6 +23,13 @@ from soaprl.teachers.visual_servo import (
 from soaprl.trajectory import Episode
 
 TASK_NAME = "visual-servo"
+#: RL scenarios: the paper's transfer (taught joints locked) and the taught joints themselves.
+SCENARIOS: dict[str, Scenario] = {
+    "locked-arm": Scenario("locked-arm", "A1 + A4 locked, A3 + A6 active (the paper's transfer)",
+                           {"active_joints": TRANSFER_JOINTS, "locked_joints": TEACH_JOINTS},
+                           reuse=False),
+    "taught-joints": Scenario("taught-joints", "A1 + A4 active, as taught", {"active_joints": TEACH_JOINTS}),
+}
 #: Options of the teaching env (two active joints: A1, A4).
 TEACH_ENV_OPTIONS: dict[str, Any] = {"active_joints": TEACH_JOINTS}
 #: Options of the transfer env: the taught joints locked, A3 and A6 active.
@@ -87,6 +95,9 @@ def episode_extras(episode: Episode) -> dict[str, float]:
 
 def visual_servo_task() -> Task:
     """The ``visual-servo`` :class:`Task` (teaching on A1 + A4 at 30 Hz)."""
+    from soaprl.tasks.visual_servo.rollout import make_visual_servo_rollout
+    from soaprl.tasks.visual_servo.view import visual_servo_view
+
     return Task(
         name=TASK_NAME,
         dt=DT,
@@ -98,8 +109,20 @@ def visual_servo_task() -> Task:
         solved=solved,
         default_env_options=dict(TEACH_ENV_OPTIONS),
         episode_extras=episode_extras,
-        transfer_env_options=dict(TRANSFER_ENV_OPTIONS),
+        scenarios=SCENARIOS,
+        make_rollout=make_visual_servo_rollout,
+        reference_reward=REFERENCE,
+        keyboard_view=visual_servo_view,
+        studies={"paper": reproduce_study},
+        source="builtin:visual-servo",
     )
+
+
+def reproduce_study(out: Any, **options: Any) -> dict[str, Any]:
+    """``soaprl reproduce visual-servo``: the paper's section IV-B (figs. 6 and 7)."""
+    from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
+
+    return reproduce_visual_servo(out, **options)
 
 
 __all__ = [

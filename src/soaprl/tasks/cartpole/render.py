@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from soaprl.envs.cartpole_physics import CartPoleParams
+from soaprl.tasks.cartpole.physics import CartPoleParams
 
 WIDTH, HEIGHT = 600, 400
 BACKGROUND = (255, 255, 255)

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from soaprl.envs.cartpole import ContinuousCartPoleEnv
 from soaprl.objectives.reward import LinearReward
 from soaprl.policy import LinearPolicy
 from soaprl.rl.rollout import EpisodeOutcome
+from soaprl.tasks.cartpole.env import ContinuousCartPoleEnv
 
 
 def reference_episode(
@@ -41,4 +41,4 @@ def reference_episode(
         steps += 1
         if terminated or truncated:
             break
-    return EpisodeOutcome(steps, ret, bool(terminated), np.array(states))
+    return EpisodeOutcome(steps, ret, bool(terminated), states=np.array(states))

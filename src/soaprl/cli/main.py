@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from soaprl.commands import app
+from soaprl.cli import app
 from soaprl.errors import SoaprlError
 
 #: Command modules; each registers its commands on import.
@@ -17,9 +17,9 @@ COMMAND_MODULES = ("teach", "inspect", "learn", "train", "reproduce", "demo")
 def _load_commands() -> None:
     for name in COMMAND_MODULES:
         try:
-            importlib.import_module(f"soaprl.commands.{name}")
+            importlib.import_module(f"soaprl.cli.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name != f"soaprl.commands.{name}":
+            if exc.name != f"soaprl.cli.{name}":
                 raise
 
 

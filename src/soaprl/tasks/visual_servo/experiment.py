@@ -58,15 +58,15 @@ class VisualServoExperiment:
     method: str = "power"
     """Policy search method (``power`` or ``cem``)."""
     policy: str = "p"
-    """What the transfer RL explores (``soaprl.rl.visual_servo.VS_POLICIES``): ``p``, four gains
+    """What the transfer RL explores (``soaprl.tasks.visual_servo.rollout.VS_POLICIES``): ``p``, four gains
     of a saturating proportional controller on tanh of the image position; ``pd`` adds the image
     velocities (8 gains); ``grid``, every weight of the teaching policy's 441 features (882)."""
     search_options: dict[str, Any] = field(default_factory=dict)
     """Overrides of the task-tuned search options
-    (``soaprl.rl.visual_servo.VS_SEARCH_OPTIONS[policy][method]``)."""
+    (``soaprl.tasks.visual_servo.rollout.VS_SEARCH_OPTIONS[policy][method]``)."""
     roll_out_start: bool | None = None
     """The first RL episode rolls out the start policy unperturbed (None: the policy's default,
-    ``soaprl.rl.visual_servo.VS_ROLL_OUT_START``, on for ``p``)."""
+    ``soaprl.tasks.visual_servo.rollout.VS_ROLL_OUT_START``, on for ``p``)."""
     learner_eps: str = "critical"
     """REIRL/REIRLp ``eps_scale`` per teacher seed: ``critical`` (the Hoeffding bound, or just
     below the largest scale that still gives a non-zero reward; :func:`reirl_eps_scale`) or
@@ -101,7 +101,7 @@ def _sha256(path: Path) -> str:
 
 def teaching_payload(exp: VisualServoExperiment, seed: int) -> dict[str, Any]:
     """The payload of one teaching stage: two chained SOAP runs of teacher seed ``seed``."""
-    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS
+    from soaprl.tasks.visual_servo.task import TEACH_ENV_OPTIONS
 
     return {
         "kind": "vs-teach",
@@ -143,11 +143,11 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
     Also measures each run's final policy on a fresh episode without the teacher, against the
     reference controller on the same joints.
     """
-    from soaprl.envs.visual_servo_task import make_visual_servo_env, visual_servo_reward_features
     from soaprl.objectives.learners import get_learner
     from soaprl.objectives.reirl import ReirlConfig
-    from soaprl.rl.visual_servo import VisualServoRollout
-    from soaprl.teachers.visual_servo import reference_tracking_error
+    from soaprl.tasks.visual_servo.rollout import VisualServoRollout
+    from soaprl.tasks.visual_servo.task import make_visual_servo_env, visual_servo_reward_features
+    from soaprl.tasks.visual_servo.teacher import reference_tracking_error
     from soaprl.teaching import TeachConfig, teach
 
     t0 = time.perf_counter()
@@ -209,8 +209,8 @@ def train_payload(
     exp: VisualServoExperiment, reward: str, reward_hash: str | None, teacher_seed: int, run: int
 ) -> dict[str, Any]:
     """The payload of one RL run on the locked arm."""
-    from soaprl.envs.visual_servo_task import TRANSFER_ENV_OPTIONS
-    from soaprl.rl.visual_servo import VS_ROLL_OUT_START
+    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START
+    from soaprl.tasks.visual_servo.task import TRANSFER_ENV_OPTIONS
 
     anchor = VS_ROLL_OUT_START.get(exp.policy, False) if exp.roll_out_start is None else exp.roll_out_start
 
@@ -230,9 +230,9 @@ def train_payload(
 
 
 def run_train(job: dict[str, Any]) -> dict[str, Any]:
-    """One RL run: :func:`soaprl.rl.visual_servo.train_visual_servo_run` on the payload."""
-    from soaprl.envs.visual_servo_task import TASK_NAME, visual_servo_reward_features
+    """One RL run: :func:`soaprl.tasks.visual_servo.rollout.train_visual_servo_run` on the payload."""
     from soaprl.objectives.reward import LinearReward
+    from soaprl.tasks.visual_servo.task import TASK_NAME, visual_servo_reward_features
 
     p = job["payload"]
     reward = None
@@ -253,7 +253,7 @@ def run_train_given_reward(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _train_on(p: dict[str, Any], reward: Any) -> dict[str, Any]:
-    from soaprl.rl.visual_servo import train_visual_servo_run
+    from soaprl.tasks.visual_servo.rollout import train_visual_servo_run
 
     env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
     return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
@@ -288,7 +288,7 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
 
 def center_rank(weights: Sequence[float]) -> dict[str, float]:
     """Where the reward at the image centre ranks among its values over the frame (61 x 61)."""
-    from soaprl.envs.visual_servo_task import visual_servo_reward_features
+    from soaprl.tasks.visual_servo.task import visual_servo_reward_features
 
     spec = visual_servo_reward_features()
     axis = np.linspace(-1.0, 1.0, 61)
@@ -305,9 +305,9 @@ def center_rank(weights: Sequence[float]) -> dict[str, float]:
 
 def reference_behaviours() -> dict[str, np.ndarray]:
     """Observations s_0 .. s_{T-1} on the locked arm of holding still and of tracking (the IBVS)."""
-    from soaprl.envs.visual_servo_task import TRANSFER_ENV_OPTIONS, make_visual_servo_env
-    from soaprl.rl.visual_servo import VisualServoRollout
-    from soaprl.teachers.visual_servo import IBVSController, rollout_states
+    from soaprl.tasks.visual_servo.rollout import VisualServoRollout
+    from soaprl.tasks.visual_servo.task import TRANSFER_ENV_OPTIONS, make_visual_servo_env
+    from soaprl.tasks.visual_servo.teacher import IBVSController, rollout_states
 
     env = make_visual_servo_env(**TRANSFER_ENV_OPTIONS)
     tracking = rollout_states(env, IBVSController(env.param_array, env.active_joints))
@@ -324,7 +324,7 @@ def reward_signal(weights: Sequence[float], behaviours: dict[str, np.ndarray]) -
     (where a lost target is reported). Both per step, as a fraction of the reward's range over
     the frame (scale-free; negative: the reward prefers the other behaviour).
     """
-    from soaprl.envs.visual_servo_task import visual_servo_reward_features
+    from soaprl.tasks.visual_servo.task import visual_servo_reward_features
 
     spec = visual_servo_reward_features()
     w = np.asarray(weights, dtype=np.float64)
@@ -346,8 +346,8 @@ def reward_signal(weights: Sequence[float], behaviours: dict[str, np.ndarray]) -
 
 def via_point_image_positions() -> list[tuple[float, float]]:
     """Image (x, y) of each via point as the home camera sees it (where early episodes lag)."""
-    from soaprl.envs.visual_servo import S_Q, target_in_camera
-    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, make_visual_servo_env
+    from soaprl.tasks.visual_servo.env import S_Q, target_in_camera
+    from soaprl.tasks.visual_servo.task import TEACH_ENV_OPTIONS, make_visual_servo_env
 
     env = make_visual_servo_env(**TEACH_ENV_OPTIONS)
     state = env.initial_state()
@@ -370,7 +370,7 @@ def _by_teacher_seed(exp: VisualServoExperiment, values: np.ndarray, mean: bool 
 
 def holding_still_return() -> float:
     """Baseline return of the zero policy (the arm holds still) on the transfer env."""
-    from soaprl.rl.visual_servo import VisualServoRollout
+    from soaprl.tasks.visual_servo.rollout import VisualServoRollout
 
     rollout = VisualServoRollout()
     return rollout.run(np.zeros(rollout.n_params)).baseline_return
@@ -572,7 +572,7 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
 def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
             backend: str, n_ok: int, n_all: int) -> str:
     from soaprl import __version__
-    from soaprl.rl.visual_servo import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
+    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
     options = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
     anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
@@ -769,7 +769,7 @@ def reproduce_visual_servo(
     exp = experiment or (QUICK if quick else FULL)
     if exp.runs < 1 or exp.episodes < 2 * exp.window or not exp.teacher_seeds:
         raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
-    from soaprl.rl.visual_servo import VS_SEARCH_OPTIONS
+    from soaprl.tasks.visual_servo.rollout import VS_SEARCH_OPTIONS
 
     if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
         raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import typer
 
-from soaprl.commands import app, emit, err_console
+from soaprl.cli import app, emit, err_console
 
 
 def teach_paper_protocol(out: Path, seed: int, teacher: str = "noisy") -> dict:
     """The paper's two chained SOAP runs on the cart-pole; returns paths and episode counts."""
-    from soaprl.envs.cartpole import PAPER_INIT_STATES
+    from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
     from soaprl.teaching import TeachConfig, teach
 
     out.mkdir(parents=True, exist_ok=True)
@@ -55,7 +55,7 @@ def demo(
     err_console.print(f"[1/3] teaching the cart-pole with the noisy simulated teacher (seed {seed})")
     summary = teach_paper_protocol(out / "teaching", seed)
     err_console.print("[2/3] the paper's cart-pole experiments, quick variant (Figs. 2, 3a, 3b, 4a, 4b)")
-    from soaprl.commands.reproduce import reproduce_cartpole, reproduce_configs
+    from soaprl.cli.reproduce import reproduce_cartpole, reproduce_configs
 
     cart = reproduce_cartpole(reproduce_configs("cartpole", True, [], []), out / "reproduce-cartpole",
                               "local", None, None)
@@ -83,7 +83,7 @@ def demo(
 
 def _visual_servo(out: Path, summary: dict) -> str:
     try:
-        from soaprl.experiments.visual_servo import reproduce_visual_servo
+        from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
     except ImportError:
         return "visual-servo reproduction: not available in this build"
     vs = reproduce_visual_servo(out, quick=True, backend="local", address=None, workers=None, figures=[])

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from soaprl.commands import app, emit, err_console
+from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
 DEFAULT_OUT = Path("runs") / "results.db"
@@ -18,9 +18,10 @@ DEFAULT_OUT = Path("runs") / "results.db"
 
 def load_init_theta(path: Path, task: str) -> np.ndarray:
     """Policy reuse: flat weights from a session file (its taught policy) or a policy JSON."""
-    from soaprl.features import RBFSpec, cartpole_policy_features
+    from soaprl.features import RBFSpec
+    from soaprl.task import get_task
 
-    spec = cartpole_policy_features()
+    spec = get_task(task).policy_features()
     if not path.exists():
         raise SoaprlError(f"{path}: no such file")
     if path.suffix == ".json":
@@ -65,11 +66,9 @@ def build_config(
     """Validate the options into a :class:`TrainConfig` (one-line errors)."""
     from soaprl.objectives.reward import LinearReward
     from soaprl.rl.training import TrainConfig
-    from soaprl.scenarios import get_scenario
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
-    get_task(task)
-    get_scenario(scenario)
+    get_task(task).scenario(scenario)
     reward_body = None
     reward_name = "baseline"
     if reward != "baseline":
@@ -189,13 +188,13 @@ def _train_visual_servo(
     workers: int, method: str, out: Path, as_json: bool,
 ) -> None:
     """`soaprl train visual-servo`: RL runs on the arm, stored in the sweep results format."""
-    from soaprl.envs.visual_servo_task import TEACH_ENV_OPTIONS, TRANSFER_ENV_OPTIONS
     from soaprl.executors import LocalExecutor
     from soaprl.experiments.runner import JobRunner
     from soaprl.experiments.store import SweepStore, job_key
     from soaprl.objectives.reward import LinearReward
-    from soaprl.rl.visual_servo import VS_ROLL_OUT_START
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
+    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START
+    from soaprl.tasks.visual_servo.task import TEACH_ENV_OPTIONS, TRANSFER_ENV_OPTIONS
 
     if scenario == "nominal":
         scenario = "locked-arm"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.commands import app, emit, err_console
+from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
 FIGURES = {"cartpole": ("2", "3a", "3b", "4a", "4b"), "visual-servo": ("6", "7")}
@@ -74,7 +74,7 @@ def reproduce(
     configs = reproduce_configs(task, quick, figure, config)
     out = out or Path("runs") / "reproduce" / (task + ("-quick" if quick else ""))
     if configs is None:
-        from soaprl.experiments.visual_servo import reproduce_visual_servo
+        from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
 
         summary = reproduce_visual_servo(out, quick=quick, backend=backend, address=address,
                                          workers=workers, figures=figure)

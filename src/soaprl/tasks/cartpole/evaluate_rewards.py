@@ -14,7 +14,7 @@ step while the pole is up):
 A ``random`` row (w ~ N(0, 1) over the same features) gives the chance level, and the
 least-squares fit of the baseline over the features the best EPIC these features allow.
 
-Run: ``python -m soaprl.objectives.evaluate --seeds 10 --out runs/objectives-eval``.
+Run: ``python -m soaprl.tasks.cartpole.evaluate_rewards --seeds 10 --out runs/objectives-eval``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 from soaprl.objectives.learners import get_learner, learner_names
 from soaprl.objectives.metrics import (
-    Baseline,
+    ReferenceReward,
     StateReward,
     baseline_for,
     epic_distance,
@@ -101,7 +101,7 @@ def heldout_rollouts(
 ) -> list[np.ndarray]:
     """State arrays of the perturbed taught policies from random start states."""
     from soaprl.policy import LinearPolicy
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     task = get_task("cartpole")
     env = task.make_env()  # init_state None: uniform start in +-0.05
@@ -129,7 +129,7 @@ def heldout_rollouts(
 
 def evaluate(config: EvalConfig, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Teach, learn, measure; returns per-seed rows and per-method summaries."""
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     def say(msg: str) -> None:
         if log is not None:
@@ -193,7 +193,7 @@ def evaluate(config: EvalConfig, log: Callable[[str], None] | None = None) -> di
     }
 
 
-def best_fit_epic(spec: RBFSpec, base: Baseline, config: EvalConfig) -> float:
+def best_fit_epic(spec: RBFSpec, base: ReferenceReward, config: EvalConfig) -> float:
     """EPIC of the least-squares fit of the baseline over the features: the floor for them.
 
     Fitted on one draw of the EPIC distribution and measured on another, so it is what the
@@ -226,7 +226,7 @@ def markdown_table(result: dict[str, Any]) -> str:
 
 
 def _spec() -> RBFSpec:
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
 
     return get_task("cartpole").reward_features()
 
@@ -249,7 +249,7 @@ def _stats(values: Sequence[float]) -> dict[str, float]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m soaprl.objectives.evaluate [--seeds N] [--out DIR]``."""
+    """Command line: ``python -m soaprl.tasks.cartpole.evaluate_rewards [--seeds N] [--out DIR]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10, help="teacher seeds 0..N-1")
     parser.add_argument("--teacher", default="noisy")

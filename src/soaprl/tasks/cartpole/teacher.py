@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import scipy.linalg
 
-from soaprl.envs.cartpole_physics import CartPoleParams, linearized_dynamics
+from soaprl.tasks.cartpole.physics import CartPoleParams, linearized_dynamics
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 
 #: LQR weights on (x, xdot, theta, thetadot) and on the action.

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from soaprl.commands import app, emit, err_console, parse_floats
+from soaprl.cli import app, emit, err_console, parse_floats
 from soaprl.errors import SoaprlError
 
 
@@ -61,7 +61,7 @@ def teach(
     from soaprl.coach import CoachConfig
     from soaprl.objectives.reward import LinearReward
     from soaprl.storage import read_session
-    from soaprl.tasks import get_task
+    from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
     from soaprl.teaching import TeachConfig
     from soaprl.teaching import teach as run_teach
