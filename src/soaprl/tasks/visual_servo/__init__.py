@@ -13,10 +13,47 @@ from soaprl.task import Task
 
 
 def make_task() -> Task:
-    """The ``visual-servo`` :class:`~soaprl.task.Task`."""
-    from soaprl.tasks.visual_servo.task import visual_servo_task
+    """The ``visual-servo`` :class:`~soaprl.task.Task` (teaching on A1 + A4 at 30 Hz)."""
+    from soaprl.tasks.visual_servo.baseline import REFERENCE
+    from soaprl.tasks.visual_servo.env import DT, TEACH_JOINTS
+    from soaprl.tasks.visual_servo.rollout import make_visual_servo_rollout
+    from soaprl.tasks.visual_servo.task import (
+        SCENARIOS,
+        TASK_NAME,
+        TEACH_ENV_OPTIONS,
+        episode_extras,
+        make_visual_servo_env,
+        solved,
+        visual_servo_policy_features,
+        visual_servo_reward_features,
+    )
+    from soaprl.tasks.visual_servo.teacher import make_visual_servo_teacher
+    from soaprl.tasks.visual_servo.view import visual_servo_view
 
-    return visual_servo_task()
+    return Task(
+        name=TASK_NAME,
+        dt=DT,
+        action_dim=len(TEACH_JOINTS),
+        policy_features=visual_servo_policy_features,
+        reward_features=visual_servo_reward_features,
+        make_env=make_visual_servo_env,
+        make_teacher=make_visual_servo_teacher,
+        solved=solved,
+        default_env_options=dict(TEACH_ENV_OPTIONS),
+        episode_extras=episode_extras,
+        scenarios=SCENARIOS,
+        make_rollout=make_visual_servo_rollout,
+        reference_reward=REFERENCE,
+        keyboard_view=visual_servo_view,
+        studies={"paper": _paper_study},
+        source="builtin:visual-servo",
+    )
+
+
+def _paper_study(out, **options):  # noqa: ANN001, ANN003, ANN202
+    from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
+
+    return reproduce_visual_servo(out, **options)
 
 
 def register_envs() -> None:

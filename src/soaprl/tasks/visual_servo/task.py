@@ -11,12 +11,10 @@ from functools import lru_cache
 from typing import Any
 
 from soaprl.features import RBFSpec
-from soaprl.task import Scenario, Task
-from soaprl.tasks.visual_servo.baseline import REFERENCE
-from soaprl.tasks.visual_servo.env import DT, TEACH_JOINTS, TRANSFER_JOINTS, VisualServoEnv
+from soaprl.task import Scenario
+from soaprl.tasks.visual_servo.env import TEACH_JOINTS, TRANSFER_JOINTS, VisualServoEnv
 from soaprl.tasks.visual_servo.teacher import (
     SATISFIED_FACTOR,
-    make_visual_servo_teacher,
     mean_tracking_error,
     reference_tracking_error,
 )
@@ -93,38 +91,6 @@ def episode_extras(episode: Episode) -> dict[str, float]:
     return {"mean_tracking_error": mean_tracking_error(episode.states)}
 
 
-def visual_servo_task() -> Task:
-    """The ``visual-servo`` :class:`Task` (teaching on A1 + A4 at 30 Hz)."""
-    from soaprl.tasks.visual_servo.rollout import make_visual_servo_rollout
-    from soaprl.tasks.visual_servo.view import visual_servo_view
-
-    return Task(
-        name=TASK_NAME,
-        dt=DT,
-        action_dim=len(TEACH_JOINTS),
-        policy_features=visual_servo_policy_features,
-        reward_features=visual_servo_reward_features,
-        make_env=make_visual_servo_env,
-        make_teacher=make_visual_servo_teacher,
-        solved=solved,
-        default_env_options=dict(TEACH_ENV_OPTIONS),
-        episode_extras=episode_extras,
-        scenarios=SCENARIOS,
-        make_rollout=make_visual_servo_rollout,
-        reference_reward=REFERENCE,
-        keyboard_view=visual_servo_view,
-        studies={"paper": reproduce_study},
-        source="builtin:visual-servo",
-    )
-
-
-def reproduce_study(out: Any, **options: Any) -> dict[str, Any]:
-    """``soaprl reproduce visual-servo``: the paper's section IV-B (figs. 6 and 7)."""
-    from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
-
-    return reproduce_visual_servo(out, **options)
-
-
 __all__ = [
     "TEACH_ENV_OPTIONS",
     "TRANSFER_ENV_OPTIONS",
@@ -133,5 +99,4 @@ __all__ = [
     "mean_tracking_error",
     "visual_servo_policy_features",
     "visual_servo_reward_features",
-    "visual_servo_task",
 ]

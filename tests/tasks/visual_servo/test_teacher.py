@@ -21,7 +21,6 @@ from soaprl.tasks.visual_servo.env import (
 from soaprl.tasks.visual_servo.task import (
     TRANSFER_ENV_OPTIONS,
     episode_extras,
-    visual_servo_task,
 )
 from soaprl.tasks.visual_servo.teacher import (
     IBVSController,
@@ -173,7 +172,7 @@ def test_task_bundle():
     assert teacher.noise.delay_steps == 0
     transfer = task.make_env(**TRANSFER_ENV_OPTIONS)
     assert transfer.active_joints == TRANSFER_JOINTS
-    assert visual_servo_task().default_env_options == {"active_joints": TEACH_JOINTS}
+    assert get_task("visual-servo").default_env_options == {"active_joints": TEACH_JOINTS}
 
 
 def test_noisy_teacher_teaches_the_taught_pair(tmp_path):
