@@ -10,7 +10,7 @@ import pytest
 
 from soaprl.experiments.store import SweepStore
 from soaprl.results import ResultsStore
-from soaprl.sqlite_shared import retry_busy
+from soaprl.store.sqlite import retry_busy
 
 
 def test_retry_busy_retries_locked_and_passes_other_errors() -> None:

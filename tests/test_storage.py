@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.storage import SessionWriter, read_session
+from soaprl.store.sessions import SessionWriter, read_session
 from soaprl.trajectory import Episode
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
-from soaprl.storage import read_session
+from soaprl.store.sessions import read_session
 from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
 from soaprl.tasks.cartpole.features import cartpole_reward_features
 from soaprl.teaching import TeachConfig, teach

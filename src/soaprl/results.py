@@ -27,7 +27,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.rl.training import RunResult, TrainConfig
-from soaprl.sqlite_shared import connect_shared, retry_busy
+from soaprl.store.sqlite import connect_shared, retry_busy
 
 RESULTS_SCHEMA_VERSION = 1
 RESULTS_KIND = "soaprl-results"

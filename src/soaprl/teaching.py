@@ -20,7 +20,7 @@ from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
 from soaprl.objectives.soap import soap_update
 from soaprl.policy import LinearPolicy
-from soaprl.storage import SessionWriter, read_session
+from soaprl.store.sessions import SessionWriter, read_session
 from soaprl.task import Task, get_task
 from soaprl.teachers.base import Teacher, TeachingStopped, preset
 from soaprl.trajectory import Episode, Session

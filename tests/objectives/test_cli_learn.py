@@ -71,7 +71,7 @@ def test_learn_reward_json(files, method: str) -> None:
 
 
 def test_soap_file_equals_the_online_reward(files) -> None:
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
 
     out = files["dir"] / "soap-check.json"
     assert run("learn-reward", str(files["run1"]), str(files["run2"]), "--out", str(out)

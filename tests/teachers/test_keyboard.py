@@ -22,7 +22,7 @@ import pytest
 from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
 from soaprl.objectives.soap import soap_weights
-from soaprl.storage import read_session
+from soaprl.store.sessions import read_session
 from soaprl.task import get_task
 from soaprl.tasks.cartpole.physics import CartPoleParams
 from soaprl.tasks.cartpole.render import POLE_COLOUR, WIDTH

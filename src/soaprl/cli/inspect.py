@@ -12,7 +12,7 @@ from soaprl.errors import SoaprlError
 
 def session_summary(path: Path) -> tuple[dict, str]:
     """JSON summary and human text of a session file."""
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
 
     s = read_session(path)
     eps = s.episodes

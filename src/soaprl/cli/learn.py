@@ -24,7 +24,7 @@ def learn_reward(
 
     from soaprl.objectives.learners import check_sessions, get_learner
     from soaprl.objectives.metrics import epic_to_baseline
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
     from soaprl.task import get_task
 
     learner = get_learner(method)  # an unknown method fails before any file is read

@@ -60,7 +60,7 @@ def teach(
     """Teach TASK with corrections; record the session and learn the SOAP reward."""
     from soaprl.coach import CoachConfig
     from soaprl.objectives.reward import LinearReward
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
     from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
     from soaprl.teaching import TeachConfig
@@ -99,13 +99,13 @@ def teach(
             raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
     person = None
     if resume is not None:
-        from soaprl.storage import read_meta
+        from soaprl.store.sessions import read_meta
 
         taught_by = read_meta(resume).get("teacher")
         if taught_by == "keyboard" and teacher != "keyboard":
             raise SoaprlError(f"{resume} was taught with --teacher keyboard; resume it with that")
     if teacher == "keyboard":
-        from soaprl.storage import read_meta
+        from soaprl.store.sessions import read_meta
         from soaprl.teachers.keyboard import KeyboardTeacher
 
         # Draw the env the session teaches on (a resumed session keeps its own options).

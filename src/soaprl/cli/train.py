@@ -32,7 +32,7 @@ def load_init_theta(path: Path, task: str) -> np.ndarray:
             raise SoaprlError(f"{path}: the policy's features do not match the {task} task's")
         theta = policy.theta
     else:
-        from soaprl.storage import read_session
+        from soaprl.store.sessions import read_session
 
         session = read_session(path, with_steps=False)
         if session.task != task:

@@ -11,7 +11,7 @@ def train_config(payload: dict[str, Any], files: dict[str, Any]):  # noqa: ANN20
     """The :class:`TrainConfig` of a payload, with the reward and reused policy loaded."""
     from soaprl.objectives.reward import LinearReward
     from soaprl.rl.training import TrainConfig
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
 
     reward_body = None
     if payload["reward"] != "baseline":

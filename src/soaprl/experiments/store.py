@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError, refuse_newer
-from soaprl.sqlite_shared import connect_shared, retry_busy
+from soaprl.store.sqlite import connect_shared, retry_busy
 
 SWEEP_SCHEMA_VERSION = 1
 _SCHEMA = """

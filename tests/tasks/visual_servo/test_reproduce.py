@@ -13,7 +13,7 @@ import pytest
 from soaprl.errors import SoaprlError
 from soaprl.objectives.learners import get_learner
 from soaprl.objectives.reirl import ReirlConfig
-from soaprl.storage import read_session
+from soaprl.store.sessions import read_session
 from soaprl.tasks.visual_servo.experiment import (
     CRITICAL_FRACTION,
     QUICK,

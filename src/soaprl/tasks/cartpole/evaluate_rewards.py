@@ -75,7 +75,7 @@ class EvalConfig:
 
 def teach_seed(seed: int, teacher: str, out: Path, reuse: bool) -> list[Session]:
     """The paper's two chained runs for one teacher seed; returns both sessions."""
-    from soaprl.storage import read_session
+    from soaprl.store.sessions import read_session
     from soaprl.teaching import TeachConfig, teach
 
     out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,1 @@
+"""Where soaprl keeps what it records: session files (SQLite), the one results store, SQLite helpers."""
