@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
+from soaprl.rl.loop import run_policy_search
 from soaprl.rl.search import (
     CEM,
     PolicySearch,
@@ -16,7 +17,7 @@ from soaprl.rl.search import (
     make_search,
     return_weights,
 )
-from soaprl.rl.training import TrainConfig, run_training
+from soaprl.rl.training import TrainConfig, make_rollout, run_training
 from soaprl.tasks.cartpole.features import cartpole_reward_features
 
 
@@ -129,3 +130,111 @@ def test_cem_improves_on_a_small_budget() -> None:
     first = np.mean([r.steps[:40].mean() for r in runs])
     last = np.mean([r.steps[-40:].mean() for r in runs])
     assert last > 2 * first
+
+
+class _ReferencePowerMemory:
+    """The PoWER memory rule written out plainly (a list, no heap), for comparison."""
+
+    def __init__(self, n_best: int) -> None:
+        self.n_best = n_best
+        self.kept: list[tuple[float, int, np.ndarray]] = []
+        self.count = 0
+
+    def tell(self, theta: np.ndarray, ret: float) -> None:
+        entry = (float(ret), self.count, np.array(theta, dtype=np.float64))
+        self.count += 1
+        if len(self.kept) < self.n_best:
+            self.kept.append(entry)
+            return
+        worst = min(e[0] for e in self.kept)
+        if ret < worst:
+            return
+        oldest_worst = min((e for e in self.kept if e[0] == worst), key=lambda e: e[1])
+        self.kept[self.kept.index(oldest_worst)] = entry
+
+    def mean(self, transform: str, beta: float) -> np.ndarray:
+        returns = np.array([e[0] for e in self.kept])
+        u = return_weights(returns, transform, beta)
+        u = u / u.sum()
+        return u @ np.stack([e[2] for e in self.kept])
+
+
+def test_power_memory_matches_the_plain_reference_with_many_ties() -> None:
+    # Returns from a small set of integers, so ties with the worst kept are frequent.
+    rng = np.random.default_rng(11)
+    cfg = PowerConfig(sigma=1.0, n_best=5, adapt=False)
+    p, ref = Power(np.zeros(3), cfg), _ReferencePowerMemory(cfg.n_best)
+    for _ in range(400):
+        theta = rng.standard_normal(3)
+        ret = float(rng.integers(0, 4))
+        p.tell(theta, ret)
+        ref.tell(theta, ret)
+        np.testing.assert_allclose(p.mean, ref.mean(cfg.transform, cfg.beta), rtol=0, atol=1e-12)
+    assert sorted(m[1] for m in p._memory) == sorted(e[1] for e in ref.kept)
+
+
+def test_a_tie_with_the_worst_replaces_the_oldest_tied_one() -> None:
+    p = Power(np.zeros(1), PowerConfig(sigma=1.0, n_best=3, adapt=False))
+    for value, ret in ((1.0, 5.0), (2.0, 5.0), (3.0, 9.0)):
+        p.tell(np.array([value]), ret)
+    p.tell(np.array([4.0]), 5.0)  # tied with the worst (5): the oldest 5 (value 1) leaves
+    assert sorted(float(m[2][0]) for m in p._memory) == [2.0, 3.0, 4.0]
+    p.tell(np.array([5.0]), 4.0)  # worse than the worst: discarded
+    assert sorted(float(m[2][0]) for m in p._memory) == [2.0, 3.0, 4.0]
+    p.tell(np.array([6.0]), 7.0)  # strictly better: replaces the worst (value 2, return 5)
+    assert sorted(float(m[2][0]) for m in p._memory) == [3.0, 4.0, 6.0]
+
+
+def test_power_mean_keeps_moving_after_a_capped_return_is_reached() -> None:
+    # +1 per "step" capped at 100: every theta within 5 of the optimum reaches the cap, and
+    # sigma 1 around the start keeps almost every rollout there. The strictly-better rule
+    # froze the mean once n_best rollouts had hit the cap.
+    rng = np.random.default_rng(3)
+    p = Power(np.zeros(2), PowerConfig(sigma=1.0, sigma_min=1.0, n_best=10, adapt=False))
+    capped = 0
+    means = []
+    for _ in range(300):
+        theta = p.ask(rng)
+        ret = float(min(100, int(120 - 4 * np.linalg.norm(theta))))
+        capped += ret == 100
+        p.tell(theta, ret)
+        means.append(p.mean.copy())
+    assert capped > 250
+    late = np.array(means[-100:])
+    moves = np.count_nonzero(np.any(np.diff(late, axis=0) != 0, axis=1))
+    assert moves > 80
+
+
+class _RecordingSearch:
+    """Wraps a search and records its mean after every tell."""
+
+    def __init__(self, search: Restarting) -> None:
+        self.search = search
+        self.means: list[np.ndarray] = []
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.search.mean
+
+    def ask(self, rng: np.random.Generator) -> np.ndarray:
+        return self.search.ask(rng)
+
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+        self.search.tell(theta, ret, terminated)
+        self.means.append(self.search.mean.copy())
+
+
+def test_power_baseline_mean_keeps_moving_once_capped_on_the_cartpole() -> None:
+    # The real task: baseline reward (+1 per step) with a 300-step cap, which PoWER reaches
+    # well within the budget; after ten capped rollouts the old rule froze the mean for good.
+    cfg = TrainConfig(episodes=400, seed=1, max_steps=300)
+    rollout = make_rollout(cfg)
+    search = _RecordingSearch(make_search("power", np.zeros(rollout.n_params)))
+    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(0,)))
+    curves = run_policy_search(rollout, search, cfg.episodes, rng)
+    capped = np.flatnonzero(curves.steps == 300)
+    assert len(capped) >= 50
+    tenth = int(capped[9])  # from here on the memory holds ten capped rollouts
+    after = np.array(search.means[tenth:])
+    moves = np.count_nonzero(np.any(np.diff(after, axis=0) != 0, axis=1))
+    assert moves >= len(capped) - 10 - 5  # nearly every later capped rollout moved it

@@ -105,14 +105,31 @@ class Power(_GaussianSearch):
 
     With parameter-space exploration held for the episode this is the importance-sampled
     PoWER update theta + <u (theta_i - theta)> / <u>, the average taken over the ``n_best``
-    highest-return rollouts seen so far (old rollouts stay as long as they rank).
+    rollouts kept in memory (old rollouts stay as long as they rank).
+
+    **Memory rule** (exact; a compiled mirror must follow it). Every told rollout gets an
+    arrival index (0, 1, 2, ... over all tells, kept or not). While fewer than ``n_best`` are
+    kept, the rollout is added. Otherwise let W be the lowest return kept:
+
+    - ``ret > W`` or ``ret == W`` (exact float equality): the rollout replaces the kept entry
+      with return W, and among several entries with return W the one with the smallest
+      arrival index (the oldest);
+    - ``ret < W``: the rollout is discarded.
+
+    Then u = :func:`return_weights` of the kept returns, normalized to sum 1, and the mean is
+    sum_i u_i theta_i over the kept entries (in any order: it is a sum). Admitting ties is
+    what keeps a capped return working: under +1 per step capped at 5000, once ``n_best``
+    rollouts reach the cap a strictly-better rule admits nothing more and the mean freezes
+    (issue 11); with ties admitted the mean becomes the average of the latest capped
+    rollouts and keeps moving.
     """
 
     def __init__(self, theta0: np.ndarray, config: PowerConfig | None = None) -> None:
         self.config = config or PowerConfig()
         super().__init__(theta0, self.config.sigma)
-        # Min-heap on return: the root is the worst rollout kept. The counter breaks ties
-        # by age (older first out), so the memory never compares arrays.
+        # Min-heap on (return, arrival index): the root is the worst rollout kept and, among
+        # tied worst ones, the oldest, which is exactly the entry the memory rule replaces.
+        # The index also keeps the heap from ever comparing arrays.
         self._memory: list[tuple[float, int, np.ndarray]] = []
         self._count = 0
 
@@ -123,7 +140,9 @@ class Power(_GaussianSearch):
         self._count += 1
         if len(self._memory) < cfg.n_best:
             heapq.heappush(self._memory, item)
-        elif item[0] > self._memory[0][0]:
+        elif item[0] >= self._memory[0][0]:
+            # >=, not >: a tie with the worst kept must get in, or capped returns freeze
+            # the mean (see the class docstring).
             heapq.heapreplace(self._memory, item)
         returns = np.array([m[0] for m in self._memory])
         thetas = np.stack([m[2] for m in self._memory])
@@ -166,7 +185,20 @@ class CEMConfig:
 
 
 class CEM(_GaussianSearch):
-    """The cross-entropy method: refit a diagonal Gaussian to each generation's elite."""
+    """The cross-entropy method: refit a diagonal Gaussian to each generation's elite.
+
+    **Update rule** (exact; a compiled mirror must follow it). Rollouts are collected in
+    arrival order until ``population`` are in. The elite are the first
+    n_elite = max(1, round(elite_frac * population)) (Python's ``round``: halves go to the
+    even integer) of a *stable* sort by descending return, so among tied returns the earlier
+    sampled come first. Then mean <- k * elite.mean + (1 - k) * mean and
+    sigma <- k * (elite.std(ddof=0) + sigma_min) + (1 - k) * sigma, k = ``smoothing``, and the
+    generation is cleared.
+
+    Ties are no trap here, unlike PoWER's memory: every generation is fresh, so when all
+    rollouts reach a capped return the elite are simply the first n_elite fresh samples
+    (independent draws, hence no bias) and the mean keeps moving.
+    """
 
     def __init__(self, theta0: np.ndarray, config: CEMConfig | None = None) -> None:
         self.config = config or CEMConfig()
