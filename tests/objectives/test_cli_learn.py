@@ -68,6 +68,16 @@ def test_learn_reward_json(files, method: str) -> None:
     assert described["method"] == method and described["spec_matches_task"] is True
     assert described["epic_to_baseline"] is None or 0 <= described["epic_to_baseline"] <= 1
     json.dumps(described, allow_nan=False)
+    if method in ("reirl", "reirlp"):
+        # REIRL's diagnostics: on the CLI's JSON, in the file, and in inspect's output.
+        d = summary["diagnostics"]
+        assert d == reward.config["diagnostics"] == described["diagnostics"]
+        assert isinstance(d["primal_feasible"], bool) and d["iterations"] >= 0
+        assert d["ess_per_iteration"][0][0] == 0 and np.isfinite(d["subgradient_norm"])
+        shown = run("inspect", str(out))
+        assert shown.returncode == 0 and "effective sample size" in shown.stdout, shown.stderr
+    else:
+        assert summary["diagnostics"] is None and "diagnostics" not in described
 
 
 def test_soap_file_equals_the_online_reward(files) -> None:

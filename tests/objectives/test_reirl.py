@@ -8,11 +8,14 @@ import pytest
 from soaprl.errors import SoaprlError
 from soaprl.objectives.learners import get_learner
 from soaprl.objectives.reirl import (
+    TRACE_POINTS,
     ReirlConfig,
     ReirlProblem,
     build_problem,
     preference_ranks,
+    primal_feasibility,
     solve_dual,
+    thin_trace,
 )
 
 from .synth import make_session, small_spec, true_weights
@@ -125,3 +128,65 @@ def test_config_is_checked() -> None:
         ReirlConfig(delta=0.0)
     with pytest.raises(SoaprlError):
         ReirlConfig(p_tol=-1.0)
+
+
+def test_eps_is_the_per_trajectory_hoeffding_bound() -> None:
+    spec = small_spec()
+    rng = np.random.default_rng(20)
+    sessions = [make_session(rng, spec, n_episodes=n) for n in (8, 11)]
+    problem, t_ref = build_problem(sessions, spec, ReirlConfig(), use_preferences=False)
+    phi = np.concatenate([spec.batch(ep.states) for s in sessions for ep in s.episodes])
+    horizon = max(s.episodes[-1].length for s in sessions)
+    # Boularias et al.: (b_i - a_i) x H x sqrt(-ln(1 - delta) / (2 n)), n = 2 experts.
+    expected = (phi.max(0) - phi.min(0)) * horizon * np.sqrt(-np.log(0.95) / 4.0) / t_ref
+    np.testing.assert_allclose(problem.eps, expected, rtol=1e-12)
+    half, _ = build_problem(sessions, spec, ReirlConfig(eps_scale=0.5), use_preferences=False)
+    np.testing.assert_allclose(half.eps, 0.5 * expected, rtol=1e-12)
+    wide, _ = build_problem(sessions, spec, ReirlConfig(delta=0.5), use_preferences=False)
+    assert np.all(wide.eps >= problem.eps) and np.any(wide.eps > problem.eps)
+
+
+def test_primal_feasibility_is_the_distance_to_the_eps_box() -> None:
+    samples = np.array([[0.0, 0.0], [1.0, 0.0]])
+    log_q = np.log([0.5, 0.5])
+    inside = ReirlProblem(samples, log_q, np.array([0.3, 0.05]), np.array([0.1, 0.1]))
+    out = primal_feasibility(inside)
+    assert out["primal_feasible"] is True and out["hull_gap"] == pytest.approx(0.0, abs=1e-9)
+    # No mixture has a second coordinate above 0: the box around 0.3 is missed by 0.3 - 0.1.
+    outside = ReirlProblem(samples, log_q, np.array([0.5, 0.3]), np.array([0.1, 0.1]))
+    out = primal_feasibility(outside)
+    assert out["primal_feasible"] is False and out["hull_gap"] == pytest.approx(0.2, abs=1e-9)
+
+
+def test_ess_trace_starts_uniform_and_ends_at_the_reported_value() -> None:
+    rng = np.random.default_rng(21)
+    samples = rng.random((12, 4))
+    f_hat = samples.max(axis=0) + 0.5  # outside the hull: P collapses along the ascent
+    problem = ReirlProblem(samples, np.log(np.full(12, 1 / 12)), f_hat, np.zeros(4))
+    _, report = solve_dual(problem, ReirlConfig(max_iter=1000, p_tol=0))
+    trace = report["ess_trace"]
+    assert trace[0] == [0, pytest.approx(12.0)]
+    assert trace[-1][0] == report["iterations"] == 1000
+    assert trace[-1][1] == pytest.approx(report["effective_samples"])
+    assert len(trace) <= TRACE_POINTS and trace[-1][1] < 2.0
+    iters = [t[0] for t in trace]
+    assert iters == sorted(set(iters))
+    assert thin_trace([1.0, 2.0, 3.0]) == [[0, 1.0], [1, 2.0], [2, 3.0]]
+
+
+def test_diagnostics_go_into_the_reward_config() -> None:
+    spec = small_spec()
+    rng = np.random.default_rng(22)
+    sessions = [make_session(rng, spec), make_session(rng, spec, start=(0.9, -0.9))]
+    reward = get_learner("reirlp").learn(sessions, spec)
+    d = reward.config["diagnostics"]
+    assert d["primal_feasible"] in (True, False) and d["hull_gap"] >= 0
+    assert d["iterations"] == reward.config["stop"]["iterations"]
+    assert d["subgradient_norm"] == reward.config["stop"]["subgradient_norm"]
+    assert d["eps"]["n_experts"] == 2 and d["eps"]["delta"] == 0.05 and d["eps"]["scale"] == 1.0
+    assert d["eps"]["horizon"] == max(s.episodes[-1].length for s in sessions)
+    assert d["ess_per_iteration"][-1][1] == pytest.approx(d["effective_samples"])
+    # The stored file round-trips the diagnostics as plain JSON.
+    from soaprl.objectives.reward import LinearReward
+
+    assert LinearReward.from_dict(reward.to_dict()).config["diagnostics"] == d

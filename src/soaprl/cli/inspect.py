@@ -51,8 +51,14 @@ def inspect(
             from soaprl.objectives.describe import describe_reward
         except ImportError:
             raise SoaprlError("reward inspection is not available in this build") from None
+        from soaprl.objectives.describe import diagnostics_line
+
         summary = describe_reward(path)
-        human = "\n".join(f"{k}: {v}" for k, v in summary.items() if not isinstance(v, list))
+        # The diagnostics hold a per-iteration trace: one summary line for people instead.
+        human = "\n".join(
+            f"{k}: {diagnostics_line(v) if k == 'diagnostics' else v}"
+            for k, v in summary.items() if not isinstance(v, list)
+        )
     else:
         summary, human = session_summary(path)
     emit(summary, as_json, human)

@@ -54,6 +54,7 @@ def learn_reward(
         "episodes": sum(len(s.episodes) for s in loaded),
         "scale": reward.scale,
         "stop": reward.config.get("stop"),
+        "diagnostics": reward.config.get("diagnostics"),
         "epic_to_baseline": epic,
     }
     stop = reward.config.get("stop")
@@ -69,6 +70,10 @@ def learn_reward(
         f"{summary['episodes']} episodes -> {path}{stop_text}\n"
         f"EPIC distance to the {reward.task} baseline reward: {epic_text}"
     )
+    if isinstance(summary["diagnostics"], dict):
+        from soaprl.objectives.describe import diagnostics_line
+
+        human += "\n" + diagnostics_line(summary["diagnostics"])
     emit(summary, as_json, human)
 
 

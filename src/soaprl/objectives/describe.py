@@ -57,6 +57,9 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
     stop = reward.config.get("stop")
     if isinstance(stop, dict):
         out["stop"] = {k: stop[k] for k in ("reason", "iterations", "subgradient_norm") if k in stop}
+    diagnostics = reward.config.get("diagnostics")
+    if isinstance(diagnostics, dict):
+        out["diagnostics"] = diagnostics
     try:
         base = baseline_for(reward.task)
         out["epic_to_baseline"] = epic_to_baseline(
@@ -76,3 +79,22 @@ def _spec_matches_task(reward: LinearReward) -> bool | None:
         return reward.spec.same_as(get_task(reward.task).reward_features())
     except SoaprlError:
         return None  # a task this soaprl does not know
+
+
+def diagnostics_line(diagnostics: dict[str, Any]) -> str:
+    """One line for people: REIRL's feasibility, effective sample size, iterations, eps."""
+    ess = diagnostics.get("ess_per_iteration") or []
+    feasible = diagnostics.get("primal_feasible")
+    verdict = ("feasible (experts within eps of the samples' hull)" if feasible
+               else "infeasible (experts farther than eps from the samples' hull by "
+               f"{diagnostics.get('hull_gap', float('nan')):.3g}; the dual has no maximum)"
+               if feasible is False else "feasibility unknown")
+    eps = diagnostics.get("eps", {})
+    first = f"{ess[0][1]:.1f} -> " if ess else ""
+    return (f"primal {verdict}; effective sample size {first}{diagnostics.get('effective_samples', 0):.2f} "
+            f"of {diagnostics.get('n_samples')} samples; {diagnostics.get('iterations')} iterations "
+            f"({diagnostics.get('stop_reason')}), final subgradient norm "
+            f"{diagnostics.get('subgradient_norm', float('nan')):.3g}; "
+            f"eps mean {eps.get('mean', float('nan')):.3g} "
+            f"(delta {eps.get('delta')}, scale {eps.get('scale')}, H {eps.get('horizon')}, "
+            f"n {eps.get('n_experts')})")

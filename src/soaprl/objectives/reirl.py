@@ -19,11 +19,21 @@ Features are the length-normalized counts f = Phi / T_ref (see
 :func:`soaprl.objectives.learners.trajectory_features`); the reward per step is then
 (theta / T_ref) . phi(s), stored as w = theta, scale = 1 / T_ref.
 
-eps_i (Hoeffding): the expert feature count is a sum of N per-step features whose i-th
-entry lies in a range of width b_i - a_i (observed over all recorded steps). Hoeffding's
-bound on their mean, (b_i - a_i) sqrt(ln(2/delta) / (2N)), scaled back to the normalized
-count, gives eps_i. (The bound over whole trajectories, with one expert per session, is
-wider than the features' range and would force theta = 0.) ``eps_scale`` multiplies it.
+eps_i (Hoeffding, per trajectory, as Boularias et al. 2011 derive it): an expert's raw
+feature count Phi_i(zeta) is a sum of at most H per-step features phi_i(s) each lying in
+[a_i, b_i], so it lies in a range of width H (b_i - a_i); for the mean of n independent
+experts Hoeffding's inequality gives P(f_hat_i - E f_i >= t) <= exp(-2 n t^2 / (H (b_i - a_i))^2).
+Setting the right-hand side to 1 - delta gives
+
+    eps_i = (b_i - a_i) x H x sqrt(-ln(1 - delta) / (2 n))
+
+(divided by T_ref for the normalized counts), the form of Boularias et al. and of the public
+transcription in irl_benchmark's relent.py (gamma = 1 there: the discounted horizon is H).
+n = the number of experts (one per session), H = the longest expert episode, [a_i, b_i] = the
+range of phi_i over every recorded step. ``delta`` (0.05, irl_benchmark's default) is what
+Boularias et al. call the confidence: each one-sided bound holds with probability at least
+delta, and a larger delta widens eps. ``eps_scale`` (default 1: the bound itself) multiplies
+it; a study must use one value for all its teacher seeds.
 
 Solver: ascent on the dual with the smooth part's gradient and the L1 term by its proximal
 map (soft-thresholding), step 1/L with L a bound on the curvature of ln Z. Plain
@@ -35,15 +45,21 @@ iterations; the reason, the iterations and the final norm go into the reward's c
 
 No maximum: the primal (min KL(P || Q) with |E_P[f] - f_hat| <= eps, P on the samples) is
 infeasible when the experts' features lie farther than eps from everything the samples can
-mix, and then the dual grows without bound. With taught episodes this is the rule, not the
-exception: the expert is the longest episode, so its normalized counts have more total
-mass than any mixture of the shorter samples. Along the ascent P then concentrates on the
-few samples closest to the experts (often one) and converges to a fixed distribution while
-|theta| grows along a slowly turning ray and the subgradient tends to a nonzero constant.
-Once an iteration changes P by less than ``p_tol`` in total variation the solver stops and
-reports ``settled``: further steps would only sharpen P, not change which samples it
-rests on. In a dual with a maximum P settles only at convergence, where the residual test
-fires first. The reward metrics are scale-free, so only theta's direction matters.
+mix, and then the dual grows without bound. With taught cart-pole episodes this is the rule:
+the expert is the longest episode, so its normalized counts have more total mass than any
+mixture of the shorter samples. Along the ascent P then concentrates on the few samples
+closest to the experts (often one) and converges to a fixed distribution while |theta| grows
+along a slowly turning ray and the subgradient tends to a nonzero constant. Once an iteration
+changes P by less than ``p_tol`` in total variation the solver stops and reports ``settled``:
+further steps would only sharpen P, not change which samples it rests on. In a dual with a
+maximum P settles only at convergence, where the residual test fires first. The reward
+metrics are scale-free, so only theta's direction matters.
+
+Diagnostics (``config["diagnostics"]`` of the reward, printed by ``learn-reward`` and
+``inspect``): whether the primal is feasible, decided by a linear program (the smallest t >= 0
+such that some mixture P of the samples has |E_P[f] - f_hat| <= eps + t; feasible iff t = 0),
+the effective sample size 1 / sum_j P_j^2 of the sample weights along the iterations, the
+iterations run, the final minimal-norm subgradient and how eps was derived.
 """
 
 from __future__ import annotations
@@ -53,6 +69,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linprog
 from scipy.special import logsumexp
 
 from soaprl.errors import SoaprlError
@@ -67,13 +84,12 @@ class ReirlConfig:
     """Settings of the REIRL dual ascent."""
 
     delta: float = 0.05
-    """Confidence of the Hoeffding bounds eps_i (each holds with probability 1 - delta)."""
-    eps_scale: float = 0.25
-    """Multiplies every eps_i (0 turns the L1 term off). At 1 the bound is wider than the gap
-    between expert and samples when all episodes are equally long (the visual-servo task's
-    fixed 600 steps) and REIRLp's optimum is theta = 0 for most teacher seeds; at 0.25 every
-    seed gives a reward, and the cart-pole rewards barely move (EPIC to the baseline 0.418 -> 0.420
-    over 10 teacher seeds)."""
+    """Confidence of the per-trajectory Hoeffding bounds eps_i, as Boularias et al. use it:
+    each one-sided bound holds with probability at least delta (module docstring)."""
+    eps_scale: float = 1.0
+    """Multiplies every eps_i (1 = the bound itself, 0 turns the L1 term off). A study uses one
+    value for all its teacher seeds: chosen per seed from the data, it would tune the baseline
+    to its teaching."""
     max_iter: int = 5000
     """Iteration cap."""
     tol: float = 1e-6
@@ -147,6 +163,7 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
     _, g, p = problem.smooth(theta)
     r0 = float(np.linalg.norm(problem.residual(theta, g)))
     norm, it = r0, 0
+    ess = [effective_sample_size(p)]
     reason = "converged" if r0 == 0.0 else "max_iter"
     while reason == "max_iter" and it < config.max_iter:
         it += 1
@@ -155,6 +172,7 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
         moved = float(np.linalg.norm(new - theta))
         theta, p_old = new, p
         _, g, p = problem.smooth(theta)
+        ess.append(effective_sample_size(p))
         norm = float(np.linalg.norm(problem.residual(theta, g)))
         if norm <= config.tol * r0:
             reason = "converged"
@@ -174,16 +192,70 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
         "theta_norm": float(np.linalg.norm(theta)),
         "nonzero": int(np.count_nonzero(theta)),
         # How many samples P really rests on: 1 means it collapsed onto the best sample.
-        "effective_samples": float(1.0 / np.sum(p * p)),
+        "effective_samples": ess[-1],
         "expert_margin": float(problem.f_hat @ theta - scores.max()),
+        "ess_trace": thin_trace(ess),
     }
     return theta, report
+
+
+def effective_sample_size(p: np.ndarray) -> float:
+    """1 / sum_j p_j^2 of normalized weights p: n for uniform weights, 1 for a point mass."""
+    return float(1.0 / np.sum(p * p))
+
+
+#: At most this many (iteration, value) points of a per-iteration trace go into a reward file.
+TRACE_POINTS = 200
+
+
+def thin_trace(values: Sequence[float], points: int = TRACE_POINTS) -> list[list[float]]:
+    """[[iteration, value], ...]: every iteration if there are few, else log-spaced ones.
+
+    Always holds iteration 0 and the last; log spacing keeps the early iterations, where the
+    weights change most, at full resolution.
+    """
+    n = len(values)
+    if n <= points:
+        idx = np.arange(n)
+    else:
+        idx = np.unique(np.concatenate([
+            np.arange(min(n, points // 2)),
+            np.geomspace(1, n - 1, points // 2).round().astype(int),
+            [n - 1],
+        ]))
+    return [[int(i), float(values[i])] for i in idx]
+
+
+def primal_feasibility(problem: ReirlProblem) -> dict[str, Any]:
+    """Do the experts' features lie within eps of the samples' hull? (a linear program)
+
+    Solves min t over (P, t) with P a distribution over the samples, t >= 0 and
+    |P @ samples - f_hat| <= eps + t per feature. The primal of REIRL is feasible (and the
+    dual has a maximum) iff t* = 0; t* is how far, in normalized feature-count units, the
+    closest mixture of samples misses the eps box.
+    """
+    samples, f_hat, eps = problem.samples, problem.f_hat, problem.eps
+    m, k = samples.shape
+    c = np.zeros(m + 1)
+    c[-1] = 1.0
+    ones = np.ones((k, 1))
+    a_ub = np.block([[samples.T, -ones], [-samples.T, -ones]])
+    b_ub = np.concatenate([f_hat + eps, eps - f_hat])
+    a_eq = np.concatenate([np.ones(m), [0.0]])[None, :]
+    res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=[1.0],
+                  bounds=[(0, None)] * (m + 1), method="highs")
+    if not res.success:  # cannot happen for this always-feasible LP; say so rather than guess
+        return {"primal_feasible": None, "hull_gap": None, "lp_status": res.message}
+    gap = max(float(res.x[-1]), 0.0)
+    # HiGHS's feasibility tolerance is ~1e-7; a gap below that is zero.
+    return {"primal_feasible": bool(gap <= 1e-7), "hull_gap": gap,
+            "hull_gap_over_mean_eps": gap / float(eps.mean()) if eps.mean() > 0 else None}
 
 
 def hoeffding_eps(
     sessions: Sequence[Session], spec: RBFSpec, t_ref: int, config: ReirlConfig
 ) -> np.ndarray:
-    """eps_i from Hoeffding's bound on the experts' per-step features (module docstring)."""
+    """eps_i = scale x (b_i - a_i) x H x sqrt(-ln(1 - delta) / (2 n)) / T_ref (module docstring)."""
     lo = np.full(spec.n_features, np.inf)
     hi = np.full(spec.n_features, -np.inf)
     for s in sessions:
@@ -191,10 +263,14 @@ def hoeffding_eps(
             phi = spec.batch(ep.states)
             lo = np.minimum(lo, phi.min(axis=0))
             hi = np.maximum(hi, phi.max(axis=0))
-    n_steps = sum(s.episodes[-1].length for s in sessions)
-    per_expert = n_steps / len(sessions)
-    bound = (hi - lo) * np.sqrt(np.log(2.0 / config.delta) / (2.0 * n_steps))
-    return config.eps_scale * bound * per_expert / t_ref
+    horizon, n = eps_horizon_and_experts(sessions)
+    bound = (hi - lo) * horizon * np.sqrt(-np.log(1.0 - config.delta) / (2.0 * n))
+    return config.eps_scale * bound / t_ref
+
+
+def eps_horizon_and_experts(sessions: Sequence[Session]) -> tuple[int, int]:
+    """(H, n) of the bound: the longest expert episode and the number of experts."""
+    return max(s.episodes[-1].length for s in sessions), len(sessions)
 
 
 def preference_ranks(preferences: Sequence[int]) -> np.ndarray:
@@ -238,6 +314,24 @@ class ReirlLearner:
         task = check_sessions(sessions, spec)
         problem, t_ref = build_problem(sessions, spec, self.config, self.use_preferences)
         theta, report = solve_dual(problem, self.config)
+        horizon, n_experts = eps_horizon_and_experts(sessions)
+        diagnostics = {
+            **primal_feasibility(problem),
+            "iterations": report["iterations"],
+            "stop_reason": report["reason"],
+            "subgradient_norm": report["subgradient_norm"],
+            "effective_samples": report["effective_samples"],
+            "n_samples": int(problem.samples.shape[0]),
+            "ess_per_iteration": report["ess_trace"],
+            "eps": {
+                "rule": "per-trajectory Hoeffding (Boularias et al. 2011): scale x (b_i - a_i) x H x "
+                        "sqrt(-ln(1 - delta) / (2 n)) / T_ref",
+                "delta": self.config.delta, "scale": self.config.eps_scale,
+                "horizon": horizon, "n_experts": n_experts,
+                "mean": float(problem.eps.mean()), "max": float(problem.eps.max()),
+            },
+        }
+        stop = {k: v for k, v in report.items() if k != "ess_trace"}
         return LinearReward(
             spec=spec,
             w=theta,
@@ -255,7 +349,8 @@ class ReirlLearner:
                 "reference": "ranks of eqs. 6-7" if self.use_preferences else "uniform",
                 "q": np.exp(problem.log_q).tolist(),
                 "eps_mean": float(problem.eps.mean()),
-                "stop": report,
+                "stop": stop,
+                "diagnostics": diagnostics,
             },
         )
 
