@@ -6,6 +6,10 @@ final performance is either the per-run values (an array) or a single number. Wi
 values, "a outperforms b" also needs the difference to be significant: a one-sided Welch
 t-test at :data:`ALPHA`, so that two curves within noise of each other do not count as one
 beating the other.
+
+Every RL run has two learning curves, the executed exploration rollouts and the mean policy
+evaluated without exploration; :func:`evaluate_claim_on_curves` checks a claim on each, so a
+verdict that holds on one and not the other is visible.
 """
 
 from __future__ import annotations
@@ -80,3 +84,14 @@ def evaluate_claim(check: str, args: dict[str, Any], finals: Finals) -> tuple[bo
         return CHECKS[check](finals, **args)
     except KeyError as exc:
         return False, str(exc)
+
+
+#: The two learning curves of every RL run, in the order reports show them.
+CURVE_KINDS = ("executed", "evaluated")
+
+
+def evaluate_claim_on_curves(
+    check: str, args: dict[str, Any], finals_by_kind: Mapping[str, Finals]
+) -> dict[str, tuple[bool, str]]:
+    """The claim checked on each learning curve: ``{"executed": (ok, detail), ...}``."""
+    return {kind: evaluate_claim(check, args, finals) for kind, finals in finals_by_kind.items()}

@@ -1,4 +1,11 @@
-"""Learning-curve figures in the paper's style: mean +- 1 std per curve, dashed for reuse."""
+"""Learning-curve figures in the paper's style: mean +- 1 std per curve, dashed for reuse.
+
+Every RL run has two learning curves (:func:`soaprl.rl.loop.run_policy_search`): the executed
+exploration rollouts, one value per episode, and the mean policy evaluated without exploration
+every k episodes. :func:`plot_curves` draws the first alone, or both side by side when the
+evaluated curves are given: two panels with a shared y axis, so the gap between what the
+search executes and what its mean policy does is read off directly.
+"""
 
 from __future__ import annotations
 
@@ -13,11 +20,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 COLOURS = {"soap": "tab:blue", "reirl": "tab:red", "reirlp": "tab:green", "baseline": "tab:gray"}
+#: Panel titles of the two learning curves.
+EXECUTED_TITLE = "executed rollouts (with exploration)"
+EVALUATED_TITLE = "mean policy, evaluated without exploration"
 
 
 @dataclass(frozen=True)
 class CurveData:
-    """The per-run, per-episode values of one curve."""
+    """The per-run values of one curve."""
 
     name: str
     """Curve key within the figure (e.g. ``soap-reuse``)."""
@@ -28,36 +38,61 @@ class CurveData:
     reuse: bool
     """Dashed when the search started from the taught policy."""
     values: np.ndarray
-    """(runs, episodes)."""
+    """(runs, points)."""
+    x: np.ndarray | None = None
+    """(points,) the episode of each column (None: 1, 2, ..., points, one per episode)."""
 
 
-def plot_curves(
-    curves: Sequence[CurveData], path_stem: Path, *, title: str, ylabel: str, smooth: int = 1,
-    floor: float | None = None, ceiling: float | None = None,
-) -> list[Path]:
-    """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
-
-    ``floor`` and ``ceiling`` clip the band (steps balanced lie in [0, the step cap]).
-    """
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+def _draw(
+    ax: plt.Axes, curves: Sequence[CurveData], smooth: int, floor: float | None,
+    ceiling: float | None,
+) -> None:
     for c in curves:
         v = np.asarray(c.values, dtype=float)
         mean, std = v.mean(axis=0), v.std(axis=0)
-        if smooth > 1:
+        x = np.arange(1, mean.size + 1, dtype=float) if c.x is None else np.asarray(c.x, dtype=float)
+        if smooth > 1 and mean.size >= smooth:
             kernel = np.ones(smooth) / smooth
             mean = np.convolve(mean, kernel, mode="valid")
             std = np.convolve(std, kernel, mode="valid")
-        x = np.arange(1, mean.size + 1) + (smooth - 1)
+            x = x[smooth - 1:]  # each average is plotted at the last episode it covers
         colour = COLOURS.get(c.reward, None)
         ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label, lw=1.6)
         low = mean - std if floor is None else np.maximum(mean - std, floor)
         high = mean + std if ceiling is None else np.minimum(mean + std, ceiling)
         ax.fill_between(x, low, high, color=colour, alpha=0.06 if len(curves) > 4 else 0.12, lw=0)
-    ax.set_xlabel("episodes")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
+
+
+def plot_curves(
+    curves: Sequence[CurveData], path_stem: Path, *, title: str, ylabel: str, smooth: int = 1,
+    floor: float | None = None, ceiling: float | None = None,
+    evaluated: Sequence[CurveData] | None = None,
+) -> list[Path]:
+    """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
+
+    ``curves`` are the executed rollouts (smoothed over ``smooth`` episodes). With
+    ``evaluated`` (the mean policy's evaluations, each with its ``x``) a second panel shows
+    those, unsmoothed: they are already k episodes apart. ``floor`` and ``ceiling`` clip the
+    band (steps balanced lie in [0, the step cap]).
+    """
+    if evaluated:
+        fig, (left, right) = plt.subplots(1, 2, figsize=(11.0, 4.2), sharey=True)
+    else:
+        fig, left = plt.subplots(figsize=(6.4, 4.2))
+        right = None
+    _draw(left, curves, smooth, floor, ceiling)
+    left.set_xlabel("episodes")
+    left.set_ylabel(ylabel)
+    left.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
+    if right is None:
+        left.set_title(title)
+    else:
+        left.set_title(EXECUTED_TITLE, fontsize=9)
+        _draw(right, evaluated, 1, floor, ceiling)
+        right.set_title(EVALUATED_TITLE, fontsize=9)
+        right.set_xlabel("episodes done")
+        fig.suptitle(title)
     fig.tight_layout()
     path_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
