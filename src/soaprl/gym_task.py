@@ -1,0 +1,648 @@
+"""A :class:`~soaprl.task.Task` over any gymnasium env with a continuous Box action space.
+
+:func:`gym_task` builds the task from keyword arguments; a TOML task file
+(:mod:`soaprl.taskfile`) is parsed into exactly these arguments, so a task written in Python
+and one written in a file are the same thing::
+
+    from soaprl import gym_task, register_task
+
+    register_task("my-pendulum", lambda: gym_task(
+        "my-pendulum", "Pendulum-v1",
+        controller=my_controller,                  # state -> action in the env's units
+        policy_features={"dims": [0, 1, 2], "lows": [-1, -1, -8], "highs": [1, 1, 8],
+                         "counts": [5, 5, 7]},
+        success_return=-200.0,
+    ))
+
+What soaprl does with the env (:class:`GymTaskEnv`, the env every soaprl part steps):
+
+- **actions**: the policy acts in [-1, 1] per dimension; ``a_env = mid + half * a`` maps it onto
+  the Box bounds. The reference controller answers in the env's units and is mapped back
+  into the same normalized units before a correction compares the two.
+- **state**: what the policy, the teacher and the reward see is the observation, or
+  ``state(env, obs)`` when given (e.g. an angle from its cosine and sine).
+- **start**: every reset uses the same seed (``reset_seed``), so episodes start alike, as the
+  paper's fixed initial conditions do; with ``start_state`` the hook
+  ``start_hook(env, start_state) -> observation`` then puts the env there, for envs whose
+  reset cannot take a state.
+- **step cap** ``max_steps`` and **dt** default to the env's (``env.spec.max_episode_steps``,
+  ``env.unwrapped.dt``).
+
+Bad arguments raise a one-line :class:`~soaprl.errors.SoaprlError` naming the argument (the
+task file's key of the same name). The env is built once here to check the spaces, the
+state and the controller, so mistakes show before anything is recorded.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import math
+import re
+import sys
+import types
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from soaprl.errors import SoaprlError
+from soaprl.features import RBFSpec
+from soaprl.task import ReferenceReward, Scenario, Task
+from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
+from soaprl.trajectory import Episode
+
+StateFn = Callable[[gym.Env, np.ndarray], np.ndarray]
+"""``state(env, obs) -> state``: what the policy, teacher and reward see."""
+StartHook = Callable[[gym.Env, np.ndarray], np.ndarray]
+"""``start_hook(env, start_state) -> observation``: put a freshly reset env into a state."""
+Controller = Callable[[np.ndarray], np.ndarray]
+"""``controller(state) -> action`` in the env's units: the simulated teacher's reference."""
+
+#: Env options (of :attr:`Task.make_env`, scenarios and ``--env``) that soaprl itself reads;
+#: every other option is a keyword argument of ``gymnasium.make`` (or of the env factory).
+RESERVED_OPTIONS = ("init_state", "seed", "max_steps", "render_mode")
+DIRECTIONS = ("left", "right", "up", "down")
+#: gymnasium's own "module:EnvName-v0" form (import the module, then make the id) is an id.
+_ENV_ID = re.compile(r":[\w./-]+-v\d+$")
+FEATURE_KEYS = ("dims", "lows", "highs", "counts", "periodic", "width_scale", "normalized", "names")
+
+
+# --- "module:attribute" references ---------------------------------------------------------------
+
+
+def resolve(ref: Any, key: str, folder: Path | None = None) -> Any:
+    """The object a ``"module:attribute"`` string names (anything else is returned as is).
+
+    With ``folder`` (a task file's directory), a module found there (``folder/module.py`` or a
+    package ``folder/module/``) is imported from it, under a name private to that folder, so
+    two task files may each have a ``controller.py``; other modules are imported normally.
+    """
+    if not isinstance(ref, str):
+        return ref
+    module_name, sep, attr = ref.partition(":")
+    if not sep or not module_name or not attr:
+        raise SoaprlError(f"{key}: expected 'module:attribute', got {ref!r}")
+    try:
+        module = _import(module_name, folder)
+    except SoaprlError:
+        raise
+    except Exception as exc:  # whatever the user's module raises while importing
+        raise SoaprlError(f"{key}: {ref!r} cannot be imported: {type(exc).__name__}: "
+                          f"{_one_line(exc)}") from None
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise SoaprlError(f"{key}: module {module_name!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _import(module_name: str, folder: Path | None) -> types.ModuleType:
+    top = module_name.split(".")[0]
+    if folder is not None and ((folder / f"{top}.py").is_file() or (folder / top).is_dir()):
+        parent = _folder_package(folder)
+        # The folder on sys.path while importing lets the module import its siblings by name.
+        sys.path.insert(0, str(folder))
+        try:
+            return importlib.import_module(f"{parent}.{module_name}")
+        finally:
+            sys.path.remove(str(folder))
+    return importlib.import_module(module_name)
+
+
+def _folder_package(folder: Path) -> str:
+    """A synthetic package whose ``__path__`` is ``folder`` (its modules get unique names)."""
+    folder = folder.resolve()
+    name = "_soaprl_taskdir_" + hashlib.sha256(str(folder).encode()).hexdigest()[:12]
+    if name not in sys.modules:
+        package = types.ModuleType(name)
+        package.__path__ = [str(folder)]  # type: ignore[attr-defined]
+        package.__doc__ = f"modules of the task folder {folder}"
+        sys.modules[name] = package
+    return name
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300]
+
+
+def _callable(value: Any, key: str, folder: Path | None) -> Callable[..., Any] | None:
+    if value is None:
+        return None
+    obj = resolve(value, key, folder)
+    if not callable(obj):
+        raise SoaprlError(f"{key}: {value!r} is not callable")
+    return obj
+
+
+# --- the env soaprl steps ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EnvBinding:
+    """How soaprl drives one gymnasium env: its state, its start, its action scaling."""
+
+    action_low: np.ndarray
+    """Lower bounds of the env's actions (the policy's -1)."""
+    action_high: np.ndarray
+    """Upper bounds of the env's actions (the policy's +1)."""
+    state_size: int
+    """Length of the state vector."""
+    state: StateFn | None = None
+    """``state(env, obs)``; None: the observation is the state."""
+    start_hook: StartHook | None = None
+    """``start_hook(env, start_state) -> obs``, for a fixed start state."""
+    failure: Callable[[Episode], bool] | None = None
+    """The failure test of RL restarts; None: the env terminated the episode."""
+
+    @property
+    def mid(self) -> np.ndarray:
+        """Centre of the action box (the policy's 0)."""
+        return 0.5 * (self.action_high + self.action_low)
+
+    @property
+    def half(self) -> np.ndarray:
+        """Half-width of the action box."""
+        return 0.5 * (self.action_high - self.action_low)
+
+    def to_env(self, action: np.ndarray) -> np.ndarray:
+        """A normalized action in [-1, 1] in the env's units."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        return self.mid + self.half * a
+
+    def to_normalized(self, action: np.ndarray) -> np.ndarray:
+        """An action in the env's units in the policy's [-1, 1] units (clipped)."""
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        return np.clip((a - self.mid) / self.half, -1.0, 1.0)
+
+    def state_of(self, env: gym.Env, obs: Any) -> np.ndarray:
+        """The state for an observation, as a float64 vector of :attr:`state_size`."""
+        raw = obs if self.state is None else self.state(env, obs)
+        state = np.asarray(raw, dtype=np.float64).reshape(-1)
+        if state.shape[0] != self.state_size:
+            raise SoaprlError(f"state: expected {self.state_size} entries, got shape "
+                              f"{np.shape(raw)}")
+        return state
+
+    def start(self, env: gym.Env, init_state: np.ndarray | None, obs: Any) -> Any:
+        """The observation after putting a freshly reset env into ``init_state`` (if any)."""
+        if init_state is None:
+            return obs
+        if self.start_hook is None:
+            raise SoaprlError("start_state: a fixed start state needs a start_hook "
+                              "(module:function(env, state) -> observation)")
+        out = self.start_hook(env, np.array(init_state, dtype=np.float64))
+        if out is None:
+            raise SoaprlError("start_hook: must return the observation of the state it set")
+        return out
+
+
+class GymTaskEnv(gym.Wrapper):
+    """The env soaprl steps: normalized actions, the task's state, seeded fixed starts.
+
+    Observations are the task's state (float64); ``reset()`` without a seed uses the task's
+    fixed ``reset_seed``, so every episode starts the same way.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        binding: EnvBinding,
+        *,
+        init_state: Sequence[float] | None = None,
+        reset_seed: int = 0,
+    ) -> None:
+        super().__init__(env)
+        self.binding = binding
+        self.init_state = None if init_state is None else np.array(init_state, dtype=np.float64)
+        self.reset_seed = int(reset_seed)
+        n = binding.action_low.shape[0]
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), dtype=np.float64)
+        self.observation_space = _state_space(env.observation_space, binding)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset with ``seed`` (default: the task's fixed seed), then apply the start hook."""
+        obs, info = self.env.reset(seed=self.reset_seed if seed is None else seed, options=options)
+        obs = self.binding.start(self.env, self.init_state, obs)
+        state = self.binding.state_of(self.env, obs)
+        # The teaching loop hands info["state"] to the teacher: it must be this state.
+        return state, {**info, "state": state}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Step the env with the normalized ``action`` mapped onto its Box bounds."""
+        a = self.binding.to_env(action).astype(self.env.action_space.dtype, copy=False)
+        obs, reward, terminated, truncated, info = self.env.step(a)
+        state = self.binding.state_of(self.env, obs)
+        return state, float(reward), bool(terminated), bool(truncated), {**info, "state": state}
+
+
+def _state_space(obs_space: gym.Space, binding: EnvBinding) -> gym.spaces.Box:
+    n = binding.state_size
+    if (binding.state is None and isinstance(obs_space, gym.spaces.Box)
+            and int(np.prod(obs_space.shape)) == n):
+        low = np.asarray(obs_space.low, dtype=np.float64).reshape(-1)
+        high = np.asarray(obs_space.high, dtype=np.float64).reshape(-1)
+        return gym.spaces.Box(low, high, (n,), dtype=np.float64)
+    return gym.spaces.Box(-np.inf, np.inf, (n,), dtype=np.float64)
+
+
+# --- building the task ------------------------------------------------------------------------
+
+
+def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
+              names: Sequence[str] = ()) -> RBFSpec:
+    """An RBF grid from an :class:`RBFSpec` or a table of :data:`FEATURE_KEYS`."""
+    if isinstance(value, RBFSpec):
+        spec = value
+    else:
+        if not isinstance(value, Mapping):
+            raise SoaprlError(f"{key}: expected a table with dims, lows, highs, counts")
+        unknown = sorted(set(value) - set(FEATURE_KEYS))
+        if unknown:
+            raise SoaprlError(f"{key}: unknown key {unknown[0]!r}; allowed: {', '.join(FEATURE_KEYS)}")
+        for required in ("dims", "lows", "highs", "counts"):
+            if required not in value:
+                raise SoaprlError(f"{key}: missing key {required!r}")
+        dims = _ints(value["dims"], f"{key}.dims")
+        n = len(dims)
+        lows = _floats(value["lows"], f"{key}.lows", n)
+        highs = _floats(value["highs"], f"{key}.highs", n)
+        counts = _ints(value["counts"], f"{key}.counts", n)
+        periodic = value.get("periodic", [False] * n)
+        if not isinstance(periodic, list | tuple) or len(periodic) != n or not all(
+                isinstance(p, bool) for p in periodic):
+            raise SoaprlError(f"{key}.periodic: expected {n} booleans")
+        for i, (lo, hi) in enumerate(zip(lows, highs, strict=True)):
+            if not hi > lo:
+                raise SoaprlError(f"{key}: bounds of dimension {dims[i]} are inverted or empty "
+                                  f"(low {lo} >= high {hi})")
+        if any(c < 1 for c in counts) or any(c < 2 and not p for c, p in zip(counts, periodic, strict=True)):
+            raise SoaprlError(f"{key}.counts: need at least 2 centers per dimension, got {counts}")
+        if any(d < 0 or d >= state_size for d in dims):
+            raise SoaprlError(f"{key}.dims: {dims} out of range for a state of {state_size} entries")
+        scale = value.get("width_scale", 1.0)
+        if not isinstance(scale, int | float) or isinstance(scale, bool) or not scale > 0:
+            raise SoaprlError(f"{key}.width_scale: expected a positive number, got {scale!r}")
+        normalized = value.get("normalized", True)
+        if not isinstance(normalized, bool):
+            raise SoaprlError(f"{key}.normalized: expected true or false")
+        grid_names = value.get("names")
+        if grid_names is None:
+            grid_names = [names[d] for d in dims] if names else []
+        if not isinstance(grid_names, list | tuple) or (grid_names and len(grid_names) != n):
+            raise SoaprlError(f"{key}.names: expected {n} names")
+        spec = RBFSpec.grid(dims, lows, highs, counts, state_size, width_scale=float(scale),
+                            normalized=normalized, names=[str(x) for x in grid_names],
+                            periodic=periodic)
+    if spec.state_size != state_size:
+        raise SoaprlError(f"{key}: the grid is over a state of {spec.state_size} entries, the "
+                          f"task's state has {state_size}")
+    return spec
+
+
+def _ints(value: Any, key: str, n: int | None = None) -> list[int]:
+    if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value) or not value:
+        raise SoaprlError(f"{key}: expected a non-empty list of integers, got {value!r}")
+    if n is not None and len(value) != n:
+        raise SoaprlError(f"{key}: expected {n} entries (one per dim), got {len(value)}")
+    return [int(v) for v in value]
+
+
+def _floats(value: Any, key: str, n: int | None = None) -> list[float]:
+    if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        raise SoaprlError(f"{key}: expected a list of numbers, got {value!r}")
+    if n is not None and len(value) != n:
+        raise SoaprlError(f"{key}: expected {n} entries, got {len(value)}")
+    out = [float(v) for v in value]
+    if not all(math.isfinite(v) for v in out):
+        raise SoaprlError(f"{key}: numbers must be finite, got {value!r}")
+    return out
+
+
+def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_steps: int | None,
+              render_mode: str | None) -> gym.Env:
+    extra = dict(kwargs)
+    if render_mode is not None:
+        extra["render_mode"] = render_mode
+    try:
+        if isinstance(env, str):
+            made = gym.make(env, max_episode_steps=max_steps, **extra)
+        else:
+            made = env(**extra)
+            if max_steps is not None:
+                made = gym.wrappers.TimeLimit(made, max_steps)
+    except gym.error.Error as exc:
+        text = _one_line(exc)
+        if isinstance(env, str) and ("not found" in text.lower() or "doesn't exist" in text.lower()
+                                     or isinstance(exc, gym.error.NameNotFound | gym.error.NamespaceNotFound
+                                                   | gym.error.VersionNotFound)):
+            raise SoaprlError(f"env: unknown gymnasium id {env!r} ({text})") from None
+        raise SoaprlError(f"env: cannot make {env!r}: {text}") from None
+    except TypeError as exc:
+        raise SoaprlError(f"make_kwargs: {env!r} does not take these options: {_one_line(exc)}") from None
+    if not isinstance(made, gym.Env):
+        raise SoaprlError(f"env: {env!r} made a {type(made).__name__}, not a gymnasium.Env")
+    return made
+
+
+def _action_bounds(space: gym.Space, low: Sequence[float] | None, high: Sequence[float] | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(space, gym.spaces.Box):
+        raise SoaprlError(f"env: COACH needs a continuous Box action space, this env has "
+                          f"{type(space).__name__} {space}")
+    if len(space.shape) != 1:
+        raise SoaprlError(f"env: the action space must be a vector (1-D Box), got shape {space.shape}")
+    n = space.shape[0]
+    lo = np.asarray(space.low, dtype=np.float64) if low is None else np.asarray(
+        _floats(low, "action_low", n))
+    hi = np.asarray(space.high, dtype=np.float64) if high is None else np.asarray(
+        _floats(high, "action_high", n))
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise SoaprlError("env: the action space has infinite bounds; give action_low and "
+                          "action_high (what the policy's -1 and +1 mean)")
+    if not np.all(hi > lo):
+        raise SoaprlError(f"action_low/action_high: bounds inverted or empty ({lo} >= {hi})")
+    return lo, hi
+
+
+def _checked_controller(controller: Controller, binding: EnvBinding, n_act: int) -> Controller:
+    """The controller in the policy's normalized units, refusing a wrong shape or NaN."""
+
+    def normalized(state: np.ndarray) -> np.ndarray:
+        a = np.asarray(controller(state), dtype=np.float64)
+        if a.size != n_act:
+            raise SoaprlError(f"controller: returned shape {a.shape}, the env has {n_act} action "
+                              "dimension(s)")
+        if not np.all(np.isfinite(a)):
+            raise SoaprlError(f"controller: returned a non-finite action {a.reshape(-1).tolist()} "
+                              f"for state {np.asarray(state).tolist()}")
+        return binding.to_normalized(a)
+
+    return normalized
+
+
+def _keys(keys: Mapping[str, Any] | None, n_act: int) -> dict[str, tuple[int, int]]:
+    if not keys:
+        default = {"left": (0, -1), "right": (0, 1), "down": (1, -1), "up": (1, 1)}
+        return {k: v for k, v in default.items() if v[0] < n_act}
+    out: dict[str, tuple[int, int]] = {}
+    for direction, value in keys.items():
+        if direction not in DIRECTIONS:
+            raise SoaprlError(f"keys: unknown direction {direction!r}; choose from {', '.join(DIRECTIONS)}")
+        if (not isinstance(value, list | tuple) or len(value) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+            raise SoaprlError(f"keys.{direction}: expected [action dimension, sign], got {value!r}")
+        dim, sign = int(value[0]), int(value[1])
+        if not 0 <= dim < n_act or sign not in (-1, 1):
+            raise SoaprlError(f"keys.{direction}: dimension must be in 0..{n_act - 1} and sign "
+                              f"-1 or +1, got {value!r}")
+        out[direction] = (dim, sign)
+    return out
+
+
+def _scenario_options(key: str, table: Mapping[str, Any], defaults: Mapping[str, Any],
+                      state_size_hint: int | None) -> tuple[str, dict[str, Any], bool]:
+    allowed = ("description", "start_state", "make_kwargs", "reset_seed", "reuse")
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise SoaprlError(f"{key}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    description = table.get("description", "")
+    if not isinstance(description, str):
+        raise SoaprlError(f"{key}.description: expected a string")
+    options = dict(defaults)
+    kwargs = table.get("make_kwargs", {})
+    if not isinstance(kwargs, Mapping):
+        raise SoaprlError(f"{key}.make_kwargs: expected a table")
+    clash = sorted(set(kwargs) & set(RESERVED_OPTIONS))
+    if clash:
+        raise SoaprlError(f"{key}.make_kwargs: {clash[0]!r} is not an env keyword here")
+    options.update(kwargs)
+    if "start_state" in table:
+        options["init_state"] = tuple(_floats(table["start_state"], f"{key}.start_state"))
+    if "reset_seed" in table:
+        seed = table["reset_seed"]
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise SoaprlError(f"{key}.reset_seed: expected an integer >= 0")
+        options["seed"] = seed
+    reuse = table.get("reuse", True)
+    if not isinstance(reuse, bool):
+        raise SoaprlError(f"{key}.reuse: expected true or false")
+    return description, options, reuse
+
+
+def _reference(value: ReferenceReward | Mapping[str, Any] | None, state_size: int,
+               folder: Path | None) -> ReferenceReward | None:
+    if value is None or isinstance(value, ReferenceReward):
+        return value
+    if not isinstance(value, Mapping):
+        raise SoaprlError("reference_reward: expected a table with function, lows, highs")
+    allowed = ("function", "lows", "highs", "description")
+    unknown = sorted(set(value) - set(allowed))
+    if unknown:
+        raise SoaprlError(f"reference_reward: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    for required in ("function", "lows", "highs"):
+        if required not in value:
+            raise SoaprlError(f"reference_reward: missing key {required!r}")
+    fn = _callable(value["function"], "reference_reward.function", folder)
+    lows = np.asarray(_floats(value["lows"], "reference_reward.lows", state_size))
+    highs = np.asarray(_floats(value["highs"], "reference_reward.highs", state_size))
+    if not np.all(highs >= lows):
+        raise SoaprlError("reference_reward: bounds inverted (a low above its high)")
+    description = str(value.get("description", "the task's engineered reward"))
+
+    def reward(states: np.ndarray) -> np.ndarray:
+        out = np.asarray(fn(np.asarray(states, dtype=np.float64)), dtype=np.float64).reshape(-1)
+        if out.shape[0] != len(states) or not np.all(np.isfinite(out)):
+            raise SoaprlError(f"reference_reward.function: must return {len(states)} finite "
+                              f"rewards for {len(states)} states, got shape {out.shape}")
+        return out
+
+    def states(rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(lows, highs, size=(n, state_size))
+
+    reward(states(np.random.default_rng(0), 4))  # fails now, not in the middle of a report
+    return ReferenceReward(reward=reward, states=states,
+                           description=f"{description}; states uniform over the box "
+                                       f"{lows.tolist()} .. {highs.tolist()}")
+
+
+def gym_task(
+    name: str,
+    env: str | Callable[..., gym.Env],
+    *,
+    controller: Controller | str,
+    policy_features: RBFSpec | Mapping[str, Any],
+    reward_features: RBFSpec | Mapping[str, Any] | None = None,
+    success: Callable[[Episode], bool] | str | None = None,
+    success_return: float | None = None,
+    failure: Callable[[Episode], bool] | str | None = None,
+    preference: Callable[[Episode], float] | str | None = None,
+    make_kwargs: Mapping[str, Any] | None = None,
+    state: StateFn | str | None = None,
+    state_names: Sequence[str] = (),
+    start_state: Sequence[float] | None = None,
+    start_hook: StartHook | str | None = None,
+    reset_seed: int = 0,
+    max_steps: int | None = None,
+    dt: float | None = None,
+    action_low: Sequence[float] | None = None,
+    action_high: Sequence[float] | None = None,
+    scenarios: Mapping[str, Mapping[str, Any]] | None = None,
+    reference_reward: ReferenceReward | Mapping[str, Any] | None = None,
+    keys: Mapping[str, Sequence[int]] | None = None,
+    description: str = "",
+    source: str = "python",
+    source_hash: str | None = None,
+    folder: Path | None = None,
+) -> Task:
+    """A task over the gymnasium env ``env`` (a registered id, ``"module:factory"`` or a callable).
+
+    Every ``module:function`` string is resolved (against ``folder`` first, see
+    :func:`resolve`); docs/tasks.md describes each argument under its task-file key.
+    ``success`` (Episode -> bool) or ``success_return`` (the env return that counts as done)
+    is the simulated teacher's green light; ``failure`` (Episode -> bool, default: the env
+    terminated the episode) marks RL rollouts that failed, for restarts; ``preference``
+    (Episode -> score, default: the env's return) is what the simulated teacher compares.
+    """
+    if not isinstance(name, str) or not name or "/" in name or name.endswith(".toml"):
+        raise SoaprlError(f"name: a task name must be a non-empty string without '/', got {name!r}")
+    if (success is None) == (success_return is None):
+        raise SoaprlError("success: give exactly one of success (module:function(episode) -> bool) "
+                          "and success_return (a number)")
+    if success_return is not None and (not isinstance(success_return, int | float)
+                                       or isinstance(success_return, bool)
+                                       or not math.isfinite(success_return)):
+        raise SoaprlError(f"success_return: expected a finite number, got {success_return!r}")
+    if not isinstance(reset_seed, int) or isinstance(reset_seed, bool) or reset_seed < 0:
+        raise SoaprlError(f"reset_seed: expected an integer >= 0, got {reset_seed!r}")
+    if max_steps is not None and (not isinstance(max_steps, int) or isinstance(max_steps, bool)
+                                  or max_steps < 1):
+        raise SoaprlError(f"max_steps: expected an integer >= 1, got {max_steps!r}")
+    base_kwargs = dict(make_kwargs or {})
+    clash = sorted(set(base_kwargs) & set(RESERVED_OPTIONS))
+    if clash:
+        raise SoaprlError(f"make_kwargs: {clash[0]!r} is set by soaprl, not here")
+    factory = env
+    if isinstance(env, str) and ":" in env and not _ENV_ID.search(env):
+        factory = _callable(env, "env", folder)
+    elif not isinstance(env, str) and not callable(env):
+        raise SoaprlError(f"env: expected a gymnasium id, 'module:factory' or a callable, got {env!r}")
+    control = _callable(controller, "controller", folder)
+    state_fn = _callable(state, "state", folder)
+    hook = _callable(start_hook, "start_hook", folder)
+    success_fn = _callable(success, "success", folder)
+    failure_fn = _callable(failure, "failure", folder)
+    preference_fn = _callable(preference, "preference", folder)
+    if start_state is not None and hook is None:
+        raise SoaprlError("start_state: a fixed start state needs a start_hook "
+                          "(module:function(env, state) -> observation)")
+    init_state = None if start_state is None else tuple(_floats(start_state, "start_state"))
+
+    # Build the env once: its spaces, step cap, dt, the state and the controller are checked now.
+    probe = _make_raw(factory, base_kwargs, max_steps, None)
+    try:
+        low, high = _action_bounds(probe.action_space, action_low, action_high)
+        n_act = int(low.shape[0])
+        spec_steps = probe.spec.max_episode_steps if probe.spec is not None else None
+        steps = max_steps if max_steps is not None else spec_steps
+        if steps is None:
+            raise SoaprlError("max_steps: the env declares no step cap; set max_steps")
+        if dt is None:
+            dt = getattr(probe.unwrapped, "dt", None)
+            if dt is None:
+                raise SoaprlError("dt: the env has no dt attribute; set dt (seconds per step)")
+        if not isinstance(dt, int | float) or isinstance(dt, bool) or not (math.isfinite(dt) and dt > 0):
+            raise SoaprlError(f"dt: expected a positive number of seconds, got {dt!r}")
+        try:
+            obs, _ = probe.reset(seed=reset_seed)
+        except Exception as exc:
+            raise SoaprlError(f"env: reset(seed={reset_seed}) failed: {_one_line(exc)}") from None
+        first = np.asarray(obs if state_fn is None else _call(state_fn, "state", probe, obs),
+                           dtype=np.float64).reshape(-1)
+        binding = EnvBinding(low, high, int(first.shape[0]), state_fn, hook, failure_fn)
+        if init_state is not None:
+            obs = _call(binding.start, "start_hook", probe, np.array(init_state), obs)
+            first = binding.state_of(probe, obs)
+        if not np.all(np.isfinite(first)):
+            raise SoaprlError(f"state: the start state is not finite: {first.tolist()}")
+        teacher_action = _checked_controller(control, binding, n_act)
+        _call(teacher_action, "controller", first)
+    finally:
+        probe.close()
+    size = binding.state_size
+    names = tuple(str(s) for s in state_names)
+    if names and len(names) != size:
+        raise SoaprlError(f"state_names: expected {size} names, got {len(names)}")
+    p_spec = make_grid(policy_features, "policy_features", size, names)
+    r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size, names)
+    reference = _reference(reference_reward, size, folder)
+    directions = _keys(keys, n_act)
+    defaults: dict[str, Any] = {} if init_state is None else {"init_state": init_state}
+
+    def make_env(*, init_state: Sequence[float] | None = None, seed: int | None = None,
+                 max_steps: int | None = None, render_mode: str | None = None,
+                 **kwargs: Any) -> GymTaskEnv:
+        raw = _make_raw(factory, {**base_kwargs, **kwargs}, max_steps or steps, render_mode)
+        return GymTaskEnv(raw, binding, init_state=init_state,
+                          reset_seed=reset_seed if seed is None else seed)
+
+    if success_fn is not None:
+        solved: Callable[[Episode], bool] = lambda ep: bool(success_fn(ep))  # noqa: E731
+    else:
+        threshold = float(success_return)  # type: ignore[arg-type]
+        solved = lambda ep: ep.baseline_return >= threshold  # noqa: E731
+    outcome: Callable[[Episode], float] = (
+        (lambda ep: float(preference_fn(ep))) if preference_fn is not None  # type: ignore[misc]
+        else (lambda ep: ep.baseline_return))
+
+    def make_teacher(noise: TeacherNoise, rng: np.random.Generator, env: gym.Env) -> ReferenceTeacher:
+        return ReferenceTeacher(teacher_action, noise, rng, outcome=outcome, satisfied=solved)
+
+    nominal_text = description or f"{name}: the teaching env"
+    found: dict[str, Scenario] = {"nominal": Scenario("nominal", nominal_text, dict(defaults))}
+    for scen_name, table in (scenarios or {}).items():
+        if not isinstance(table, Mapping):
+            raise SoaprlError(f"scenarios.{scen_name}: expected a table")
+        text, options, reuse = _scenario_options(f"scenarios.{scen_name}", table, defaults, size)
+        if "init_state" in options and hook is None:
+            raise SoaprlError(f"scenarios.{scen_name}.start_state: needs a start_hook")
+        found[scen_name] = Scenario(scen_name, text or scen_name, options, reuse)
+
+    return Task(
+        name=name,
+        dt=float(dt),
+        action_dim=n_act,
+        policy_features=lambda: p_spec,
+        reward_features=lambda: r_spec,
+        make_env=make_env,
+        make_teacher=make_teacher,
+        solved=solved,
+        default_env_options=defaults,
+        scenarios=found,
+        make_rollout=None,
+        reference_reward=reference,
+        keyboard_view=None,
+        keys=directions,
+        max_steps=int(steps),
+        source=source,
+        source_hash=source_hash,
+    )
+
+
+def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:
+    """Call a user function at load time; its exception becomes a one-line error naming ``key``."""
+    try:
+        return fn(*args)
+    except SoaprlError:
+        raise
+    except Exception as exc:
+        raise SoaprlError(f"{key}: raised {type(exc).__name__}: {_one_line(exc)}") from None

@@ -1,0 +1,145 @@
+"""TOML task files: any gymnasium env as a soaprl task, declared in one file.
+
+A task file holds exactly the keyword arguments of :func:`soaprl.gym_task.gym_task` (every
+key is documented in docs/tasks.md)::
+
+    name = "pendulum"
+    env = "Pendulum-v1"
+    controller = "controller:swing_up"        # resolved against this file's folder first
+    success = "controller:balanced"
+
+    [policy_features]
+    dims = [0, 1]
+    lows = [-3.141592653589793, -8.0]
+    highs = [3.141592653589793, 8.0]
+    counts = [12, 9]
+    periodic = [true, false]
+
+Loading is strict: an unknown or missing key, a value of the wrong type, an env that cannot
+be made or a controller that cannot be called is a one-line :class:`SoaprlError` naming the
+file and the key. The task's :attr:`~soaprl.task.Task.source_hash` is the SHA-256 of the
+file's bytes; sessions, rewards and results record it, and a task file edited since is refused.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from soaprl.errors import SoaprlError
+from soaprl.gym_task import gym_task
+from soaprl.task import Task, file_hash, get_task, task_names
+
+#: The task-file format this soaprl reads (the optional ``format`` key).
+TASK_FILE_FORMAT = 1
+
+#: Top-level keys: name -> (accepted TOML types, required).
+KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
+    "format": ((int,), False),
+    "name": ((str,), True),
+    "description": ((str,), False),
+    "env": ((str,), True),
+    "make_kwargs": ((dict,), False),
+    "controller": ((str,), True),
+    "state": ((str,), False),
+    "state_names": ((list,), False),
+    "start_state": ((list,), False),
+    "start_hook": ((str,), False),
+    "reset_seed": ((int,), False),
+    "max_steps": ((int,), False),
+    "dt": ((int, float), False),
+    "action_low": ((list,), False),
+    "action_high": ((list,), False),
+    "success": ((str,), False),
+    "success_return": ((int, float), False),
+    "failure": ((str,), False),
+    "preference": ((str,), False),
+    "policy_features": ((dict,), True),
+    "reward_features": ((dict,), False),
+    "reference_reward": ((dict,), False),
+    "keys": ((dict,), False),
+    "scenarios": ((dict,), False),
+}
+
+_CACHE: dict[tuple[str, str], Task] = {}
+
+
+def load_task_file(path: str | Path) -> Task:
+    """The :class:`Task` a task file declares (cached per file content)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SoaprlError(f"task file {path}: no such file") from None
+    except OSError as exc:
+        raise SoaprlError(f"task file {path}: cannot read it ({exc.strerror})") from None
+    digest = file_hash(path)
+    key = (str(path.resolve()), digest)
+    if key not in _CACHE:
+        try:
+            _CACHE[key] = _load(path, data, digest)
+        except SoaprlError as exc:
+            raise SoaprlError(f"task file {path}: {exc}") from None
+    return _CACHE[key]
+
+
+def _load(path: Path, data: bytes, digest: str) -> Task:
+    try:
+        doc = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SoaprlError(f"not valid TOML ({' '.join(str(exc).split())})") from None
+    check_keys(doc)
+    if doc.get("format", TASK_FILE_FORMAT) > TASK_FILE_FORMAT:
+        raise SoaprlError(f"format {doc['format']} is newer than this soaprl reads "
+                          f"({TASK_FILE_FORMAT}); upgrade soaprl")
+    name = doc["name"]
+    if name in task_names():
+        raise SoaprlError(f"name: {name!r} is a registered task's name; choose another")
+    args = {k: v for k, v in doc.items() if k not in ("format", "name", "env")}
+    return gym_task(name, doc["env"], **args, source=str(path.resolve()), source_hash=digest,
+                    folder=path.resolve().parent)
+
+
+def check_keys(doc: Mapping[str, Any]) -> None:
+    """Refuse an unknown or missing top-level key, or a value of the wrong TOML type."""
+    for key, value in doc.items():
+        if key not in KEYS:
+            raise SoaprlError(f"unknown key {key!r} (see docs/tasks.md for the keys)")
+        types, _ = KEYS[key]
+        if isinstance(value, bool) or not isinstance(value, types):
+            expected = " or ".join(_TOML_NAMES[t] for t in types)
+            raise SoaprlError(f"{key}: expected {expected}, got {type(value).__name__} {value!r}")
+    for key, (_, required) in KEYS.items():
+        if required and key not in doc:
+            raise SoaprlError(f"missing key {key!r}")
+    if "success" not in doc and "success_return" not in doc:
+        raise SoaprlError("missing key 'success' (module:function(episode) -> bool) or "
+                          "'success_return' (a number): the simulated teacher's green light")
+
+
+_TOML_NAMES = {str: "a string", int: "an integer", float: "a number", list: "an array",
+               dict: "a table"}
+
+
+def task_for(recorded: Mapping[str, Any], what: str, override: str | Path | None = None) -> Task:
+    """The task an artifact (a session's meta, a reward's header) was made with, checked.
+
+    A task file's path and hash are recorded with the artifact; ``override`` (``--task FILE``)
+    replaces the recorded path when the file moved. The task must have the recorded name and,
+    for a task file, the recorded hash (an edited file is refused).
+    """
+    source = override if override is not None else recorded.get("task_file")
+    name = recorded.get("task")
+    if source is None:
+        if not name:
+            raise SoaprlError(f"{what} does not name its task")
+        task = get_task(str(name))
+    else:
+        if override is None and not Path(str(source)).is_file():
+            raise SoaprlError(f"{what} was made with the task file {source}, which is gone; "
+                              "give its new place with --task FILE")
+        task = get_task(Path(str(source)))
+    task.check_identity(recorded, what)
+    return task
