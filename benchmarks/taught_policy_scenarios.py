@@ -39,14 +39,15 @@ def main() -> None:
             thetas.append(second.policy.theta.reshape(-1))
             print(f"seed {seed}: taught in {len(first.session.episodes)} + "
                   f"{len(second.session.episodes)} episodes")
-    print(f"\n| scenario | s0 | mass factors | steps balanced, seeds 0-{args.seeds - 1} |")
-    print("|---|---|---|---|")
+    print(f"\n| scenario | s0 | masses | steps balanced, seeds 0-{args.seeds - 1} | at 5000 |")
+    print("|---|---|---|---|---|")
     for name in SCENARIOS:
         sc = SCENARIOS[name]
-        rollout = make_cartpole_rollout(sc.env_options)
+        rollout = make_cartpole_rollout(dict(sc.env_options))
         steps = [rollout.run(t).steps for t in thetas]
-        print(f"| {name} | {list(sc.init_state)} | {sc.param_factors or '-'} | {steps} "
-              f"(median {int(np.median(steps))}) |")
+        masses = {k: v for k, v in sc.env_options.items() if k != "init_state"}
+        print(f"| {name} | {list(sc.env_options['init_state'])} | {masses or 'nominal'} | {steps} "
+              f"(median {int(np.median(steps))}) | {sum(s >= 5000 for s in steps)}/{len(steps)} |")
 
 
 if __name__ == "__main__":

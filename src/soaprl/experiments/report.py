@@ -93,6 +93,10 @@ def summarize(result: ExperimentResult) -> dict[str, Any]:
             "eval_pct_of_baseline": _pct(float(ev.mean()), base["evaluated"]),
             "runs": int(c.steps.shape[0]),
             "eval_solved_runs": int(np.sum(c.eval_steps[:, -1] >= 5000)) if c.eval_steps.size else None,
+            # The first evaluation comes before any RL episode: with reuse it is the taught
+            # policy itself in this scenario, which tells whether the scenario breaks it.
+            "start_solved_runs": int(np.sum(c.eval_steps[:, 0] >= 5000)) if c.eval_steps.size else None,
+            "start_mean": float(c.eval_steps[:, 0].mean()) if c.eval_steps.size else None,
         })
     claims = []
     for claim in result.config.claims:
@@ -176,6 +180,15 @@ def write_report(
             final = f"{c['final_mean']:.0f} +- {c['final_std']:.0f}"
             efinal = f"{c['eval_final_mean']:.0f} +- {c['eval_final_std']:.0f}"
             lines.append(f"| {c['label']} | {final} | {pct} | {efinal} | {epct} | {solved} |")
+        reused = [c for c in s["curves"] if c["name"].endswith("-reuse") and c["start_mean"] is not None]
+        if reused:
+            c = reused[0]
+            still = c["start_solved_runs"]
+            lines += ["", f"The taught policy itself (the evaluation before any RL episode of the reuse "
+                      f"curves) balances {c['start_mean']:.0f} steps on average here and the full 5000 "
+                      f"in {still} of {c['runs']} runs"
+                      + (": **the taught policy still balances in this scenario**, so the reuse curves "
+                         "start at the cap." if 2 * still > c["runs"] else ".")]
         lines += ["", "Claims of the paper (section IV-A), on the executed / the evaluated curve:", ""]
         for c in s["claims"]:
             lines.append(f"- **{_mark(c['reproduced'])} / {_mark(c['reproduced_evaluated'])}**: "

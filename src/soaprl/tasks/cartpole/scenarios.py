@@ -1,13 +1,17 @@
 """Transfer scenarios of the cart-pole study (paper section IV-A), by name.
 
 ``nominal`` is the situation of the second teaching run (the run whose policy and chained SOAP
-reward the RL stage reuses): nominal dynamics, s0 = [0, 0, 0, -0.6]. The others change the
-initial state or the masses so that the taught policy fails early there. The start states
-were chosen by measuring real taught policies (the ``noisy`` teacher, the paper's two chained
-runs, teacher seeds 0-4); the numbers are in docs/rl.md. With this LQR-based simulated teacher
+reward the RL stage reuses): nominal dynamics, s0 = [0, 0, 0, -0.6]; ``nominal-run1`` is the
+first teaching run's, s0 = [0, 0, 0, 0.01] (Fig. 2 is shown from both: "the same initial
+conditions as the teaching"). The others change the initial state or the masses so that the
+taught policy fails early there. The start states were chosen by measuring real taught
+policies (the ``noisy`` teacher, the paper's two chained runs, teacher seeds 0-4; numbers in
+docs/rl.md and benchmarks/taught_policy_scenarios.py). With this LQR-based simulated teacher
 a doubled pole mass alone does not break the taught policy (it still balances 5000 steps from
-the nominal start for 4 of 5 seeds), so ``heavy-pole`` also starts with the pole's kick
-mirrored and larger, where every measured taught policy falls within 45 steps.
+the teaching start for most seeds), so ``heavy-pole`` changes two things at once: the pole
+mass and the start (the kick mirrored and larger, where every measured taught policy falls
+within 45 steps). ``heavy-pole-teach-start`` changes the mass alone, from the teaching start,
+so the two effects can be told apart.
 """
 
 from __future__ import annotations
@@ -32,13 +36,20 @@ SCENARIOS: dict[str, Scenario] = {
     for s in (
         _scenario("nominal", "the second teaching run's conditions: s0 = [0, 0, 0, -0.6], nominal masses",
                   _NOMINAL),
+        _scenario("nominal-run1",
+                  "the first teaching run's conditions: s0 = [0, 0, 0, 0.01], nominal masses",
+                  tuple(float(v) for v in PAPER_INIT_STATES[0])),
         _scenario("cart-position", "cart starts at x = -2.0 m (near the -2.4 m limit), otherwise nominal",
                   (-2.0, 0.0, 0.0, -0.6)),
         _scenario("cart-velocity", "cart starts moving at xdot = -1.5 m/s, otherwise nominal",
                   (0.0, -1.5, 0.0, -0.6)),
         _scenario("heavy-pole",
-                  "pole mass doubled (0.2 kg); s0 = [0, 0, 0, 0.8] (the kick mirrored and larger)",
+                  "pole mass doubled (0.2 kg) AND a new start s0 = [0, 0, 0, 0.8] (the kick mirrored "
+                  "and larger): new dynamics and a new start at once",
                   (0.0, 0.0, 0.0, 0.8), masspole=2.0),
+        _scenario("heavy-pole-teach-start",
+                  "pole mass doubled (0.2 kg) from the teaching start s0 = [0, 0, 0, -0.6]: new "
+                  "dynamics only", _NOMINAL, masspole=2.0),
         _scenario("heavy-cart", "cart mass doubled (2 kg); nominal s0", _NOMINAL, masscart=2.0),
     )
 }
