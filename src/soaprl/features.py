@@ -5,6 +5,12 @@ grid needs sum(n_d) exponentials per state instead of prod(n_d); its normalizing
 product of the 1-D sums, so normalizing each 1-D factor normalizes the product. The kernel
 :func:`rbf_into` does that; :func:`rbf_reference` is the plain definition tests compare to.
 Feature order is row-major: the last dimension varies fastest.
+
+A dimension can be **periodic** (an angle): its Gaussians measure the wrapped distance to
+the nearest image of each center, d - P round(d / P) with P the period, so a state just
+below +pi and one just above -pi get the same features. Periodic grids go through
+:func:`rbf_periodic_into`; a spec without periodic dimensions keeps :func:`rbf_into`, its
+numbers and its JSON exactly as before (``periods`` is written only when a dimension wraps).
 """
 
 from __future__ import annotations
@@ -38,6 +44,8 @@ class RBFSpec:
     """Divide by the sum of all features, so they sum to 1."""
     names: tuple[str, ...] = ()
     """Optional names of the covered dimensions (for plots and messages)."""
+    periods: tuple[float, ...] = ()
+    """Period of each covered dimension, 0 where it does not wrap; empty: none wraps."""
 
     def __post_init__(self) -> None:
         if not self.dims:
@@ -52,6 +60,19 @@ class RBFSpec:
             raise SoaprlError(f"RBF spec: widths must be positive, got {self.widths}")
         if self.names and len(self.names) != len(self.dims):
             raise SoaprlError("RBF spec: names must match dims")
+        if self.periods:
+            if len(self.periods) != len(self.dims):
+                raise SoaprlError("RBF spec: periods must match dims")
+            if any(not np.isfinite(p) or p < 0 for p in self.periods):
+                raise SoaprlError(f"RBF spec: periods must be >= 0 (0: not periodic), got {self.periods}")
+            if not any(self.periods):
+                # One spelling of "nothing wraps", so equal grids compare and serialize equal.
+                object.__setattr__(self, "periods", ())
+
+    @property
+    def periodic(self) -> bool:
+        """True when at least one covered dimension wraps around."""
+        return bool(self.periods)
 
     @classmethod
     def grid(
@@ -65,13 +86,27 @@ class RBFSpec:
         width_scale: float = 1.0,
         normalized: bool = True,
         names: Sequence[str] = (),
+        periodic: Sequence[bool] = (),
     ) -> RBFSpec:
-        """Evenly spaced centers from low to high; width = spacing * width_scale."""
-        centers, widths = [], []
-        for lo, hi, n in zip(lows, highs, counts, strict=True):
-            c = np.linspace(lo, hi, int(n))
+        """Evenly spaced centers from low to high; width = spacing * width_scale.
+
+        A ``periodic`` dimension wraps with period high - low: low and high are the same
+        point, so its n centers are low + k (high - low) / n, k = 0 .. n - 1.
+        """
+        dims = tuple(dims)
+        wraps = tuple(bool(p) for p in periodic) or (False,) * len(dims)
+        centers, widths, periods = [], [], []
+        for lo, hi, n, wrap in zip(lows, highs, counts, wraps, strict=True):
+            n = int(n)
+            if wrap:
+                spacing = (hi - lo) / n
+                c = lo + spacing * np.arange(n)
+                periods.append(float(hi - lo))
+            else:
+                c = np.linspace(lo, hi, n)
+                spacing = (hi - lo) / (n - 1) if n > 1 else (hi - lo or 1.0)
+                periods.append(0.0)
             centers.append(tuple(float(v) for v in c))
-            spacing = (hi - lo) / (n - 1) if n > 1 else (hi - lo or 1.0)
             widths.append(float(spacing * width_scale))
         return cls(
             tuple(int(d) for d in dims),
@@ -80,6 +115,7 @@ class RBFSpec:
             int(state_size),
             normalized,
             tuple(names),
+            tuple(periods),
         )
 
     @property
@@ -105,12 +141,20 @@ class RBFSpec:
             np.asarray(self.widths, dtype=np.float64),
         )
 
+    def periods_array(self) -> np.ndarray:
+        """Period of each covered dimension (0: not periodic), for the numba kernels."""
+        return np.asarray(self.periods or (0.0,) * len(self.dims), dtype=np.float64)
+
     def __call__(self, state: np.ndarray) -> np.ndarray:
         """Features of one state, shape (n_features,)."""
         out = np.empty(self.n_features)
         dims, centers, counts, widths = self._arrays
-        rbf_into(np.asarray(state, dtype=np.float64), dims, centers, counts, widths,
-                 self.normalized, out)
+        state = np.asarray(state, dtype=np.float64)
+        if self.periods:
+            rbf_periodic_into(state, dims, centers, counts, widths, self.periods_array(),
+                              self.normalized, out)
+        else:
+            rbf_into(state, dims, centers, counts, widths, self.normalized, out)
         return out
 
     def batch(self, states: np.ndarray) -> np.ndarray:
@@ -120,7 +164,11 @@ class RBFSpec:
             raise SoaprlError(f"expected states of shape (n, {self.state_size}), got {states.shape}")
         out = np.empty((states.shape[0], self.n_features))
         dims, centers, counts, widths = self._arrays
-        rbf_batch_into(states, dims, centers, counts, widths, self.normalized, out)
+        if self.periods:
+            rbf_periodic_batch_into(states, dims, centers, counts, widths, self.periods_array(),
+                                    self.normalized, out)
+        else:
+            rbf_batch_into(states, dims, centers, counts, widths, self.normalized, out)
         return out
 
     def summed(self, states: np.ndarray) -> np.ndarray:
@@ -139,7 +187,7 @@ class RBFSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (round-trips through :meth:`from_dict`)."""
-        return {
+        out: dict[str, Any] = {
             "kind": SPEC_KIND,
             "dims": list(self.dims),
             "centers": [list(c) for c in self.centers],
@@ -148,6 +196,9 @@ class RBFSpec:
             "normalized": self.normalized,
             "names": list(self.names),
         }
+        if self.periods:  # only then: older files and their hashes stay as they were
+            out["periods"] = list(self.periods)
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RBFSpec:
@@ -162,8 +213,9 @@ class RBFSpec:
                 int(data["state_size"]),
                 bool(data.get("normalized", True)),
                 tuple(str(n) for n in data.get("names", ())),
+                tuple(float(p) for p in data.get("periods", ())),
             )
-        except (KeyError, TypeError, AttributeError) as exc:
+        except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise SoaprlError(f"malformed feature spec: {exc}") from None
 
     def to_json(self) -> str:
@@ -224,12 +276,72 @@ def rbf_batch_into(states, dims, centers, counts, widths, normalized, out):  # n
         rbf_into(states[r], dims, centers, counts, widths, normalized, out[r])
 
 
+@njit(cache=True)
+def rbf_periodic_into(state, dims, centers, counts, widths, periods, normalized, out):  # noqa: ANN001
+    """:func:`rbf_into` where dimension i wraps with period ``periods[i]`` (0: it does not).
+
+    The distance to a center of a wrapping dimension is to its nearest image,
+    d - P round(d / P); non-wrapping dimensions are computed as in :func:`rbf_into`.
+    """
+    n_dims = dims.shape[0]
+    n_max = centers.shape[1]
+    g = np.empty((n_dims, n_max))
+    for i in range(n_dims):
+        s = state[dims[i]]
+        p = periods[i]
+        total = 0.0
+        for c in range(counts[i]):
+            d = s - centers[i, c]
+            if p > 0.0:
+                d -= p * np.floor(d / p + 0.5)
+            z = d / widths[i]
+            v = np.exp(-0.5 * z * z)
+            g[i, c] = v
+            total += v
+        if normalized:
+            if total <= 0.0:  # far outside the grid: fall back to the nearest center
+                best = 0
+                best_d = np.inf
+                for c in range(counts[i]):
+                    d = s - centers[i, c]
+                    if p > 0.0:
+                        d -= p * np.floor(d / p + 0.5)
+                    if abs(d) < best_d:
+                        best, best_d = c, abs(d)
+                for c in range(counts[i]):
+                    g[i, c] = 1.0 if c == best else 0.0
+            else:
+                for c in range(counts[i]):
+                    g[i, c] /= total
+    out[0] = 1.0
+    size = 1
+    for i in range(n_dims):
+        n = counts[i]
+        for k in range(size - 1, -1, -1):
+            base = out[k]
+            for c in range(n - 1, -1, -1):
+                out[k * n + c] = base * g[i, c]
+        size *= n
+
+
+@njit(cache=True)
+def rbf_periodic_batch_into(states, dims, centers, counts, widths, periods, normalized, out):  # noqa: ANN001
+    """:func:`rbf_periodic_into` for every row of ``states``."""
+    for r in range(states.shape[0]):
+        rbf_periodic_into(states[r], dims, centers, counts, widths, periods, normalized, out[r])
+
+
 def rbf_reference(spec: RBFSpec, state: np.ndarray) -> np.ndarray:
     """The plain definition: one n-D Gaussian per grid point, then normalize (for tests)."""
     grids = np.meshgrid(*[np.asarray(c) for c in spec.centers], indexing="ij")
     points = np.stack([g.reshape(-1) for g in grids], axis=1)
     x = np.asarray(state, dtype=np.float64)[list(spec.dims)]
-    z = (x - points) / np.asarray(spec.widths)
+    d = x - points
+    if spec.periods:
+        periods = np.asarray(spec.periods)
+        wrapped = d - periods * np.floor(d / np.where(periods > 0, periods, 1.0) + 0.5)
+        d = np.where(periods > 0, wrapped, d)
+    z = d / np.asarray(spec.widths)
     phi = np.exp(-0.5 * np.sum(z * z, axis=1))
     if spec.normalized:
         phi = phi / phi.sum()
