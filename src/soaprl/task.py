@@ -19,6 +19,7 @@ A factory is a no-argument callable returning a :class:`Task`; it is called on f
 from __future__ import annotations
 
 import hashlib
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,8 @@ if TYPE_CHECKING:
 
 #: Entry-point group through which installed packages register tasks.
 ENTRY_POINT_GROUP = "soaprl.tasks"
+#: What loads a task file (``module:function(Path) -> Task``).
+TASK_FILE_LOADER = "soaprl.taskfile:load_task_file"
 
 StateReward = Callable[[np.ndarray], np.ndarray]
 """A reward of states, batched: (n, state_size) -> (n,)."""
@@ -211,9 +214,10 @@ def get_task(task: TaskLike) -> Task:
         return task
     text = str(task)
     if isinstance(task, Path) or text.endswith(".toml") or "/" in text:
-        from soaprl.taskfile import load_task_file
-
-        return load_task_file(Path(text))
+        # Looked up by name, like the learners' registry: soaprl.taskfile builds Tasks, so a
+        # direct import here would be an import cycle.
+        module, _, attr = TASK_FILE_LOADER.partition(":")
+        return getattr(importlib.import_module(module), attr)(Path(text))
     _load_entry_points()
     if text not in _FACTORIES:
         raise SoaprlError(f"unknown task {text!r}; choose from {', '.join(_FACTORIES)} "
