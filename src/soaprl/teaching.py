@@ -124,7 +124,8 @@ def _session_meta(
     config: TeachConfig, task: Task, w_init: np.ndarray, action_dim: int, extra: dict
 ) -> dict:
     return {
-        "task": task.name,
+        **task.identity(),  # task and task_hash: a session of an edited task file is refused
+        "task_file": task.source if task.source_hash is not None else None,
         "config": config.to_dict(),
         "seed": config.seed,
         "teacher": config.teacher,
@@ -162,7 +163,13 @@ def teach(
         if done.episodes and done.episodes[-1].green_light:
             raise SoaprlError(f"{session_path}: the session already finished (green light given)")
     task = get_task(config.task)
-    env = task.make_env(**{**task.default_env_options, **config.env_options})
+    if resume:
+        task.check_identity(done.config, str(session_path))
+    # A teacher that watches the env it teaches (the keyboard window drawing the live frame)
+    # brings that env; everyone else gets one made here.
+    env = getattr(teacher, "env", None) if teacher is not None else None
+    if env is None:
+        env = task.make_env(**{**task.default_env_options, **config.env_options})
     policy_spec, reward_spec = task.policy_features(), task.reward_features()
     # The env decides the action size: a task's env options may change the active joints.
     action_dim = int(np.prod(env.action_space.shape))
@@ -170,11 +177,12 @@ def teach(
     psi = None
     w = np.zeros(reward_spec.n_features)
     if init_reward is not None:
-        init_reward.check_task(task.name, reward_spec)
+        init_reward.check_task(task.name, reward_spec, task_hash=task.source_hash)
         w = init_reward.w.copy()
     if init_policy is not None:
         if init_policy.task != task.name or init_policy.policy_theta is None:
             raise SoaprlError("--init-policy needs a finished session of the same task")
+        task.check_identity(init_policy.config, "--init-policy")
         policy = LinearPolicy(policy_spec, init_policy.policy_theta.copy())
         if policy.action_dim != action_dim:
             raise SoaprlError(
@@ -251,6 +259,7 @@ def teach(
         spec=reward_spec,
         w=w,
         task=task.name,
+        task_hash=task.source_hash,
         method="soap",
         sessions=[*(init_reward.sessions if init_reward else []), session.content_hash],
         config={"soap_alpha": config.soap_alpha, "teach": config.to_dict()},

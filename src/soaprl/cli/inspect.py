@@ -10,16 +10,32 @@ from soaprl.cli import app, emit
 from soaprl.errors import SoaprlError
 
 
-def session_summary(path: Path) -> tuple[dict, str]:
-    """JSON summary and human text of a session file."""
+def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str]:
+    """JSON summary and human text of a session file.
+
+    ``task_check`` says whether the session's task can be found and is the one it was taught
+    on (for a task file: the recorded path, or ``task_file``, with the recorded hash); with
+    ``task_file`` given, a mismatch is an error instead.
+    """
     from soaprl.store.sessions import read_session
+    from soaprl.taskfile import task_for
 
     s = read_session(path)
     eps = s.episodes
+    try:
+        task_for(s.config, f"{path}: the session", task_file)
+        check = "ok"
+    except SoaprlError as exc:
+        if task_file is not None:
+            raise
+        check = str(exc)
     summary = {
         "kind": "session",
         "path": str(path),
         "task": s.task,
+        "task_file": s.config.get("task_file"),
+        "task_hash": s.config.get("task_hash"),
+        "task_check": check,
         "teacher": s.config.get("teacher"),
         "seed": s.config.get("seed"),
         "soaprl_version": s.config.get("soaprl_version"),
@@ -33,6 +49,8 @@ def session_summary(path: Path) -> tuple[dict, str]:
     }
     lines = [
         f"session {path}: task {s.task}, teacher {summary['teacher']}, seed {summary['seed']}",
+        f"task file {s.config.get('task_file')}: {check}" if s.config.get("task_file") else
+        f"task check: {check}",
         f"{len(eps)} finished episodes, {'finished' if summary['finished'] else 'unfinished'}",
         "  ep  steps  corrections  preference",
     ]
@@ -43,6 +61,10 @@ def session_summary(path: Path) -> tuple[dict, str]:
 @app.command()
 def inspect(
     path: Path = typer.Argument(..., help="A session file (.db) or a reward file (.json)."),
+    task_file: str = typer.Option(
+        None, "--task", help="Check against this task (a name or a task file; for a session: "
+        "the task file's new place if it moved)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """Summarize a session or a reward file."""
@@ -54,11 +76,31 @@ def inspect(
         from soaprl.objectives.describe import diagnostics_line
 
         summary = describe_reward(path)
+        if task_file is not None:
+            summary.update(_reward_against(path, task_file))
         # The diagnostics hold a per-iteration trace: one summary line for people instead.
         human = "\n".join(
             f"{k}: {diagnostics_line(v) if k == 'diagnostics' else v}"
             for k, v in summary.items() if not isinstance(v, list)
         )
     else:
-        summary, human = session_summary(path)
+        summary, human = session_summary(path, task_file)
     emit(summary, as_json, human)
+
+
+def _reward_against(path: Path, task_ref: str) -> dict:
+    """Refuse a reward of another task (or task-file version); its EPIC distance to that task's."""
+    from soaprl.cli.learn import epic_to_reference
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.task import get_task
+
+    task = get_task(task_ref)
+    reward = LinearReward.load(path, task=task.name, spec=task.reward_features(),
+                               task_hash=task.source_hash)
+    ref = task.reference_reward
+    return {
+        "spec_matches_task": True,
+        "task_hash": reward.task_hash,
+        "epic_to_baseline": epic_to_reference(reward, task),
+        "epic_note": ref.description if ref is not None else f"task {task.name} has no reference reward",
+    }

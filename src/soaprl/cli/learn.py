@@ -17,15 +17,15 @@ def learn_reward(
         "soap", "--method", "-m", help="soap | reirl | reirlp | perceptron."
     ),
     out: Path = typer.Option(..., "--out", "-o", help="Where to write the reward (.json)."),
+    task_file: str = typer.Option(
+        None, "--task", help="The task file the sessions were taught on, if it moved since."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
-    import numpy as np
-
     from soaprl.objectives.learners import check_sessions, get_learner
-    from soaprl.objectives.metrics import epic_to_baseline
     from soaprl.store.sessions import read_session
-    from soaprl.task import get_task
+    from soaprl.taskfile import task_for
 
     learner = get_learner(method)  # an unknown method fails before any file is read
     if out.suffix != ".json":
@@ -33,18 +33,15 @@ def learn_reward(
     loaded = [read_session(path) for path in sessions]
     if not loaded:
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
-    task = get_task(loaded[0].task) if loaded[0].task else None
-    if task is None:
-        raise SoaprlError(f"{sessions[0]}: the session does not name its task")
+    # The recorded task file (or --task), checked against the first session's task and hash;
+    # check_sessions refuses sessions of other tasks or task-file versions among the rest.
+    task = task_for(loaded[0].config, f"{sessions[0]}: the session", task_file)
     spec = task.reward_features()
     check_sessions(loaded, spec)  # refuse bad input before printing any progress
     err_console.print(f"learning a {method} reward from {len(loaded)} session(s)")
     reward = learner.learn(loaded, spec)
     path = reward.save(out)
-    try:
-        epic = epic_to_baseline(reward, np.random.default_rng(0), 20000)
-    except SoaprlError:
-        epic = None
+    epic = epic_to_reference(reward, task)
     summary = {
         "out": str(path),
         "method": reward.method,
@@ -77,23 +74,54 @@ def learn_reward(
     emit(summary, as_json, human)
 
 
+def epic_to_reference(reward, task, n_states: int = 20000) -> float | None:  # noqa: ANN001
+    """EPIC distance to the task's engineered reward over its states (seed 0); None without one."""
+    import numpy as np
+
+    from soaprl.objectives.metrics import epic_distance
+
+    ref = task.reference_reward
+    if ref is None:
+        return None
+    try:
+        return epic_distance(reward, ref.reward, ref.states(np.random.default_rng(0), n_states))
+    except SoaprlError:
+        return None  # e.g. a reward constant over the states
+
+
 @app.command("plot-reward")
 def plot_reward(
     reward_file: Path = typer.Argument(..., help="A reward file written by learn-reward."),
-    dims: str = typer.Option("theta,x", "--dims", help="Two state dimensions by name."),
+    dims: str = typer.Option(
+        None, "--dims", help="Two state dimensions by name (default: theta,x where the reward has "
+        "them, else its first two)."
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="Image file (.png, .pdf, .svg)."),
     fixed: str = typer.Option(
         "", "--fixed", help="Values of the other dimensions, e.g. xdot=0.1,thetadot=0 (else 0)."
+    ),
+    task: str = typer.Option(
+        None, "--task", help="Check the reward against this task (a name or a task file)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Plot a reward's landscape over two state dimensions (surface and top view)."""
     from soaprl.objectives.landscape import save_landscape
     from soaprl.objectives.reward import LinearReward
+    from soaprl.task import get_task
 
-    names = [d.strip() for d in dims.split(",") if d.strip()]
     held = _parse_fixed(fixed)
-    reward = LinearReward.load(reward_file)
+    if task is not None:
+        checked = get_task(task)
+        reward = LinearReward.load(reward_file, task=checked.name, spec=checked.reward_features(),
+                                   task_hash=checked.source_hash)
+    else:
+        reward = LinearReward.load(reward_file)
+    if dims is None:
+        spec_names = list(reward.spec.names)
+        names = ["theta", "x"] if {"theta", "x"} <= set(spec_names) else spec_names[:2]
+    else:
+        names = [d.strip() for d in dims.split(",") if d.strip()]
     path = save_landscape(reward, names, out, fixed=held)
     emit(
         {"out": str(path), "dims": names, "fixed": held, "method": reward.method},

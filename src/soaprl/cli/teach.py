@@ -32,11 +32,14 @@ def default_session_path(task: str, teacher: str, seed: int) -> Path:
 
 @app.command()
 def teach(
-    task: str = typer.Argument(..., help="Task to teach: cartpole or visual-servo."),
+    task: str = typer.Argument(
+        ..., help="Task to teach: a registered name (cartpole, visual-servo) or a task file (*.toml)."
+    ),
     teacher: str = typer.Option("noisy", help="oracle, noisy, human-like, or keyboard."),
     seed: int = typer.Option(0, help="Seed of the simulated teacher's noise."),
     init_state: str = typer.Option(
-        None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot)."
+        None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot; "
+        "a task file: what its start_hook takes)."
     ),
     init_reward: Path = typer.Option(None, help="Reward file whose w starts SOAP (w_1)."),
     init_policy: Path = typer.Option(None, help="Session whose final policy to continue from."),
@@ -67,13 +70,17 @@ def teach(
     from soaprl.teaching import teach as run_teach
 
     spec_task = get_task(task)
+    # A task file is recorded by its absolute path, so --resume works from any directory.
+    task_ref = spec_task.source if spec_task.source_hash is not None else spec_task.name
     if teacher not in (*PRESETS, "keyboard"):
         raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
     if max_episodes < 1:
         raise SoaprlError("--max-episodes must be at least 1")
     env_options: dict[str, object] = parse_env_options(env)
     if init_state is not None:
-        size = spec_task.policy_features().state_size if task == "cartpole" else None
+        # As long as the task's own start state, where it has one.
+        default = spec_task.default_env_options.get("init_state")
+        size = len(default) if default is not None else None
         env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
     coach = CoachConfig()
     if credit_assignment is False:
@@ -81,27 +88,32 @@ def teach(
     elif credit_assignment is True:
         coach = CoachConfig().resolved(spec_task.dt, teacher_reacts_late=True)
     config = TeachConfig(
-        task=task, teacher=teacher, seed=seed, env_options=env_options,
+        task=task_ref, teacher=teacher, seed=seed, env_options=env_options,
         max_episodes=max_episodes, coach=coach,
     )
     # Build the env once up front so bad parameters fail before any file is written.
     _check_env_options(spec_task, env_options)
     reward0 = (
-        LinearReward.load(init_reward, task=task, spec=spec_task.reward_features())
+        LinearReward.load(init_reward, task=spec_task.name, spec=spec_task.reward_features(),
+                          task_hash=spec_task.source_hash)
         if init_reward is not None else None
     )
     policy0 = read_session(init_policy) if init_policy is not None else None
+    if policy0 is not None:
+        spec_task.check_identity(policy0.config, str(init_policy))
     if resume is not None:
         session_path = resume
     else:
-        session_path = session or default_session_path(task, teacher, seed)
+        session_path = session or default_session_path(spec_task.name, teacher, seed)
         if session_path.exists():
             raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
     person = None
     if resume is not None:
         from soaprl.store.sessions import read_meta
 
-        taught_by = read_meta(resume).get("teacher")
+        recorded = read_meta(resume)
+        spec_task.check_identity(recorded, str(resume))
+        taught_by = recorded.get("teacher")
         if taught_by == "keyboard" and teacher != "keyboard":
             raise SoaprlError(f"{resume} was taught with --teacher keyboard; resume it with that")
     if teacher == "keyboard":
@@ -133,7 +145,8 @@ def teach(
     eps = result.session.episodes
     solved = result.solved
     summary = {
-        "task": task,
+        "task": spec_task.name,
+        "task_file": spec_task.source if spec_task.source_hash is not None else None,
         "teacher": teacher,
         "seed": seed,
         "episodes": len(eps),
@@ -147,7 +160,7 @@ def teach(
         "stopped": result.stopped is not None,
     }
     human = (
-        f"taught {task} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "
+        f"taught {spec_task.name} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "
         f"last episode {eps[-1].length if eps else 0} steps\n"
         f"session: {session_path}\nSOAP reward: {reward_path}"
     )

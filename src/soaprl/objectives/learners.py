@@ -53,7 +53,33 @@ def get_learner(name: str, config: Any = None) -> ObjectiveLearner:
         raise SoaprlError(f"unknown method {name!r}; choose from {', '.join(_REGISTRY)}")
     module, cls = _REGISTRY[name].split(":")
     factory = getattr(importlib.import_module(module), cls)
-    return factory() if config is None else factory(config)
+    return _Identified(factory() if config is None else factory(config))
+
+
+class _Identified:
+    """A learner whose rewards carry the sessions' task-file hash (see :func:`task_hash_of`)."""
+
+    def __init__(self, learner: ObjectiveLearner) -> None:
+        self.learner = learner
+        self.name = learner.name
+
+    @property
+    def config(self) -> Any:
+        """The wrapped learner's configuration."""
+        return getattr(self.learner, "config", None)
+
+    def learn(self, sessions: Sequence[Session], spec: RBFSpec) -> LinearReward:
+        """The wrapped learner's reward, stamped with the sessions' task-file hash."""
+        reward = self.learner.learn(sessions, spec)
+        if reward.task_hash is None:
+            reward.task_hash = task_hash_of(sessions)
+        return reward
+
+
+def task_hash_of(sessions: Sequence[Session]) -> str | None:
+    """The task-file hash the sessions were recorded with (None: a built-in task)."""
+    hashes = {s.config.get("task_hash") for s in sessions}
+    return hashes.pop() if len(hashes) == 1 else None
 
 
 def session_label(session: Session, position: int) -> str:
@@ -76,6 +102,11 @@ def check_sessions(sessions: Sequence[Session], spec: RBFSpec) -> str:
         raise SoaprlError(
             f"sessions of different tasks mixed ({listing}); learn one task at a time"
         )
+    versions = {s.config.get("task_hash") for s in sessions}
+    if len(versions) > 1:
+        listing = ", ".join(f"{session_label(s, i)}: {str(s.config.get('task_hash'))[:10]}"
+                            for i, s in enumerate(sessions))
+        raise SoaprlError(f"sessions of different versions of the task file mixed ({listing})")
     for i, s in enumerate(sessions):
         label = session_label(s, i)
         if len(s.episodes) < 2:

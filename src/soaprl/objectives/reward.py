@@ -34,6 +34,8 @@ class LinearReward:
     """Content hashes of the sessions it came from."""
     config: dict[str, Any] = field(default_factory=dict)
     """The learner's configuration and diagnostics."""
+    task_hash: str | None = None
+    """SHA-256 of the task file the sessions were taught on (None: a built-in task)."""
 
     def __post_init__(self) -> None:
         self.w = np.asarray(self.w, dtype=np.float64).reshape(-1)
@@ -61,10 +63,14 @@ class LinearReward:
         """Sum of r over a trajectory's states."""
         return float(self.batch(states).sum()) if len(states) else 0.0
 
-    def check_task(self, task: str, spec: RBFSpec | None = None) -> None:
-        """Refuse, in one line, a reward that belongs to another task or feature spec."""
+    def check_task(self, task: str, spec: RBFSpec | None = None, *,
+                   task_hash: str | None = None) -> None:
+        """Refuse, in one line, a reward of another task, feature spec or task-file version."""
         if self.task != task:
             raise SoaprlError(f"reward is for task {self.task!r}, not {task!r}")
+        if task_hash is not None and self.task_hash is not None and self.task_hash != task_hash:
+            raise SoaprlError(f"reward was learned on another version of the {task} task file "
+                              f"(hash {self.task_hash[:10]} != {task_hash[:10]})")
         if spec is not None and not self.spec.same_as(spec):
             raise SoaprlError(
                 f"reward feature spec ({self.spec.n_features} features over dims "
@@ -82,6 +88,8 @@ class LinearReward:
             "scale": self.scale,
             "sessions": list(self.sessions),
             "config": self.config,
+            # Only for task files, so built-in rewards keep their bodies (and identity hashes).
+            **({"task_hash": self.task_hash} if self.task_hash is not None else {}),
         }
 
     @classmethod
@@ -96,6 +104,7 @@ class LinearReward:
                 scale=float(body.get("scale", 1.0)),
                 sessions=list(body.get("sessions", [])),
                 config=dict(body.get("config", {})),
+                task_hash=None if body.get("task_hash") is None else str(body["task_hash"]),
             )
         except SoaprlError:
             raise
@@ -108,9 +117,10 @@ class LinearReward:
 
     @classmethod
     def load(
-        cls, path: str | Path, *, task: str | None = None, spec: RBFSpec | None = None
+        cls, path: str | Path, *, task: str | None = None, spec: RBFSpec | None = None,
+        task_hash: str | None = None,
     ) -> LinearReward:
-        """Read a reward file; with ``task``/``spec`` given, refuse one that does not fit."""
+        """Read a reward file; with ``task``/``spec``/``task_hash`` given, refuse one that does not fit."""
         doc = read_artifact(path, REWARD_KIND, REWARD_FORMAT)
         try:
             reward = cls.from_dict(doc)
@@ -118,7 +128,7 @@ class LinearReward:
             raise SoaprlError(f"{path}: {exc}") from None
         if task is not None:
             try:
-                reward.check_task(task, spec)
+                reward.check_task(task, spec, task_hash=task_hash)
             except SoaprlError as exc:
                 raise SoaprlError(f"{path}: {exc}") from None
         return reward

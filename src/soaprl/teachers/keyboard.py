@@ -7,10 +7,12 @@ held down (or tapped within the frame) gives -1 or +1 on its action dimension. A
 episode the window asks whether it was better or worse than the previous one and whether
 to continue or finish (the green light).
 
-Nothing here touches the env: the window draws from ``info["state"]`` (what the loop passes
-to ``correction``) with the task's own drawing code, so the same loop runs a simulated
-teacher or a person. Key presses come from pygame's event queue, which is also how tests
-and the screenshot script drive it: :class:`ScriptedKeys` posts ``KEYDOWN``/``KEYUP`` events
+Nothing here steps the env: the window draws from ``info["state"]`` (what the loop passes
+to ``correction``) with the task's own drawing code, or, for a task without one, shows the
+live ``rgb_array`` frame of the env being taught (:func:`~soaprl.teachers.view.generic_view`;
+that env is :attr:`KeyboardTeacher.env`, which the teaching loop then steps). The same loop
+runs a simulated teacher or a person. Key presses come from pygame's event queue, which is
+also how tests and the screenshot script drive it: :class:`ScriptedKeys` posts ``KEYDOWN``/``KEYUP`` events
 from the per-frame ``on_frame`` hook.
 
 Ending early: Esc (or closing the window) raises :class:`TeachingStopped`. The session file
@@ -259,6 +261,11 @@ class KeyboardTeacher:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @property
+    def env(self) -> Any:
+        """The env the window draws live, which the teaching loop must step (None: any)."""
+        return self.view.live_env
 
     # --- the Teacher protocol -------------------------------------------------------------
 

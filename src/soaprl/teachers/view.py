@@ -1,7 +1,8 @@
 """What the keyboard window shows of a task: its picture, the direction keys, the outcome line.
 
-A task supplies its own :class:`TaskView` (``Task.keyboard_view``) or gets
-:func:`generic_view`, which shows the env's ``rgb_array`` frame.
+A task supplies its own :class:`TaskView` (``Task.keyboard_view``), which draws a picture from
+a state, or gets :func:`generic_view`, which shows the live ``rgb_array`` frame of the env
+being taught.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ class TaskView:
     """Axis (``horizontal``: left/right, ``vertical``: up/down) -> what its keys do."""
     outcome: Callable[[Episode], str] = lambda ep: f"{ep.length} steps"
     """How an episode went, in a few words, for the questions after it."""
+    live_env: Any = None
+    """The env whose current frame ``draw`` shows; the teaching loop must step this one.
+    None: ``draw`` pictures the state it is given (the built-in tasks' own renderers)."""
 
 
 def observe_prefix(n: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -42,10 +46,14 @@ def observe_prefix(n: int) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def generic_view(name: str, env: Any, keys: Mapping[str, tuple[int, int]] | None = None) -> TaskView:
-    """Any env that renders ``rgb_array`` from its ``state`` attribute.
+    """The live ``rgb_array`` frame of ``env`` itself, for any gymnasium env.
 
-    ``keys`` maps direction actions (left, right, up, down) to (action dimension, sign of h);
-    by default left/right correct dimension 0 and down/up dimension 1.
+    The view cannot rebuild a picture from a state vector (an env's observation is rarely its
+    full internal state), so it draws whatever ``env`` shows now: the teaching loop must step
+    this very env, which the view hands over as :attr:`TaskView.live_env` (the keyboard teacher
+    passes it on as ``teacher.env``). ``keys`` maps direction actions (left, right, up, down)
+    to (action dimension, sign of h); by default left/right correct dimension 0 and down/up
+    dimension 1.
     """
     inner = env.unwrapped
     if getattr(inner, "render_mode", None) != "rgb_array":
@@ -53,16 +61,21 @@ def generic_view(name: str, env: Any, keys: Mapping[str, tuple[int, int]] | None
                           "with render_mode='rgb_array'")
 
     def draw(state: np.ndarray) -> np.ndarray:
-        inner.state = np.array(state, dtype=np.float64)
-        return np.asarray(inner.render(), dtype=np.uint8)
+        frame = env.render()
+        if frame is None:
+            raise SoaprlError(f"task {name!r}: the env's render() returned no rgb_array frame")
+        return np.asarray(frame, dtype=np.uint8)
 
-    obs_size = int(np.prod(inner.observation_space.shape))
-    n_act = int(np.prod(inner.action_space.shape))
+    obs_size = int(np.prod(env.observation_space.shape))
+    n_act = int(np.prod(env.action_space.shape))
     default = {"left": (0, -1), "right": (0, +1), "down": (1, -1), "up": (1, +1)}
     directions = dict(keys) if keys else {k: v for k, v in default.items() if v[0] < n_act}
-    hints = {"horizontal": "correct action 0"}
-    if any(d == 1 for d, _ in directions.values()):
-        hints["vertical"] = "correct action 1"
+    hints = {}
+    for axis, pair in (("horizontal", ("left", "right")), ("vertical", ("down", "up"))):
+        dims = sorted({directions[d][0] for d in pair if d in directions})
+        if dims:
+            hints[axis] = "correct action " + "/".join(str(d) for d in dims)
+    env.reset()  # many envs cannot render before their first reset
     height, width = draw(np.zeros(obs_size)).shape[:2]
     return TaskView(
         task=name,
@@ -71,4 +84,6 @@ def generic_view(name: str, env: Any, keys: Mapping[str, tuple[int, int]] | None
         observe=observe_prefix(obs_size),
         directions=directions,
         hints=hints,
+        outcome=lambda ep: f"{ep.length} steps, return {ep.baseline_return:.1f}",
+        live_env=env,
     )
