@@ -2,10 +2,13 @@
 
     OMP_NUM_THREADS=1 nice python benchmarks/baseline_nominal.py [--workers K] [--out RESULTS.db]
 
-Requires the mean steps balanced over episodes 901-1000 (exploration rollouts, all runs) to be
-at least 2500, and the mean policy, evaluated without exploration after the last episode, to
-balance 5000 steps in at least 45 of the 50 runs. Prints those numbers and the wall time;
-exits 1 if a requirement fails.
+Requires (issue 11) the mean steps balanced over episodes 901-1000 (the executed exploration
+rollouts, all runs) to be at least 4500, and the mean policy, evaluated without exploration
+after the last episode, to balance 5000 steps in at least 48 of the 50 runs. Both need PoWER's
+memory to admit rollouts tied with its worst kept one: under this capped reward a
+strictly-better rule froze the mean once ten rollouts reached 5000 (3834 +- 503 before the
+fix). Prints those numbers, the evaluated curve's mean over the same window and the wall
+time; exits 1 if a requirement fails.
 """
 
 from __future__ import annotations
@@ -17,10 +20,11 @@ import time
 
 import numpy as np
 
-from soaprl.rl.training import TrainConfig, train
+from soaprl.experiments.jobs import train_runs
+from soaprl.rl.training import TrainConfig
 
-REQUIRED_MEAN = 2500.0
-REQUIRED_SOLVED = 45
+REQUIRED_MEAN = 4500.0
+REQUIRED_SOLVED = 48
 
 
 def main() -> int:
@@ -33,17 +37,10 @@ def main() -> int:
     parser.add_argument("--method", default="power")
     parser.add_argument("--out", default=None, help="also store the curves in this results file")
     args = parser.parse_args()
-    config = TrainConfig(episodes=args.episodes, seed=args.seed, method=args.method)
+    config = TrainConfig(episodes=args.episodes, seed=args.seed, method=args.method, max_steps=5000)
     start = time.perf_counter()
-    results = sorted(train(config, range(args.runs), workers=args.workers),
-                     key=lambda r: r.run_index)
+    results, _ = train_runs(config, args.runs, workers=args.workers, out=args.out)
     wall = time.perf_counter() - start
-    if args.out:
-        from soaprl.results import ResultsStore
-
-        with ResultsStore(args.out) as store:
-            for r in results:
-                store.write_run(config, r)
     steps = np.stack([r.steps for r in results])
     last = steps[:, -100:]
     solved = sum(int(r.eval_steps[-1] >= config.max_steps) for r in results)
@@ -57,6 +54,9 @@ def main() -> int:
     print(f"mean steps balanced, episodes {args.episodes - 99}-{args.episodes}: "
           f"{last.mean():.0f} (std over runs {last.mean(axis=1).std():.0f}; "
           f"required >= {REQUIRED_MEAN:.0f})")
+    late = np.stack([r.eval_steps[r.eval_episodes >= args.episodes - 100] for r in results])
+    print(f"evaluated mean policy, evaluations at episodes {args.episodes - 100}-{args.episodes}: "
+          f"{late.mean():.0f} (std over runs {late.mean(axis=1).std():.0f})")
     print(f"final mean policy balances {config.max_steps} steps: {solved}/{args.runs} runs "
           f"(required >= {REQUIRED_SOLVED})")
     if first_solved:

@@ -16,9 +16,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from soaprl.cli.reproduce import FIGURES
+from soaprl.cli.reproduce import reproduce_configs
 from soaprl.executors import LocalExecutor
-from soaprl.experiments.config import builtin_config
 from soaprl.experiments.sweep import run_sweep
 
 
@@ -29,7 +28,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None, help="keep the results here")
     args = parser.parse_args()
-    configs = [builtin_config(f"cartpole-fig{f}") for f in FIGURES["cartpole"]]
+    configs = reproduce_configs("cartpole", False, [], [])
     runs = max(1, round(configs[0].rl.runs * args.fraction))
     configs = [replace(c, rl=replace(c.rl, runs=runs)) for c in configs]
     n_runs = sum(len(c.curves) * c.rl.runs for c in configs)

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from soaprl.experiments.store import SweepStore
-from soaprl.results import ResultsStore
+from soaprl.store.results import ResultsStore
 from soaprl.store.sqlite import retry_busy
 
 
@@ -44,14 +43,14 @@ def test_retry_busy_gives_up_at_the_deadline() -> None:
 
 def _open(path: str, kind: str) -> str:
     try:
-        (ResultsStore if kind == "results" else SweepStore)(path).close()
+        ResultsStore(path).close()
     except Exception as exc:  # reported back to the parent, which asserts none happened
         return str(exc)
     return ""
 
 
-@pytest.mark.parametrize("kind", ["results", "sweep"])
-def test_many_processes_create_one_file_at_once(tmp_path: Path, kind: str) -> None:
+def test_many_processes_create_one_file_at_once(tmp_path: Path) -> None:
+    kind = "results"
     # Four processes race to create and switch each fresh file to WAL; before the retry,
     # about one race in 500 ended in "database is locked".
     ctx = multiprocessing.get_context("fork")

@@ -44,6 +44,15 @@ def restore_threads(old: dict[str, str | None]) -> None:
             os.environ[name] = value
 
 
+def cap_workers(workers: int | None, jobs: int) -> int:
+    """Worker processes for ``jobs`` jobs: the request (default: one per core), at most one per
+    job and at most one per core (more processes than cores only add start-up and memory)."""
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise SoaprlError(f"--workers must be >= 1, got {workers}")
+    cores = os.cpu_count() or 1
+    return max(1, min(workers or cores, cores, max(1, jobs)))
+
+
 class Executor(Protocol):
     """Runs jobs and yields (index, result) as each finishes, in any order."""
 

@@ -13,7 +13,7 @@ from soaprl.errors import SoaprlError, refuse_newer
 
 def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, Any]) -> Path:
     """Atomically write ``body`` with a header {kind, format_version, soaprl_version}."""
-    from soaprl import __version__
+    from soaprl._version import __version__
 
     path = Path(path)
     doc = {"kind": kind, "format_version": version, "soaprl_version": __version__, **body}

@@ -124,6 +124,10 @@ class Task:
     """Task-specific reproductions by name (``soaprl reproduce``); the generic sweep otherwise."""
     max_steps: int | None = None
     """Step cap of an episode (None: the env's own)."""
+    search_defaults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Policy-search settings tuned for this task, by method (``power``, ``cem``)."""
+    roll_out_start: bool = False
+    """RL's first episode rolls out the start policy unperturbed (see :mod:`soaprl.rl.loop`)."""
     source: str | None = None
     """Where the task came from: ``builtin:NAME``, a task file's path, ``python``."""
     source_hash: str | None = None

@@ -27,6 +27,7 @@ figure = "2"
 title = "small sweep"
 [teaching]
 seeds = [0, 1]
+init_states = [[0.0, 0.0, 0.0, 0.01], [0.0, 0.0, 0.0, -0.6]]
 [rl]
 runs = 4
 episodes = 40
@@ -58,11 +59,11 @@ def _numbers(results) -> list[np.ndarray]:
 
 def test_same_numbers_on_one_and_two_workers_and_ray(tmp_path):
     cfg = load_config(_small(tmp_path))
-    one = _numbers(run_sweep([cfg], tmp_path / "w1", LocalExecutor(1), show_progress=False))
-    two = _numbers(run_sweep([cfg], tmp_path / "w2", LocalExecutor(2), show_progress=False))
+    one = _numbers(run_sweep([cfg], tmp_path / "w1", LocalExecutor(1)))
+    two = _numbers(run_sweep([cfg], tmp_path / "w2", LocalExecutor(2)))
     ray = make_executor("ray", workers=2)
     try:
-        via_ray = _numbers(run_sweep([cfg], tmp_path / "ray", ray, show_progress=False))
+        via_ray = _numbers(run_sweep([cfg], tmp_path / "ray", ray))
     finally:
         ray.close()
     for a, b, c in zip(one, two, via_ray, strict=True):

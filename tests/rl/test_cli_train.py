@@ -30,7 +30,8 @@ def test_train_writes_results_and_skips_finished_runs(cli, tmp_path: Path) -> No
     assert summary["runs"] == 2 and summary["skipped"] == 0 and summary["reward"] == "soap"
     assert summary["scenario"] == "heavy-cart" and summary["out"] == str(out)
     again = json.loads(cli(*args[:-1], "--json").stdout)
-    assert again["skipped"] == 2 and again["mean_steps_last_100"] == summary["mean_steps_last_100"]
+    assert again["skipped"] == 2 and again["mean_steps_last"] == summary["mean_steps_last"]
+    assert summary["window"] == 7
 
 
 def test_train_reuses_a_taught_policy(cli, tmp_path: Path) -> None:  # noqa: ANN001

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.results import ResultsStore
-from soaprl.rl.training import TrainConfig, run_training, train
+from soaprl.experiments.jobs import train_runs
+from soaprl.rl.training import TrainConfig, run_training
+from soaprl.store.results import ResultsStore
 from tests.rl.helpers import lqr_theta
 
 SMALL = TrainConfig(episodes=60, eval_every=20, max_steps=2000, seed=5)
@@ -47,8 +48,8 @@ def test_run_keys_ignore_nothing_that_shapes_the_numbers() -> None:
 
 
 def test_one_and_two_workers_give_identical_curves() -> None:
-    one = sorted(train(SMALL, range(4), workers=1), key=lambda r: r.run_index)
-    two = sorted(train(SMALL, range(4), workers=2), key=lambda r: r.run_index)
+    one = train_runs(SMALL, 4, workers=1)[0]
+    two = train_runs(SMALL, 4, workers=2)[0]
     assert [r.run_index for r in two] == [0, 1, 2, 3]
     assert all(_same(a, b) for a, b in zip(one, two, strict=True))
 
@@ -66,23 +67,18 @@ def test_policy_reuse_starts_from_the_taught_policy() -> None:
 
 def test_bad_configs_are_one_line_errors() -> None:
     for kwargs in ({"scenario": "moon"}, {"episodes": 0}, {"method": "sgd"}, {"seed": -1},
-                   {"task": "visual-servo"}):
+                   {"task": "moon"}, {"eval_every": 2.5}):
         with pytest.raises(SoaprlError):
             TrainConfig(**kwargs)
 
 
 def test_results_round_trip_and_skip_stored_runs(tmp_path: Path) -> None:
     path = tmp_path / "res.db"
-    results = [run_training(SMALL, i) for i in range(2)]
-    with ResultsStore(path) as store:
-        assert [store.write_run(SMALL, r) for r in results] == [True, True]
-        assert store.write_run(SMALL, results[0]) is False
-        assert store.done_keys(SMALL) == {r.key for r in results}
-        back = store.read_runs(SMALL)
-        assert all(_same(b.result, r) for b, r in zip(back, results, strict=True))
-        assert back[0].config.config_hash() == SMALL.config_hash() and back[0].seed == 5
-        curves = store.curves(SMALL)
-        assert curves["steps"].shape == (2, 60)
+    results, stats = train_runs(SMALL, 2, out=path)
+    assert stats["ran"] == 2 and all(_same(a, run_training(SMALL, i)) for i, a in enumerate(results))
+    again, stats = train_runs(SMALL, 3, out=path)
+    assert stats["ran"] == 1 and stats["skipped"] == 2
+    assert all(_same(a, b) for a, b in zip(results, again, strict=False))
     conn = sqlite3.connect(path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     conn.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
@@ -96,36 +92,61 @@ def test_results_round_trip_and_skip_stored_runs(tmp_path: Path) -> None:
         ResultsStore(path)
 
 
-def _write_runs(path: str, indices: list[int]) -> None:
+def test_a_flipped_result_byte_is_reported_not_read(tmp_path: Path) -> None:
+    path = tmp_path / "res.db"
+    train_runs(SMALL, 1, out=path)
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE jobs SET result = replace(result, '\"restarts\":0', '\"restarts\":7')")
+    with ResultsStore(path) as store, pytest.raises(SoaprlError, match="corrupt"):
+        store.get(next(iter(store.done_keys())))
+
+
+def test_results_of_another_engine_version_are_refused_or_recomputed(tmp_path: Path) -> None:
+    path = tmp_path / "res.db"
+    train_runs(SMALL, 1, out=path)
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE jobs SET engine_version = engine_version - 1")
+    with pytest.raises(SoaprlError, match="another engine version"):
+        train_runs(SMALL, 1, out=path)
+    _, stats = train_runs(SMALL, 1, out=path, recompute=True)
+    assert stats["ran"] == 1
     with ResultsStore(path) as store:
-        for i in indices:
-            store.write_run(SMALL, run_training(SMALL, i))
+        assert not store.other_engine_keys(store.done_keys())
 
 
-def test_concurrent_writers_do_not_corrupt_the_file(tmp_path: Path) -> None:
+def _write_runs(path: str, indices: list[int]) -> int:
+    return train_runs(SMALL, indices, out=path)[1]["ran"]
+
+
+def test_concurrent_writers_claim_runs_and_never_compute_one_twice(tmp_path: Path) -> None:
     path = str(tmp_path / "shared.db")
     ctx = multiprocessing.get_context("spawn")
-    procs = [ctx.Process(target=_write_runs, args=(path, idx)) for idx in ([0, 1, 2], [2, 3, 4])]
-    for p in procs:
-        p.start()
-    for p in procs:
-        p.join(120)
-        assert p.exitcode == 0
+    with ctx.Pool(2) as pool:
+        ran = pool.starmap(_write_runs, [(path, [0, 1, 2, 3]), (path, [0, 1, 2, 3])])
+    assert sum(ran) == 4  # each run computed by exactly one of the two
     with ResultsStore(path) as store:
-        runs = store.read_runs(SMALL)
-    assert sorted(r.result.run_index for r in runs) == [0, 1, 2, 3, 4]
-    assert all(len(r.result.steps) == 60 for r in runs)
+        rows = store.rows("train")
+    assert sorted(r["payload"]["run"] for r in rows) == [0, 1, 2, 3]
+    assert all(len(r["result"]["steps"]) == 60 for r in rows)
 
 
-def test_store_refuses_foreign_and_unwritable_files(tmp_path: Path) -> None:
+def test_store_refuses_foreign_and_unwritable_files_without_touching_them(tmp_path: Path) -> None:
     other = tmp_path / "other.db"
     conn = sqlite3.connect(other)
-    conn.execute("CREATE TABLE steps (x)")
+    conn.execute("CREATE TABLE meta (key TEXT, value TEXT)")
+    conn.execute("INSERT INTO meta VALUES ('kind', 'someone-else')")
     conn.commit()
     conn.close()
+    before = other.read_bytes()
     with pytest.raises(SoaprlError, match="not a soaprl results file"):
         ResultsStore(other)
+    assert other.read_bytes() == before
+    text = tmp_path / "notes.db"
+    text.write_text("hello")
+    with pytest.raises(SoaprlError, match="not a soaprl results file"):
+        ResultsStore(text)
+    assert text.read_text() == "hello"
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    with pytest.raises(SoaprlError, match="cannot write results"):
+    with pytest.raises(SoaprlError, match="cannot use results file"):
         ResultsStore(blocker / "res.db")

@@ -5,89 +5,117 @@ from __future__ import annotations
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from soaprl.cli import app, emit, err_console
+from soaprl.errors import SoaprlError
+
+#: The file that marks a folder as the demo's own (the only kind it will clear).
+MARKER = ".soaprl-demo"
+#: The task and built-in config whose teaching stage the demo teaches.
+DEMO_TASK = "cartpole"
+DEMO_CONFIG = "cartpole-fig2"
+
+
+def prepare_out(out: Path) -> None:
+    """Create ``out``, or clear it if an earlier demo made it; refuse anything else."""
+    if out.exists() and not out.is_dir():
+        raise SoaprlError(f"{out}: exists and is not a directory")
+    if out.exists() and any(out.iterdir()):
+        if not (out / MARKER).is_file():
+            raise SoaprlError(f"{out}: is not empty and was not made by soaprl demo; "
+                              "choose another --out (the demo clears only its own folder)")
+        shutil.rmtree(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).write_text("made by soaprl demo; `soaprl demo` may clear this folder\n")
+    except OSError as exc:
+        raise SoaprlError(f"cannot write the demo into {out}: {exc.strerror}") from None
 
 
 def teach_paper_protocol(out: Path, seed: int, teacher: str = "noisy") -> dict:
-    """The paper's two chained SOAP runs on the cart-pole; returns paths and episode counts."""
-    from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
+    """The paper's two chained SOAP runs (the built-in Fig. 2 config's teaching stage)."""
+    from soaprl.experiments.config import builtin_config
+    from soaprl.task import get_task
     from soaprl.teaching import TeachConfig, teach
 
+    task = get_task(DEMO_TASK)
+    runs = builtin_config(DEMO_CONFIG, DEMO_TASK).teaching.runs(seed)
     out.mkdir(parents=True, exist_ok=True)
     result: dict = {"seed": seed, "teacher": teacher}
     reward = None
-    for run, s0 in enumerate(PAPER_INIT_STATES, start=1):
-        session = out / f"cartpole-{teacher}-seed{seed}-run{run}.db"
-        session.unlink(missing_ok=True)
-        cfg = TeachConfig(teacher=teacher, seed=seed, max_episodes=60 if run == 2 else 40,
-                          env_options={"init_state": s0})
+    for k, run in enumerate(runs, start=1):
+        session = out / f"{task.name}-{teacher}-seed{seed}-run{k}.db"
+        cfg = TeachConfig(task=task.name, teacher=teacher, seed=run["seed"],
+                          max_episodes=run["max_episodes"], env_options=run["env_options"])
 
-        def progress(ep, w, run=run) -> None:  # noqa: ANN001
-            err_console.print(f"  run {run} episode {ep.index:2d}: {ep.length:4d} steps balanced")
+        def progress(ep: Any, w: Any, k: int = k) -> None:
+            err_console.print(f"  run {k} episode {ep.index:2d}: {ep.length:4d} steps")
 
         r = teach(cfg, session, init_reward=reward, on_episode=progress)
         reward = r.reward
         reward_path = reward.save(session.with_suffix(".reward.json"))
         eps = r.session.episodes
-        result[f"run{run}"] = {
+        result[f"run{k}"] = {
             "session": str(session),
             "reward": str(reward_path),
+            "init_state": list(run["env_options"].get("init_state", ())),
             "episodes": len(eps),
-            "solved": eps[-1].length == 5000,
+            "solved": bool(r.solved),
             "corrections": int(sum(e.n_corrections for e in eps)),
         }
     return result
 
 
+def _quick_study(task: str, out: Path, summary: dict, label: str) -> str:
+    from soaprl.cli.progress import ConsoleProgress
+    from soaprl.cli.reproduce import reproduce_configs, reproduce_sweep
+    from soaprl.task import get_task
+
+    spec = get_task(task)
+    configs = reproduce_configs(task, True, [], [])
+    if configs:
+        res = reproduce_sweep(configs, out, "local", None, None, ConsoleProgress())
+    else:
+        res = spec.studies["paper"](out, quick=True, backend="local", address=None, workers=None,
+                                    figures=[], progress=ConsoleProgress())
+    summary[label] = {k: res.get(k) for k in ("report", "claims", "claims_reproduced", "seconds")}
+    return (f"{task} quick reproduction: {res['claims_reproduced']} of {res['claims']} claims "
+            f"reproduced; figures and report in {out}")
+
+
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("runs/demo"), help="The demo's directory (replaced on each run)."),
-    seed: int = typer.Option(0, help="Teacher seed."),
+    out: Path = typer.Option(Path("runs/demo"), metavar="DIR",
+                             help="The demo's folder (cleared on each run if the demo made it)."),
+    seed: int = typer.Option(0, min=0, metavar="N", help="Teacher seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
-    """Teach the cart-pole with a simulated teacher (two SOAP runs) and report the files."""
+    """Teach the cart-pole with a simulated teacher, then the quick studies of both paper tasks."""
     t0 = time.time()
-    if out.exists():
-        shutil.rmtree(out)
+    prepare_out(out)
     err_console.print(f"[1/3] teaching the cart-pole with the noisy simulated teacher (seed {seed})")
     summary = teach_paper_protocol(out / "teaching", seed)
     err_console.print("[2/3] the paper's cart-pole experiments, quick variant (Figs. 2, 3a, 3b, 4a, 4b)")
-    from soaprl.cli.reproduce import reproduce_cartpole, reproduce_configs
-
-    cart = reproduce_cartpole(reproduce_configs("cartpole", True, [], []), out / "reproduce-cartpole",
-                              "local", None, None)
-    summary["cartpole_reproduction"] = {k: cart[k] for k in ("report", "claims", "claims_reproduced",
-                                                              "seconds")}
+    cart_line = _quick_study("cartpole", out / "reproduce-cartpole", summary, "cartpole_reproduction")
     err_console.print("[3/3] the visual-servoing experiment, quick variant (Figs. 6, 7)")
-    vs_line = _visual_servo(out / "reproduce-visual-servo", summary)
+    vs_line = _quick_study("visual-servo", out / "reproduce-visual-servo", summary,
+                           "visual_servo_reproduction")
     summary["seconds"] = round(time.time() - t0, 1)
-    r1, r2 = summary["run1"], summary["run2"]
-    human = (
-        f"run 1 from s0=[0,0,0,0.01]: {r1['episodes']} episodes, "
-        f"{'balanced 5000 steps' if r1['solved'] else 'not solved'}\n"
-        f"run 2 from s0=[0,0,0,-0.6] (w chained): {r2['episodes']} episodes, "
-        f"{'balanced 5000 steps' if r2['solved'] else 'not solved'}\n"
-        f"sessions: {r1['session']}, {r2['session']}\n"
-        f"SOAP reward (both runs): {r2['reward']}\n"
-        f"inspect with: soaprl inspect {r2['session']}\n"
-        f"cart-pole quick reproduction: {cart['claims_reproduced']} of {cart['claims']} claims "
-        f"reproduced; figures and report in {cart['out']} ({cart['report']})\n"
-        f"{vs_line}\n"
-        f"total {summary['seconds']:.0f} s; the full paper-scale run: soaprl reproduce cartpole"
-    )
+    lines = []
+    for k in (1, 2):
+        r = summary[f"run{k}"]
+        lines.append(f"run {k} from s0={r['init_state']}: {r['episodes']} episodes, "
+                     f"{'solved (green light)' if r['solved'] else 'not solved'}")
+    r2 = summary["run2"]
+    human = "\n".join([
+        *lines,
+        f"sessions: {summary['run1']['session']}, {r2['session']}",
+        f"SOAP reward (both runs): {r2['reward']}",
+        f"inspect with: soaprl inspect {r2['session']}",
+        cart_line, vs_line,
+        f"total {summary['seconds']:.0f} s; the full paper-scale run: soaprl reproduce cartpole",
+    ])
     emit(summary, as_json, human)
-
-
-def _visual_servo(out: Path, summary: dict) -> str:
-    try:
-        from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
-    except ImportError:
-        return "visual-servo reproduction: not available in this build"
-    vs = reproduce_visual_servo(out, quick=True, backend="local", address=None, workers=None, figures=[])
-    summary["visual_servo_reproduction"] = {k: vs.get(k) for k in ("report", "claims", "claims_reproduced",
-                                                                    "seconds")}
-    return (f"visual-servo quick reproduction: {vs['claims_reproduced']} of {vs['claims']} claims "
-            f"reproduced; figures and report in {out}")

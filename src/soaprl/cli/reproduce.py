@@ -1,52 +1,79 @@
-"""`soaprl reproduce TASK`: re-run the paper's experiments, write figures and a report."""
+"""`soaprl reproduce TASK`: re-run a task's studies, write figures and a report.
+
+A task reproduces either from TOML experiment configs (its built-in ones, or ``--config``),
+through the generic sweep and report, or through a study of its own
+(:attr:`soaprl.task.Task.studies`) when its analysis needs more than curves.
+"""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
-FIGURES = {"cartpole": ("2", "3a", "3b", "4a", "4b"), "visual-servo": ("6", "7")}
+
+def builtin_figures(task: Any, quick: bool) -> dict[str, str]:
+    """Figure -> built-in config name of ``task`` (the quick variants with ``quick``)."""
+    from soaprl.experiments.config import builtin_config, builtin_config_names
+
+    out = {}
+    for name in builtin_config_names(task.name):
+        if name.endswith("-quick") != quick:
+            continue
+        out[builtin_config(name, task.name).figure] = name
+    return out
 
 
-def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: list[Path]):  # noqa: ANN201
-    """The experiment configs to run: given files, or the built-in ones of the task."""
+def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: list[Path]) -> list[Any]:
+    """The experiment configs to run: given files, or the built-in ones of the task (may be [])."""
     from soaprl.experiments.config import builtin_config, load_config
+    from soaprl.task import get_task
 
+    spec = get_task(task)
     if config_files:
-        return [load_config(p) for p in config_files]
-    if task not in FIGURES:
-        raise SoaprlError(f"unknown task {task!r}; choose from {', '.join(FIGURES)}")
-    chosen = figures or list(FIGURES[task])
+        configs = []
+        for path in config_files:
+            if path.is_dir():
+                raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
+            cfg = load_config(path)
+            if get_task(cfg.task).name != spec.name:
+                raise SoaprlError(f"{path}: the config is for task {cfg.task!r}, not {spec.name!r}")
+            configs.append(cfg)
+        return configs
+    known = builtin_figures(spec, quick)
+    if not known:
+        return []
+    chosen = figures or list(known)
     for f in chosen:
-        if f not in FIGURES[task]:
-            raise SoaprlError(f"unknown figure {f!r} for {task}; choose from {', '.join(FIGURES[task])}")
-    if task == "visual-servo":
-        return None
-    return [builtin_config(f"cartpole-fig{f}{'-quick' if quick else ''}") for f in chosen]
+        if f not in known:
+            raise SoaprlError(f"unknown figure {f!r} for {spec.name}; choose from {', '.join(known)}")
+    return [builtin_config(known[f], spec.name) for f in chosen]
 
 
-def reproduce_cartpole(configs, out: Path, backend: str, address: str | None, workers: int | None,
-                       show_progress: bool = True) -> dict:  # noqa: ANN001
-    """Run the sweep and write the report; returns the summary."""
+def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | None, workers: int | None,
+                    progress: Any = None, recompute: bool = False) -> dict:
+    """Run the generic sweep of ``configs`` and write the report; returns the summary."""
     from soaprl.executors import make_executor
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import run_sweep
+    from soaprl.task import get_task
 
     executor = make_executor(backend, workers=workers, address=address)
     t0 = time.time()
     stats: dict = {}
     try:
-        results = run_sweep(configs, out, executor, show_progress=show_progress, stats=stats)
+        results = run_sweep(configs, out, executor, progress=progress, stats=stats, recompute=recompute)
     finally:
         executor.close()
     seconds = time.time() - t0
-    summary = write_report(results, out, title="Cart-pole: the paper's experiments (section IV-A)",
-                           seconds=seconds, backend=backend, stats=stats)
+    task = get_task(configs[0].task).name
+    title = f"{task}: " + "; ".join(f"Fig. {c.figure} ({c.title})" for c in configs)
+    summary = write_report(results, out, title=title, seconds=seconds, backend=backend, stats=stats)
     summary["out"] = str(out)
     summary["report"] = str(out / "report.md")
     return summary
@@ -54,32 +81,41 @@ def reproduce_cartpole(configs, out: Path, backend: str, address: str | None, wo
 
 @app.command()
 def reproduce(
-    task: str = typer.Argument(..., help="cartpole or visual-servo."),
+    task: str = typer.Argument(..., metavar="TASK", help="A registered task or a task file."),
     quick: bool = typer.Option(False, help="The quick variant of each figure (about a minute)."),
     figure: list[str] = typer.Option(
-        [], help="Only this figure (repeatable): 2, 3a, 3b, 4a, 4b (cartpole); 6, 7 (visual-servo)."
+        [], metavar="F", help="Only this figure of the task's study (repeatable), e.g. 2 or 4b."
     ),
-    config: list[Path] = typer.Option([], help="Run these TOML experiment configs instead."),
-    out: Path = typer.Option(None, help="Output directory (default runs/reproduce/TASK[-quick])."),
-    backend: str = typer.Option("local", help="local (process pool) or ray."),
-    address: str = typer.Option(None, help="Ray cluster address (ray backend)."),
-    workers: int = typer.Option(None, help="Worker processes (default: one per core)."),
+    config: list[Path] = typer.Option([], metavar="X.toml",
+                                      help="Run these TOML experiment configs instead."),
+    out: Path = typer.Option(None, metavar="DIR",
+                             help="Output directory (default runs/reproduce/TASK[-quick])."),
+    backend: str = typer.Option("local", metavar="local|ray", help="local (process pool) or ray."),
+    address: str = typer.Option(None, metavar="HOST:PORT", help="Ray cluster address (ray backend)."),
+    workers: int = typer.Option(None, metavar="K", help="Worker processes (default: one per core)."),
+    force: bool = typer.Option(False, "--force", help="Recompute results of another engine version."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
-    """Re-run the paper's study with simulated teachers; figures, report.md and numbers."""
+    """Re-run a task's study with simulated teachers; figures, report.md and numbers."""
+    from soaprl.cli.progress import ConsoleProgress
+    from soaprl.task import get_task
+
     if workers is not None and workers < 1:
         raise SoaprlError(f"--workers must be >= 1, got {workers}")
     if backend not in ("local", "ray"):
         raise SoaprlError(f"unknown backend {backend!r}; choose local or ray")
+    spec = get_task(task)
     configs = reproduce_configs(task, quick, figure, config)
-    out = out or Path("runs") / "reproduce" / (task + ("-quick" if quick else ""))
-    if configs is None:
-        from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
-
-        summary = reproduce_visual_servo(out, quick=quick, backend=backend, address=address,
-                                         workers=workers, figures=figure)
+    out = out or Path("runs") / "reproduce" / (Path(spec.name).stem + ("-quick" if quick else ""))
+    if out.exists() and not out.is_dir():
+        raise SoaprlError(f"{out}: exists and is not a directory")
+    if configs:
+        summary = reproduce_sweep(configs, out, backend, address, workers, ConsoleProgress(), force)
+    elif "paper" in spec.studies:
+        summary = spec.studies["paper"](out, quick=quick, backend=backend, address=address,
+                                        workers=workers, figures=figure, progress=ConsoleProgress())
     else:
-        summary = reproduce_cartpole(configs, out, backend, address, workers)
+        raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
     err_console.print(f"figures and report: {out}")
     human = (f"{summary['claims_reproduced']} of {summary['claims']} claims reproduced "
              f"in {summary['seconds']:.0f} s\nreport: {out / 'report.md'}")

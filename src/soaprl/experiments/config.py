@@ -22,10 +22,29 @@ class TeachingStage:
     """Simulated teacher preset."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Teacher seeds; each curve's runs are spread evenly over them."""
-    init_states: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0, 0.01), (0.0, 0.0, 0.0, -0.6))
-    """Start state of each chained run (w of one run starts the next)."""
     max_episodes: tuple[int, ...] = (40, 60)
-    """Episode budget of each run."""
+    """Episode budget of each chained run (w of one run starts the next)."""
+    init_states: tuple[tuple[float, ...], ...] = ()
+    """Start state of each chained run (``init_state`` env option); empty: the env's own."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """Teaching env options shared by every run (task defaults fill the rest)."""
+    run_seeds: str = "same"
+    """``same``: every run of teacher seed s is taught with seed s; ``distinct``: run k with
+    n s + k (n runs), for tasks whose runs start alike and would otherwise replay each other."""
+    learners: dict[str, Any] = field(default_factory=dict)
+    """Options of the IRL learners by name, e.g. ``{reirl = {eps_scale = 1.0}}``."""
+
+    def runs(self, seed: int) -> list[dict[str, Any]]:
+        """The chained runs of teacher seed ``seed``: seed, budget and env options of each."""
+        n = len(self.max_episodes)
+        out = []
+        for k, budget in enumerate(self.max_episodes):
+            options = dict(self.env_options)
+            if self.init_states:
+                options["init_state"] = tuple(float(v) for v in self.init_states[k])
+            run_seed = seed if self.run_seeds == "same" else n * seed + k
+            out.append({"seed": run_seed, "max_episodes": int(budget), "env_options": options})
+        return out
 
 
 @dataclass(frozen=True)
@@ -42,6 +61,8 @@ class RLStage:
     """Evaluate the mean policy without exploration every this many episodes."""
     seed: int = 0
     """Root seed of the RL runs."""
+    search: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the search method's settings (after the task's own)."""
 
 
 @dataclass(frozen=True)
@@ -162,12 +183,20 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: unknown teacher {config.teaching.teacher!r}")
     if not config.teaching.seeds:
         raise SoaprlError(f"{source}: [teaching] seeds must not be empty")
-    if len(config.teaching.init_states) != len(config.teaching.max_episodes):
+    if config.teaching.init_states and len(config.teaching.init_states) != len(config.teaching.max_episodes):
         raise SoaprlError(f"{source}: [teaching] init_states and max_episodes differ in length")
+    if config.teaching.run_seeds not in ("same", "distinct"):
+        raise SoaprlError(f"{source}: [teaching] run_seeds must be 'same' or 'distinct'")
+    unknown = sorted(set(config.teaching.learners) - {"reirl", "reirlp"})
+    if unknown:
+        raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp)")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
-    names = tuple(get_task(config.task).scenarios) or ("nominal",)
+    task = get_task(config.task)
+    names = tuple(task.scenarios) or ("nominal",)
     for curve in config.curves:
+        if curve.scenario in names and curve.reuse and not task.scenario(curve.scenario).reuse:
+            raise SoaprlError(f"{source}: scenario {curve.scenario!r} cannot reuse the taught policy")
         if curve.reward not in REWARDS:
             raise SoaprlError(f"{source}: unknown reward {curve.reward!r}; choose from {', '.join(REWARDS)}")
         if names is not None and curve.scenario not in names:

@@ -1,7 +1,8 @@
-"""The two kinds of sweep job: a teaching stage and one RL run. Top-level, JSON in and out.
+"""The two kinds of job every study is made of: a teaching stage and one RL run. JSON in and out.
 
 A job's payload holds everything that decides its numbers (and so its key); ``files`` holds
-where to read and write, which does not change the numbers.
+where to read and write, which does not change the numbers. Both are task-agnostic: the task
+is named in the payload (a registered name or a task file, with the file's hash).
 """
 
 from __future__ import annotations
@@ -10,51 +11,87 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from soaprl.task import _jsonable, get_task
+
+#: The learned rewards a teaching stage produces: SOAP online, then the IRL baselines.
 REWARD_NAMES_LEARNED = ("soap", "reirl", "reirlp")
 
 
-def teaching_payload(task: str, teacher: str, seed: int, init_states, max_episodes) -> dict[str, Any]:  # noqa: ANN001
-    """The payload of one teaching stage (chained SOAP runs of one teacher seed)."""
+def teaching_payload(
+    task: str,
+    teacher: str,
+    runs: Sequence[Mapping[str, Any]],
+    learners: Mapping[str, Mapping[str, Any]] | None = None,
+    teach_options: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The payload of one teaching stage: chained SOAP runs, then the IRL learners on all of them.
+
+    Each run is ``{"seed": int, "max_episodes": int, "env_options": {...}}``; run k + 1 starts
+    with the SOAP weights run k ended with (the paper's chained runs).
+    """
     return {
         "kind": "teach",
-        "task": task,
+        "task": str(task),
+        "task_hash": get_task(task).source_hash,
         "teacher": teacher,
-        "seed": int(seed),
-        "init_states": [list(map(float, s)) for s in init_states],
-        "max_episodes": [int(m) for m in max_episodes],
+        "runs": [{"seed": int(r["seed"]), "max_episodes": int(r["max_episodes"]),
+                  "env_options": _jsonable(dict(r.get("env_options", {})))} for r in runs],
+        "learners": {k: _jsonable(dict(v)) for k, v in (learners or {}).items()},
+        "teach_options": _jsonable(dict(teach_options or {})),
     }
 
 
+def _env_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    # JSON turned tuples into lists; env constructors take either, but keys must match the
+    # options recorded in sessions, which are tuples.
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in options.items()}
+
+
 def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
-    """Teach the chained runs, then learn REIRL and REIRLp from all of them; save the rewards."""
+    """Teach the chained runs, learn REIRL and REIRLp from all of them; save the rewards.
+
+    Also rolls each run's taught policy out once without the teacher on its teaching env and
+    records the env's return (how good the taught policy is on its own).
+    """
     from soaprl.objectives.learners import get_learner
-    from soaprl.task import get_task
-    from soaprl.teaching import TeachConfig, teach
+    from soaprl.policy import LinearPolicy
+    from soaprl.teaching import TeachConfig, run_episode, teach
 
     t0 = time.time()
     p, out = job["payload"], Path(job["files"]["out"])
+    task = get_task(p["task"])
+    task.check_identity({"task": task.name, "task_hash": p.get("task_hash")}, "this teaching job")
     # Work in a private directory and move it into place at the end: a killed job leaves no
     # half-written stage, and two sweeps teaching the same stage never touch each other's files.
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=_mkdir(out.parent)))
-    task = get_task(p["task"])
-    reward, sessions, episodes, solved = None, [], [], []
-    for run, (s0, budget) in enumerate(zip(p["init_states"], p["max_episodes"], strict=True), start=1):
-        cfg = TeachConfig(task=p["task"], teacher=p["teacher"], seed=p["seed"], max_episodes=budget,
-                          env_options={"init_state": tuple(s0)})
-        r = teach(cfg, work / f"run{run}.db", init_reward=reward)
+    reward, sessions, episodes, solved, policy_returns, extras = None, [], [], [], [], []
+    for k, run in enumerate(p["runs"], start=1):
+        env_options = _env_options(run["env_options"])
+        cfg = TeachConfig(task=p["task"], teacher=p["teacher"], seed=run["seed"],
+                          max_episodes=run["max_episodes"], env_options=env_options,
+                          **dict(p.get("teach_options", {})))
+        r = teach(cfg, work / f"run{k}.db", init_reward=reward)
         reward = r.reward
         sessions.append(r.session)
         episodes.append(len(r.session.episodes))
         solved.append(bool(r.solved))
+        extras.append([dict(ep.extra) for ep in r.session.episodes])
+        env = task.make_env(**{**task.default_env_options, **env_options})
+        alone = run_episode(env, LinearPolicy(r.policy.spec, r.policy.theta.copy()), None, None, 0)
+        policy_returns.append(float(alone.baseline_return))
     rewards = {"soap": reward}
     for name in ("reirl", "reirlp"):
-        rewards[name] = get_learner(name).learn(sessions, task.reward_features())
-    files = {}
+        options = p.get("learners", {}).get(name)
+        rewards[name] = get_learner(name, options).learn(sessions, task.reward_features())
+    files, hashes, diagnostics = {}, {}, {}
     for name, rw in rewards.items():
         files[name] = str(rw.save(work / f"reward-{name}.json").name)
+        hashes[name] = rw.identity_hash()
+        diagnostics[name] = rw.config.get("diagnostics")
     try:
         os.rename(work, out)
     except OSError:
@@ -63,7 +100,11 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
     return {
         "episodes": episodes,
         "solved": solved,
+        "policy_returns": policy_returns,
+        "extras": extras,
         "rewards": files,
+        "reward_hashes": hashes,
+        "reward_diagnostics": diagnostics,
         "policy_session": f"run{len(sessions)}.db",
         "session_hashes": [s.content_hash for s in sessions],
         "seconds": time.time() - t0,
@@ -75,21 +116,69 @@ def _mkdir(path: Path) -> Path:
     return path
 
 
-def train_payload(
-    *, task: str, reward: str, reward_hash: str | None, teacher_seed: int, scenario: str, reuse: bool,
-    episodes: int, method: str, eval_every: int, seed: list[int], policy_hash: str | None,
-) -> dict[str, Any]:
-    """The payload of one RL run."""
-    return {
-        "kind": "train", "task": task, "reward": reward, "reward_hash": reward_hash,
-        "teacher_seed": teacher_seed, "scenario": scenario, "reuse": reuse,
-        "policy_hash": policy_hash if reuse else None, "episodes": episodes, "method": method,
-        "eval_every": eval_every, "seed": seed,
-    }
+def train_payload(config: Any, run: int) -> dict[str, Any]:
+    """The payload of one RL run: the whole :class:`~soaprl.rl.training.TrainConfig` and its index."""
+    return {"kind": "train", "config": config.to_dict(), "run": int(run)}
 
 
 def run_train(job: dict[str, Any]) -> dict[str, Any]:
-    """One RL run: returns per-episode steps balanced and returns, and the evaluations."""
-    from soaprl.experiments.rl_adapter import train_one
+    """One RL run: :func:`soaprl.rl.training.run_training`; JSON-ready curves."""
+    from soaprl.rl.training import TrainConfig, run_training
 
-    return train_one(job["payload"], job["files"])
+    p = job["payload"]
+    return run_training(TrainConfig.from_dict(p["config"]), int(p["run"])).to_dict()
+
+
+def train_jobs(config: Any, runs: Sequence[int]) -> list[dict[str, Any]]:
+    """Jobs for the given runs of one training config (``soaprl train`` and the sweeps)."""
+    from soaprl.store.results import job_key
+
+    jobs = []
+    for i in runs:
+        payload = train_payload(config, i)
+        jobs.append({"key": job_key(payload), "payload": payload, "files": {}})
+    return jobs
+
+
+def train_runs(
+    config: Any,
+    runs: Sequence[int] | int,
+    *,
+    workers: int | None = 1,
+    out: str | Path | None = None,
+    progress: Any = None,
+    recompute: bool = False,
+) -> tuple[list[Any], dict[str, Any]]:
+    """Run (or read back) runs of one training config; returns their results and job stats.
+
+    With ``out`` the runs go through the results store there: finished runs are read back,
+    concurrent callers claim runs so none is computed twice. Without it they are computed
+    and returned only. Either way every run is :func:`run_train` on the same payload.
+    """
+    from soaprl.executors import LocalExecutor, cap_workers
+    from soaprl.experiments.runner import JobRunner, run_job
+    from soaprl.rl.training import RunResult
+    from soaprl.store.results import ResultsStore
+
+    indices = list(range(runs)) if isinstance(runs, int) else [int(i) for i in runs]
+    jobs = train_jobs(config, indices)
+    executor = LocalExecutor(cap_workers(workers, len(jobs)))
+    what = f"train {config.to_dict()['scenario']} / {config.reward_name}"
+    if out is None:
+        if progress is not None:
+            progress.start(what, len(jobs), 0)
+        results: dict[int, Any] = {}
+        try:
+            for i, result in executor.run(run_job, [{"payload": j["payload"], "files": {}} for j in jobs]):
+                results[i] = result
+                if progress is not None:
+                    progress.advance()
+        finally:
+            if progress is not None:
+                progress.end()
+        stats = {"ran": len(jobs), "skipped": 0}
+        return [RunResult.from_dict(results[i]) for i in range(len(jobs))], stats
+    with ResultsStore(out) as store:
+        runner = JobRunner(store, executor, progress, recompute=recompute)
+        runner.run(jobs, what)
+        return [RunResult.from_dict(store.get(j["key"])) for j in jobs], dict(runner.stats)

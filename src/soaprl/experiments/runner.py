@@ -1,79 +1,132 @@
-"""Run the jobs a results file lacks, committing each as it finishes (every reproduction).
+"""Run the jobs a results store lacks, committing each as it finishes (``train`` and ``reproduce``).
 
 A job is ``{"key", "payload", "files"}``: the payload decides its numbers and so its key,
 ``files`` says where to read and write. The payload's ``kind`` names the function that runs
-it; workers import that function by name, so one top-level :func:`run_job` serves every task.
+it: ``teach`` and ``train`` (:mod:`soaprl.experiments.jobs`), or a ``module:function`` a task
+package provides; workers import that function by name, so one :func:`run_job` serves every
+task and the core names no task.
+
+Progress goes to a :class:`Progress` callback; the library prints nothing itself.
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
+from soaprl.errors import SoaprlError
 from soaprl.executors import Executor
-from soaprl.experiments.store import SweepStore
+from soaprl.store.results import ResultsStore
 
-_JOB_FUNCTIONS = {
+_CORE_JOBS = {
     "teach": ("soaprl.experiments.jobs", "run_teaching"),
     "train": ("soaprl.experiments.jobs", "run_train"),
-    "vs-teach": ("soaprl.tasks.visual_servo.experiment", "run_teaching"),
-    "vs-train": ("soaprl.tasks.visual_servo.experiment", "run_train"),
-    "train-visual-servo": ("soaprl.tasks.visual_servo.experiment", "run_train_given_reward"),
 }
+#: How often a runner waiting on another process's claimed jobs looks again.
+POLL_S = 1.0
+
+
+def job_function(kind: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
+    """The function that runs jobs of ``kind`` (a core kind or ``module:function``)."""
+    if kind in _CORE_JOBS:
+        module, name = _CORE_JOBS[kind]
+    elif ":" in kind:
+        module, name = kind.split(":", 1)
+    else:
+        raise SoaprlError(f"unknown job kind {kind!r}")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise SoaprlError(f"job kind {kind!r} cannot be loaded: {exc}") from None
 
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """Dispatch on the payload's kind (the one function the executors run)."""
-    kind = job["payload"]["kind"]
-    if kind not in _JOB_FUNCTIONS:
-        raise ValueError(f"unknown job kind {kind!r}")
-    module, name = _JOB_FUNCTIONS[kind]
-    return getattr(importlib.import_module(module), name)(job)
+    return job_function(job["payload"]["kind"])(job)
+
+
+class Progress(Protocol):
+    """What a runner reports: a stage starts, a job finishes, the stage ends."""
+
+    def start(self, what: str, total: int, done_before: int) -> None:
+        """``total`` jobs to run for ``what``; ``done_before`` were found finished."""
+
+    def advance(self) -> None:
+        """One job finished."""
+
+    def end(self) -> None:
+        """The stage is over."""
 
 
 class JobRunner:
-    """Runs jobs missing from ``store`` through ``executor`` with a progress bar."""
+    """Runs jobs missing from ``store`` through ``executor``, claiming them first.
 
-    def __init__(self, store: SweepStore, executor: Executor, show_progress: bool) -> None:
+    Jobs another live process has claimed are not computed again: the runner waits for
+    their rows (or takes them over when the claim goes stale). ``recompute`` replaces rows
+    of another engine version instead of refusing the file.
+    """
+
+    def __init__(self, store: ResultsStore, executor: Executor, progress: Progress | None = None,
+                 *, recompute: bool = False) -> None:
         self.store = store
         self.executor = executor
-        self.show_progress = show_progress
+        self.progress = progress
+        self.recompute = recompute
         self.stats = {"ran": 0, "skipped": 0, "job_seconds": 0.0}
         """Jobs run, jobs found done (or wanted twice), and the seconds the run ones took."""
 
     def run(self, jobs: list[dict[str, Any]], what: str) -> None:
         """Run every job whose key the store lacks; each is committed as it finishes."""
-        done = self.store.done_keys()
-        # Drop duplicates (the same run wanted by two figures) before executing.
-        unique = list({j["key"]: j for j in jobs if j["key"] not in done}.values())
-        self.stats["skipped"] += len({j["key"] for j in jobs}) - len(unique)
-        self.stats["ran"] += len(unique)
-        if not unique:
-            return
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
+        wanted = {j["key"]: j for j in jobs}
+        stale = self.store.other_engine_keys(set(wanted))
+        if stale and not self.recompute:
+            raise SoaprlError(
+                f"{self.store.path} holds {len(stale)} results of another engine version "
+                f"(this one is {self.store.engine_version}); use a fresh results file, or --force "
+                "to recompute them")
+        done = self.store.done_keys() - stale
+        todo = [j for k, j in wanted.items() if k not in done]
+        self.stats["skipped"] += len(jobs) - len(todo)
+        if self.progress is not None:
+            self.progress.start(what, len(todo), len(wanted) - len(todo))
+        try:
+            while todo:
+                mine = set(self.store.claim([j["key"] for j in todo]))
+                if stale:
+                    mine |= {j["key"] for j in todo if j["key"] in stale}
+                batch = [j for j in todo if j["key"] in mine]
+                if batch:
+                    self._execute(batch, replace=bool(stale))
+                done = self.store.done_keys() - stale
+                todo = [j for j in todo if j["key"] not in done and j["key"] not in mine]
+                if todo:
+                    # Another process is computing these: wait for its rows (or a stale claim).
+                    time.sleep(POLL_S)
+                    now_done = self.store.done_keys()
+                    for _ in range(sum(j["key"] in now_done for j in todo)):
+                        if self.progress is not None:
+                            self.progress.advance()
+                    todo = [j for j in todo if j["key"] not in now_done]
+        finally:
+            if self.progress is not None:
+                self.progress.end()
 
-        from soaprl.cli import err_console
-
-        with Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-            console=err_console, disable=not self.show_progress, transient=False,
-        ) as bar:
-            task = bar.add_task(f"{what} ({len(done & {j['key'] for j in jobs})} done before)",
-                                total=len(unique))
-            start = time.time()
-            calls = [{"payload": j["payload"], "files": j["files"]} for j in unique]
+    def _execute(self, batch: list[dict[str, Any]], replace: bool) -> None:
+        self.stats["ran"] += len(batch)
+        start = time.time()
+        calls = [{"payload": j["payload"], "files": j["files"]} for j in batch]
+        beat = self.store.keep_claims_alive()
+        try:
             for i, result in self.executor.run(run_job, calls):
-                job = unique[i]
+                job = batch[i]
                 seconds = float(result.get("seconds", time.time() - start))
                 self.stats["job_seconds"] += seconds
-                self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds)
-                bar.advance(task)
+                self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds,
+                               replace=replace)
+                if self.progress is not None:
+                    self.progress.advance()
+        finally:
+            beat.set()
+            self.store.release([j["key"] for j in batch])

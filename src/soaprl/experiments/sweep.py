@@ -3,13 +3,11 @@
 Jobs go through an :class:`~soaprl.executors.Executor`; each finished job is
 committed to the results file at once, so a killed sweep loses only the jobs in flight.
 The curves' runs are spread evenly over the teacher seeds (run j uses seed j mod n), and run
-j of every curve shares the RL seed [rl.seed, j] (common random numbers across rewards).
+j of every curve uses RL run index j (common random numbers across rewards).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,25 +15,32 @@ from typing import Any
 
 import numpy as np
 
+from soaprl.errors import SoaprlError
 from soaprl.executors import Executor
 from soaprl.experiments.config import Curve, ExperimentConfig
 from soaprl.experiments.jobs import teaching_payload, train_payload
-from soaprl.experiments.runner import JobRunner
-from soaprl.experiments.store import SweepStore, job_key
+from soaprl.experiments.runner import JobRunner, Progress
+from soaprl.store.results import ResultsStore, job_key
 
 
 @dataclass(frozen=True)
 class CurveResult:
-    """All runs of one curve."""
+    """All runs of one curve: the executed rollouts and the evaluated mean policy."""
 
     curve: Curve
     """What was trained."""
     steps: np.ndarray
-    """(runs, episodes) steps balanced (the task measure)."""
+    """(runs, episodes) length of each executed rollout (steps balanced, on the cart-pole)."""
     returns: np.ndarray
     """(runs, episodes) return under the optimized reward."""
+    env_returns: np.ndarray
+    """(runs, episodes) return under the env's own reward (the task measure)."""
+    eval_episodes: np.ndarray
+    """(evaluations,) episodes done before each evaluation of the mean policy."""
     eval_steps: np.ndarray
-    """(runs, evaluations) steps balanced by the mean policy without exploration."""
+    """(runs, evaluations) length of the mean policy's episode without exploration."""
+    eval_env_returns: np.ndarray
+    """(runs, evaluations) its return under the env's own reward."""
     teacher_seeds: tuple[int, ...]
     """Teacher seed of each run."""
 
@@ -49,20 +54,43 @@ class ExperimentResult:
     curves: tuple[CurveResult, ...]
     """One per configured curve, in order."""
     teaching: dict[int, dict[str, Any]]
-    """Teaching-stage result per teacher seed."""
+    """Teaching-stage result per teacher seed (with its folder under ``dir``)."""
 
 
-def _reward_hash(path: Path) -> str:
-    # Hash the reward's content, not the file: its header names the package version.
+def teaching_jobs(cfg: ExperimentConfig, out: Path) -> dict[int, dict[str, Any]]:
+    """The teaching job of every teacher seed of ``cfg``, writing under ``out/teaching``."""
+    t = cfg.teaching
+    jobs = {}
+    for seed in t.seeds:
+        payload = teaching_payload(cfg.task, t.teacher, t.runs(seed), t.learners)
+        key = job_key(payload)
+        name = f"{Path(cfg.task).stem}-{t.teacher}-seed{seed}-{key[:10]}"
+        jobs[seed] = {"key": key, "payload": payload, "files": {"out": str(out / "teaching" / name)}}
+    return jobs
+
+
+def curve_config(cfg: ExperimentConfig, curve: Curve, teaching: dict[str, Any]) -> Any:
+    """The :class:`~soaprl.rl.training.TrainConfig` of a curve's runs on one teacher seed."""
     from soaprl.objectives.reward import LinearReward
+    from soaprl.rl.training import TrainConfig
+    from soaprl.store.sessions import read_session
 
-    body = LinearReward.load(path).to_dict()
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
-
-
-def _teaching_dir(out: Path, payload: dict[str, Any]) -> Path:
-    name = f"{payload['task']}-{payload['teacher']}-seed{payload['seed']}-{job_key(payload)[:10]}"
-    return out / "teaching" / name
+    tdir = Path(teaching["dir"])
+    reward = None
+    if curve.reward != "baseline":
+        loaded = LinearReward.load(tdir / teaching["rewards"][curve.reward])
+        if loaded.identity_hash() != teaching["reward_hashes"][curve.reward]:
+            raise SoaprlError(f"{tdir}: reward {curve.reward} changed since teaching; use a fresh --out")
+        reward = loaded.to_dict()
+    init_theta = None
+    if curve.reuse:
+        session = read_session(tdir / teaching["policy_session"], with_steps=False)
+        init_theta = tuple(float(v) for v in session.policy_theta.reshape(-1))
+    return TrainConfig(
+        task=cfg.task, scenario=curve.scenario, reward=reward, reward_name=curve.reward,
+        init_theta=init_theta, method=cfg.rl.method, search=dict(cfg.rl.search),
+        episodes=cfg.rl.episodes, eval_every=cfg.rl.eval_every, seed=cfg.rl.seed,
+    )
 
 
 def run_sweep(
@@ -70,54 +98,34 @@ def run_sweep(
     out: Path,
     executor: Executor,
     *,
-    show_progress: bool = True,
+    progress: Progress | None = None,
     stats: dict[str, Any] | None = None,
+    recompute: bool = False,
 ) -> list[ExperimentResult]:
     """Run (or finish) every experiment into ``out``; returns the collected results.
 
-    ``stats``, if given, receives how many jobs ran, how many were already done, and the
-    seconds the jobs that ran took (summed over workers).
+    Teaching stages run first (one job per teacher seed), then every RL run. The curves' runs
+    are spread evenly over the teacher seeds (run j uses seed j mod n), and run j of every
+    curve uses RL run index j (common random numbers across rewards). ``stats``, if given,
+    receives how many jobs ran, how many were already done, and the seconds the jobs took.
     """
     out = Path(out)
-    store = SweepStore(out / "results.db")
+    store = ResultsStore(out / "results.db")
     try:
-        runner = JobRunner(store, executor, show_progress)
-        teach_jobs: dict[tuple, dict[str, Any]] = {}
-        for cfg in configs:
-            t = cfg.teaching
-            for seed in t.seeds:
-                payload = teaching_payload(cfg.task, t.teacher, seed, t.init_states, t.max_episodes)
-                key = job_key(payload)
-                teach_jobs[(cfg.name, seed)] = {
-                    "key": key, "payload": payload, "files": {"out": str(_teaching_dir(out, payload))},
-                }
+        runner = JobRunner(store, executor, progress, recompute=recompute)
+        teach_jobs = {(cfg.name, seed): job for cfg in configs
+                      for seed, job in teaching_jobs(cfg, out).items()}
         runner.run(list(teach_jobs.values()), "teaching")
+        teaching = {k: {**store.get(j["key"]), "dir": j["files"]["out"]} for k, j in teach_jobs.items()}
         train_jobs: dict[tuple, dict[str, Any]] = {}
-        teaching: dict[tuple, dict[str, Any]] = {}
-        for (name, seed), job in teach_jobs.items():
-            teaching[(name, seed)] = {**store.get(job["key"]), "dir": job["files"]["out"]}
         for cfg in configs:
             seeds = cfg.teaching.seeds
             for ci, curve in enumerate(cfg.curves):
+                by_seed = {s: curve_config(cfg, curve, teaching[(cfg.name, s)]) for s in seeds}
                 for j in range(cfg.rl.runs):
-                    tseed = seeds[j % len(seeds)]
-                    tres = teaching[(cfg.name, tseed)]
-                    tdir = Path(tres["dir"])
-                    reward_file = None if curve.reward == "baseline" else tdir / tres["rewards"][curve.reward]
-                    policy_file = tdir / tres["policy_session"] if curve.reuse else None
-                    payload = train_payload(
-                        task=cfg.task, reward=curve.reward,
-                        reward_hash=None if reward_file is None else _reward_hash(reward_file),
-                        teacher_seed=tseed, scenario=curve.scenario, reuse=curve.reuse,
-                        episodes=cfg.rl.episodes, method=cfg.rl.method, eval_every=cfg.rl.eval_every,
-                        seed=[cfg.rl.seed, j],
-                        policy_hash=tres["session_hashes"][-1] if curve.reuse else None,
-                    )
-                    train_jobs[(cfg.name, ci, j)] = {
-                        "key": job_key(payload), "payload": payload,
-                        "files": {"reward": None if reward_file is None else str(reward_file),
-                                  "policy_session": None if policy_file is None else str(policy_file)},
-                    }
+                    payload = train_payload(by_seed[seeds[j % len(seeds)]], j)
+                    train_jobs[(cfg.name, ci, j)] = {"key": job_key(payload), "payload": payload,
+                                                     "files": {}}
         runner.run(list(train_jobs.values()), "RL runs")
         results = []
         for cfg in configs:
@@ -128,7 +136,10 @@ def run_sweep(
                     curve=curve,
                     steps=np.array([r["steps"] for r in rows], dtype=float),
                     returns=np.array([r["returns"] for r in rows], dtype=float),
+                    env_returns=np.array([r["env_returns"] for r in rows], dtype=float),
+                    eval_episodes=np.array(rows[0]["eval_episodes"], dtype=int),
                     eval_steps=np.array([r["eval_steps"] for r in rows], dtype=float),
+                    eval_env_returns=np.array([r["eval_env_returns"] for r in rows], dtype=float),
                     teacher_seeds=tuple(cfg.teaching.seeds[j % len(cfg.teaching.seeds)]
                                         for j in range(cfg.rl.runs)),
                 ))

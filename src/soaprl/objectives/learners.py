@@ -9,7 +9,7 @@ online weights exactly), the same length-normalized feature counts
 from __future__ import annotations
 
 import importlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -53,6 +53,13 @@ def get_learner(name: str, config: Any = None) -> ObjectiveLearner:
         raise SoaprlError(f"unknown method {name!r}; choose from {', '.join(_REGISTRY)}")
     module, cls = _REGISTRY[name].split(":")
     factory = getattr(importlib.import_module(module), cls)
+    if isinstance(config, Mapping):
+        # Options as a dict (a TOML table, a job payload): build the learner's own config type.
+        default = factory()
+        try:
+            config = type(default.config)(**config)
+        except TypeError as exc:
+            raise SoaprlError(f"bad {name} options: {exc}") from None
     return _Identified(factory() if config is None else factory(config))
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,6 +93,15 @@ class LinearReward:
             # Only for task files, so built-in rewards keep their bodies (and identity hashes).
             **({"task_hash": self.task_hash} if self.task_hash is not None else {}),
         }
+
+    def identity_hash(self) -> str:
+        """SHA-256 of the body's canonical JSON: the reward's identity in keys and results.
+
+        The file's header (package version, time) is left out, so the same reward read from
+        two files has one identity.
+        """
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()
 
     @classmethod
     def from_dict(cls, body: dict[str, Any]) -> LinearReward:

@@ -1,18 +1,18 @@
 """Learning curves: many independent policy-search runs, each a pure function of config + seed.
 
-:func:`run_training` is the unit a sweep runner (local pool or Ray) calls: it takes a
+:func:`run_training` is the unit a job runner (local pool or Ray) calls: it takes a
 :class:`TrainConfig` and a run index and returns a :class:`RunResult`, touching no global
 state. Run ``i`` draws all its randomness from ``SeedSequence(seed, spawn_key=(i,))``, which is
 child ``i`` of ``SeedSequence(seed).spawn(n)`` for any n, so a run's curve depends on neither
-the number of runs nor the number of workers. :func:`train` spreads runs over processes.
+the number of runs nor the number of workers. Every task goes through the same loop
+(:func:`soaprl.rl.loop.run_policy_search`); only the rollout differs: the task's compiled one
+(:attr:`soaprl.task.Task.make_rollout`) or the generic gymnasium rollout.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import time
-from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -23,12 +23,11 @@ from soaprl.objectives.reward import LinearReward
 from soaprl.rl.loop import run_policy_search
 from soaprl.rl.rollout import Rollout
 from soaprl.rl.search import METHODS, CEMConfig, PowerConfig, RestartConfig, make_search
+from soaprl.store.results import canonical
 from soaprl.task import get_task
 
-#: Environment variables that pin BLAS/OpenMP pools to one thread in worker processes
-#: (multi-threaded BLAS made small batched matmuls 5x slower on this machine).
-
-#: Default settings per method (both tuned on the baseline/nominal benchmark, docs/rl.md).
+#: Default settings per method (both tuned on the cart-pole's baseline/nominal benchmark,
+#: docs/rl.md); a task's :attr:`~soaprl.task.Task.search_defaults` override them.
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
     "power": asdict(PowerConfig()),
     "cem": asdict(CEMConfig()),
@@ -39,10 +38,12 @@ DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
 class TrainConfig:
     """One learning curve's settings: task, scenario, reward, search, budget and seed."""
 
-    scenario: str = "nominal"
-    """Transfer scenario name (one of the task's :attr:`~soaprl.task.Task.scenarios`)."""
+    task: str = "cartpole"
+    """Task name or task-file path (:func:`soaprl.task.get_task`)."""
+    scenario: str | None = None
+    """Scenario name (one of the task's :attr:`~soaprl.task.Task.scenarios`; None: the first)."""
     reward: dict[str, Any] | None = None
-    """A :meth:`LinearReward.to_dict` body, or None for the baseline (+1 per step)."""
+    """A :meth:`LinearReward.to_dict` body, or None for the env's own reward (the baseline)."""
     reward_name: str = "baseline"
     """Label of the reward in results (``baseline``, ``soap``, a file name...)."""
     init_theta: tuple[float, ...] | None = None
@@ -50,7 +51,7 @@ class TrainConfig:
     method: str = "power"
     """Policy search: ``power`` or ``cem``."""
     search: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the method's settings (:data:`DEFAULT_SEARCH`)."""
+    """Overrides of the method's settings (:data:`DEFAULT_SEARCH`, then the task's)."""
     restart_patience: int = 100
     """Episodes without progress (while the best rollout still fails) before a restart."""
     restart_tol: float = 0.1
@@ -59,75 +60,99 @@ class TrainConfig:
     """Episodes (exploration rollouts) per run."""
     eval_every: int = 10
     """Evaluate the mean policy without exploration after every this many episodes."""
-    max_steps: int = 5000
-    """Step cap of an episode."""
+    max_steps: int | None = None
+    """Step cap of an episode (None: the task's)."""
+    roll_out_start: bool | None = None
+    """Roll the start out unperturbed as the first episode (None: the task's default)."""
+    rollout_options: dict[str, Any] = field(default_factory=dict)
+    """Keyword options of the task's rollout factory (e.g. the arm's ``policy`` parameterization)."""
     seed: int = 0
     """Root seed; run i uses SeedSequence(seed, spawn_key=(i,))."""
-    task: str = "cartpole"
-    """Task name or task-file path (:func:`soaprl.task.get_task`)."""
 
     def __post_init__(self) -> None:
-        get_task(self.task).scenario(self.scenario)
+        task = get_task(self.task)
+        task.scenario(self.scenario)
         if self.method not in METHODS:
             raise SoaprlError(f"unknown search method {self.method!r}; choose from "
                               f"{', '.join(METHODS)}")
-        if self.episodes < 1:
-            raise SoaprlError(f"--episodes must be >= 1, got {self.episodes}")
-        if self.eval_every < 1:
-            raise SoaprlError(f"eval_every must be >= 1, got {self.eval_every}")
-        if self.max_steps < 1:
-            raise SoaprlError(f"max_steps must be >= 1, got {self.max_steps}")
-        if self.seed < 0:
-            raise SoaprlError(f"--seed must be >= 0, got {self.seed}")
+        for name, value in (("episodes", self.episodes), ("eval_every", self.eval_every)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise SoaprlError(f"--{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
+        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
+            raise SoaprlError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise SoaprlError(f"--seed must be an integer >= 0, got {self.seed!r}")
 
     @property
     def search_options(self) -> dict[str, Any]:
-        """The method's defaults with this config's overrides."""
-        return {**DEFAULT_SEARCH[self.method], **self.search}
+        """The method's defaults, then the task's, then this config's overrides."""
+        task = get_task(self.task)
+        return {**DEFAULT_SEARCH[self.method], **dict(task.search_defaults.get(self.method, {})),
+                **self.search}
+
+    @property
+    def start_rolled_out(self) -> bool:
+        """Whether the first episode rolls out the start (the config's, else the task's)."""
+        if self.roll_out_start is not None:
+            return bool(self.roll_out_start)
+        return bool(get_task(self.task).roll_out_start)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (with the resolved search options)."""
+        """JSON-ready dict with the resolved search options and the task's identity."""
         d = asdict(self)
         d["init_theta"] = None if self.init_theta is None else list(self.init_theta)
         d["search"] = self.search_options
+        d["scenario"] = get_task(self.task).scenario(self.scenario).name
+        d["roll_out_start"] = self.start_rolled_out
+        d["task_hash"] = get_task(self.task).source_hash
         return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict` (a task file's hash is checked against the file)."""
         data = dict(data)
+        recorded_hash = data.pop("task_hash", None)
         if data.get("init_theta") is not None:
             data["init_theta"] = tuple(float(v) for v in data["init_theta"])
-        return cls(**data)
+        try:
+            config = cls(**data)
+        except TypeError as exc:
+            raise SoaprlError(f"bad training config: {exc}") from None
+        task = get_task(config.task)
+        task.check_identity({"task": task.name, "task_hash": recorded_hash}, "this training config")
+        return config
 
     def config_hash(self) -> str:
         """SHA-256 of the canonical JSON of everything that shapes a run's numbers."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
+        return hashlib.sha256(canonical(self.to_dict()).encode()).hexdigest()
 
     def run_key(self, run_index: int) -> str:
-        """Key of run ``run_index``: hash of (config hash, index); a sweep skips known keys."""
+        """Key of run ``run_index``: hash of (config hash, index)."""
         return hashlib.sha256(f"{self.config_hash()}:{run_index}".encode()).hexdigest()[:32]
 
 
 @dataclass(frozen=True)
 class RunResult:
-    """One run's learning curve and final policy."""
+    """One run's two learning curves and final policy."""
 
     run_index: int
     """Which run of the config (its seed is SeedSequence(seed, spawn_key=(run_index,)))."""
     key: str
     """:meth:`TrainConfig.run_key` of this run."""
     steps: np.ndarray
-    """(episodes,) steps balanced by each exploration rollout."""
+    """(episodes,) length of each exploration rollout (steps balanced, on the cart-pole)."""
     returns: np.ndarray
     """(episodes,) return of each rollout under the optimized reward."""
+    env_returns: np.ndarray
+    """(episodes,) return of each rollout under the env's own reward."""
     eval_episodes: np.ndarray
     """Episodes done before each evaluation of the mean policy (0, N, 2N, ..., episodes)."""
     eval_steps: np.ndarray
-    """Steps balanced by the mean policy at those points."""
+    """Length of the mean policy's episode at those points."""
     eval_returns: np.ndarray
     """Its return under the optimized reward."""
+    eval_env_returns: np.ndarray
+    """Its return under the env's own reward."""
     final_theta: np.ndarray
     """The mean policy's weights at the end."""
     restarts: int
@@ -135,12 +160,32 @@ class RunResult:
     wall_time: float
     """Seconds this run took."""
 
+    _ARRAYS = ("steps", "returns", "env_returns", "eval_episodes", "eval_steps", "eval_returns",
+               "eval_env_returns", "final_theta")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (what the results store keeps)."""
+        d: dict[str, Any] = {k: getattr(self, k).tolist() for k in self._ARRAYS}
+        d.update(run=self.run_index, key=self.key, restarts=int(self.restarts),
+                 seconds=float(self.wall_time))
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunResult:
+        """Inverse of :meth:`to_dict`."""
+        ints = {"steps", "eval_episodes", "eval_steps"}
+        arrays = {k: np.asarray(data[k], dtype=np.int64 if k in ints else np.float64) for k in cls._ARRAYS}
+        return cls(run_index=int(data["run"]), key=str(data["key"]), restarts=int(data["restarts"]),
+                   wall_time=float(data["seconds"]), **arrays)
+
     def summary(self, last: int = 100) -> dict[str, Any]:
-        """Scalars for printing: mean steps of the last ``last`` episodes, final evaluation."""
+        """Scalars for printing: means of the last ``last`` episodes, the final evaluation."""
         return {
             "run": self.run_index,
             "mean_steps_last": float(self.steps[-last:].mean()),
+            "mean_env_return_last": float(self.env_returns[-last:].mean()),
             "final_eval_steps": int(self.eval_steps[-1]),
+            "final_eval_env_return": float(self.eval_env_returns[-1]),
             "restarts": self.restarts,
         }
 
@@ -163,11 +208,17 @@ def make_rollout(config: TrainConfig) -> Rollout:
     task = get_task(config.task)
     scenario = task.scenario(config.scenario)
     reward = reward_from_config(config)
+    max_steps = config.max_steps if config.max_steps is not None else task.max_steps
     if task.make_rollout is not None:
-        return task.make_rollout(dict(scenario.env_options), reward=reward, max_steps=config.max_steps)
+        try:
+            return task.make_rollout(dict(scenario.env_options), reward=reward, max_steps=max_steps,
+                                     **config.rollout_options)
+        except TypeError as exc:
+            raise SoaprlError(f"bad rollout options for {task.name}: {exc}") from None
     from soaprl.rl.gym_rollout import GymRollout
 
-    return GymRollout(task, dict(scenario.env_options), reward=reward, max_steps=config.max_steps)
+    return GymRollout(task, dict(scenario.env_options), reward=reward, max_steps=max_steps,
+                      **config.rollout_options)
 
 
 def initial_theta(config: TrainConfig, n_params: int) -> np.ndarray:
@@ -195,39 +246,19 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
         config.search_options,
         RestartConfig(config.restart_patience, config.restart_tol),
     )
-    curves = run_policy_search(rollout, search, config.episodes, rng, eval_every=config.eval_every)
+    curves = run_policy_search(rollout, search, config.episodes, rng, eval_every=config.eval_every,
+                               roll_out_start=config.start_rolled_out)
     return RunResult(
         run_index=run_index,
         key=config.run_key(run_index),
         steps=curves.steps,
         returns=curves.returns,
+        env_returns=curves.env_returns,
         eval_episodes=curves.eval_episodes,
         eval_steps=curves.eval_steps,
         eval_returns=curves.eval_returns,
+        eval_env_returns=curves.eval_env_returns,
         final_theta=curves.final_theta,
         restarts=curves.restarts,
         wall_time=time.perf_counter() - start,
     )
-
-
-def train(
-    config: TrainConfig,
-    run_indices: Iterable[int],
-    *,
-    workers: int = 1,
-    runner: Callable[[TrainConfig, int], RunResult] = run_training,
-) -> Iterator[RunResult]:
-    """Yield the results of the given runs as they finish, on ``workers`` processes.
-
-    The runs go through :class:`soaprl.executors.LocalExecutor`: in this process,
-    in order, with one worker; on spawned workers with BLAS pinned to one thread otherwise.
-    """
-    from functools import partial
-
-    from soaprl.executors import LocalExecutor
-
-    indices = list(run_indices)
-    if workers < 1:
-        raise SoaprlError(f"--workers must be >= 1, got {workers}")
-    for _, result in LocalExecutor(workers).run(partial(runner, config), indices):
-        yield result

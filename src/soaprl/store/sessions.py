@@ -68,7 +68,7 @@ class SessionWriter:
     @classmethod
     def create(cls, path: str | Path, meta: dict[str, Any]) -> SessionWriter:
         """Start a new session file; refuses to overwrite an existing one."""
-        from soaprl import __version__
+        from soaprl._version import __version__
 
         path = Path(path)
         if path.exists():

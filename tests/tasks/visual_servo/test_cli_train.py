@@ -17,10 +17,10 @@ def test_train_visual_servo_with_a_taught_reward(cli, tmp_path):
     assert first.returncode == 0, first.stderr
     summary = json.loads(first.stdout)
     assert summary["reward"] == "soap" and summary["skipped"] == 0
-    assert summary["mean_baseline_return_last_10"] > summary["mean_baseline_return_first_10"]
+    assert summary["mean_env_return_last"] > summary["mean_env_return_first"]
     again = json.loads(cli(*args).stdout)
     assert again["skipped"] == 2
-    assert again["mean_baseline_return_last_10"] == summary["mean_baseline_return_last_10"]
+    assert again["mean_env_return_last"] == summary["mean_env_return_last"]
     # The same reward is refused for the cart-pole, and bad scenarios are named.
     assert_one_line_error(cli("train", "cartpole", "--reward", reward, "--runs", "1", "--out",
                               str(tmp_path / "c.db")))

@@ -11,21 +11,16 @@ import numpy as np
 import pytest
 
 from soaprl.errors import SoaprlError
-from soaprl.objectives.learners import get_learner
-from soaprl.objectives.reirl import ReirlConfig
-from soaprl.store.sessions import read_session
+from soaprl.experiments.jobs import run_teaching, teaching_payload
 from soaprl.tasks.visual_servo.experiment import (
-    CRITICAL_FRACTION,
     QUICK,
     TAUGHT_FACTOR,
     VisualServoExperiment,
     improved_runs,
-    reirl_eps_scale,
     reproduce_visual_servo,
-    run_teaching,
-    teaching_payload,
+    teaching_runs,
+    teaching_view,
 )
-from soaprl.tasks.visual_servo.task import visual_servo_reward_features
 from tests.conftest import assert_one_line_error, run_cli
 
 
@@ -37,8 +32,9 @@ def _numbers(summary: dict) -> dict:
 
 
 def test_each_teaching_run_ends_within_2x_of_the_reference(tmp_path):
-    job = {"payload": teaching_payload(QUICK, 0), "files": {"out": str(tmp_path / "t")}}
-    result = run_teaching(job)
+    payload = teaching_payload("visual-servo", QUICK.teacher, teaching_runs(QUICK, 0), QUICK.learners)
+    job = {"payload": payload, "files": {"out": str(tmp_path / "t")}}
+    result = teaching_view(run_teaching(job), tmp_path / "t")
     ref = result["reference_error"]
     assert 0.03 < ref < 0.06
     assert len(result["episodes"]) == 2 and all(2 <= n < 30 for n in result["episodes"])
@@ -51,32 +47,10 @@ def test_each_teaching_run_ends_within_2x_of_the_reference(tmp_path):
     assert result["session_hashes"][0] != result["session_hashes"][1]
     assert set(result["rewards"]) == {"soap", "reirl", "reirlp"}
     assert all((tmp_path / "t" / name).is_file() for name in result["rewards"].values())
-    # The critical eps rule: the Hoeffding bound where it leaves a reward, else just below the
-    # scale at which theta = 0 becomes the optimum; every learned reward is non-zero.
-    for name in ("reirl", "reirlp"):
-        scale, critical = result["learner_eps_scale"][name], result["learner_critical_scale"][name]
-        assert scale == pytest.approx(min(1.0, CRITICAL_FRACTION * critical))
-        assert any(result["reward_weights"][name])
-
-
-def test_the_critical_eps_scale_is_where_the_learned_reward_vanishes(tmp_path):
-    job = {"payload": teaching_payload(QUICK, 1), "files": {"out": str(tmp_path / "t")}}
-    run_teaching(job)
-    sessions = [read_session(tmp_path / "t" / f"run{k}.db") for k in (1, 2)]
-    spec = visual_servo_reward_features()
-    for name in ("reirl", "reirlp"):
-        scale, critical = reirl_eps_scale(name, sessions, spec, "critical")
-        assert reirl_eps_scale(name, sessions, spec, "default") == (None, critical)
-        above = get_learner(name, ReirlConfig(eps_scale=1.01 * critical)).learn(sessions, spec)
-        below = get_learner(name, ReirlConfig(eps_scale=0.99 * critical)).learn(sessions, spec)
-        assert not np.any(above.w) and np.count_nonzero(below.w) == 1
-    with pytest.raises(SoaprlError) as exc:
-        reirl_eps_scale("reirl", sessions, spec, "smallest")
-    assert "\n" not in str(exc.value)
 
 
 def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
-    one = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=False)
+    one = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=None)
     for name in ("report.md", "summary.json", "fig6.png", "fig6.svg", "fig7a.png", "fig7a.svg",
                  "fig7b.png", "fig7b.svg"):
         assert (tmp_path / "one" / name).is_file(), name
@@ -98,13 +72,13 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     assert _numbers(two) == _numbers(one)
 
     # A rerun into the same directory finds every job done and gives the same numbers.
-    again = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=False)
+    again = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=None)
     assert _numbers(again) == _numbers(one)
 
 
 def test_figure_6_alone_needs_no_rl(tmp_path):
     exp = replace(QUICK, teacher_seeds=(0,), max_episodes=(12, 12))
-    s = reproduce_visual_servo(tmp_path, figures=["6"], experiment=exp, progress=False)
+    s = reproduce_visual_servo(tmp_path, figures=["6"], experiment=exp, progress=None)
     assert s["claims"] == 1 and s["analysis"]["curves"] == {}
     assert (tmp_path / "fig6.png").is_file() and not (tmp_path / "fig7a.png").exists()
 
@@ -116,18 +90,18 @@ def test_improved_runs_criterion():
 
 def test_bad_input_is_a_one_line_error(tmp_path):
     with pytest.raises(SoaprlError) as exc:
-        reproduce_visual_servo(tmp_path, figures=["8"], progress=False)
+        reproduce_visual_servo(tmp_path, figures=["8"], progress=None)
     assert "\n" not in str(exc.value)
     bad = VisualServoExperiment(runs=0)
     with pytest.raises(SoaprlError):
-        reproduce_visual_servo(tmp_path, experiment=bad, progress=False)
-    for change in ({"policy": "rbf"}, {"method": "sgd"}, {"learner_eps": "zero"}):
+        reproduce_visual_servo(tmp_path, experiment=bad, progress=None)
+    for change in ({"policy": "rbf"}, {"method": "sgd"}):
         bad = replace(QUICK, **change)
         with pytest.raises(SoaprlError) as exc:
-            reproduce_visual_servo(tmp_path, experiment=bad, progress=False)
+            reproduce_visual_servo(tmp_path, experiment=bad, progress=None)
         assert "\n" not in str(exc.value)
     with pytest.raises(SoaprlError):
-        reproduce_visual_servo(tmp_path, quick=True, backend="slurm", progress=False)
+        reproduce_visual_servo(tmp_path, quick=True, backend="slurm", progress=None)
     assert_one_line_error(run_cli("reproduce", "visual-servo", "--figure", "9", "--out", str(tmp_path)))
     assert_one_line_error(run_cli("reproduce", "visual-servo", "--quick", "--workers", "0",
                                   "--out", str(tmp_path)))
@@ -135,8 +109,8 @@ def test_bad_input_is_a_one_line_error(tmp_path):
 
 def test_results_file_is_reused_only_for_identical_payloads(tmp_path: Path):
     exp = replace(QUICK, teacher_seeds=(0,), max_episodes=(12, 12), runs=1, episodes=10, window=2)
-    a = reproduce_visual_servo(tmp_path, experiment=exp, progress=False)
-    b = reproduce_visual_servo(tmp_path, experiment=replace(exp, rl_seed=1), progress=False)
+    a = reproduce_visual_servo(tmp_path, experiment=exp, progress=None)
+    b = reproduce_visual_servo(tmp_path, experiment=replace(exp, rl_seed=1), progress=None)
     assert _numbers(a)["teaching"] == _numbers(b)["teaching"]
     curve = [s["analysis"]["curves"]["baseline"]["curve_mean"] for s in (a, b)]
     assert curve[0] != curve[1]

@@ -16,7 +16,11 @@ def make_task() -> Task:
     """The ``visual-servo`` :class:`~soaprl.task.Task` (teaching on A1 + A4 at 30 Hz)."""
     from soaprl.tasks.visual_servo.baseline import REFERENCE
     from soaprl.tasks.visual_servo.env import DT, TEACH_JOINTS
-    from soaprl.tasks.visual_servo.rollout import make_visual_servo_rollout
+    from soaprl.tasks.visual_servo.rollout import (
+        VS_ROLL_OUT_START,
+        VS_SEARCH_OPTIONS,
+        make_visual_servo_rollout,
+    )
     from soaprl.tasks.visual_servo.task import (
         SCENARIOS,
         TASK_NAME,
@@ -46,6 +50,8 @@ def make_task() -> Task:
         reference_reward=REFERENCE,
         keyboard_view=visual_servo_view,
         studies={"paper": _paper_study},
+        search_defaults=VS_SEARCH_OPTIONS["p"],
+        roll_out_start=VS_ROLL_OUT_START["p"],
         source="builtin:visual-servo",
     )
 

@@ -15,7 +15,6 @@ finished job is committed to ``results.db`` (hash-keyed): a rerun skips what is 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Iterable, Sequence
@@ -35,10 +34,6 @@ FIGURES = ("6", "7")
 TAUGHT_FACTOR = 2.0
 #: Fig. 7b: the learned return must correlate with the baseline return at least this much.
 TRACKING_CORRELATION = 0.7
-#: How the experiment sets REIRL's and REIRLp's ``eps_scale`` (see :func:`reirl_eps_scale`).
-LEARNER_EPS_RULES = ("critical", "default")
-#: ``critical`` rule: this fraction of the scale at which theta = 0 stops being the dual's optimum.
-CRITICAL_FRACTION = 0.9
 
 
 @dataclass(frozen=True)
@@ -67,10 +62,9 @@ class VisualServoExperiment:
     roll_out_start: bool | None = None
     """The first RL episode rolls out the start policy unperturbed (None: the policy's default,
     ``soaprl.tasks.visual_servo.rollout.VS_ROLL_OUT_START``, on for ``p``)."""
-    learner_eps: str = "critical"
-    """REIRL/REIRLp ``eps_scale`` per teacher seed: ``critical`` (the Hoeffding bound, or just
-    below the largest scale that still gives a non-zero reward; :func:`reirl_eps_scale`) or
-    ``default`` (the learners' default)."""
+    learners: dict[str, Any] = field(default_factory=dict)
+    """Options of the IRL learners, the same for every teacher seed (e.g. ``{"reirl": {"eps_scale":
+    1.0}}``); empty: the learners' defaults (REIRL's epsilon from Boularias et al.'s bound)."""
     rl_seed: int = 0
     """Root seed of the RL runs; run j of every reward uses [rl_seed, j] (common random numbers)."""
     window: int = 10
@@ -92,173 +86,65 @@ def _jsonable(options: dict[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+# --- jobs: the generic teaching and training jobs, and their results as the analysis reads them ---
 
 
-# --- jobs -------------------------------------------------------------------------------------
-
-
-def teaching_payload(exp: VisualServoExperiment, seed: int) -> dict[str, Any]:
-    """The payload of one teaching stage: two chained SOAP runs of teacher seed ``seed``."""
+def teaching_runs(exp: VisualServoExperiment, seed: int) -> list[dict[str, Any]]:
+    """The two chained teaching runs of teacher seed ``seed`` (TeachConfig seeds 2s and 2s + 1)."""
     from soaprl.tasks.visual_servo.task import TEACH_ENV_OPTIONS
 
+    # Both runs see the same deterministic env and start from a zero policy, so they need
+    # different teacher seeds or the second would replay the first.
+    n = len(exp.max_episodes)
+    return [{"seed": n * int(seed) + k, "max_episodes": int(m), "env_options": dict(TEACH_ENV_OPTIONS)}
+            for k, m in enumerate(exp.max_episodes)]
+
+
+def teaching_view(result: dict[str, Any], tdir: Path) -> dict[str, Any]:
+    """A generic teaching job's result in the analysis's terms (tracking errors, reward weights)."""
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.tasks.visual_servo.task import teaching_reference_error
+
+    per_step = 100.0 * 600  # eq. 8 scale x steps: return -> mean tracking error
+    weights, eps = {}, {}
+    for name, file in result["rewards"].items():
+        reward = LinearReward.load(tdir / file)
+        weights[name] = reward.effective_w.tolist()
+        eps[name] = reward.config.get("eps_scale")
     return {
-        "kind": "vs-teach",
-        "teacher": exp.teacher,
-        "seed": int(seed),
-        "max_episodes": [int(m) for m in exp.max_episodes],
-        "env_options": _jsonable(TEACH_ENV_OPTIONS),
-        "learner_eps": exp.learner_eps,
-    }
-
-
-def reirl_eps_scale(name: str, sessions: Sequence[Any], spec: Any, rule: str) -> tuple[float | None, float]:
-    """The ``eps_scale`` the experiment gives learner ``name`` (reirl/reirlp), and the critical scale.
-
-    At theta = 0 the REIRL dual's smooth gradient is f_hat - E_Q[f], so theta = 0 is its maximum
-    exactly when |f_hat_i - E_Q[f_i]| <= eps_i for every feature: above the critical scale
-    c* = max_i |f_hat_i - E_Q[f_i]| / eps_i(scale 1) the learned reward is identically zero.
-    ``critical`` takes the Hoeffding bound itself (scale 1) when c* > 1, else
-    :data:`CRITICAL_FRACTION` x c*: the strongest L1 term that still leaves a reward, whose
-    support is the feature the experts lead the samples on most. ``default`` returns None (the
-    learner's own default) and still reports c*.
-    """
-    from soaprl.objectives.reirl import ReirlConfig, build_problem
-
-    if rule not in LEARNER_EPS_RULES:
-        raise SoaprlError(f"unknown learner eps rule {rule!r}; choose from {', '.join(LEARNER_EPS_RULES)}")
-    problem, _ = build_problem(sessions, spec, ReirlConfig(eps_scale=1.0), name == "reirlp")
-    gap = np.abs(problem.f_hat - np.exp(problem.log_q) @ problem.samples)
-    ratios = np.where(problem.eps > 0, gap / np.where(problem.eps > 0, problem.eps, 1.0), np.inf)
-    critical = float(ratios.max())
-    if rule == "default":
-        return None, critical
-    return min(1.0, CRITICAL_FRACTION * critical), critical
-
-
-def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
-    """Teach the two chained runs, learn REIRL and REIRLp from both, save the three rewards.
-
-    Also measures each run's final policy on a fresh episode without the teacher, against the
-    reference controller on the same joints.
-    """
-    from soaprl.objectives.learners import get_learner
-    from soaprl.objectives.reirl import ReirlConfig
-    from soaprl.tasks.visual_servo.rollout import VisualServoRollout
-    from soaprl.tasks.visual_servo.task import make_visual_servo_env, visual_servo_reward_features
-    from soaprl.tasks.visual_servo.teacher import reference_tracking_error
-    from soaprl.teaching import TeachConfig, teach
-
-    t0 = time.perf_counter()
-    p, out = job["payload"], Path(job["files"]["out"])
-    out.mkdir(parents=True, exist_ok=True)
-    env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
-    reference = reference_tracking_error(make_visual_servo_env(**env_options))
-    rollout = VisualServoRollout(env_options)
-    reward, sessions = None, []
-    episodes, solved, errors, policy_errors = [], [], [], []
-    for run, budget in enumerate(p["max_episodes"]):
-        path = out / f"run{run + 1}.db"
-        # A job that died half-way left a partial session; it is redone from scratch.
-        for stale in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
-            stale.unlink(missing_ok=True)
-        # Both runs see the same deterministic env and start from a zero policy, so they
-        # need different teacher seeds or the second would replay the first.
-        cfg = TeachConfig(task="visual-servo", teacher=p["teacher"], seed=2 * p["seed"] + run,
-                          max_episodes=int(budget), env_options=env_options)
-        result = teach(cfg, path, init_reward=reward)
-        reward = result.reward
-        sessions.append(result.session)
-        episodes.append(len(result.session.episodes))
-        solved.append(bool(result.solved))
-        errors.append([float(ep.extra["mean_tracking_error"]) for ep in result.session.episodes])
-        final = rollout.run(result.policy.theta)
-        policy_errors.append(rollout.tracking_error(final.baseline_return))
-    rewards = {"soap": reward}
-    eps_scales, criticals = {}, {}
-    spec = visual_servo_reward_features()
-    for name in ("reirl", "reirlp"):
-        scale, criticals[name] = reirl_eps_scale(name, sessions, spec, p.get("learner_eps", "default"))
-        config = ReirlConfig() if scale is None else ReirlConfig(eps_scale=scale)
-        eps_scales[name] = config.eps_scale
-        rewards[name] = get_learner(name, config).learn(sessions, spec)
-    files, hashes, weights = {}, {}, {}
-    for name, rw in rewards.items():
-        path = rw.save(out / f"reward-{name}.json")
-        files[name] = path.name
-        hashes[name] = _sha256(path)
-        weights[name] = rw.effective_w.tolist()
-    return {
-        "episodes": episodes,
-        "solved": solved,
-        "errors": errors,
-        "policy_errors": policy_errors,
-        "reference_error": reference,
-        "rewards": files,
-        "reward_hashes": hashes,
+        **result,
+        "errors": [[float(x["mean_tracking_error"]) for x in run] for run in result["extras"]],
+        "policy_errors": [-float(r) / per_step for r in result["policy_returns"]],
+        "reference_error": teaching_reference_error(),
         "reward_weights": weights,
-        "learner_eps_scale": eps_scales,
-        "learner_critical_scale": criticals,
-        "session_hashes": [s.content_hash for s in sessions],
-        "seconds": time.perf_counter() - t0,
+        "learner_eps_scale": eps,
     }
 
 
-def train_payload(
-    exp: VisualServoExperiment, reward: str, reward_hash: str | None, teacher_seed: int, run: int
-) -> dict[str, Any]:
-    """The payload of one RL run on the locked arm."""
-    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START
-    from soaprl.tasks.visual_servo.task import TRANSFER_ENV_OPTIONS
+def train_config(exp: VisualServoExperiment, reward: Any, name: str) -> Any:
+    """The :class:`~soaprl.rl.training.TrainConfig` of one reward's runs on the locked arm."""
+    from soaprl.rl.training import TrainConfig
+    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
-    anchor = VS_ROLL_OUT_START.get(exp.policy, False) if exp.roll_out_start is None else exp.roll_out_start
+    anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
+    return TrainConfig(task="visual-servo", scenario="locked-arm", reward=reward, reward_name=name,
+                       method=exp.method, episodes=exp.episodes, eval_every=max(1, exp.window),
+                       search={**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options},
+                       roll_out_start=bool(anchor), rollout_options={"policy": exp.policy},
+                       seed=exp.rl_seed)
 
+
+def run_view(result: dict[str, Any]) -> dict[str, Any]:
+    """A generic RL run's result in the analysis's terms (eq. 8 returns, tracking error)."""
+    final = float(result["eval_env_returns"][-1])
     return {
-        "kind": "vs-train",
-        "reward": reward,
-        "reward_hash": reward_hash,
-        "teacher_seed": int(teacher_seed),
-        "env_options": _jsonable(TRANSFER_ENV_OPTIONS),
-        "episodes": int(exp.episodes),
-        "method": exp.method,
-        "policy": exp.policy,
-        "roll_out_start": bool(anchor),
-        "search_options": dict(exp.search_options),
-        "seed": [int(exp.rl_seed), int(run)],
+        **result,
+        "episodes": len(result["env_returns"]),
+        "baseline_returns": result["env_returns"],
+        "learned_returns": result["returns"],
+        "final_baseline_return": final,
+        "final_tracking_error": -final / (100.0 * 600),
     }
-
-
-def run_train(job: dict[str, Any]) -> dict[str, Any]:
-    """One RL run: :func:`soaprl.tasks.visual_servo.rollout.train_visual_servo_run` on the payload."""
-    from soaprl.objectives.reward import LinearReward
-    from soaprl.tasks.visual_servo.task import TASK_NAME, visual_servo_reward_features
-
-    p = job["payload"]
-    reward = None
-    if p["reward"] != "baseline":
-        path = Path(job["files"]["reward"])
-        if _sha256(path) != p["reward_hash"]:
-            raise SoaprlError(f"{path} changed since the teaching stage wrote it; rerun into a new --out")
-        reward = LinearReward.load(path, task=TASK_NAME, spec=visual_servo_reward_features())
-    return _train_on(p, reward)
-
-
-def run_train_given_reward(job: dict[str, Any]) -> dict[str, Any]:
-    """One ``soaprl train visual-servo`` run: the reward's body travels in the payload."""
-    from soaprl.objectives.reward import LinearReward
-
-    p = job["payload"]
-    return _train_on(p, None if p["reward"] is None else LinearReward.from_dict(p["reward"]))
-
-
-def _train_on(p: dict[str, Any], reward: Any) -> dict[str, Any]:
-    from soaprl.tasks.visual_servo.rollout import train_visual_servo_run
-
-    env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in p["env_options"].items()}
-    return train_visual_servo_run(reward, env_options, p["episodes"], p["seed"], p["method"],
-                                  policy=p.get("policy", "grid"), search_options=p.get("search_options"),
-                                  roll_out_start=p.get("roll_out_start", False))
 
 
 # --- analysis ---------------------------------------------------------------------------------
@@ -571,7 +457,7 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
 
 def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
             backend: str, n_ok: int, n_all: int) -> str:
-    from soaprl import __version__
+    from soaprl._version import __version__
     from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
     options = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
@@ -620,7 +506,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
               "IBVS's tracking episode earns than holding still, and than keeping the target at the best "
               "point of the frame's edge (where a lost target is reported), as a fraction of the "
               "reward's range. A negative margin means the reward prefers that behaviour to tracking. "
-              f"REIRL/REIRLp eps_scale rule: `{exp.learner_eps}`.", "",
+              f"REIRL/REIRLp options (the same for every teacher seed): `{exp.learners or 'defaults'}`.", "",
               "| teacher seed | reward | eps_scale | centre's percentile | peak (x, y) | tracking - holding "
               "still | tracking - edge |", "|---|---|---|---|---|---|---|"]
     for s, checks in sorted(a["reward_checks"].items(), key=lambda kv: int(kv[0])):
@@ -706,41 +592,42 @@ def _claim_line(c: dict[str, Any]) -> str:
 
 def run_experiment(
     exp: VisualServoExperiment, out: Path, executor: Any, *, figures: Sequence[str] = FIGURES,
-    progress: bool = True,
+    progress: Any = None,
 ) -> tuple[dict[int, dict[str, Any]], dict[int, Path], dict[str, list[dict[str, Any]]]]:
-    """Teach every seed, then every RL run (skipping finished jobs); returns the results."""
-    from soaprl.experiments.runner import JobRunner
-    from soaprl.experiments.store import SweepStore, job_key
+    """Teach every seed, then every RL run (skipping finished jobs); returns the results.
 
-    store = SweepStore(out / "results.db")
-    try:
+    The jobs are the generic ones (:mod:`soaprl.experiments.jobs`) in the one results store.
+    """
+    from soaprl.experiments.jobs import teaching_payload, train_jobs
+    from soaprl.experiments.runner import JobRunner
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.store.results import ResultsStore, job_key
+
+    with ResultsStore(out / "results.db") as store:
         runner = JobRunner(store, executor, progress)
         teach_jobs = {}
         for s in exp.teacher_seeds:
-            payload = teaching_payload(exp, s)
+            payload = teaching_payload("visual-servo", exp.teacher, teaching_runs(exp, s), exp.learners)
             key = job_key(payload)
             tdir = out / "teaching" / f"seed{s}-{key[:10]}"
             teach_jobs[s] = {"key": key, "payload": payload, "files": {"out": str(tdir)}}
         runner.run(list(teach_jobs.values()), "visual-servo teaching")
-        teaching = {s: store.get(j["key"]) for s, j in teach_jobs.items()}
         dirs = {s: Path(j["files"]["out"]) for s, j in teach_jobs.items()}
+        teaching = {s: teaching_view(store.get(j["key"]), dirs[s]) for s, j in teach_jobs.items()}
         runs: dict[str, list[dict[str, Any]]] = {}
         if "7" in figures:
-            train_jobs: dict[tuple[str, int], dict[str, Any]] = {}
+            jobs: dict[tuple[str, int], dict[str, Any]] = {}
             for name in REWARDS:
                 for j in range(exp.runs):
                     s = exp.teacher_seeds[j % len(exp.teacher_seeds)]
-                    learned = name != "baseline"
-                    digest = teaching[s]["reward_hashes"][name] if learned else None
-                    payload = train_payload(exp, name, digest, s if learned else -1, j)
-                    files = {"reward": str(dirs[s] / teaching[s]["rewards"][name]) if learned else None}
-                    train_jobs[(name, j)] = {"key": job_key(payload), "payload": payload, "files": files}
-            runner.run(list(train_jobs.values()), "visual-servo RL runs")
-            runs = {name: [store.get(train_jobs[(name, j)]["key"]) for j in range(exp.runs)]
+                    body = None
+                    if name != "baseline":
+                        body = LinearReward.load(dirs[s] / teaching[s]["rewards"][name]).to_dict()
+                    jobs[(name, j)] = train_jobs(train_config(exp, body, name), [j])[0]
+            runner.run(list(jobs.values()), "visual-servo RL runs")
+            runs = {name: [run_view(store.get(jobs[(name, j)]["key"])) for j in range(exp.runs)]
                     for name in REWARDS}
         return teaching, dirs, runs
-    finally:
-        store.close()
 
 
 def reproduce_visual_servo(
@@ -752,14 +639,14 @@ def reproduce_visual_servo(
     figures: Sequence[str] | None = None,
     *,
     experiment: VisualServoExperiment | None = None,
-    progress: bool = True,
+    progress: Any = None,
 ) -> dict[str, Any]:
     """Run (or finish) the reproduction into ``out``: figures, `report.md`, `summary.json`.
 
     ``figures`` picks among ``6`` and ``7`` (default both); ``experiment`` overrides the full or
     quick settings. Returns the summary (also written as `summary.json`).
     """
-    from soaprl import __version__
+    from soaprl._version import __version__
     from soaprl.executors import make_executor
 
     chosen = list(figures or FIGURES)
@@ -773,8 +660,6 @@ def reproduce_visual_servo(
 
     if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
         raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")
-    if exp.learner_eps not in LEARNER_EPS_RULES:
-        raise SoaprlError(f"visual-servo: learner_eps must be one of {', '.join(LEARNER_EPS_RULES)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     executor = make_executor(backend, workers=workers, address=address)
@@ -805,12 +690,11 @@ __all__ = [
     "VisualServoExperiment",
     "analyse",
     "improved_runs",
-    "reirl_eps_scale",
     "reproduce_visual_servo",
     "reward_signal",
     "run_experiment",
-    "run_teaching",
-    "run_train",
-    "teaching_payload",
-    "train_payload",
+    "teaching_runs",
+    "teaching_view",
+    "train_config",
+    "run_view",
 ]

@@ -1,0 +1,14 @@
+"""The engine version: bumped with every change that alters the numbers soaprl computes.
+
+Results are keyed by what decides their numbers (task, config, reward, seed), but the code
+that turns those into numbers changes too: a fixed search rule, a new kernel. Every stored
+result records :data:`ENGINE_VERSION`; a results file of another engine version is refused
+(or recomputed on request), so numbers of two engines are never mixed in one figure.
+
+``tests/test_engine_version.py`` pins a fingerprint of reference outputs (rollouts, a short
+policy search, a teaching run) to this number: changing the numbers without bumping it fails.
+"""
+
+#: History: 1 = soaprl 0.1.0; 2 = PoWER's memory admits ties (capped returns no longer freeze
+#: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)).
+ENGINE_VERSION = 2
