@@ -1,0 +1,70 @@
+"""The engine version moves with the numbers: a fingerprint of reference outputs is pinned to it.
+
+If this test fails, the code now computes different numbers than the engine version it
+declares. If the change is intended, bump ``soaprl.engine.ENGINE_VERSION`` and add the new
+fingerprint to :data:`FINGERPRINTS` (results files of the old engine are then refused
+instead of being mixed with new numbers); if not, the change is a regression.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+
+from soaprl.engine import ENGINE_VERSION
+from soaprl.objectives.reward import LinearReward
+from soaprl.rl.training import TrainConfig, make_rollout, run_training
+from soaprl.task import get_task
+from tests.rl.helpers import lqr_theta
+
+#: Engine version -> fingerprint of :func:`reference_outputs`.
+FINGERPRINTS = {
+    2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",
+}
+
+
+def _round(values: object) -> list[float]:
+    # Eight significant digits: far above the kernels' round-off, far below any real change.
+    arr = np.atleast_1d(np.asarray(values, dtype=np.float64))
+    return [float(f"{v:.8g}") for v in arr]
+
+
+def reference_outputs() -> dict[str, list[float]]:
+    """Rollouts and short policy searches of both built-in tasks, under both reward kinds."""
+    cart = get_task("cartpole")
+    spec = cart.reward_features()
+    rng = np.random.default_rng(0)
+    reward = LinearReward(spec, rng.normal(size=spec.n_features), task="cartpole", method="test")
+    out: dict[str, list[float]] = {}
+    for name, body in (("baseline", None), ("learned", reward.to_dict())):
+        config = TrainConfig(reward=body, reward_name=name, episodes=60, eval_every=20, max_steps=300,
+                             seed=3)
+        run = run_training(config, 1)
+        out[f"cartpole-{name}-steps"] = _round(run.steps)
+        out[f"cartpole-{name}-returns"] = _round(run.returns)
+        out[f"cartpole-{name}-theta"] = _round(run.final_theta[:16])
+        out[f"cartpole-{name}-lqr"] = _round(make_rollout(config).run(lqr_theta()).ret)
+    vs = TrainConfig(task="visual-servo", scenario="locked-arm", episodes=12, eval_every=6, seed=1)
+    run = run_training(vs, 0)
+    out["visual-servo-env-returns"] = _round(run.env_returns)
+    out["visual-servo-theta"] = _round(run.final_theta)
+    return out
+
+
+def fingerprint() -> str:
+    """SHA-256 of the canonical JSON of :func:`reference_outputs`."""
+    text = json.dumps(reference_outputs(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def test_the_numbers_match_the_declared_engine_version():
+    got = fingerprint()
+    assert ENGINE_VERSION in FINGERPRINTS, (
+        f"engine version {ENGINE_VERSION} has no recorded fingerprint; add {ENGINE_VERSION}: {got!r}"
+    )
+    assert FINGERPRINTS[ENGINE_VERSION] == got, (
+        f"the numbers changed (fingerprint {got}) but soaprl.engine.ENGINE_VERSION is still "
+        f"{ENGINE_VERSION}: bump it and record the new fingerprint in tests/test_engine_version.py"
+    )
