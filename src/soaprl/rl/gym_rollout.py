@@ -146,7 +146,8 @@ class GymRollout:
         self.max_steps = int(cap)
         self.reward = reward
         if reward is not None:
-            reward.check_task(self.task.name, self.task.reward_features())
+            reward.check_task(self.task.name, self.task.reward_features(),
+                              task_hash=self.task.source_hash)
             if reward.spec.state_size != state_size:
                 raise SoaprlError("the reward's features do not fit the task's state")
         self._p = _grid(self.policy_spec)
