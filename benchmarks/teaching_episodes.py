@@ -41,12 +41,18 @@ def main() -> None:
     """Run the grid and print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--teacher", action="append", default=None,
+                        help="only these teacher presets (repeatable; default: all rows)")
     args = parser.parse_args()
     settings = [
         ("noisy", "auto (off: no delay)", CoachConfig()),
         ("human-like", "on (0.1-0.3 s)", CoachConfig()),
         ("human-like", "off", CoachConfig.without_credit_assignment()),
+        # It corrects the present state it predicts, so COACH credits the present step.
+        ("human-like-anticipating", "auto (off: anticipates)", CoachConfig()),
     ]
+    if args.teacher:
+        settings = [s for s in settings if s[0] in args.teacher]
     with tempfile.TemporaryDirectory() as tmp:
         for teacher, label, coach in settings:
             t0 = time.time()
@@ -55,7 +61,7 @@ def main() -> None:
                 n = np.array([r[i] for r in runs])
                 ok = int(np.sum(n <= budget))
                 shown = ["-" if v > budget else str(v) for v in n]
-                print(f"{teacher:10s} credit {label:20s} run {i + 1}: median {np.median(n):5.1f} "
+                print(f"{teacher:24s} credit {label:20s} run {i + 1}: median {np.median(n):5.1f} "
                       f"episodes, balanced within {budget} in {ok}/{args.seeds} seeds  "
                       f"[{' '.join(shown)}]", flush=True)
             print(f"  ({time.time() - t0:.0f} s)", flush=True)

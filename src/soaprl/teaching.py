@@ -46,6 +46,9 @@ class TeachConfig:
     """COACH settings."""
     noise_overrides: dict[str, Any] = field(default_factory=dict)
     """Overrides of the teacher preset's noise knobs."""
+    criterion: str | None = None
+    """What a simulated teacher's preferences compare: one of the task teacher's criteria
+    (the cart-pole's: ``steps``, ``steady``); None: the teacher's default."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -201,12 +204,14 @@ def teach(
         episodes = list(done.episodes)
     noise = None
     if teacher is None:
+        chosen = {} if config.criterion is None else {"criterion": config.criterion}
         noise = preset(config.teacher, dt=task.dt, max_episodes=config.max_episodes,
-                       **config.noise_overrides)
+                       **chosen, **config.noise_overrides)
         # Resuming reseeds from (seed, episodes done) so the rest is reproducible too.
         rng = np.random.default_rng([config.seed, len(episodes)])
         teacher = task.make_teacher(noise, rng, env)
-    reacts_late = noise is None or noise.delay_steps > 0
+    # A person reacts late; an anticipating simulated teacher corrects the present state.
+    reacts_late = noise is None or noise.corrections_lag
     coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
     if resume:
         writer = SessionWriter.append_to(session_path)

@@ -35,7 +35,12 @@ def teach(
     task: str = typer.Argument(
         ..., help="Task to teach: a registered name (cartpole, visual-servo) or a task file (*.toml)."
     ),
-    teacher: str = typer.Option("noisy", help="oracle, noisy, human-like, or keyboard."),
+    teacher: str = typer.Option(
+        "noisy", help="oracle, noisy, human-like, human-like-anticipating, or keyboard."
+    ),
+    criterion: str = typer.Option(
+        None, help="What a simulated teacher prefers (cart-pole: steps, steady; default: steps)."
+    ),
     seed: int = typer.Option(0, help="Seed of the simulated teacher's noise."),
     init_state: str = typer.Option(
         None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot; "
@@ -76,6 +81,8 @@ def teach(
         raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
     if max_episodes < 1:
         raise SoaprlError("--max-episodes must be at least 1")
+    if criterion is not None and teacher == "keyboard":
+        raise SoaprlError("--criterion is a simulated teacher's setting; a person prefers as they see fit")
     env_options: dict[str, object] = parse_env_options(env)
     if init_state is not None:
         # As long as the task's own start state, where it has one.
@@ -89,7 +96,7 @@ def teach(
         coach = CoachConfig().resolved(spec_task.dt, teacher_reacts_late=True)
     config = TeachConfig(
         task=task_ref, teacher=teacher, seed=seed, env_options=env_options,
-        max_episodes=max_episodes, coach=coach,
+        max_episodes=max_episodes, coach=coach, criterion=criterion,
     )
     # Build the env once up front so bad parameters fail before any file is written.
     _check_env_options(spec_task, env_options)

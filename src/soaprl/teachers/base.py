@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Protocol, runtime_checkable
 
@@ -55,7 +55,7 @@ class TeachingStopped(SoaprlError):
 
 @dataclass(frozen=True)
 class TeacherNoise:
-    """All noise knobs of a simulated teacher in one place."""
+    """All settings of a simulated teacher in one place: its noise knobs, what it prefers."""
 
     feedback_p0: float = 0.6
     """Probability of giving feedback at the session's first step."""
@@ -73,6 +73,14 @@ class TeacherNoise:
     """'Can't tell' (p = 0) when the two outcomes differ by at most this."""
     max_episodes: int = 100
     """Green light at the latest after this many episodes."""
+    criterion: str | None = None
+    """What the preferences compare: one of the task teacher's named criteria
+    (:attr:`ReferenceTeacher.criteria`; the cart-pole's: ``steps``, ``steady``); None: the
+    teacher's default outcome."""
+    anticipate: bool = False
+    """Act on the present state predicted from what was perceived ``delay_steps`` ago (and from
+    the known fixed start before anything is perceived), where the task's teacher can predict
+    (:attr:`ReferenceTeacher.predict`); False: judge the delayed state itself."""
 
     def __post_init__(self) -> None:
         for name in ("feedback_p0", "flip_prob", "preference_mistake"):
@@ -84,18 +92,30 @@ class TeacherNoise:
                 raise SoaprlError(f"teacher noise {name} must be >= 0")
         if self.delay_steps < 0 or self.max_episodes < 1:
             raise SoaprlError("teacher noise: delay_steps >= 0 and max_episodes >= 1 required")
+        if self.criterion is not None and (not isinstance(self.criterion, str) or not self.criterion):
+            raise SoaprlError(f"teacher criterion must be a non-empty name, got {self.criterion!r}")
+
+    @property
+    def corrections_lag(self) -> bool:
+        """Corrections concern a past state (a delay, not anticipated): COACH should spread
+        their credit over the steps before (its credit assignment)."""
+        return self.delay_steps > 0 and not self.anticipate
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return asdict(self)
 
 
-#: Named presets. ``human-like`` adds 0.2 s of reaction delay at the cart-pole's 50 Hz; tasks
-#: with another step rate rescale ``delay_steps`` with :func:`preset`'s ``dt``.
+#: Named presets. ``human-like`` adds 0.2 s of reaction delay at the cart-pole's 50 Hz and judges
+#: the state it saw that long ago; ``human-like-anticipating`` has the same delay but acts on the
+#: present state it predicts (see :class:`ReferenceTeacher`), as a person who has learned the
+#: fixed start does. Tasks with another step rate rescale ``delay_steps`` with :func:`preset`'s
+#: ``dt``.
 PRESETS: dict[str, TeacherNoise] = {
     "oracle": TeacherNoise(feedback_p0=0.6, flip_prob=0.0, preference_mistake=0.0),
     "noisy": TeacherNoise(),
     "human-like": TeacherNoise(delay_steps=10),
+    "human-like-anticipating": TeacherNoise(delay_steps=10, anticipate=True),
 }
 HUMAN_REACTION_S = 0.2
 
@@ -110,14 +130,29 @@ def preset(name: str, dt: float = 0.02, **overrides: Any) -> TeacherNoise:
     return replace(noise, **overrides)
 
 
+Criterion = Callable[[Episode], float]
+"""A preference criterion: a score of an episode, higher is better."""
+Predictor = Callable[[np.ndarray, Sequence[np.ndarray]], np.ndarray]
+"""``predict(state, actions)``: the state after applying ``actions`` in turn from ``state``."""
+
+
 class ReferenceTeacher:
     """A simulated teacher: corrections toward a reference controller, preferences by outcome.
 
     Corrections are sign(a_ref - a) per action dimension outside the dead zone, given with
-    probability p0 exp(-k t), flipped with ``flip_prob``, and judged on the state and action
-    ``delay_steps`` steps back. Preferences compare ``outcome(episode)`` (higher is better).
-    The green light comes when ``satisfied(episode)`` holds for the latest episode or after
-    ``max_episodes``.
+    probability p0 exp(-k t), flipped with ``flip_prob``. The teacher perceives the state and
+    action of ``delay_steps`` steps back. Without ``anticipate`` it judges those (a_ref of the
+    old state against the old action) and says nothing in an episode's first ``delay_steps``
+    steps. With ``anticipate`` it acts on the present instead: the state ``predict`` (the
+    task's model of its dynamics) gives from the perceived state, holding the perceived action
+    (later ones are not seen yet), judged against that action. In the first ``delay_steps``
+    steps, before anything is perceived, it predicts from the known fixed start with the
+    actions it saw at those steps in the previous episode (zeros before the first) and judges
+    against those: a person who knows the start and has watched how the robot begins.
+
+    Preferences compare ``outcome(episode)`` (higher is better), or the named criterion
+    ``noise.criterion`` of ``criteria``. The green light comes when ``satisfied(episode)``
+    holds for the latest episode or after ``max_episodes``.
     """
 
     def __init__(
@@ -126,20 +161,44 @@ class ReferenceTeacher:
         noise: TeacherNoise,
         rng: np.random.Generator,
         *,
-        outcome: Callable[[Episode], float],
+        outcome: Criterion,
         satisfied: Callable[[Episode], bool],
+        criteria: Mapping[str, Criterion] | None = None,
+        predict: Predictor | None = None,
     ) -> None:
         self.controller = controller
         self.noise = noise
         self.rng = rng
-        self.outcome = outcome
         self.satisfied = satisfied
+        self.criteria: dict[str, Criterion] = dict(criteria or {})
+        """Named preference criteria this teacher can use (``noise.criterion``)."""
+        self.predict = predict
+        """The task's model for anticipation (None: this teacher cannot anticipate)."""
+        if noise.criterion is not None and noise.criterion not in self.criteria:
+            known = ", ".join(self.criteria) or "none besides the default"
+            raise SoaprlError(f"unknown preference criterion {noise.criterion!r} for this task's "
+                              f"teacher; choose from {known}")
+        if noise.anticipate and predict is None:
+            raise SoaprlError("this task's teacher cannot anticipate (it has no model to predict "
+                              "the state with); use a teacher preset without anticipation")
+        self.outcome = outcome if noise.criterion is None else self.criteria[noise.criterion]
         self.steps_taught = 0
         self._pending: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._start = np.zeros(0)
+        self._step = 0
+        self._start_actions: list[np.ndarray] = []
+        self._last_start_actions: list[np.ndarray] = []
 
     def start_episode(self, index: int, initial_state: np.ndarray) -> None:
         """Forget what was seen in the previous episode (the delay line restarts)."""
         self._pending.clear()
+        self._start = np.array(initial_state, dtype=np.float64)
+        self._step = 0
+        if self._start_actions:
+            # How the robot began the episode just ended: the anticipating teacher's
+            # expectation of how the next one begins.
+            self._last_start_actions = self._start_actions
+        self._start_actions = []
 
     def correction(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The (possibly delayed, missing or flipped) correction for this step."""
@@ -148,18 +207,39 @@ class ReferenceTeacher:
         self._pending.append((np.array(state, dtype=np.float64), action.copy()))
         t = self.steps_taught
         self.steps_taught += 1
+        step = self._step
+        self._step += 1
+        if n.anticipate and step < n.delay_steps:
+            self._start_actions.append(action.copy())
         h = np.zeros(action.shape[0], dtype=np.int8)
-        if len(self._pending) <= n.delay_steps:
+        if len(self._pending) > n.delay_steps:
+            seen_state, seen_action = self._pending.popleft()
+        elif n.anticipate:  # nothing perceived yet: the known start
+            seen_state, seen_action = self._start, None
+        else:
             return h
-        seen_state, seen_action = self._pending.popleft()
         # Draw every random number every step so the stream does not depend on the outcome.
         give = self.rng.random() < n.feedback_p0 * math.exp(-n.feedback_decay * t)
         flips = self.rng.random(action.shape[0]) < n.flip_prob
         if not give:
             return h
+        if n.anticipate:
+            seen_state, seen_action = self._anticipated(seen_state, seen_action, step, action.shape[0])
         diff = np.atleast_1d(self.controller(seen_state)) - seen_action
         h = np.where(np.abs(diff) > n.dead_zone, np.sign(diff), 0.0).astype(np.int8)
         return np.where(flips, -h, h).astype(np.int8)
+
+    def _anticipated(
+        self, seen_state: np.ndarray, seen_action: np.ndarray | None, step: int, action_dim: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # (the predicted present state, the action it is judged against): class docstring.
+        assert self.predict is not None
+        if seen_action is not None:
+            return self.predict(seen_state, [seen_action] * self.noise.delay_steps), seen_action
+        remembered, zero = self._last_start_actions, np.zeros(action_dim)
+        actions = [remembered[k] if k < len(remembered) else zero for k in range(step)]
+        expected = remembered[step] if step < len(remembered) else zero
+        return self.predict(seen_state, actions), expected
 
     def preference(self, episode: Episode, previous: Episode) -> int:
         """Compare the true outcomes; ties within ``equal_threshold`` give 0."""

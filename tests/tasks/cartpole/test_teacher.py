@@ -94,3 +94,109 @@ def test_presets():
         preset("expert")
     with pytest.raises(SoaprlError):
         TeacherNoise(flip_prob=1.5)
+
+
+def _states_episode(states, index=0):
+    s = np.asarray(states, dtype=float)
+    n = len(s)
+    return Episode(index, s, np.zeros((n, 1)), np.zeros((n, 1), np.int8), float(n), True)
+
+
+def test_the_steady_criterion_ranks_calm_above_long():
+    from soaprl.tasks.cartpole.teacher import steadiness
+
+    params = ContinuousCartPoleEnv().params
+    calm = _states_episode(np.zeros((50, 4)))
+    drifting = _states_episode(np.tile([1.2, 0.0, 0.1, 0.0], (400, 1)))
+    # (1.2 / 2.4)^2 + (0.1 / theta_max)^2 per step.
+    assert steadiness(drifting.states, params) == pytest.approx(0.25 + (0.1 / params.theta_threshold) ** 2)
+    steps = _teacher(TeacherNoise(preference_mistake=0.0))
+    steady = _teacher(TeacherNoise(preference_mistake=0.0, criterion="steady"))
+    # Steps balanced prefers the long drifting episode; "steady" the short calm one.
+    assert steps.preference(drifting, calm) == 1 and steady.preference(drifting, calm) == -1
+    assert _teacher(TeacherNoise(criterion="steps")).outcome(drifting) == 400.0
+
+
+def test_an_unknown_criterion_or_anticipation_without_a_model_is_refused():
+    from soaprl.teachers.base import ReferenceTeacher
+
+    with pytest.raises(SoaprlError, match="choose from steps, steady"):
+        _teacher(TeacherNoise(criterion="pretty"))
+    with pytest.raises(SoaprlError, match="cannot anticipate"):
+        ReferenceTeacher(lambda s: np.zeros(1), TeacherNoise(delay_steps=2, anticipate=True),
+                         np.random.default_rng(0), outcome=len, satisfied=bool)
+    with pytest.raises(SoaprlError, match="choose from none"):
+        ReferenceTeacher(lambda s: np.zeros(1), TeacherNoise(criterion="steady"),
+                         np.random.default_rng(0), outcome=len, satisfied=bool)
+
+
+def test_the_anticipating_teacher_corrects_the_predicted_present():
+    from soaprl.tasks.cartpole.teacher import LinearizedModel
+
+    noise = TeacherNoise(feedback_p0=1.0, flip_prob=0.0, delay_steps=3, dead_zone=0.0, anticipate=True)
+    t = _teacher(noise)
+    model = LinearizedModel(ContinuousCartPoleEnv().params)
+    s0 = np.array([0.0, 0.0, 0.0, -0.6])
+    t.start_episode(0, s0)
+    states = [s0, np.array([0.0, 0.0, -0.012, -0.62]), np.array([0.0, 0.0, -0.025, -0.65]),
+              np.array([0.0, 0.1, -0.04, -0.7]), np.array([0.01, 0.2, -0.05, -0.7])]
+    actions = [0.3, -0.2, 0.5, -0.4, 0.1]
+    hs = [t.correction(s, np.array([a]))[0] for s, a in zip(states, actions, strict=True)]
+    # From the first step on (no silent start): before anything is perceived, it predicts from
+    # the known start (zero actions in the first episode) and judges against zero.
+    for step in range(3):
+        expected = np.sign(t.controller(model(s0, [np.zeros(1)] * step))[0])
+        assert hs[step] == expected
+    # Then it perceives step t - 3 and predicts 3 steps ahead, holding the action it saw.
+    for step in (3, 4):
+        seen_s, seen_a = states[step - 3], np.array([actions[step - 3]])
+        diff = t.controller(model(seen_s, [seen_a] * 3))[0] - seen_a[0]
+        assert hs[step] == np.sign(diff)
+    # Next episode: the first steps are predicted with the actions seen at them last time.
+    t.start_episode(1, s0)
+    h = t.correction(s0, np.array([0.0]))[0]
+    assert h == np.sign(t.controller(s0)[0] - actions[0])
+    h = t.correction(states[1], np.array([0.0]))[0]
+    assert h == np.sign(t.controller(model(s0, [np.array([actions[0]])]))[0] - actions[1])
+
+
+def test_the_anticipating_preset_corrects_the_present_and_keeps_the_others():
+    a, h = preset("human-like-anticipating", dt=0.02), preset("human-like", dt=0.02)
+    assert a.delay_steps == h.delay_steps == 10 and a.anticipate and not h.anticipate
+    assert not a.corrections_lag and h.corrections_lag and not preset("noisy").corrections_lag
+
+
+def test_the_anticipating_teacher_gets_run_2_going():
+    # The paper's chained runs from the fixed starts: the delayed teacher that judges old
+    # states never balances run 2 within 60 episodes (benchmarks/teaching_episodes.py: 0/10);
+    # the anticipating one does, with COACH crediting the present step.
+    import tempfile
+    from pathlib import Path
+
+    from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
+    from soaprl.teaching import TeachConfig, teach
+
+    with tempfile.TemporaryDirectory() as tmp:
+        reward = None
+        for run, (s0, budget) in enumerate(zip(PAPER_INIT_STATES, (40, 60), strict=True)):
+            cfg = TeachConfig(teacher="human-like-anticipating", seed=3, max_episodes=budget,
+                              env_options={"init_state": s0})
+            r = teach(cfg, Path(tmp) / f"{run}.db", init_reward=reward)
+            reward = r.reward
+            assert r.solved and len(r.session.episodes) <= budget
+        assert r.session.config["coach_resolved"]["credit_delays"] == [0]
+
+
+def test_teach_cli_takes_a_criterion(tmp_path):
+    from soaprl.store.sessions import read_session
+    from tests.conftest import assert_one_line_error, run_cli
+
+    bad = tmp_path / "bad.db"
+    proc = run_cli("teach", "cartpole", "--criterion", "pretty", "--session", str(bad))
+    assert_one_line_error(proc)
+    assert "steady" in proc.stderr and not bad.exists()
+    good = tmp_path / "good.db"
+    proc = run_cli("teach", "cartpole", "--criterion", "steady", "--max-episodes", "3",
+                   "--session", str(good), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert read_session(good).config["config"]["criterion"] == "steady"
