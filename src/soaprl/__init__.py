@@ -1,5 +1,96 @@
-"""soaprl: teach a robot with corrective feedback (COACH) and learn its objective (SOAP)."""
+"""soaprl: teach a robot with corrective feedback (COACH) and learn its objective (SOAP).
+
+The public API, in the order of the method::
+
+    import soaprl
+
+    taught = soaprl.teach("cartpole", teacher="noisy", seed=0, session="run1.db")
+    reward = soaprl.learn_reward(["run1.db"], method="reirl")     # or taught.reward (SOAP)
+    result = soaprl.train("cartpole", reward=reward, scenario="heavy-pole", runs=5, episodes=300)
+
+Functions: :func:`teach`, :func:`learn_reward`, :func:`train`, :func:`read_session`;
+tasks: :class:`Task`, :class:`Scenario`, :func:`register_task`, :func:`get_task`,
+:func:`task_names`, :func:`gym_task`; artifacts: :class:`LinearReward`,
+:class:`LinearPolicy`, :class:`Session`, :class:`Episode`, :class:`TeachResult`,
+:class:`TrainResult`, :class:`RunResult`; RL libraries: the gymnasium wrapper
+:class:`LearnedReward` and its stable-baselines3 VecEnv twin :class:`LearnedRewardVecEnv`;
+errors: :class:`SoaprlError`. Everything else is internal and may change between minor
+versions.
+
+Names are imported on first use, so ``import soaprl`` (and every ``soaprl`` command) stays
+fast; :class:`LearnedRewardVecEnv` needs the ``sb3`` extra.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from soaprl._version import __version__
 
-__all__ = ["__version__"]
+if TYPE_CHECKING:
+    from soaprl.api import TrainResult, learn_reward, teach, train
+    from soaprl.errors import SoaprlError
+    from soaprl.gym_task import gym_task
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.policy import LinearPolicy
+    from soaprl.rl.training import RunResult
+    from soaprl.store.sessions import read_session
+    from soaprl.task import Scenario, Task, get_task, register_task, task_names
+    from soaprl.teaching import TeachResult
+    from soaprl.trajectory import Episode, Session
+    from soaprl.vec_wrappers import LearnedRewardVecEnv
+    from soaprl.wrappers import LearnedReward
+
+#: Public name -> the module that defines it.
+_LOCATIONS = {
+    "teach": "soaprl.api",
+    "learn_reward": "soaprl.api",
+    "train": "soaprl.api",
+    "TrainResult": "soaprl.api",
+    "read_session": "soaprl.store.sessions",
+    "Task": "soaprl.task",
+    "Scenario": "soaprl.task",
+    "register_task": "soaprl.task",
+    "get_task": "soaprl.task",
+    "task_names": "soaprl.task",
+    "gym_task": "soaprl.gym_task",
+    "LinearReward": "soaprl.objectives.reward",
+    "LinearPolicy": "soaprl.policy",
+    "Session": "soaprl.trajectory",
+    "Episode": "soaprl.trajectory",
+    "TeachResult": "soaprl.teaching",
+    "RunResult": "soaprl.rl.training",
+    "LearnedReward": "soaprl.wrappers",
+    "LearnedRewardVecEnv": "soaprl.vec_wrappers",
+    "SoaprlError": "soaprl.errors",
+}
+
+# A literal list (not built from _LOCATIONS) so linters and type checkers read it.
+__all__ = [
+    "Episode", "LearnedReward", "LearnedRewardVecEnv", "LinearPolicy", "LinearReward",
+    "RunResult", "Scenario", "Session", "SoaprlError", "Task", "TeachResult", "TrainResult",
+    "__version__", "get_task", "gym_task", "learn_reward", "read_session", "register_task",
+    "task_names", "teach", "train",
+]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name on first use (PEP 562)."""
+    module = _LOCATIONS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'soaprl' has no attribute {name!r}")
+    try:
+        value = getattr(importlib.import_module(module), name)
+    except ImportError as exc:
+        if name == "LearnedRewardVecEnv":
+            raise ImportError("soaprl.LearnedRewardVecEnv needs stable-baselines3: "
+                              "install soaprl[sb3]") from exc
+        raise
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    """The public names (what ``help(soaprl)`` and tab completion list)."""
+    return sorted({*globals(), *__all__})

@@ -26,6 +26,10 @@ from soaprl.rl.search import METHODS, CEMConfig, PowerConfig, RestartConfig, mak
 from soaprl.store.results import canonical
 from soaprl.task import get_task
 
+#: RL engines: the built-in policy search over linear RBF policies (PoWER/CEM), or a
+#: stable-baselines3 algorithm on a neural policy (:mod:`soaprl.rl.sb3_engine`).
+ENGINES = ("linear", "sb3-sac", "sb3-ppo")
+
 #: Default settings per method (both tuned on the cart-pole's baseline/nominal benchmark,
 #: docs/rl.md); a task's :attr:`~soaprl.task.Task.search_defaults` override them.
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
@@ -68,10 +72,22 @@ class TrainConfig:
     """Keyword options of the task's rollout factory (e.g. the arm's ``policy`` parameterization)."""
     seed: int = 0
     """Root seed; run i uses SeedSequence(seed, spawn_key=(i,))."""
+    engine: str = "linear"
+    """``linear`` (policy search, ``method``) or ``sb3-sac``/``sb3-ppo`` (``search`` then holds
+    SB3 settings, see :mod:`soaprl.rl.sb3_engine`)."""
 
     def __post_init__(self) -> None:
         task = get_task(self.task)
         task.scenario(self.scenario)
+        if self.engine not in ENGINES:
+            raise SoaprlError(f"unknown engine {self.engine!r}; choose from {', '.join(ENGINES)}")
+        if self.engine != "linear":
+            from soaprl.rl.sb3_engine import require_sb3
+
+            require_sb3(self.engine)
+            if self.init_theta is not None:
+                raise SoaprlError(f"the {self.engine} engine trains a neural policy from scratch; "
+                                  "--init-policy starts the linear engine only")
         if self.method not in METHODS:
             raise SoaprlError(f"unknown search method {self.method!r}; choose from "
                               f"{', '.join(METHODS)}")
@@ -87,6 +103,10 @@ class TrainConfig:
     def search_options(self) -> dict[str, Any]:
         """The method's defaults, then the task's, then this config's overrides."""
         task = get_task(self.task)
+        if self.engine != "linear":
+            from soaprl.rl.sb3_engine import DEFAULTS
+
+            return {**DEFAULTS[self.engine], **self.search}
         return {**DEFAULT_SEARCH[self.method], **dict(task.search_defaults.get(self.method, {})),
                 **self.search}
 
@@ -105,6 +125,8 @@ class TrainConfig:
         d["scenario"] = get_task(self.task).scenario(self.scenario).name
         d["roll_out_start"] = self.start_rolled_out
         d["task_hash"] = get_task(self.task).source_hash
+        if self.engine == "linear":
+            del d["engine"]  # so configs (and results keys) from before engines keep their hash
         return d
 
     @classmethod
@@ -238,16 +260,22 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
     if run_index < 0:
         raise SoaprlError(f"run index must be >= 0, got {run_index}")
     start = time.perf_counter()
-    rollout = make_rollout(config)
-    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(run_index,)))
-    search = make_search(
-        config.method,
-        initial_theta(config, rollout.n_params),
-        config.search_options,
-        RestartConfig(config.restart_patience, config.restart_tol),
-    )
-    curves = run_policy_search(rollout, search, config.episodes, rng, eval_every=config.eval_every,
-                               roll_out_start=config.start_rolled_out)
+    if config.engine != "linear":
+        from soaprl.rl.sb3_engine import run_sb3
+
+        curves = run_sb3(config, run_index, reward_from_config(config))
+    else:
+        rollout = make_rollout(config)
+        rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(run_index,)))
+        search = make_search(
+            config.method,
+            initial_theta(config, rollout.n_params),
+            config.search_options,
+            RestartConfig(config.restart_patience, config.restart_tol),
+        )
+        curves = run_policy_search(rollout, search, config.episodes, rng,
+                                   eval_every=config.eval_every,
+                                   roll_out_start=config.start_rolled_out)
     return RunResult(
         run_index=run_index,
         key=config.run_key(run_index),

@@ -1,0 +1,361 @@
+"""soaprl's public functions: teach, learn a reward, train, read a session.
+
+These are what ``import soaprl`` exposes (``soaprl.teach``, ``soaprl.learn_reward``,
+``soaprl.train``, ``soaprl.read_session``) and what the command line is a thin layer over.
+They take a task by registered name, task-file path or :class:`~soaprl.task.Task`, and
+files or objects interchangeably (a reward as a :class:`~soaprl.objectives.reward.LinearReward`
+or its JSON file, a session as a :class:`~soaprl.trajectory.Session` or its SQLite file).
+Bad input raises a one-line :class:`~soaprl.errors.SoaprlError` before anything is written.
+
+Everything else in the package is internal: its names may change between minor versions.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soaprl.coach import CoachConfig
+from soaprl.errors import SoaprlError
+from soaprl.objectives.reward import LinearReward
+from soaprl.policy import LinearPolicy
+from soaprl.rl.training import RunResult, TrainConfig
+from soaprl.store.sessions import read_session
+from soaprl.task import Task, TaskLike, get_task, register_task, task_names
+from soaprl.teachers.base import Teacher
+from soaprl.teaching import EpisodeCallback, TeachConfig, TeachResult
+from soaprl.trajectory import Session
+
+__all__ = ["TrainResult", "learn_reward", "teach", "train", "train_config"]
+
+SessionLike = Session | TeachResult | str | Path
+"""A session: read from its file, or one already in memory."""
+RewardLike = LinearReward | str | Path
+"""A reward: a :class:`LinearReward` or its JSON file."""
+PolicyLike = LinearPolicy | Session | TeachResult | str | Path
+"""A taught policy: a :class:`LinearPolicy`, its JSON file, or a session (its final policy)."""
+
+
+def _task_ref(task: TaskLike) -> tuple[Task, str]:
+    """The task and the string that names it in configs (which other processes look up)."""
+    resolved = get_task(task)
+    if resolved.source_hash is not None:
+        # A task file is recorded by its absolute path, so a session resumes from anywhere.
+        return resolved, str(resolved.source)
+    if resolved.name not in task_names():
+        # A Task built in Python: register it so configs can name it (in this process only).
+        register_task(resolved.name, lambda: resolved)
+    elif get_task(resolved.name) is not resolved:
+        raise SoaprlError(f"another task is registered as {resolved.name!r}; give this one "
+                          "another name or register it with replace=True")
+    return resolved, resolved.name
+
+
+def default_session_path(task: str, teacher: str, seed: int) -> Path:
+    """``runs/sessions/<task>-<teacher>-seed<N>-<time>.db``, where :func:`teach` records by default."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / "sessions" / f"{task}-{teacher}-seed{seed}-{stamp}.db"
+
+
+def teach(
+    task: TaskLike = "cartpole",
+    *,
+    teacher: str | Teacher = "noisy",
+    seed: int = 0,
+    session: str | Path | None = None,
+    max_episodes: int = 100,
+    env_options: Mapping[str, Any] | None = None,
+    init_reward: RewardLike | None = None,
+    init_policy: SessionLike | None = None,
+    resume: bool = False,
+    criterion: str | None = None,
+    credit_assignment: bool | None = None,
+    soap_alpha: float = 1.0,
+    on_episode: EpisodeCallback | None = None,
+    speed: float = 0.5,
+) -> TeachResult:
+    """Teach ``task`` with corrections (COACH) and learn its SOAP reward (Algorithm 3).
+
+    Episodes run until the teacher's green light or ``max_episodes``; each finished episode
+    is committed to the session file ``session`` (default: :func:`default_session_path`)
+    before the next starts, so ``resume=True`` continues it after a crash or an Esc.
+
+    Args:
+        task: A registered task name, a task file (``*.toml``) or a :class:`~soaprl.task.Task`.
+        teacher: A simulated teacher preset (``oracle``, ``noisy``, ``human-like``, ...),
+            ``keyboard`` (a person at a pygame window), or any
+            :class:`~soaprl.teachers.base.Teacher`.
+        seed: Seed of the simulated teacher's noise.
+        session: The session file to write (or, with ``resume``, to continue).
+        max_episodes: Stop after this many episodes even without the green light.
+        env_options: Options of the task's env (``init_state``, masses, ...).
+        init_reward: A reward whose weights start SOAP (the paper's second run).
+        init_policy: A session whose final policy and human-feedback model to continue.
+        resume: Continue the unfinished session file ``session``.
+        criterion: What a simulated teacher's preferences compare (task-specific).
+        credit_assignment: Spread corrections over 0.1-0.3 s of past steps (None: on for
+            teachers who react late).
+        soap_alpha: SOAP's step size alpha (eq. 5).
+        on_episode: Called with each finished episode and the SOAP weights after it.
+        speed: Playback speed of the keyboard teacher's window (1 = real time).
+
+    Returns:
+        The :class:`~soaprl.teaching.TeachResult`: the session as recorded, the SOAP reward,
+        the taught policy and whether the teacher was satisfied.
+    """
+    from soaprl.teaching import teach as run_teach
+
+    spec, ref = _task_ref(task)
+    preset = teacher if isinstance(teacher, str) else "custom"
+    if resume and session is None:
+        raise SoaprlError("resume=True needs the session file to continue (session=...)")
+    path = Path(session) if session is not None else default_session_path(spec.name, preset, seed)
+    if not resume and path.exists():
+        raise SoaprlError(f"{path} already exists; pass resume=True to continue it")
+    if max_episodes < 1:
+        raise SoaprlError("max_episodes must be at least 1")
+    coach = CoachConfig()
+    if credit_assignment is False:
+        coach = CoachConfig.without_credit_assignment()
+    elif credit_assignment is True:
+        coach = CoachConfig().resolved(spec.dt, teacher_reacts_late=True)
+    options = dict(env_options or {})
+    try:  # bad env options fail here, before a session file exists
+        spec.make_env(**{**spec.default_env_options, **options})
+    except TypeError as exc:
+        raise SoaprlError(f"bad env option for {spec.name}: {exc}") from None
+    config = TeachConfig(task=ref, teacher=preset, seed=seed, env_options=options,
+                         max_episodes=max_episodes, soap_alpha=soap_alpha, coach=coach,
+                         criterion=criterion)
+    reward0 = _reward(init_reward, spec) if init_reward is not None else None
+    # A session, not a bare policy: teaching continues its human-feedback model too.
+    session0 = _as_session(init_policy) if init_policy is not None else None
+    person = None
+    if teacher == "keyboard":
+        from soaprl.teachers.keyboard import KeyboardTeacher
+
+        person = KeyboardTeacher.for_task(spec, speed=speed, env_options=options)
+    elif not isinstance(teacher, str):
+        person = teacher
+    try:
+        return run_teach(config, path, teacher=person, init_reward=reward0, init_policy=session0,
+                         resume=resume, on_episode=on_episode)
+    finally:
+        if teacher == "keyboard" and person is not None:
+            person.close()
+
+
+def _as_session(source: SessionLike) -> Session:
+    if isinstance(source, Session):
+        return source
+    if isinstance(source, TeachResult):
+        return source.session
+    if isinstance(source, str | Path):
+        return read_session(source)
+    raise SoaprlError(f"expected a session (a Session, a TeachResult or a file), got "
+                      f"{type(source).__name__}")
+
+
+def _reward(source: RewardLike, task: Task) -> LinearReward:
+    """A reward checked against the task (name, features, task-file version)."""
+    spec = task.reward_features()
+    if isinstance(source, LinearReward):
+        source.check_task(task.name, spec, task_hash=task.source_hash)
+        return source
+    if isinstance(source, str | Path):
+        path = Path(source)
+        if path.is_dir():
+            raise SoaprlError(f"{path}: is a directory, not a reward file")
+        return LinearReward.load(path, task=task.name, spec=spec, task_hash=task.source_hash)
+    raise SoaprlError(f"expected a reward (a LinearReward or a JSON file), got {type(source).__name__}")
+
+
+def learn_reward(
+    sessions: SessionLike | Sequence[SessionLike],
+    method: str = "soap",
+    *,
+    options: Mapping[str, Any] | None = None,
+    task: TaskLike | None = None,
+) -> LinearReward:
+    """Learn a linear reward from taught sessions (in teaching order).
+
+    Args:
+        sessions: One session or several (files, :class:`~soaprl.trajectory.Session` or
+            :class:`~soaprl.teaching.TeachResult` objects), all of one task.
+        method: ``soap``, ``reirl``, ``reirlp`` or ``perceptron``.
+        options: The learner's settings (fields of its config dataclass).
+        task: The task, where the sessions' recorded task file moved (default: the recorded one).
+
+    Returns:
+        The :class:`~soaprl.objectives.reward.LinearReward` over the task's reward features;
+        ``reward.save(path)`` writes it as JSON.
+    """
+    from soaprl.objectives.learners import check_sessions, get_learner
+    from soaprl.taskfile import task_for
+
+    learner = get_learner(method, options)  # an unknown method fails before a file is read
+    items = [sessions] if isinstance(sessions, Session | TeachResult | str | Path) else list(sessions)
+    loaded = [_as_session(s) for s in items]
+    if not loaded:
+        raise SoaprlError("no sessions given: learning a reward needs at least one session")
+    first = loaded[0].path or "the first session"
+    if isinstance(task, Task):
+        resolved = task
+        resolved.check_identity(loaded[0].config, first)
+    else:
+        resolved = task_for(loaded[0].config, first, task)
+    spec = resolved.reward_features()
+    check_sessions(loaded, spec)
+    return learner.learn(loaded, spec)
+
+
+def _policy_weights(source: PolicyLike, task: Task) -> np.ndarray:
+    """Flat weights of a taught policy (a policy JSON, a session's final policy), checked."""
+    from soaprl.features import RBFSpec
+
+    spec = task.policy_features()
+    what = str(source) if isinstance(source, str | Path) else "the initial policy"
+    if isinstance(source, str | Path):
+        path = Path(source)
+        if not path.exists():
+            raise SoaprlError(f"{path}: no such file")
+        if path.is_dir():
+            raise SoaprlError(f"{path}: is a directory, not a session or policy file")
+        source = LinearPolicy.load(path) if path.suffix == ".json" else read_session(path, with_steps=False)
+    if isinstance(source, TeachResult):
+        source = source.session
+    if isinstance(source, LinearPolicy):
+        if not source.spec.same_as(spec):
+            raise SoaprlError(f"{what}: the policy's features do not match the {task.name} task's")
+        theta = source.theta
+    elif isinstance(source, Session):
+        task.check_identity({"task": source.task, "task_hash": source.config.get("task_hash")}, what)
+        if source.policy_theta is None:
+            raise SoaprlError(f"{what}: session has no finished episode, so no taught policy")
+        recorded = source.config.get("policy_features")
+        if isinstance(recorded, dict) and not RBFSpec.from_dict(recorded).same_as(spec):
+            raise SoaprlError(f"{what}: the session's policy features do not match the "
+                              f"{task.name} task's")
+        theta = source.policy_theta
+    else:
+        raise SoaprlError(f"expected a policy (a LinearPolicy, a session or a file), got "
+                          f"{type(source).__name__}")
+    theta = np.asarray(theta, dtype=np.float64)
+    if not np.all(np.isfinite(theta)):
+        raise SoaprlError(f"{what}: the taught policy has non-finite weights")
+    return theta.reshape(-1)
+
+
+def train_config(
+    task: TaskLike,
+    *,
+    reward: RewardLike | None = None,
+    scenario: str | None = None,
+    episodes: int = 1000,
+    engine: str = "linear",
+    method: str = "power",
+    init_policy: PolicyLike | None = None,
+    seed: int = 0,
+    eval_every: int = 10,
+    max_steps: int | None = None,
+    options: Mapping[str, Any] | None = None,
+) -> TrainConfig:
+    """The :class:`~soaprl.rl.training.TrainConfig` :func:`train` runs (arguments as there)."""
+    spec, ref = _task_ref(task)
+    chosen = spec.scenario(scenario)
+    body, name = None, "baseline"
+    if reward is not None and not (isinstance(reward, str) and reward == "baseline"):
+        loaded = _reward(reward, spec)
+        body, name = loaded.to_dict(), loaded.method
+    theta = None
+    if init_policy is not None:
+        if not chosen.reuse:
+            raise SoaprlError(f"--init-policy cannot start scenario {chosen.name!r}: "
+                              "the taught policy does not fit its action space")
+        theta = tuple(float(v) for v in _policy_weights(init_policy, spec))
+    return TrainConfig(task=ref, scenario=chosen.name, reward=body, reward_name=name,
+                       init_theta=theta, method=method, search=dict(options or {}),
+                       episodes=episodes, eval_every=eval_every, max_steps=max_steps, seed=seed,
+                       engine=engine)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` produced: the config and every run's two learning curves."""
+
+    config: TrainConfig
+    """The training config (its :meth:`~soaprl.rl.training.TrainConfig.config_hash` keys the runs)."""
+    runs: tuple[RunResult, ...]
+    """One :class:`~soaprl.rl.training.RunResult` per run, in run order."""
+    skipped: int = 0
+    """Runs read back from the results store instead of computed."""
+
+    def final_env_returns(self) -> np.ndarray:
+        """Each run's final evaluation: the env's return of the policy without exploration."""
+        return np.array([r.eval_env_returns[-1] for r in self.runs])
+
+
+def train(
+    task: TaskLike,
+    *,
+    reward: RewardLike | None = None,
+    scenario: str | None = None,
+    runs: int = 1,
+    episodes: int = 1000,
+    engine: str = "linear",
+    method: str = "power",
+    init_policy: PolicyLike | None = None,
+    seed: int = 0,
+    eval_every: int = 10,
+    max_steps: int | None = None,
+    options: Mapping[str, Any] | None = None,
+    workers: int | None = 1,
+    out: str | Path | None = None,
+    progress: Any = None,
+    recompute: bool = False,
+) -> TrainResult:
+    """Train policies on ``task`` by RL under a learned reward (or the env's own).
+
+    Each run is an independent learning curve seeded by ``SeedSequence(seed, spawn_key=(i,))``:
+    the executed episodes, and the policy evaluated without exploration every ``eval_every``
+    episodes from the scenario's start.
+
+    Args:
+        task: A registered task name, a task file or a :class:`~soaprl.task.Task`.
+        reward: A learned reward (object or JSON file); None or ``"baseline"``: the env's reward.
+        scenario: One of the task's transfer scenarios (default: its first).
+        runs: Independent runs (seeds).
+        episodes: Episodes per run.
+        engine: ``linear`` (PoWER/CEM on the linear RBF policy), ``sb3-sac`` or ``sb3-ppo``
+            (a neural policy; needs ``soaprl[sb3]``).
+        method: The linear engine's policy search, ``power`` or ``cem``.
+        init_policy: Start the linear engine from a taught policy (a session or a policy).
+        seed: Root seed.
+        eval_every: Evaluate the policy every this many episodes.
+        max_steps: Step cap of an episode (None: the task's).
+        options: Overrides of the engine's settings (search settings, or SB3 keyword arguments).
+        workers: Processes (None: one per core). A task registered in Python exists only in
+            this process: keep 1 for such a task, or give it as a task file.
+        out: A results store (SQLite): finished runs are read back, new ones stored.
+        progress: An object with ``start(what, total, done)``, ``advance()``, ``end()``.
+        recompute: Recompute runs stored by another engine version instead of refusing.
+
+    Returns:
+        A :class:`TrainResult` with every run's curves.
+    """
+    from soaprl.experiments.jobs import train_runs
+
+    if not isinstance(runs, int) or runs < 1:
+        raise SoaprlError(f"runs must be an integer >= 1, got {runs!r}")
+    config = train_config(task, reward=reward, scenario=scenario, episodes=episodes, engine=engine,
+                          method=method, init_policy=init_policy, seed=seed, eval_every=eval_every,
+                          max_steps=max_steps, options=options)
+    results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
+                                recompute=recompute)
+    return TrainResult(config=config, runs=tuple(results), skipped=int(stats.get("skipped", 0)))
+
