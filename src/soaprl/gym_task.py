@@ -89,8 +89,6 @@ def resolve(ref: Any, key: str, folder: Path | None = None) -> Any:
         raise SoaprlError(f"{key}: expected 'module:attribute', got {ref!r}")
     try:
         module = _import(module_name, folder)
-    except SoaprlError:
-        raise
     except Exception as exc:  # whatever the user's module raises while importing
         raise SoaprlError(f"{key}: {ref!r} cannot be imported: {type(exc).__name__}: "
                           f"{_one_line(exc)}") from None
@@ -409,8 +407,8 @@ def _keys(keys: Mapping[str, Any] | None, n_act: int) -> dict[str, tuple[int, in
     return out
 
 
-def _scenario_options(key: str, table: Mapping[str, Any], defaults: Mapping[str, Any],
-                      state_size_hint: int | None) -> tuple[str, dict[str, Any], bool]:
+def _scenario_options(key: str, table: Mapping[str, Any], defaults: Mapping[str, Any]
+                      ) -> tuple[str, dict[str, Any], bool]:
     allowed = ("description", "start_state", "make_kwargs", "reset_seed", "reuse")
     unknown = sorted(set(table) - set(allowed))
     if unknown:
@@ -612,7 +610,7 @@ def gym_task(
     for scen_name, table in (scenarios or {}).items():
         if not isinstance(table, Mapping):
             raise SoaprlError(f"scenarios.{scen_name}: expected a table")
-        text, options, reuse = _scenario_options(f"scenarios.{scen_name}", table, defaults, size)
+        text, options, reuse = _scenario_options(f"scenarios.{scen_name}", table, defaults)
         if "init_state" in options and hook is None:
             raise SoaprlError(f"scenarios.{scen_name}.start_state: needs a start_hook")
         found[scen_name] = Scenario(scen_name, text or scen_name, options, reuse)

@@ -11,6 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 
 
@@ -56,6 +57,8 @@ def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
     centers are evenly spaced and increasing (the kernel then takes a two-exp recurrence),
     else (0, 0).
     """
+    if spec.periods:  # the compiled grids measure plain distances (rbf_periodic_into wraps)
+        raise SoaprlError("a compiled grid kernel cannot take periodic RBF dimensions")
     dims, centers, counts, widths = spec.kernel_arrays()
     steps = np.zeros((len(spec.dims), 2))
     for i, c in enumerate(spec.centers):
