@@ -49,7 +49,7 @@ def test_round_trip_is_exact(tmp_path):
         assert a.preference == b.preference
     np.testing.assert_array_equal(s.weights[-1], [2.0, 3.0])
     np.testing.assert_array_equal(s.policy_theta, np.full((1, 3), 2.0))
-    assert s.config["schema_version"] == 1 and "soaprl_version" in s.config
+    assert s.config["schema_version"] == 2 and "soaprl_version" in s.config
     assert read_session(path).content_hash == s.content_hash
 
 

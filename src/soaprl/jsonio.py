@@ -12,31 +12,62 @@ from soaprl.errors import SoaprlError, refuse_newer
 
 
 def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, Any]) -> Path:
-    """Atomically write ``body`` with a header {kind, format_version, soaprl_version}."""
+    """Atomically write ``body`` with a header {kind, format_version, soaprl_version}.
+
+    The file gets the mode a new file gets (0666 less the umask, as session files do), and
+    no temporary file is left behind when writing fails.
+    """
     from soaprl._version import __version__
+    from soaprl.paths import check_new_file, temp_artifact_name
 
     path = Path(path)
     doc = {"kind": kind, "format_version": version, "soaprl_version": __version__, **body}
-    path.parent.mkdir(parents=True, exist_ok=True)
+    check_new_file(path, "file", longest=temp_artifact_name(path))
     try:
+        text = json.dumps(doc, indent=1, allow_nan=False)
+    except ValueError as exc:
+        raise SoaprlError(f"cannot write {path}: {exc}") from None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
         raise SoaprlError(f"cannot write {path}: {exc.strerror}") from None
-    with os.fdopen(fd, "w") as fh:
-        json.dump(doc, fh, indent=1, allow_nan=False)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.chmod(tmp, _new_file_mode())
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise SoaprlError(f"cannot write {path}: {exc.strerror}") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
+
+
+def _new_file_mode() -> int:
+    # mkstemp creates 0600; a result file should be as readable as any file the user makes.
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def read_artifact(path: str | Path, kind: str, max_version: int) -> dict[str, Any]:
     """Read a file written by :func:`write_artifact`, checking its kind and version."""
     path = Path(path)
+    if path.is_dir():
+        raise SoaprlError(f"{path}: is a directory, not a {kind} file")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise SoaprlError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise SoaprlError(f"{path}: not a valid JSON file ({exc})") from None
+    except RecursionError:
+        raise SoaprlError(f"{path}: not a valid {kind} file (nested too deeply)") from None
     if not isinstance(doc, dict) or doc.get("kind") != kind:
         found = doc.get("kind") if isinstance(doc, dict) else type(doc).__name__
         raise SoaprlError(f"{path}: expected a {kind} file, found {found!r}")

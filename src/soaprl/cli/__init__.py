@@ -23,6 +23,23 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
+def _print_version(value: bool) -> None:
+    if value:
+        from soaprl._version import __version__
+
+        typer.echo(f"soaprl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Teach robots with corrective feedback and learn the teacher's objective (SOAP)."""
+
+
 #: Progress and human-readable messages go to stderr so stdout stays clean for --json.
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 out_console = Console(highlight=False, soft_wrap=True)

@@ -58,17 +58,61 @@ def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str
     return summary, "\n".join(lines)
 
 
+def file_kind(path: Path) -> str:
+    """``session``, ``results`` or ``json`` by the file's content (not its name), or a
+    one-line error for a missing, directory, empty or unknown file."""
+    from soaprl.store.sessions import SQLITE_MAGIC
+
+    if not path.exists():
+        raise SoaprlError(f"{path}: no such file")
+    if path.is_dir():
+        raise SoaprlError(f"{path}: is a directory, not a session, results or reward file")
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
+    if not head:
+        raise SoaprlError(f"{path}: empty file, not a session, results or reward file")
+    if head == SQLITE_MAGIC:
+        return "results" if _results_kind(path) else "session"
+    return "json"
+
+
+def _results_kind(path: Path) -> bool:
+    # Read-only peek at meta.kind (plain text in a results file, JSON text in a session).
+    import sqlite3
+    import urllib.parse
+
+    from soaprl.store.results import KIND
+
+    try:
+        conn = sqlite3.connect(f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro", uri=True)
+        try:
+            row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return False  # the session reader says what is wrong with it
+    return row is not None and row[0] == KIND
+
+
 @app.command()
 def inspect(
-    path: Path = typer.Argument(..., help="A session file (.db) or a reward file (.json)."),
+    path: Path = typer.Argument(..., metavar="FILE",
+                                help="A session (.db), results (.db) or reward (.json) file."),
     task_file: str = typer.Option(
-        None, "--task", help="Check against this task (a name or a task file; for a session: "
-        "the task file's new place if it moved)."
+        None, "--task", metavar="TASK", help="Check against this task (a name or a task file; for a "
+        "session: the task file's new place if it moved)."
+    ),
+    verify: bool = typer.Option(
+        False, "--verify", help="Check the whole file: SQLite's integrity check and every row's checksum."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
-    """Summarize a session or a reward file."""
-    if path.suffix == ".json":
+    """Summarize a session, results or reward file (and check it with --verify)."""
+    kind = file_kind(path)
+    if kind == "json":
         try:
             from soaprl.objectives.describe import describe_reward
         except ImportError:
@@ -78,13 +122,34 @@ def inspect(
         summary = describe_reward(path)
         if task_file is not None:
             summary.update(_reward_against(path, task_file))
+        if verify:
+            summary["verified"] = True  # reading it whole is the check: no row is left unread
         # The diagnostics hold a per-iteration trace: one summary line for people instead.
         human = "\n".join(
             f"{k}: {diagnostics_line(v) if k == 'diagnostics' else v}"
             for k, v in summary.items() if not isinstance(v, list)
         )
+    elif kind == "results":
+        from soaprl.store.results import summarize_results
+
+        if task_file is not None:
+            raise SoaprlError("--task checks a session or a reward file, not a results file")
+        summary = summarize_results(path, verify=verify)
+        by_kind = ", ".join(f"{n} {k}" for k, n in sorted(summary["jobs_by_kind"].items())) or "none"
+        engines = ", ".join(f"{v} ({n} jobs)" for v, n in sorted(summary["engine_versions"].items()))
+        human = (f"results {path}: {summary['jobs']} finished jobs ({by_kind}); "
+                 f"engine versions: {engines or '-'}"
+                 + ("; every row checked: ok" if verify else ""))
     else:
         summary, human = session_summary(path, task_file)
+        if verify:
+            from soaprl.store.sessions import verify_session
+
+            check = verify_session(path)
+            summary["verified"] = True
+            human += (f"\nverified: {check['episodes']} episodes, "
+                      + ("every checksum ok" if check["checksums"] else
+                         "SQLite integrity ok (schema 1 has no checksums)"))
     emit(summary, as_json, human)
 
 

@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from soaprl.cli import app
+from soaprl.cli import app, interrupt
 from soaprl.errors import SoaprlError
 
 #: Command modules; each registers its commands on import.
@@ -32,23 +32,43 @@ def _kind(exc: BaseException) -> str | None:
     return None
 
 
+def _interrupted() -> None:
+    """Ctrl-C: one line saying what is kept and how to go on, exit 130."""
+    print(f"interrupted: {interrupt.note()}", file=sys.stderr)
+    sys.exit(130)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C."""
     _load_commands()
     command = typer.main.get_command(app)
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args:
+        # `soaprl` alone: the command list on stdout, as `soaprl --help` prints it.
+        args = ["--help"]
+    interrupt.set_note(None)
     try:
-        rv = command.main(args=argv, prog_name="soaprl", standalone_mode=False)
+        rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
     except SoaprlError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
-        print("error: interrupted; finished episodes and runs are kept", file=sys.stderr)
-        sys.exit(130)
+        _interrupted()
+    except OSError as exc:
+        # The machine said no (disk full, permission, a name too long) where no command
+        # checked first: still one line naming the file.
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
     except Exception as exc:
         kind = _kind(exc)
+        if kind == "Exit" and isinstance(exc.__cause__, KeyboardInterrupt):
+            _interrupted()  # typer turns Ctrl-C into Exit(130) before it reaches us
         if kind == "Exit":
             sys.exit(getattr(exc, "exit_code", 0))
         if kind == "Abort":
+            if isinstance(exc.__cause__, KeyboardInterrupt | EOFError):
+                _interrupted()
             print("error: aborted", file=sys.stderr)
             sys.exit(130)
         if kind == "ClickException":

@@ -300,3 +300,46 @@ class ResultsStore:
         cutoff = time.time() - STALE_CLAIM_S
         rows = self._conn.execute("SELECT key, owner, heartbeat FROM claims").fetchall()
         return {k for k, owner, beat in rows if k in keys and owner != self.owner and beat >= cutoff}
+
+
+def summarize_results(path: str | Path, *, verify: bool = False) -> dict[str, Any]:
+    """What a results file holds (jobs by kind, engine versions), read without changing it.
+
+    With ``verify``, SQLite's integrity check and every row's checksum are checked too; a
+    damaged row is a one-line :class:`SoaprlError` naming the job.
+    """
+    import urllib.parse
+
+    path = Path(path)
+    _inspect_existing(path)
+    if not path.exists() or path.stat().st_size == 0:
+        raise SoaprlError(f"{path}: no such results file" if not path.exists() else f"{path}: empty file")
+    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
+    try:
+        conn = sqlite3.connect(uri, uri=True)
+    except sqlite3.Error as exc:
+        raise SoaprlError(f"cannot read results file {path}: {exc}") from None
+    try:
+        meta = dict(conn.execute("SELECT key, value FROM meta").fetchall())
+        refuse_newer(path, "results schema", meta.get("schema_version"), SCHEMA_VERSION)
+        rows = conn.execute(
+            "SELECT key, kind, payload, result, engine_version, checksum FROM jobs").fetchall()
+        if verify:
+            problems = [r[0] for r in conn.execute("PRAGMA integrity_check").fetchall()]
+            if problems != ["ok"]:
+                raise SoaprlError(f"{path}: SQLite integrity check failed ({problems[0]})")
+    except sqlite3.Error as exc:
+        raise SoaprlError(f"{path}: unreadable results file ({exc})") from None
+    finally:
+        conn.close()
+    kinds: dict[str, int] = {}
+    engines: dict[str, int] = {}
+    for key, kind, payload, result, engine, checksum in rows:
+        if verify and (not all(isinstance(v, str) for v in (key, payload, result, checksum))
+                       or _checksum(key, payload, result) != checksum):
+            raise SoaprlError(f"{path}: the stored row of job {str(key)[:12]} is corrupt (checksum)")
+        kinds[str(kind)] = kinds.get(str(kind), 0) + 1
+        engines[str(engine)] = engines.get(str(engine), 0) + 1
+    return {"kind": "results", "path": str(path), "schema_version": meta.get("schema_version"),
+            "created_by": meta.get("created_by"), "jobs": len(rows), "jobs_by_kind": kinds,
+            "engine_versions": engines, "verified": verify}

@@ -3,6 +3,12 @@
 One transaction per finished episode: a kill -9 at any moment loses at most the episode in
 progress. Readers open the file read-only, so inspecting never changes it. The schema is
 versioned; a file of a newer version is refused, not guessed at.
+
+Recorded data is verified, not trusted (schema 2): every episode row carries the SHA-256 of
+its own fields (``checksum``) and of its steps' texts (``steps_checksum``), and the meta
+table a ``meta_checksum`` over its other rows. A flipped byte is reported as corruption
+naming the episode (or the metadata), never read back as data. Files of schema 1 (no
+checksums) are still read, with every value checked for its type instead.
 """
 
 from __future__ import annotations
@@ -12,7 +18,8 @@ import json
 import os
 import sqlite3
 import time
-from collections.abc import Iterable
+import urllib.parse
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +28,13 @@ import numpy as np
 from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.trajectory import Episode, Session
 
-SESSION_SCHEMA_VERSION = 1
+SESSION_SCHEMA_VERSION = 2
 SESSION_KIND = "soaprl-session"
 SQLITE_MAGIC = b"SQLite format 3\x00"
+#: The meta key holding the checksum of every other meta row.
+META_CHECKSUM = "meta_checksum"
+#: Kinds of other soaprl SQLite files, for a message that says what the file is instead.
+OTHER_KINDS = {"soaprl-results": "a soaprl results file (of train or reproduce)"}
 
 _SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -39,7 +50,9 @@ CREATE TABLE episodes (
     w TEXT NOT NULL,
     theta TEXT NOT NULL,
     psi TEXT NOT NULL,
-    finished_at REAL NOT NULL
+    finished_at REAL NOT NULL,
+    steps_checksum TEXT NOT NULL,
+    checksum TEXT NOT NULL
 );
 CREATE TABLE steps (
     episode INTEGER NOT NULL,
@@ -51,99 +64,183 @@ CREATE TABLE steps (
 ) WITHOUT ROWID;
 """
 
+_EPISODE_FIELDS = ("idx, length, baseline_return, terminated, preference, green_light, n_corrections, "
+                   "extra, w, theta, psi, finished_at")
+
 
 def _dumps(value: Any) -> str:
     # repr-based JSON floats round-trip float64 exactly.
     return json.dumps(value, allow_nan=False)
 
 
+def _row_checksum(fields: tuple, steps_checksum: str) -> str:
+    """SHA-256 of an episode row's values as SQLite returns them, and of its steps' checksum.
+
+    The values are hashed as JSON of their Python types (int, float, str): a flipped byte
+    that changes a value or its type (an INTEGER read back as REAL or BLOB) changes the hash.
+    """
+    text = json.dumps([*fields, steps_checksum], allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class _StepsDigest:
+    """SHA-256 over an episode's step rows (t, state, action, h texts) in order."""
+
+    def __init__(self) -> None:
+        self._h = hashlib.sha256()
+
+    def add(self, t: object, state: object, action: object, h: object) -> None:
+        """Add one step row (the values as stored)."""
+        self._h.update(json.dumps([t, state, action, h]).encode())
+
+    def hexdigest(self) -> str:
+        """The checksum so far."""
+        return self._h.hexdigest()
+
+
+def _meta_checksum(rows: dict[str, str]) -> str:
+    """SHA-256 of the meta rows (key and stored text) other than the checksum itself."""
+    body = sorted((k, v) for k, v in rows.items() if k != META_CHECKSUM)
+    return hashlib.sha256(json.dumps(body).encode()).hexdigest()
+
+
+def session_temp_name(path: Path) -> str:
+    """The longest name creating a session file writes beside it (SQLite's journal of the
+    temporary file)."""
+    return f".{path.name}.creating-journal"
+
+
 class SessionWriter:
     """Appends finished episodes to a session file, one transaction each."""
 
-    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int) -> None:
+    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int, schema: int = 2) -> None:
         self.path = path
         self._conn = conn
         self.next_index = next_index
+        #: Files of schema 1 have no checksum columns; episodes appended to them get none.
+        self._checksums = schema >= 2
 
     @classmethod
     def create(cls, path: str | Path, meta: dict[str, Any]) -> SessionWriter:
         """Start a new session file; refuses to overwrite an existing one."""
         from soaprl._version import __version__
+        from soaprl.paths import check_new_file
 
         path = Path(path)
         if path.exists():
             raise SoaprlError(f"{path} already exists; choose another --session or --resume it")
+        # The temporary file (and SQLite's journal of it) has the longest name written: check
+        # it fits before any work.
+        check_new_file(path, "session file", longest=session_temp_name(path))
         header = {
             "kind": SESSION_KIND,
             "schema_version": SESSION_SCHEMA_VERSION,
             "soaprl_version": __version__,
             "created": time.time(),
         }
+        rows = {k: _dumps(v) for k, v in {**header, **meta}.items()}
+        rows[META_CHECKSUM] = _dumps(_meta_checksum(rows))
         # Build the file under a temporary name and rename it: a session file either has
         # its schema and meta or does not exist.
         tmp = path.with_name(f".{path.name}.creating")
+        conn = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp.unlink(missing_ok=True)
             conn = sqlite3.connect(tmp, isolation_level=None)
             conn.executescript(_SCHEMA)
             conn.execute("BEGIN")
-            conn.executemany(
-                "INSERT INTO meta VALUES (?, ?)",
-                [(k, _dumps(v)) for k, v in {**header, **meta}.items()],
-            )
+            conn.executemany("INSERT INTO meta VALUES (?, ?)", list(rows.items()))
             conn.execute("COMMIT")
             conn.close()
+            conn = None
+            os.chmod(tmp, _file_mode())
             os.replace(tmp, path)
             conn = sqlite3.connect(path, isolation_level=None)
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=NORMAL")
         except (OSError, sqlite3.Error) as exc:
-            raise SoaprlError(f"cannot create session file {path}: {exc}") from None
-        conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=NORMAL")
+            if conn is not None:
+                conn.close()
+            tmp.unlink(missing_ok=True)
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise SoaprlError(f"cannot create session file {path}: {reason}") from None
         return cls(path, conn, 0)
 
     @classmethod
     def append_to(cls, path: str | Path) -> SessionWriter:
         """Open an existing session to continue it (``--resume``)."""
         path = Path(path)
-        _check_file(path)
-        conn = sqlite3.connect(path, isolation_level=None)
-        conn.execute("PRAGMA journal_mode=WAL")
-        (count,) = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()
-        return cls(path, conn, int(count))
+        meta = read_meta(path)
+        try:
+            conn = sqlite3.connect(path, isolation_level=None)
+            conn.execute("PRAGMA journal_mode=WAL")
+            (count,) = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()
+        except sqlite3.Error as exc:
+            raise SoaprlError(f"cannot continue session file {path}: {exc}") from None
+        return cls(path, conn, int(count), int(meta["schema_version"]))
+
+    def record_meta(self, key: str, value: Any) -> None:
+        """Set one meta row (e.g. what a ``--resume`` changed) and refresh the meta checksum."""
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+            self._conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, _dumps(value)))
+            if self._checksums:
+                rows = dict(self._conn.execute("SELECT key, value FROM meta").fetchall())
+                self._conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                                   (META_CHECKSUM, _dumps(_meta_checksum(rows))))
+            self._conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            self._conn.execute("ROLLBACK")
+            raise SoaprlError(f"could not record {key} in {self.path}: {exc}") from None
 
     def append(self, episode: Episode, w: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> None:
         """Record a finished episode with the SOAP weights and models after it."""
         if episode.index != self.next_index:
             raise SoaprlError(f"episode {episode.index} out of order (next is {self.next_index})")
-        rows: Iterable[tuple] = (
-            (episode.index, t, _dumps(s.tolist()), _dumps(a.tolist()), _dumps(h.tolist()))
-            for t, (s, a, h) in enumerate(
-                zip(episode.states, episode.actions, episode.corrections, strict=True)
+        try:
+            rows = [
+                (episode.index, t, _dumps(s.tolist()), _dumps(a.tolist()), _dumps(h.tolist()))
+                for t, (s, a, h) in enumerate(
+                    zip(episode.states, episode.actions, episode.corrections, strict=True)
+                )
+            ]
+            fields = (
+                episode.index,
+                episode.length,
+                float(episode.baseline_return),
+                int(episode.terminated),
+                int(episode.preference),
+                int(episode.green_light),
+                episode.n_corrections,
+                _dumps(episode.extra),
+                _dumps(np.asarray(w).tolist()),
+                _dumps(np.asarray(theta).tolist()),
+                _dumps(np.asarray(psi).tolist()),
+                time.time(),
             )
-        )
+        except ValueError as exc:
+            raise SoaprlError(f"could not record episode {episode.index} in {self.path}: {exc}") from None
+        digest = _StepsDigest()
+        for row in rows:
+            digest.add(*row[1:])
+        steps_sum = digest.hexdigest()
         try:
             self._conn.execute("BEGIN IMMEDIATE")
             self._conn.executemany("INSERT INTO steps VALUES (?, ?, ?, ?, ?)", rows)
-            self._conn.execute(
-                "INSERT INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    episode.index,
-                    episode.length,
-                    float(episode.baseline_return),
-                    int(episode.terminated),
-                    int(episode.preference),
-                    int(episode.green_light),
-                    episode.n_corrections,
-                    _dumps(episode.extra),
-                    _dumps(np.asarray(w).tolist()),
-                    _dumps(np.asarray(theta).tolist()),
-                    _dumps(np.asarray(psi).tolist()),
-                    time.time(),
-                ),
-            )
+            if self._checksums:
+                self._conn.execute(
+                    f"INSERT INTO episodes ({_EPISODE_FIELDS}, steps_checksum, checksum) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (*fields, steps_sum, _row_checksum(fields, steps_sum)),
+                )
+            else:
+                self._conn.execute(
+                    f"INSERT INTO episodes ({_EPISODE_FIELDS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    fields,
+                )
             self._conn.execute("COMMIT")
-        except (sqlite3.Error, ValueError) as exc:
+        except sqlite3.Error as exc:
             self._conn.execute("ROLLBACK")
             raise SoaprlError(f"could not record episode {episode.index} in {self.path}: {exc}") from None
         self.next_index += 1
@@ -157,101 +254,270 @@ class SessionWriter:
         self._conn.close()
 
 
+def _file_mode() -> int:
+    """0666 less the umask: the mode ``open()`` gives a new file (SQLite's own default)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _check_file(path: Path) -> None:
     if not path.exists():
         raise SoaprlError(f"{path}: no such session file")
     if path.is_dir():
         raise SoaprlError(f"{path} is a directory, not a session file")
-    with path.open("rb") as fh:
-        head = fh.read(len(SQLITE_MAGIC))
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
     if head != SQLITE_MAGIC:
         raise SoaprlError(f"{path} is not a soaprl session (not an SQLite file)")
 
 
 def _connect_readonly(path: Path) -> sqlite3.Connection:
     _check_file(path)
-    # Read-only but not immutable: a live writer's WAL is still seen.
-    return sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True)
-
-
-def read_meta(path: str | Path) -> dict[str, Any]:
-    """The session's meta table (config, seed, versions), checked for kind and schema."""
-    path = Path(path)
-    conn = _connect_readonly(path)
+    # Read-only but not immutable: a live writer's WAL is still seen. Quoted: a path may
+    # hold '?', '#' or '%', which a URI would read as its own syntax.
+    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
     try:
-        rows = conn.execute("SELECT key, value FROM meta").fetchall()
-        meta = {k: json.loads(v) for k, v in rows}
+        return sqlite3.connect(uri, uri=True)
+    except sqlite3.Error as exc:
+        raise SoaprlError(f"{path}: cannot open it ({exc})") from None
+
+
+def _corrupt(path: Path, where: str, why: object = "") -> SoaprlError:
+    detail = f" ({why})" if why else ""
+    return SoaprlError(f"{path}: {where} is corrupt{detail}; the file was changed after it was "
+                       "written (restore it from a copy)")
+
+
+def _read_meta_rows(path: Path, conn: sqlite3.Connection) -> dict[str, str]:
+    """The meta table's raw rows; refuses a file that is not a soaprl session."""
+    try:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     except sqlite3.DatabaseError as exc:
         raise SoaprlError(f"{path}: unreadable session file ({exc})") from None
-    finally:
-        conn.close()
-    if meta.get("kind") != SESSION_KIND:
-        raise SoaprlError(f"{path} is not a soaprl session file")
-    refuse_newer(path, "session schema", meta.get("schema_version"), SESSION_SCHEMA_VERSION)
+    if "meta" not in tables:
+        raise SoaprlError(f"{path} is an SQLite file but not a soaprl session file")
+    try:
+        rows = conn.execute("SELECT key, value FROM meta").fetchall()
+    except sqlite3.DatabaseError as exc:
+        if "no such column" in str(exc):
+            raise SoaprlError(f"{path} is an SQLite file but not a soaprl session file") from None
+        raise SoaprlError(f"{path}: unreadable session file ({exc})") from None
+    raw = {}
+    for key, value in rows:
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise _corrupt(path, "the session's metadata", f"a {type(value).__name__} value")
+        raw[key] = value
+    kind = raw.get("kind")
+    try:
+        kind = json.loads(kind) if kind is not None else None
+    except json.JSONDecodeError:
+        pass  # other apps and the results store keep plain text here
+    if kind != SESSION_KIND:
+        if kind in OTHER_KINDS:
+            raise SoaprlError(f"{path} is {OTHER_KINDS[kind]}, not a session file")
+        if "schema_version" in raw and "episodes" in tables and isinstance(kind, str) and \
+                kind.startswith("soaprl-sess"):
+            raise _corrupt(path, "the session's metadata", "its kind")
+        raise SoaprlError(f"{path} is an SQLite file but not a soaprl session file")
+    return raw
+
+
+def _parse_meta(path: Path, raw: dict[str, str]) -> dict[str, Any]:
+    try:
+        version = json.loads(raw.get("schema_version", "null"))
+    except json.JSONDecodeError:
+        version = raw.get("schema_version")
+    refuse_newer(path, "session schema", version, SESSION_SCHEMA_VERSION)
+    if int(version) >= 2:
+        stored = raw.get(META_CHECKSUM)
+        if stored is None or stored != _dumps(_meta_checksum(raw)):
+            raise _corrupt(path, "the session's metadata", "checksum")
+    meta: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key == META_CHECKSUM:
+            continue
+        try:
+            meta[key] = json.loads(value)
+        except (json.JSONDecodeError, RecursionError):
+            raise _corrupt(path, f"the session's metadata ({key})") from None
+    _check_meta_types(path, meta)
     return meta
 
 
-def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
-    """Read a session file into a typed :class:`Session` (finished episodes only)."""
+#: Meta keys the readers use, with the types they must have.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "task": (str,), "config": (dict,), "w_init": (list,), "soap_alpha": (int, float),
+    "state_size": (int,), "action_dim": (int,), "task_hash": (str, type(None)),
+    "policy_features": (dict,), "reward_features": (dict,), "teacher": (str,),
+}
+
+
+def _check_meta_types(path: Path, meta: dict[str, Any]) -> None:
+    # Schema 1 has no checksum: a changed byte can still leave valid JSON of a wrong type.
+    for key, types in _META_TYPES.items():
+        if key in meta and (not isinstance(meta[key], types) or isinstance(meta[key], bool)):
+            raise _corrupt(path, f"the session's metadata ({key})", f"a {type(meta[key]).__name__}")
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The session's meta table (config, seed, versions), checked for kind, schema and checksum."""
     path = Path(path)
-    meta = read_meta(path)
     conn = _connect_readonly(path)
     try:
-        ep_rows = conn.execute(
-            "SELECT idx, length, baseline_return, terminated, preference, green_light, extra, "
-            "w, theta, psi FROM episodes ORDER BY idx"
-        ).fetchall()
+        raw = _read_meta_rows(path, conn)
+    finally:
+        conn.close()
+    return _parse_meta(path, raw)
+
+
+def _json_array(path: Path, idx: object, text: object, what: str, dtype: type) -> np.ndarray:
+    try:
+        if not isinstance(text, str):
+            raise TypeError(type(text).__name__)
+        arr = np.asarray(json.loads(text), dtype=dtype)
+    except (json.JSONDecodeError, TypeError, ValueError, OverflowError, RecursionError) as exc:
+        raise _corrupt(path, f"episode {idx} ({what})", exc) from None
+    return arr
+
+
+def _stack(path: Path, idx: object, texts: list, what: str, dtype: type) -> np.ndarray:
+    """The step rows' JSON texts of one column as one array (parsed in one go: faster)."""
+    if not all(isinstance(t, str) for t in texts):
+        raise _corrupt(path, f"episode {idx} ({what})", "a value that is not text")
+    return _json_array(path, idx, "[" + ",".join(texts) + "]", what, dtype)
+
+
+def _iter_episodes(path: Path, conn: sqlite3.Connection, meta: dict[str, Any],
+                   with_steps: bool) -> Iterator[tuple[Episode, np.ndarray, tuple]]:
+    """Each episode checked against its checksums, with its w and raw row."""
+    checked = int(meta["schema_version"]) >= 2
+    cols = _EPISODE_FIELDS + (", steps_checksum, checksum" if checked else "")
+    ep_rows = conn.execute(f"SELECT {cols} FROM episodes ORDER BY idx").fetchall()
+    state_size = int(meta.get("state_size", 0))
+    action_dim = int(meta.get("action_dim", 1))
+    for position, row in enumerate(ep_rows):
+        fields = row[:12]
+        idx = fields[0]
+        if checked and (not isinstance(row[12], str) or _row_checksum(fields, row[12]) != row[13]):
+            raise _corrupt(path, f"episode {idx}", "checksum")
+        idx, length, ret, term, pref, green, ncorr, extra, w, theta, psi, _at = fields
+        if (not all(isinstance(v, int) for v in (idx, length, term, pref, green, ncorr))
+                or not isinstance(ret, int | float) or idx != position or length < 0
+                or pref not in (-1, 0, 1)):
+            raise _corrupt(path, f"episode {position}", "its row")
+        if with_steps:
+            steps = conn.execute(
+                "SELECT t, state, action, h FROM steps WHERE episode = ? ORDER BY t", (idx,)
+            ).fetchall()
+            if len(steps) != length:
+                raise SoaprlError(f"{path}: episode {idx} has {len(steps)} of {length} steps")
+            if checked:
+                digest = _StepsDigest()
+                for step in steps:
+                    digest.add(*step)
+                if digest.hexdigest() != row[12]:
+                    raise _corrupt(path, f"episode {idx}", "steps checksum")
+            states = _stack(path, idx, [s for _, s, _, _ in steps], "states", np.float64)
+            actions = _stack(path, idx, [a for _, _, a, _ in steps], "actions", np.float64)
+            hs = _stack(path, idx, [h for _, _, _, h in steps], "corrections", np.int8)
+            if length and (states.ndim != 2 or actions.ndim != 2 or hs.shape != actions.shape
+                           or len(states) != length):
+                raise _corrupt(path, f"episode {idx}", "the shapes of its steps")
+            if length and not np.all(np.isfinite(states)):
+                raise SoaprlError(f"{path}: episode {idx} holds NaN or inf states")
+            if not length:
+                states = np.zeros((0, state_size))
+                actions = np.zeros((0, action_dim))
+                hs = np.zeros((0, action_dim), dtype=np.int8)
+        else:
+            states = np.zeros((0, state_size))
+            actions = np.zeros((0, action_dim))
+            hs = np.zeros((0, action_dim), dtype=np.int8)
+        try:
+            extra_value = json.loads(extra) if isinstance(extra, str) else None
+        except (json.JSONDecodeError, RecursionError):
+            extra_value = None
+        if not isinstance(extra_value, dict):
+            raise _corrupt(path, f"episode {idx} (extra)")
+        ep = Episode(
+            index=int(idx),
+            states=states,
+            actions=actions,
+            corrections=hs,
+            baseline_return=float(ret),
+            terminated=bool(term),
+            preference=int(pref),
+            green_light=bool(green),
+            extra=extra_value,
+        )
+        yield ep, _json_array(path, idx, w, "w", np.float64), row
+
+
+def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
+    """Read a session file into a typed :class:`Session` (finished episodes only).
+
+    Every episode read is checked against its checksums (schema 2): a changed byte is a
+    one-line :class:`SoaprlError` naming the episode, never data.
+    """
+    path = Path(path)
+    conn = _connect_readonly(path)
+    try:
+        meta = _parse_meta(path, _read_meta_rows(path, conn))
         episodes, weights = [], []
         digest = hashlib.sha256()
-        for idx, length, ret, term, pref, green, extra, w, _theta, _psi in ep_rows:
-            if with_steps:
-                steps = conn.execute(
-                    "SELECT state, action, h FROM steps WHERE episode = ? ORDER BY t", (idx,)
-                ).fetchall()
-                if len(steps) != length:
-                    raise SoaprlError(f"{path}: episode {idx} has {len(steps)} of {length} steps")
-                states = np.array([json.loads(s) for s, _, _ in steps], dtype=np.float64)
-                actions = np.array([json.loads(a) for _, a, _ in steps], dtype=np.float64)
-                hs = np.array([json.loads(h) for _, _, h in steps], dtype=np.int8)
-            else:
-                states = np.zeros((0, meta.get("state_size", 0)))
-                actions = np.zeros((0, meta.get("action_dim", 1)))
-                hs = np.zeros((0, meta.get("action_dim", 1)), dtype=np.int8)
-            states = states.reshape(length if with_steps else 0, -1) if states.size else states
-            ep = Episode(
-                index=int(idx),
-                states=states,
-                actions=actions,
-                corrections=hs,
-                baseline_return=float(ret),
-                terminated=bool(term),
-                preference=int(pref),
-                green_light=bool(green),
-                extra=json.loads(extra),
-            )
+        last = None
+        for ep, w, row in _iter_episodes(path, conn, meta, with_steps):
             episodes.append(ep)
-            weights.append(np.asarray(json.loads(w), dtype=np.float64))
-            for arr in (states, actions, hs):
+            weights.append(w)
+            for arr in (ep.states, ep.actions, ep.corrections):
                 digest.update(np.ascontiguousarray(arr).tobytes())
-            digest.update(f"{idx}:{pref}:{ret}".encode())
-        last = ep_rows[-1] if ep_rows else None
+            digest.update(f"{ep.index}:{ep.preference}:{row[2]}".encode())
+            last = row
     except sqlite3.DatabaseError as exc:
         raise SoaprlError(f"{path}: unreadable session file ({exc})") from None
     finally:
         conn.close()
-    if with_steps:
-        for ep in episodes:
-            if ep.length and not np.all(np.isfinite(ep.states)):
-                raise SoaprlError(f"{path}: episode {ep.index} holds NaN or inf states")
     return Session(
         task=str(meta.get("task", "")),
         episodes=tuple(episodes),
         weights=tuple(weights),
-        w_init=np.asarray(meta.get("w_init", []), dtype=np.float64),
+        w_init=_json_array(path, "-", _dumps(meta.get("w_init", [])), "w_init", np.float64),
         soap_alpha=float(meta.get("soap_alpha", 1.0)),
-        policy_theta=None if last is None else np.asarray(json.loads(last[8]), dtype=np.float64),
-        psi=None if last is None else np.asarray(json.loads(last[9]), dtype=np.float64),
+        policy_theta=None if last is None else _json_array(path, last[0], last[9], "theta", np.float64),
+        psi=None if last is None else _json_array(path, last[0], last[10], "psi", np.float64),
         config=meta,
         content_hash=digest.hexdigest(),
         path=str(path),
     )
+
+
+def verify_session(path: str | Path) -> dict[str, Any]:
+    """Check a whole session file: SQLite's integrity check, the metadata and every episode.
+
+    Returns ``{"ok": True, "episodes": n, "checksums": bool}``; any damage is a one-line
+    :class:`SoaprlError` naming what is damaged.
+    """
+    path = Path(path)
+    conn = _connect_readonly(path)
+    try:
+        problems = [r[0] for r in conn.execute("PRAGMA integrity_check").fetchall()]
+    except sqlite3.DatabaseError as exc:
+        raise SoaprlError(f"{path}: unreadable session file ({exc})") from None
+    finally:
+        conn.close()
+    if problems != ["ok"]:
+        raise SoaprlError(f"{path}: SQLite integrity check failed ({problems[0]})")
+    session = read_session(path)
+    conn = _connect_readonly(path)
+    try:
+        (n_steps,) = conn.execute("SELECT COUNT(*) FROM steps").fetchone()
+    finally:
+        conn.close()
+    if n_steps != sum(e.length for e in session.episodes):
+        raise SoaprlError(f"{path}: the steps table holds rows of no recorded episode")
+    return {"ok": True, "episodes": len(session.episodes),
+            "checksums": int(session.config["schema_version"]) >= 2}
