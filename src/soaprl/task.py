@@ -120,8 +120,10 @@ class Task:
     """Keyboard correction keys: action name -> (action dimension, sign)."""
     configs: Path | None = None
     """Folder of the task's built-in experiment configs (``*.toml``), if any."""
-    studies: Mapping[str, Callable[..., dict[str, Any]]] = field(default_factory=dict)
-    """Task-specific reproductions by name (``soaprl reproduce``); the generic sweep otherwise."""
+    report: Callable[..., dict[str, Any]] | None = None
+    """The task's own analysis of its studies: ``report(results, out, *, seconds, backend,
+    figures, stats, quick) -> summary`` writes figures, report.md and summary.json from the
+    sweep's results (None: the generic report of :mod:`soaprl.experiments.report`)."""
     max_steps: int | None = None
     """Step cap of an episode (None: the env's own)."""
     search_defaults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)

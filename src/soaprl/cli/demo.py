@@ -72,15 +72,11 @@ def teach_paper_protocol(out: Path, seed: int, teacher: str = "noisy") -> dict:
 def _quick_study(task: str, out: Path, summary: dict, label: str) -> str:
     from soaprl.cli.progress import ConsoleProgress
     from soaprl.cli.reproduce import reproduce_configs, reproduce_sweep
-    from soaprl.task import get_task
 
-    spec = get_task(task)
     configs = reproduce_configs(task, True, [], [])
-    if configs:
-        res = reproduce_sweep(configs, out, "local", None, None, ConsoleProgress())
-    else:
-        res = spec.studies["paper"](out, quick=True, backend="local", address=None, workers=None,
-                                    figures=[], progress=ConsoleProgress())
+    if not configs:
+        raise SoaprlError(f"task {task} has no quick study to run")
+    res = reproduce_sweep(configs, out, "local", None, None, ConsoleProgress(), quick=True)
     summary[label] = {k: res.get(k) for k in ("report", "claims", "claims_reproduced", "seconds")}
     return (f"{task} quick reproduction: {res['claims_reproduced']} of {res['claims']} claims "
             f"reproduced; figures and report in {out}")

@@ -1,8 +1,8 @@
 """`soaprl reproduce TASK`: re-run a task's studies, write figures and a report.
 
-A task reproduces either from TOML experiment configs (its built-in ones, or ``--config``),
-through the generic sweep and report, or through a study of its own
-(:attr:`soaprl.task.Task.studies`) when its analysis needs more than curves.
+A task reproduces from TOML experiment configs (its built-in ones, or ``--config``) through
+the generic sweep, then writes the generic report or a report of its own
+(:attr:`soaprl.task.Task.report`) when its analysis needs more than curves.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ def builtin_figures(task: Any, quick: bool) -> dict[str, str]:
     for name in builtin_config_names(task.name):
         if name.endswith("-quick") != quick:
             continue
-        out[builtin_config(name, task.name).figure] = name
+        for figure in builtin_config(name, task.name).figure.split(","):
+            out[figure.strip()] = name
     return out
 
 
@@ -52,12 +53,14 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
     for f in chosen:
         if f not in known:
             raise SoaprlError(f"unknown figure {f!r} for {spec.name}; choose from {', '.join(known)}")
-    return [builtin_config(known[f], spec.name) for f in chosen]
+    names = list(dict.fromkeys(known[f] for f in chosen))  # one config may hold several figures
+    return [builtin_config(n, spec.name) for n in names]
 
 
 def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | None, workers: int | None,
-                    progress: Any = None, recompute: bool = False) -> dict:
-    """Run the generic sweep of ``configs`` and write the report; returns the summary."""
+                    progress: Any = None, recompute: bool = False, figures: list[str] | None = None,
+                    quick: bool = False) -> dict:
+    """Run the sweep of ``configs`` and write the report (the task's own, if it has one)."""
     from soaprl.executors import make_executor
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import run_sweep
@@ -71,9 +74,13 @@ def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | 
     finally:
         executor.close()
     seconds = time.time() - t0
-    task = get_task(configs[0].task).name
-    title = f"{task}: " + "; ".join(f"Fig. {c.figure} ({c.title})" for c in configs)
-    summary = write_report(results, out, title=title, seconds=seconds, backend=backend, stats=stats)
+    task = get_task(configs[0].task)
+    if task.report is not None:
+        summary = task.report(results, out, seconds=seconds, backend=backend, figures=figures or [],
+                              stats=stats, quick=quick)
+    else:
+        title = f"{task.name}: " + "; ".join(f"Fig. {c.figure} ({c.title})" for c in configs)
+        summary = write_report(results, out, title=title, seconds=seconds, backend=backend, stats=stats)
     summary["out"] = str(out)
     summary["report"] = str(out / "report.md")
     return summary
@@ -109,13 +116,10 @@ def reproduce(
     out = out or Path("runs") / "reproduce" / (Path(spec.name).stem + ("-quick" if quick else ""))
     if out.exists() and not out.is_dir():
         raise SoaprlError(f"{out}: exists and is not a directory")
-    if configs:
-        summary = reproduce_sweep(configs, out, backend, address, workers, ConsoleProgress(), force)
-    elif "paper" in spec.studies:
-        summary = spec.studies["paper"](out, quick=quick, backend=backend, address=address,
-                                        workers=workers, figures=figure, progress=ConsoleProgress())
-    else:
+    if not configs:
         raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
+    summary = reproduce_sweep(configs, out, backend, address, workers, ConsoleProgress(), force,
+                              figures=figure, quick=quick)
     err_console.print(f"figures and report: {out}")
     human = (f"{summary['claims_reproduced']} of {summary['claims']} claims reproduced "
              f"in {summary['seconds']:.0f} s\nreport: {out / 'report.md'}")

@@ -33,6 +33,14 @@ class TeachingStage:
     n s + k (n runs), for tasks whose runs start alike and would otherwise replay each other."""
     learners: dict[str, Any] = field(default_factory=dict)
     """Options of the IRL learners by name, e.g. ``{reirl = {eps_scale = 1.0}}``."""
+    criterion: str | None = None
+    """What the simulated teacher's preferences compare (the task teacher's criteria, e.g. the
+    cart-pole's ``steps`` or ``steady``); None: the teacher's default."""
+
+    def teach_options(self) -> dict[str, Any]:
+        """The :class:`~soaprl.teaching.TeachConfig` options of every run beyond seed, budget and
+        env (empty by default, so the teaching jobs' keys stay those of the default teacher)."""
+        return {} if self.criterion is None else {"criterion": self.criterion}
 
     def runs(self, seed: int) -> list[dict[str, Any]]:
         """The chained runs of teacher seed ``seed``: seed, budget and env options of each."""
@@ -63,6 +71,10 @@ class RLStage:
     """Root seed of the RL runs."""
     search: dict[str, Any] = field(default_factory=dict)
     """Overrides of the search method's settings (after the task's own)."""
+    roll_out_start: bool | None = None
+    """Roll the start out unperturbed as each run's first episode (None: the task's default)."""
+    rollout_options: dict[str, Any] = field(default_factory=dict)
+    """Keyword options of the task's rollout (e.g. the arm's ``policy`` parameterization)."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +131,8 @@ class ExperimentConfig:
     """The curves of the figure."""
     claims: tuple[Claim, ...] = ()
     """The paper's claims about this figure."""
+    study: dict[str, Any] = field(default_factory=dict)
+    """Options of the task's own analysis (:attr:`soaprl.task.Task.report`), if it has one."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -149,6 +163,10 @@ def _build(cls: type, data: Any, where: str) -> Any:
         raise SoaprlError(f"{where}: {exc}") from None
 
 
+def _bad_study(source: str) -> dict[str, Any]:
+    raise SoaprlError(f"{source}: [study] must be a table")
+
+
 def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConfig:
     """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
     from soaprl.task import get_task
@@ -160,15 +178,17 @@ def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConf
     get_task(str(top["task"]))
     teaching = _build(TeachingStage, top.get("teaching", {}), f"{source} [teaching]")
     rl = _build(RLStage, top.get("rl", {}), f"{source} [rl]")
-    if not isinstance(top["curves"], list) or not top["curves"]:
-        raise SoaprlError(f"{source}: [[curves]] must list at least one curve")
-    curves = tuple(_build(Curve, c, f"{source} [[curves]] #{i + 1}") for i, c in enumerate(top["curves"]))
+    if not isinstance(top["curves"], list):
+        raise SoaprlError(f"{source}: [[curves]] must be a list of curves")
+    curves = tuple(_build(Curve, c, f"{source} [[curves]] #{i + 1}")
+                   for i, c in enumerate(top.get("curves", [])))
     claims = tuple(
         _build(Claim, c, f"{source} [[claims]] #{i + 1}") for i, c in enumerate(top.get("claims", []))
     )
     config = ExperimentConfig(
         name=str(top["name"]), task=str(top["task"]), figure=str(top["figure"]),
         title=str(top["title"]), teaching=teaching, rl=rl, curves=curves, claims=claims,
+        study=dict(top.get("study", {})) if isinstance(top.get("study", {}), dict) else _bad_study(source),
     )
     validate(config, source)
     return config
@@ -187,6 +207,8 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] init_states and max_episodes differ in length")
     if config.teaching.run_seeds not in ("same", "distinct"):
         raise SoaprlError(f"{source}: [teaching] run_seeds must be 'same' or 'distinct'")
+    if config.teaching.criterion is not None:
+        _check_criterion(config, source)
     unknown = sorted(set(config.teaching.learners) - {"reirl", "reirlp"})
     if unknown:
         raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp)")
@@ -207,6 +229,21 @@ def validate(config: ExperimentConfig, source: str) -> None:
     for claim in config.claims:
         if claim.check not in CHECKS:
             raise SoaprlError(f"{source}: unknown claim check {claim.check!r}")
+
+
+def _check_criterion(config: ExperimentConfig, source: str) -> None:
+    # The task's own teacher knows its criteria: build it once, as teaching will.
+    import numpy as np
+
+    from soaprl.task import get_task
+    from soaprl.teachers.base import preset
+
+    task = get_task(config.task)
+    try:
+        noise = preset(config.teaching.teacher, dt=task.dt, criterion=config.teaching.criterion)
+        task.make_teacher(noise, np.random.default_rng(0), task.make_env(**task.default_env_options))
+    except SoaprlError as exc:
+        raise SoaprlError(f"{source}: [teaching] {exc}") from None
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

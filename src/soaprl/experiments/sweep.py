@@ -90,6 +90,7 @@ def curve_config(cfg: ExperimentConfig, curve: Curve, teaching: dict[str, Any]) 
         task=cfg.task, scenario=curve.scenario, reward=reward, reward_name=curve.reward,
         init_theta=init_theta, method=cfg.rl.method, search=dict(cfg.rl.search),
         episodes=cfg.rl.episodes, eval_every=cfg.rl.eval_every, seed=cfg.rl.seed,
+        roll_out_start=cfg.rl.roll_out_start, rollout_options=dict(cfg.rl.rollout_options),
     )
 
 
@@ -137,7 +138,7 @@ def run_sweep(
                     steps=np.array([r["steps"] for r in rows], dtype=float),
                     returns=np.array([r["returns"] for r in rows], dtype=float),
                     env_returns=np.array([r["env_returns"] for r in rows], dtype=float),
-                    eval_episodes=np.array(rows[0]["eval_episodes"], dtype=int),
+                    eval_episodes=np.array(rows[0]["eval_episodes"] if rows else [], dtype=int),
                     eval_steps=np.array([r["eval_steps"] for r in rows], dtype=float),
                     eval_env_returns=np.array([r["eval_env_returns"] for r in rows], dtype=float),
                     teacher_seeds=tuple(cfg.teaching.seeds[j % len(cfg.teaching.seeds)]

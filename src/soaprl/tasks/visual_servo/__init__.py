@@ -9,6 +9,8 @@ the ``soaprl.tasks`` entry point naming :func:`make_task`.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from soaprl.task import Task
 
 
@@ -49,17 +51,18 @@ def make_task() -> Task:
         make_rollout=make_visual_servo_rollout,
         reference_reward=REFERENCE,
         keyboard_view=visual_servo_view,
-        studies={"paper": _paper_study},
+        report=_report,
+        configs=Path(__file__).parent / "configs",
         search_defaults=VS_SEARCH_OPTIONS["p"],
         roll_out_start=VS_ROLL_OUT_START["p"],
         source="builtin:visual-servo",
     )
 
 
-def _paper_study(out, **options):  # noqa: ANN001, ANN003, ANN202
-    from soaprl.tasks.visual_servo.experiment import reproduce_visual_servo
+def _report(results, out, **options):  # noqa: ANN001, ANN003, ANN202
+    from soaprl.tasks.visual_servo.experiment import write_study_report
 
-    return reproduce_visual_servo(out, **options)
+    return write_study_report(results, out, **options)
 
 
 def register_envs() -> None:

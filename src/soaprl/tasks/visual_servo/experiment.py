@@ -78,6 +78,8 @@ class VisualServoExperiment:
         return asdict(self)
 
 
+#: The full and quick settings (the built-in configs configs/visual-servo-paper[-quick].toml hold
+#: the same; tests check they agree).
 FULL = VisualServoExperiment()
 QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5)
 
@@ -90,14 +92,12 @@ def _jsonable(options: dict[str, Any]) -> dict[str, Any]:
 
 
 def teaching_runs(exp: VisualServoExperiment, seed: int) -> list[dict[str, Any]]:
-    """The two chained teaching runs of teacher seed ``seed`` (TeachConfig seeds 2s and 2s + 1)."""
-    from soaprl.tasks.visual_servo.task import TEACH_ENV_OPTIONS
+    """The chained teaching runs of teacher seed ``seed`` (TeachConfig seeds 2s and 2s + 1).
 
-    # Both runs see the same deterministic env and start from a zero policy, so they need
-    # different teacher seeds or the second would replay the first.
-    n = len(exp.max_episodes)
-    return [{"seed": n * int(seed) + k, "max_episodes": int(m), "env_options": dict(TEACH_ENV_OPTIONS)}
-            for k, m in enumerate(exp.max_episodes)]
+    Both runs see the same deterministic env and start from a zero policy, so they need
+    different teacher seeds (``run_seeds = "distinct"``) or the second would replay the first.
+    """
+    return config_of(exp, ("6",)).teaching.runs(seed)
 
 
 def teaching_view(result: dict[str, Any], tdir: Path) -> dict[str, Any]:
@@ -119,19 +119,6 @@ def teaching_view(result: dict[str, Any], tdir: Path) -> dict[str, Any]:
         "reward_weights": weights,
         "learner_eps_scale": eps,
     }
-
-
-def train_config(exp: VisualServoExperiment, reward: Any, name: str) -> Any:
-    """The :class:`~soaprl.rl.training.TrainConfig` of one reward's runs on the locked arm."""
-    from soaprl.rl.training import TrainConfig
-    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
-
-    anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
-    return TrainConfig(task="visual-servo", scenario="locked-arm", reward=reward, reward_name=name,
-                       method=exp.method, episodes=exp.episodes, eval_every=max(1, exp.window),
-                       search={**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options},
-                       roll_out_start=bool(anchor), rollout_options={"policy": exp.policy},
-                       seed=exp.rl_seed)
 
 
 def run_view(result: dict[str, Any]) -> dict[str, Any]:
@@ -590,44 +577,95 @@ def _claim_line(c: dict[str, Any]) -> str:
     return f"- **{mark}**: {c['text']} ({c['detail']})"
 
 
-def run_experiment(
-    exp: VisualServoExperiment, out: Path, executor: Any, *, figures: Sequence[str] = FIGURES,
-    progress: Any = None,
-) -> tuple[dict[int, dict[str, Any]], dict[int, Path], dict[str, list[dict[str, Any]]]]:
-    """Teach every seed, then every RL run (skipping finished jobs); returns the results.
+def experiment_of(config: Any) -> VisualServoExperiment:
+    """The analysis's settings from an :class:`~soaprl.experiments.config.ExperimentConfig`."""
+    study = dict(config.study)
+    unknown = sorted(set(study) - {"policy", "window", "improve_margin"})
+    if unknown:
+        raise SoaprlError(f"{config.name}: [study] unknown key {unknown[0]!r} "
+                          "(policy, window, improve_margin)")
+    t, rl = config.teaching, config.rl
+    exp = VisualServoExperiment(
+        teacher=t.teacher, teacher_seeds=tuple(t.seeds), max_episodes=tuple(t.max_episodes),
+        runs=rl.runs, episodes=rl.episodes, method=rl.method, search_options=dict(rl.search),
+        roll_out_start=rl.roll_out_start, learners=dict(t.learners), rl_seed=rl.seed, **study,
+    )
+    return check_experiment(exp)
 
-    The jobs are the generic ones (:mod:`soaprl.experiments.jobs`) in the one results store.
-    """
-    from soaprl.experiments.jobs import teaching_payload, train_jobs
-    from soaprl.experiments.runner import JobRunner
-    from soaprl.objectives.reward import LinearReward
-    from soaprl.store.results import ResultsStore, job_key
 
-    with ResultsStore(out / "results.db") as store:
-        runner = JobRunner(store, executor, progress)
-        teach_jobs = {}
-        for s in exp.teacher_seeds:
-            payload = teaching_payload("visual-servo", exp.teacher, teaching_runs(exp, s), exp.learners)
-            key = job_key(payload)
-            tdir = out / "teaching" / f"seed{s}-{key[:10]}"
-            teach_jobs[s] = {"key": key, "payload": payload, "files": {"out": str(tdir)}}
-        runner.run(list(teach_jobs.values()), "visual-servo teaching")
-        dirs = {s: Path(j["files"]["out"]) for s, j in teach_jobs.items()}
-        teaching = {s: teaching_view(store.get(j["key"]), dirs[s]) for s, j in teach_jobs.items()}
-        runs: dict[str, list[dict[str, Any]]] = {}
-        if "7" in figures:
-            jobs: dict[tuple[str, int], dict[str, Any]] = {}
-            for name in REWARDS:
-                for j in range(exp.runs):
-                    s = exp.teacher_seeds[j % len(exp.teacher_seeds)]
-                    body = None
-                    if name != "baseline":
-                        body = LinearReward.load(dirs[s] / teaching[s]["rewards"][name]).to_dict()
-                    jobs[(name, j)] = train_jobs(train_config(exp, body, name), [j])[0]
-            runner.run(list(jobs.values()), "visual-servo RL runs")
-            runs = {name: [run_view(store.get(jobs[(name, j)]["key"])) for j in range(exp.runs)]
-                    for name in REWARDS}
-        return teaching, dirs, runs
+def check_experiment(exp: VisualServoExperiment) -> VisualServoExperiment:
+    """Refuse, in one line, settings the study cannot run."""
+    from soaprl.tasks.visual_servo.rollout import VS_SEARCH_OPTIONS
+
+    if exp.runs < 1 or exp.episodes < 2 * exp.window or not exp.teacher_seeds:
+        raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
+    if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
+        raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")
+    return exp
+
+
+def config_of(exp: VisualServoExperiment, figures: Sequence[str] = FIGURES) -> Any:
+    """The experiment config of the study with settings ``exp`` (RL curves only with Fig. 7)."""
+    from soaprl.experiments.config import Curve, ExperimentConfig, RLStage, TeachingStage
+    from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
+
+    check_experiment(exp)
+    anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
+    search = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
+    curves = tuple(Curve(reward=name, scenario="locked-arm") for name in REWARDS) if "7" in figures else ()
+    return ExperimentConfig(
+        name="visual-servo-paper", task="visual-servo", figure=",".join(figures),
+        title="transfer to the locked arm", curves=curves,
+        teaching=TeachingStage(teacher=exp.teacher, seeds=tuple(exp.teacher_seeds),
+                               max_episodes=tuple(exp.max_episodes), run_seeds="distinct",
+                               learners=dict(exp.learners)),
+        rl=RLStage(runs=exp.runs, episodes=exp.episodes, method=exp.method, eval_every=max(1, exp.window),
+                   seed=exp.rl_seed, search=search, roll_out_start=bool(anchor),
+                   rollout_options={"policy": exp.policy}),
+        study={"policy": exp.policy, "window": exp.window, "improve_margin": exp.improve_margin},
+    )
+
+
+def _runs_of(result: Any) -> dict[str, list[dict[str, Any]]]:
+    runs = {}
+    for c in result.curves:
+        runs[c.curve.reward] = [run_view({"env_returns": c.env_returns[j].tolist(),
+                                          "returns": c.returns[j].tolist(),
+                                          "eval_env_returns": c.eval_env_returns[j].tolist()})
+                                for j in range(c.env_returns.shape[0])]
+    return runs
+
+
+def write_study_report(results: Sequence[Any], out: Path, *, seconds: float, backend: str,
+                       figures: Sequence[str] = (), stats: dict[str, Any] | None = None,
+                       quick: bool = False) -> dict[str, Any]:
+    """The task's report hook (:attr:`soaprl.task.Task.report`): figures 6-7, `report.md`, `summary.json`."""
+    from soaprl._version import __version__
+
+    (result,) = results
+    exp = experiment_of(result.config)
+    chosen = [f for f in (figures or result.config.figure.split(",")) if f]
+    for f in chosen:
+        if f not in FIGURES:
+            raise SoaprlError(f"unknown figure {f!r} for visual-servo; choose from {', '.join(FIGURES)}")
+    dirs = {s: Path(r["dir"]) for s, r in result.teaching.items()}
+    teaching = {s: teaching_view(r, dirs[s]) for s, r in result.teaching.items()}
+    runs = _runs_of(result) if "7" in chosen else {}
+    analysis = analyse(exp, teaching, runs)
+    out.mkdir(parents=True, exist_ok=True)
+    write_figures(out, analysis, dirs, teaching, runs, chosen)
+    n_ok = sum(bool(c["reproduced"]) for c in analysis["claims"])
+    n_all = len(analysis["claims"])
+    (out / "report.md").write_text(_report(exp, analysis, chosen, seconds, backend, n_ok, n_all))
+    summary = {
+        "kind": "soaprl-reproduction", "task": "visual-servo", "soaprl_version": __version__,
+        "quick": bool(quick), "seconds": seconds, "backend": backend, "figures": chosen,
+        "claims_reproduced": n_ok, "claims": n_all, "experiment": exp.to_dict(),
+        "config": result.config.to_dict(), "stats": stats or {},
+        "analysis": analysis, "out": str(out), "report": str(out / "report.md"),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
+    return summary
 
 
 def reproduce_visual_servo(
@@ -641,47 +679,34 @@ def reproduce_visual_servo(
     experiment: VisualServoExperiment | None = None,
     progress: Any = None,
 ) -> dict[str, Any]:
-    """Run (or finish) the reproduction into ``out``: figures, `report.md`, `summary.json`.
+    """Run (or finish) the study into ``out`` through the generic sweep; figures, report, summary.
 
-    ``figures`` picks among ``6`` and ``7`` (default both); ``experiment`` overrides the full or
-    quick settings. Returns the summary (also written as `summary.json`).
+    The settings are the built-in config's (``configs/visual-servo-paper[-quick].toml``) unless
+    ``experiment`` gives others; ``figures`` picks among ``6`` and ``7`` (default both; Fig. 6
+    alone needs no RL).
     """
-    from soaprl._version import __version__
     from soaprl.executors import make_executor
+    from soaprl.experiments.config import builtin_config
+    from soaprl.experiments.sweep import run_sweep
 
     chosen = list(figures or FIGURES)
     for f in chosen:
         if f not in FIGURES:
             raise SoaprlError(f"unknown figure {f!r} for visual-servo; choose from {', '.join(FIGURES)}")
-    exp = experiment or (QUICK if quick else FULL)
-    if exp.runs < 1 or exp.episodes < 2 * exp.window or not exp.teacher_seeds:
-        raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
-    from soaprl.tasks.visual_servo.rollout import VS_SEARCH_OPTIONS
-
-    if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
-        raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")
+    if experiment is None:
+        name = "visual-servo-paper" + ("-quick" if quick else "")
+        experiment = experiment_of(builtin_config(name, "visual-servo"))
+    config = config_of(experiment, chosen)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     executor = make_executor(backend, workers=workers, address=address)
     t0 = time.time()
+    stats: dict[str, Any] = {}
     try:
-        teaching, dirs, runs = run_experiment(exp, out, executor, figures=chosen, progress=progress)
+        results = run_sweep([config], out, executor, progress=progress, stats=stats)
     finally:
         executor.close()
-    analysis = analyse(exp, teaching, runs)
-    write_figures(out, analysis, dirs, teaching, runs, chosen)
-    seconds = time.time() - t0
-    n_ok = sum(bool(c["reproduced"]) for c in analysis["claims"])
-    n_all = len(analysis["claims"])
-    (out / "report.md").write_text(_report(exp, analysis, chosen, seconds, backend, n_ok, n_all))
-    summary = {
-        "kind": "soaprl-reproduction", "task": "visual-servo", "soaprl_version": __version__,
-        "quick": bool(quick), "seconds": seconds, "backend": backend, "figures": chosen,
-        "claims_reproduced": n_ok, "claims": n_all, "experiment": exp.to_dict(),
-        "analysis": analysis, "out": str(out), "report": str(out / "report.md"),
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
-    return summary
+    return write_study_report(results, out, seconds=time.time() - t0, backend=backend, figures=chosen,
+                              stats=stats, quick=quick)
 
 
 __all__ = [
@@ -692,9 +717,10 @@ __all__ = [
     "improved_runs",
     "reproduce_visual_servo",
     "reward_signal",
-    "run_experiment",
+    "config_of",
+    "experiment_of",
+    "write_study_report",
     "teaching_runs",
     "teaching_view",
-    "train_config",
     "run_view",
 ]
