@@ -418,13 +418,17 @@ def choose(name: str, selftest: Callable[[], tuple[bool, float, float]]) -> Choi
 
 
 def timed(fn: Callable[[], object], repeat: int = 3) -> float:
-    """Best wall time of ``repeat`` calls (the first call compiles or loads the cache)."""
+    """Best CPU time of ``repeat`` calls (the first call compiles or loads the cache).
+
+    CPU time of this thread, not wall time: on a machine shared with other jobs the wall
+    time of a short test measures the scheduler more than the kernel.
+    """
     fn()
     best = float("inf")
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.thread_time()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, time.thread_time() - t)
     return best
 
 
