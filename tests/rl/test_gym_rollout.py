@@ -115,3 +115,16 @@ def test_bad_input():
         rollout.run(np.zeros(3))
     with pytest.raises(SoaprlError, match="not 'pendulum'"):
         GymRollout(task, reward=_reward(get_task(MOUNTAIN_CAR)))
+
+
+def test_rl_restarts_follow_the_task_files_failure_test():
+    from soaprl.rl.training import TrainConfig, run_training
+
+    # 50 steps never reach the flag: every rollout fails, the search stalls and restarts.
+    config = TrainConfig(task=str(MOUNTAIN_CAR), episodes=40, eval_every=20, max_steps=50,
+                         restart_patience=10)
+    assert run_training(config, 0).restarts >= 1
+    # The pendulum declares no failure test and never terminates: no restarts.
+    config = TrainConfig(task=str(PENDULUM), episodes=40, eval_every=20, max_steps=50,
+                         restart_patience=10)
+    assert run_training(config, 0).restarts == 0
