@@ -28,24 +28,31 @@ def _name_max(folder: Path) -> int:
 def existing_ancestor(path: Path) -> Path:
     """The nearest ancestor of ``path`` that exists (a folder, or a file in the way)."""
     here = path.absolute().parent
-    while not here.exists() and here != here.parent:
+    while not _exists(here) and here != here.parent:
         here = here.parent
     return here
+
+
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists()
+    except OSError:  # e.g. a name too long: it cannot exist
+        return False
 
 
 def check_folder_writable(folder: Path, what: str) -> None:
     """Refuse a folder that cannot be created or written into (one line naming it)."""
     folder = Path(folder)
+    limit = _name_max(existing_ancestor(folder / "x"))
+    for part in folder.absolute().parts:
+        if len(os.fsencode(part)) > limit:
+            raise SoaprlError(f"{folder}: the name {part[:20]}... is longer than this file system "
+                              f"takes ({limit} bytes)")
     if folder.exists() and not folder.is_dir():
         raise SoaprlError(f"{folder}: exists and is not a directory ({what})")
     anchor = folder if folder.exists() else existing_ancestor(folder / "x")
     if not anchor.is_dir():
         raise SoaprlError(f"{folder}: {anchor} is a file, not a directory ({what})")
-    limit = _name_max(anchor)
-    for part in folder.absolute().parts:
-        if len(os.fsencode(part)) > limit:
-            raise SoaprlError(f"{folder}: the name {part[:20]}... is longer than this file system "
-                              f"takes ({limit} bytes)")
     if not os.access(anchor, os.W_OK | os.X_OK):
         raise SoaprlError(f"{folder}: cannot write into {anchor} (permission denied)")
 
@@ -59,19 +66,18 @@ def check_new_file(path: Path, what: str, *, longest: str | None = None, overwri
     ``force_hint`` as the way to replace it.
     """
     path = Path(path)
+    name = longest or path.name
+    limit = _name_max(existing_ancestor(path))
+    if len(os.fsencode(name)) > limit:
+        extra = len(os.fsencode(name)) - len(os.fsencode(path.name))
+        raise SoaprlError(f"{path}: the file name is {len(os.fsencode(path.name))} bytes; a {what} "
+                          f"name may have at most {limit - extra} here ({limit} less {extra} for the "
+                          "temporary names written beside it)")
     if path.is_dir():
         raise SoaprlError(f"{path}: is a directory; give the {what} a file name")
     if path.exists() and not overwrite:
         raise SoaprlError(f"{path}: already exists; choose another name or add {force_hint} to replace it")
     check_folder_writable(path.parent if str(path.parent) else Path("."), f"the folder of the {what}")
-    name = longest or path.name
-    limit = _name_max(existing_ancestor(path))
-    if len(os.fsencode(name)) > limit:
-        extra = len(os.fsencode(name)) - len(os.fsencode(path.name))
-        allowed = limit - extra
-        raise SoaprlError(f"{path}: the file name is {len(os.fsencode(path.name))} bytes; a {what} "
-                          f"name may have at most {allowed} here ({limit} less {extra} for the "
-                          "temporary names written beside it)")
 
 
 def temp_artifact_name(path: Path) -> str:

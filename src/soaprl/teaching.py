@@ -151,12 +151,15 @@ def teach(
     init_policy: Session | None = None,
     resume: bool = False,
     on_episode: EpisodeCallback | None = None,
+    max_episodes: int | None = None,
 ) -> TeachResult:
     """Run Algorithm 3 until the green light, recording into ``session_path``.
 
     ``teacher`` overrides the simulated preset named in the config (a person at a keyboard).
     ``init_reward`` gives w_1 (the paper's second run); ``init_policy`` starts the policy and
-    the human model from an earlier session's; ``resume`` continues ``session_path`` itself.
+    the human model from an earlier session's; ``resume`` continues ``session_path`` itself,
+    with the session's own config except ``max_episodes`` when given (the new budget is
+    recorded in the session's meta, under ``resumes``).
     """
     session_path = Path(session_path)
     previous: Episode | None = None
@@ -165,6 +168,13 @@ def teach(
         config = TeachConfig.from_dict(done.config["config"])
         if done.episodes and done.episodes[-1].green_light:
             raise SoaprlError(f"{session_path}: the session already finished (green light given)")
+        changed = {}
+        if max_episodes is not None and max_episodes != config.max_episodes:
+            if max_episodes <= len(done.episodes):
+                raise SoaprlError(f"{session_path}: the session has {len(done.episodes)} episodes; "
+                                  f"--max-episodes {max_episodes} leaves none to teach")
+            changed["max_episodes"] = [config.max_episodes, max_episodes]
+            config = replace(config, max_episodes=max_episodes)
     task = get_task(config.task)
     if resume:
         task.check_identity(done.config, str(session_path))
@@ -215,6 +225,11 @@ def teach(
     coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
     if resume:
         writer = SessionWriter.append_to(session_path)
+        if changed:
+            # Recorded, so the file says what the rest of it was taught under.
+            writer.record_meta("config", config.to_dict())
+            writer.record_meta("resumes", [*done.config.get("resumes", []),
+                                           {"episodes_done": len(done.episodes), "changed": changed}])
     else:
         extra = {"init_reward": init_reward.sessions if init_reward else None,
                  "init_policy": init_policy.content_hash if init_policy else None,

@@ -15,6 +15,7 @@ import pytest
 
 from soaprl.objectives.describe import describe_reward
 from soaprl.objectives.reward import LinearReward
+from soaprl.store.sessions import SessionWriter
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -48,8 +49,10 @@ def files(tmp_path_factory) -> dict[str, Path]:
     with sqlite3.connect(d / "nan.db") as conn:
         conn.execute("UPDATE steps SET state = '[NaN, 0.0, 0.0, 0.0]' WHERE episode = 1 AND t = 2")
     shutil.copy(d / "run1.db", d / "other.db")
-    with sqlite3.connect(d / "other.db") as conn:
-        conn.execute("UPDATE meta SET value = '\"visual-servo\"' WHERE key = 'task'")
+    # A session of another task (the meta rewritten the way soaprl writes it, checksum and all).
+    writer = SessionWriter.append_to(d / "other.db")
+    writer.record_meta("task", "visual-servo")
+    writer.close()
     (d / "junk.db").write_text("not a database")
     return {p.stem: p for p in d.glob("*.db")} | {"dir": d}
 
@@ -98,7 +101,7 @@ def test_soap_file_equals_the_online_reward(files) -> None:
         ("junk", ("not an SQLite file",)),
         ("single", ("at least two",)),
         ("mixed", ("different tasks",)),
-        ("nan", ("NaN",)),
+        ("nan", ("episode 1", "corrupt")),
         ("no-sessions", ()),
     ],
 )

@@ -12,24 +12,30 @@ from soaprl.errors import SoaprlError
 
 @app.command("learn-reward")
 def learn_reward(
-    sessions: list[Path] = typer.Argument(..., help="Session files (.db), in teaching order."),
+    sessions: list[Path] = typer.Argument(..., metavar="SESSION.db...",
+                                          help="Session files (.db), in teaching order."),
     method: str = typer.Option(
-        "soap", "--method", "-m", help="soap | reirl | reirlp | perceptron."
+        "soap", "--method", "-m", metavar="soap|reirl|reirlp|perceptron", help="The learner."
     ),
-    out: Path = typer.Option(..., "--out", "-o", help="Where to write the reward (.json)."),
+    out: Path = typer.Option(..., "--out", "-o", metavar="REWARD.json",
+                             help="Where to write the reward (.json)."),
     task_file: str = typer.Option(
-        None, "--task", help="The task file the sessions were taught on, if it moved since."
+        None, "--task", metavar="TASK.toml",
+        help="The task file the sessions were taught on, if it moved since."
     ),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
     from soaprl.objectives.learners import check_sessions, get_learner
+    from soaprl.paths import check_new_file, temp_artifact_name
     from soaprl.store.sessions import read_session
     from soaprl.taskfile import task_for
 
     learner = get_learner(method)  # an unknown method fails before any file is read
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
+    check_new_file(out, "reward file", longest=temp_artifact_name(out), overwrite=force)
     loaded = [read_session(path) for path in sessions]
     if not loaded:
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
@@ -38,6 +44,12 @@ def learn_reward(
     task = task_for(loaded[0].config, f"{sessions[0]}: the session", task_file)
     spec = task.reward_features()
     check_sessions(loaded, spec)  # refuse bad input before printing any progress
+    seen: dict[str, Path] = {}
+    for path, s in zip(sessions, loaded, strict=True):
+        if s.content_hash in seen:
+            # Counting one session's episodes twice would weigh its preferences double.
+            raise SoaprlError(f"{path}: the same session as {seen[s.content_hash]} (given twice)")
+        seen[s.content_hash] = path
     err_console.print(f"learning a {method} reward from {len(loaded)} session(s)")
     reward = learner.learn(loaded, spec)
     path = reward.save(out)
@@ -91,23 +103,29 @@ def epic_to_reference(reward, task, n_states: int = 20000) -> float | None:  # n
 
 @app.command("plot-reward")
 def plot_reward(
-    reward_file: Path = typer.Argument(..., help="A reward file written by learn-reward."),
+    reward_file: Path = typer.Argument(..., metavar="REWARD.json",
+                                       help="A reward file written by learn-reward."),
     dims: str = typer.Option(
-        None, "--dims", help="Two state dimensions by name (default: theta,x where the reward has "
-        "them, else its first two)."
+        None, "--dims", metavar="A,B",
+        help="Two state dimensions by name (default: theta,x where the reward has them, else its "
+        "first two)."
     ),
-    out: Path = typer.Option(..., "--out", "-o", help="Image file (.png, .pdf, .svg)."),
+    out: Path = typer.Option(..., "--out", "-o", metavar="FILE.png",
+                             help="Image file (.png, .pdf, .svg; no suffix: .png)."),
     fixed: str = typer.Option(
-        "", "--fixed", help="Values of the other dimensions, e.g. xdot=0.1,thetadot=0 (else 0)."
+        "", "--fixed", metavar="NAME=V,...",
+        help="Values of the other dimensions, e.g. xdot=0.1,thetadot=0 (else 0)."
     ),
     task: str = typer.Option(
-        None, "--task", help="Check the reward against this task (a name or a task file)."
+        None, "--task", metavar="TASK", help="Check the reward against this task (a name or a task file)."
     ),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Plot a reward's landscape over two state dimensions (surface and top view)."""
-    from soaprl.objectives.landscape import save_landscape
+    from soaprl.objectives.landscape import resolve_dims, save_landscape
     from soaprl.objectives.reward import LinearReward
+    from soaprl.paths import check_new_file
     from soaprl.task import get_task
 
     held = _parse_fixed(fixed)
@@ -122,6 +140,10 @@ def plot_reward(
         names = ["theta", "x"] if {"theta", "x"} <= set(spec_names) else spec_names[:2]
     else:
         names = [d.strip() for d in dims.split(",") if d.strip()]
+    resolve_dims(reward, names)  # bad --dims first, then the place to write
+    if not out.suffix and not out.is_dir():
+        out = out.with_name(out.name + ".png")  # what matplotlib writes for a bare name
+    check_new_file(out, "figure", overwrite=force)
     path = save_landscape(reward, names, out, fixed=held)
     emit(
         {"out": str(path), "dims": names, "fixed": held, "method": reward.method},

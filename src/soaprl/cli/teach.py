@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import typer
 
-from soaprl.cli import app, emit, err_console, parse_floats
+from soaprl.cli import app, emit, err_console, interrupt, parse_floats
+from soaprl.cli.envopts import check_env_options, check_start
 from soaprl.errors import SoaprlError
 
 
@@ -32,6 +35,7 @@ def default_session_path(task: str, teacher: str, seed: int) -> Path:
 
 @app.command()
 def teach(
+    ctx: typer.Context,
     task: str = typer.Argument(
         ..., help="Task to teach: a registered name (cartpole, visual-servo) or a task file (*.toml)."
     ),
@@ -68,7 +72,8 @@ def teach(
     """Teach TASK with corrections; record the session and learn the SOAP reward."""
     from soaprl.coach import CoachConfig
     from soaprl.objectives.reward import LinearReward
-    from soaprl.store.sessions import read_session
+    from soaprl.paths import check_new_file, temp_artifact_name
+    from soaprl.store.sessions import read_session, session_temp_name
     from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
     from soaprl.teaching import TeachConfig
@@ -81,6 +86,10 @@ def teach(
         raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
     if max_episodes < 1:
         raise SoaprlError("--max-episodes must be at least 1")
+    if seed < 0:
+        raise SoaprlError(f"--seed must be >= 0, got {seed}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise SoaprlError(f"--speed must be a positive number (1 = real time), got {speed:g}")
     if criterion is not None and teacher == "keyboard":
         raise SoaprlError("--criterion is a simulated teacher's setting; a person prefers as they see fit")
     env_options: dict[str, object] = parse_env_options(env)
@@ -99,7 +108,14 @@ def teach(
         max_episodes=max_episodes, coach=coach, criterion=criterion,
     )
     # Build the env once up front so bad parameters fail before any file is written.
-    _check_env_options(spec_task, env_options)
+    env_options = check_env_options(spec_task, env_options)
+    if resume is None:
+        check_start(spec_task, env_options)
+    config = replace(config, env_options=env_options)
+    if resume is not None:
+        _check_resume(ctx, resume, spec_task, session, dict(
+            teacher=teacher, seed=seed, criterion=criterion, coach=coach.to_dict(),
+            env_options=env_options, init_reward=init_reward, init_policy=init_policy))
     reward0 = (
         LinearReward.load(init_reward, task=spec_task.name, spec=spec_task.reward_features(),
                           task_hash=spec_task.source_hash)
@@ -112,8 +128,16 @@ def teach(
         session_path = resume
     else:
         session_path = session or default_session_path(spec_task.name, teacher, seed)
+        check_new_file(session_path, "session file", longest=session_temp_name(session_path))
+        if session_path.is_dir():
+            raise SoaprlError(f"{session_path}: is a directory; give --session a file name")
         if session_path.exists():
             raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
+        check_new_file(session_path, "session file", longest=session_temp_name(session_path))
+    reward_path = reward_out or session_path.with_suffix(".reward.json")
+    # Checked now, not after minutes of teaching; a resumed session's own reward is replaced.
+    check_new_file(reward_path, "reward file", longest=temp_artifact_name(reward_path),
+                   overwrite=resume is not None, force_hint="--reward-out with another name")
     person = None
     if resume is not None:
         from soaprl.store.sessions import read_meta
@@ -131,7 +155,12 @@ def teach(
         drawn = env_options if resume is None else read_meta(resume)["config"]["env_options"]
         person = KeyboardTeacher.for_task(spec_task, speed=speed, keymap=keys, env_options=drawn)
 
+    kept = {"episodes": 0 if resume is None else len(read_session(resume, with_steps=False).episodes)}
+    interrupt.set_note(lambda: f"{kept['episodes']} episodes kept in {session_path}; resume with: "
+                               f"soaprl teach {task} --resume {session_path}")
+
     def progress(ep, w) -> None:  # noqa: ANN001
+        kept["episodes"] = ep.index + 1
         pref = {1: "better", -1: "worse", 0: "-"}[ep.preference]
         err_console.print(
             f"episode {ep.index:3d}: {ep.length:5d} steps, return {ep.baseline_return:9.1f}, "
@@ -143,19 +172,20 @@ def teach(
         result = run_teach(
             config, session_path, teacher=person, init_reward=reward0, init_policy=policy0,
             resume=resume is not None, on_episode=progress,
+            max_episodes=max_episodes if _given(ctx, "max_episodes") else None,
         )
     finally:
         if person is not None:
             person.close()
-    reward_path = reward_out or session_path.with_suffix(".reward.json")
     result.reward.save(reward_path)
     eps = result.session.episodes
     solved = result.solved
     summary = {
         "task": spec_task.name,
         "task_file": spec_task.source if spec_task.source_hash is not None else None,
-        "teacher": teacher,
-        "seed": seed,
+        # A resumed session goes on with its own teacher and seed.
+        "teacher": result.session.config.get("teacher", teacher),
+        "seed": result.session.config.get("seed", seed),
         "episodes": len(eps),
         "episode_lengths": [e.length for e in eps],
         "returns": [e.baseline_return for e in eps],
@@ -177,8 +207,27 @@ def teach(
     emit(summary, as_json, human)
 
 
-def _check_env_options(task, options: dict[str, object]) -> None:  # noqa: ANN001
-    try:
-        task.make_env(**{**task.default_env_options, **options})
-    except TypeError as exc:
-        raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
+def _given(ctx: typer.Context, name: str) -> bool:
+    """True when the user typed the option (not its default)."""
+    # By name: typer may vendor its own click, whose ParameterSource is another class.
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
+
+
+def _check_resume(ctx: typer.Context, resume: Path, task, session: Path | None,  # noqa: ANN001
+                  values: dict) -> None:
+    """Refuse options that contradict the resumed session (see :mod:`soaprl.cli.resume`)."""
+    from soaprl.cli.resume import check_resume
+    from soaprl.store.sessions import read_meta
+
+    recorded = read_meta(resume)
+    task.check_identity(recorded, str(resume))
+    if session is not None and session.absolute() != resume.absolute():
+        raise SoaprlError(f"--session {session} and --resume {resume} name two files; give one")
+    flags = {"teacher": "teacher", "seed": "seed", "criterion": "criterion",
+             "coach": "credit_assignment", "init_reward": "init_reward", "init_policy": "init_policy"}
+    given = {k: v for k, v in values.items() if k in flags and _given(ctx, flags[k])}
+    if values["env_options"]:
+        given["env_options"] = values["env_options"]
+    config = recorded.get("config")
+    check_resume(resume, config if isinstance(config, dict) else {}, given)

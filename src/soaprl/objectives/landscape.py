@@ -107,8 +107,14 @@ def save_landscape(
     fixed: Mapping[str, float] | None = None,
     resolution: int = 60,
 ) -> Path:
-    """Plot and write the figure (format from the suffix, e.g. .png, .pdf)."""
+    """Plot and write the figure (format from the suffix, e.g. .png, .pdf; none: .png).
+
+    Returns the path written: matplotlib adds ``.png`` to a name without a suffix, so the
+    name is completed here and the caller reports the real file.
+    """
     out = Path(out)
+    if not out.suffix:
+        out = out.with_name(out.name + ".png")
     fig = plot_landscape(reward, dim_names, fixed=fixed, resolution=resolution)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
