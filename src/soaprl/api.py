@@ -31,7 +31,7 @@ from soaprl.teachers.base import Teacher
 from soaprl.teaching import EpisodeCallback, TeachConfig, TeachResult
 from soaprl.trajectory import Session
 
-__all__ = ["TrainResult", "learn_reward", "teach", "train", "train_config"]
+__all__ = ["TrainResult", "learn_reward", "policy_weights", "teach", "train", "train_config"]
 
 SessionLike = Session | TeachResult | str | Path
 """A session: read from its file, or one already in memory."""
@@ -214,7 +214,7 @@ def learn_reward(
     return learner.learn(loaded, spec)
 
 
-def _policy_weights(source: PolicyLike, task: Task) -> np.ndarray:
+def policy_weights(source: PolicyLike, task: Task) -> np.ndarray:
     """Flat weights of a taught policy (a policy JSON, a session's final policy), checked."""
     from soaprl.features import RBFSpec
 
@@ -267,6 +267,8 @@ def train_config(
 ) -> TrainConfig:
     """The :class:`~soaprl.rl.training.TrainConfig` :func:`train` runs (arguments as there)."""
     spec, ref = _task_ref(task)
+    if isinstance(task, str | Path):
+        ref = str(task)  # as given, as ``soaprl train`` always recorded it (results keys)
     chosen = spec.scenario(scenario)
     body, name = None, "baseline"
     if reward is not None and not (isinstance(reward, str) and reward == "baseline"):
@@ -277,7 +279,7 @@ def train_config(
         if not chosen.reuse:
             raise SoaprlError(f"--init-policy cannot start scenario {chosen.name!r}: "
                               "the taught policy does not fit its action space")
-        theta = tuple(float(v) for v in _policy_weights(init_policy, spec))
+        theta = tuple(float(v) for v in policy_weights(init_policy, spec))
     return TrainConfig(task=ref, scenario=chosen.name, reward=body, reward_name=name,
                        init_theta=theta, method=method, search=dict(options or {}),
                        episodes=episodes, eval_every=eval_every, max_steps=max_steps, seed=seed,

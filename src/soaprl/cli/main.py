@@ -11,7 +11,7 @@ from soaprl.cli import app, interrupt
 from soaprl.errors import SoaprlError
 
 #: Command modules; each registers its commands on import.
-COMMAND_MODULES = ("teach", "inspect", "learn", "train", "reproduce", "demo", "tasks")
+COMMAND_MODULES = ("teach", "inspect", "learn", "train", "reproduce", "demo", "tasks", "export")
 
 
 def _load_commands() -> None:

@@ -17,37 +17,9 @@ DEFAULT_OUT = Path("runs") / "results.db"
 
 def load_init_theta(path: Path, task: Any) -> np.ndarray:
     """Policy reuse: flat weights from a session file (its taught policy) or a policy JSON."""
-    from soaprl.features import RBFSpec
+    from soaprl.api import policy_weights
 
-    spec = task.policy_features()
-    if not path.exists():
-        raise SoaprlError(f"{path}: no such file")
-    if path.is_dir():
-        raise SoaprlError(f"{path}: is a directory, not a session or policy file")
-    if path.suffix == ".json":
-        from soaprl.policy import LinearPolicy
-
-        policy = LinearPolicy.load(path)
-        if not policy.spec.same_as(spec):
-            raise SoaprlError(f"{path}: the policy's features do not match the {task.name} task's")
-        theta = policy.theta
-    else:
-        from soaprl.store.sessions import read_session
-
-        session = read_session(path, with_steps=False)
-        task.check_identity({"task": session.task, "task_hash": session.config.get("task_hash")},
-                            f"{path}")
-        if session.policy_theta is None:
-            raise SoaprlError(f"{path}: session has no finished episode, so no taught policy")
-        recorded = session.config.get("policy_features")
-        if isinstance(recorded, dict) and not RBFSpec.from_dict(recorded).same_as(spec):
-            raise SoaprlError(f"{path}: the session's policy features do not match the {task.name} "
-                              "task's")
-        theta = session.policy_theta
-    theta = np.asarray(theta, dtype=np.float64)
-    if not np.all(np.isfinite(theta)):
-        raise SoaprlError(f"{path}: the taught policy has non-finite weights")
-    return theta.reshape(-1)
+    return policy_weights(path, task)
 
 
 def build_config(
@@ -59,40 +31,14 @@ def build_config(
     seed: int,
     method: str,
     eval_every: int,
+    engine: str = "linear",
 ) -> Any:
     """Validate the options into a :class:`~soaprl.rl.training.TrainConfig` (one-line errors)."""
-    from soaprl.objectives.reward import LinearReward
-    from soaprl.rl.training import TrainConfig
-    from soaprl.task import get_task
+    from soaprl.api import train_config
 
-    spec_task = get_task(task)
-    chosen = spec_task.scenario(scenario)
-    reward_body = None
-    reward_name = "baseline"
-    if reward != "baseline":
-        path = Path(reward)
-        if path.is_dir():
-            raise SoaprlError(f"{path}: is a directory, not a reward file")
-        loaded = LinearReward.load(path, task=spec_task.name)
-        reward_body = loaded.to_dict()
-        reward_name = loaded.method
-    init_theta = None
-    if init_policy is not None:
-        if not chosen.reuse:
-            raise SoaprlError(f"--init-policy cannot start scenario {chosen.name!r}: "
-                              "the taught policy does not fit its action space")
-        init_theta = tuple(float(v) for v in load_init_theta(init_policy, spec_task))
-    return TrainConfig(
-        task=task,
-        scenario=chosen.name,
-        reward=reward_body,
-        reward_name=reward_name,
-        init_theta=init_theta,
-        method=method,
-        episodes=episodes,
-        eval_every=eval_every,
-        seed=seed,
-    )
+    return train_config(task, reward=None if reward == "baseline" else Path(reward),
+                        scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
+                        method=method, eval_every=eval_every, engine=engine)
 
 
 def summarize(config: Any, results: list[Any], last: int) -> dict[str, Any]:
@@ -132,6 +78,10 @@ def train(
     workers: int = typer.Option(None, metavar="K",
                                 help="Processes (default: all cores, at most one per run)."),
     method: str = typer.Option("power", metavar="power|cem", help="Policy search: power or cem."),
+    engine: str = typer.Option(
+        "linear", metavar="linear|sb3-sac|sb3-ppo",
+        help="linear: policy search (--method) on the linear RBF policy; sb3-sac, sb3-ppo: a "
+        "neural policy by stable-baselines3 (needs soaprl[sb3])."),
     eval_every: int = typer.Option(10, metavar="N", help="Evaluate the mean policy every N episodes."),
     out: Path = typer.Option(DEFAULT_OUT, metavar="RESULTS.db",
                              help="Results file (SQLite); finished runs are skipped."),
@@ -145,7 +95,8 @@ def train(
 
     if runs < 1:
         raise SoaprlError(f"--runs must be >= 1, got {runs}")
-    config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every)
+    config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
+                          engine)
     capped = cap_workers(workers, runs)
     if workers is not None and capped < workers:
         err_console.print(f"note: {capped} worker processes (one per core, at most one per run), "
@@ -161,7 +112,8 @@ def train(
         "task": config.task, "scenario": config.scenario, "reward": config.reward_name,
         "reward_file": None if reward == "baseline" else str(reward),
         "init_policy": None if init_policy is None else str(init_policy),
-        "method": method, "runs": runs, "episodes": episodes, "seed": seed, "workers": workers,
+        "method": method, "engine": engine, "runs": runs, "episodes": episodes, "seed": seed,
+        "workers": workers,
         "skipped": stats["skipped"], "out": str(out), "config_hash": config.config_hash(),
         "window": last, **summarize(config, results, last), "wall_time_s": wall,
     }
