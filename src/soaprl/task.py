@@ -130,6 +130,10 @@ class Task:
     """Policy-search settings tuned for this task, by method (``power``, ``cem``)."""
     roll_out_start: bool = False
     """RL's first episode rolls out the start policy unperturbed (see :mod:`soaprl.rl.loop`)."""
+    train_batch: Callable[..., list[Any]] | None = None
+    """Many runs of one training config at once: ``train_batch(config, run_indices) ->
+    list[RunResult]``, equal to ``[run_training(config, i) for i in run_indices]`` up to
+    round-off (the cart-pole multiplexes runs onto SIMD lanes); None: one run at a time."""
     source: str | None = None
     """Where the task came from: ``builtin:NAME``, a task file's path, ``python``."""
     source_hash: str | None = None

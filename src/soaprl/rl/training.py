@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -290,3 +291,17 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
         restarts=curves.restarts,
         wall_time=time.perf_counter() - start,
     )
+
+
+def run_training_many(config: TrainConfig, run_indices: Iterable[int]) -> list[RunResult]:
+    """The runs ``run_indices`` of ``config``, through the task's batch path where it has one.
+
+    :attr:`soaprl.task.Task.train_batch` (the cart-pole multiplexes its runs onto SIMD
+    lanes) returns what ``[run_training(config, i) for i in run_indices]`` returns up to
+    round-off, much faster; tasks without one, and non-linear engines, run one by one.
+    """
+    indices = [int(i) for i in run_indices]
+    batch = get_task(config.task).train_batch
+    if batch is not None and config.engine == "linear" and indices:
+        return list(batch(config, indices))
+    return [run_training(config, i) for i in indices]

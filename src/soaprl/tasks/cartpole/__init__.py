@@ -40,8 +40,16 @@ def make_task() -> Task:
         keys={"left": (0, -1), "right": (0, 1)},
         configs=Path(__file__).parent / "configs",
         max_steps=DEFAULT_MAX_STEPS,
+        train_batch=_train_batch,
         source="builtin:cartpole",
     )
+
+
+def _train_batch(config, run_indices):  # noqa: ANN001, ANN202
+    # Imported on first use: the lanes compile (or load from numba's cache) only for RL.
+    from soaprl.tasks.cartpole.batch import run_training_batch
+
+    return run_training_batch(config, run_indices)
 
 
 def register_envs() -> None:

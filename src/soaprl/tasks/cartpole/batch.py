@@ -104,8 +104,8 @@ def _finish_job(r, job, steps, ret, failed, prog, out_steps, out_ret, out_esteps
 
 @njit(cache=True, error_model="numpy")
 def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, max_steps, episodes, eval_at,
-                     n_eval, ros, noise, noise_start, out_steps, out_ret, out_esteps, out_eret, cur, search, grid,
-                     bufs, need):  # noqa: ANN001
+                     n_eval, ros, noise, noise_start, out_steps, out_ret, out_esteps, out_eret, cur, search,
+                     grid, bufs, need):  # noqa: ANN001
     # Advance every run on the lanes until all are finished (returns 0) or some run needs a
     # noise block (returns 1; need[0] = that run). State lives in the arrays, so a call
     # resumes exactly where the previous one returned.
@@ -154,8 +154,9 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
             if EV[ln] == 0.0:
                 continue
             r = lane_run[ln]
-            _finish_job(r, lane_job[ln], int(T[ln]), RET[ln], FL[ln] > 0.0, prog, out_steps, out_ret, out_esteps,
-                        out_eret, cur, cfg, theta0, mean, sigma, mem_theta, mem_ret, mem_arrival, st, hist, work)
+            _finish_job(r, lane_job[ln], int(T[ln]), RET[ln], FL[ln] > 0.0, prog, out_steps, out_ret,
+                        out_esteps, out_eret, cur, cfg, theta0, mean, sigma, mem_theta, mem_ret, mem_arrival,
+                        st, hist, work)
             ACT[ln] = 0.0
 
 
@@ -186,8 +187,8 @@ def _multiplex_scalar(next_run, prog, s0, params, w, kind, max_steps, episodes, 
                 n, ret, failed = cartpole_episode(
                     s0[r], params[r], cur[r], p_dims, p_centers, p_counts, p_iw, p_steps, True, kind, w[r],
                     r_dims, r_centers, r_counts, r_iw, r_steps, r_normalized, shared, max_steps[r], no_record)
-            _finish_job(r, job, n, ret, failed, prog, out_steps, out_ret, out_esteps, out_eret, cur, cfg, theta0,
-                        mean, sigma, mem_theta, mem_ret, mem_arrival, st, hist, work)
+            _finish_job(r, job, n, ret, failed, prog, out_steps, out_ret, out_esteps, out_eret, cur, cfg,
+                        theta0, mean, sigma, mem_theta, mem_ret, mem_arrival, st, hist, work)
         next_run[0] += 1
     return 0
 
@@ -230,7 +231,8 @@ def _prepare(config: TrainConfig, run_indices: list[int]):  # noqa: ANN202
         eval_at=np.tile(np.asarray(points, dtype=np.int64), (runs, 1)),
         n_eval=np.full(runs, len(points), dtype=np.int64),
         ros=np.full(runs, 1 if config.start_rolled_out else 0, dtype=np.int64),
-        rngs=[np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(i,))) for i in run_indices],
+        rngs=[np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(i,)))
+              for i in run_indices],
         search=cs.SearchState(np.tile(row, (runs, 1)), np.tile(theta0, (runs, 1))),
     )
     return rollout, data
@@ -298,8 +300,8 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
 
         def call() -> int:
             return _multiplex_scalar(next_run, prog, d.s0, d.params, w_full, rollout._kind, d.max_steps,
-                                     d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start, out_steps, out_ret,
-                                     out_esteps, out_eret, cur, search, rollout._p, rollout._r,
+                                     d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start, out_steps,
+                                     out_ret, out_esteps, out_eret, cur, search, rollout._p, rollout._r,
                                      rollout.specialized, r_normalized, rollout._shared, need)
 
     while call() == 1:
