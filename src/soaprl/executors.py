@@ -53,6 +53,65 @@ def cap_workers(workers: int | None, jobs: int) -> int:
     return max(1, min(workers or cores, cores, max(1, jobs)))
 
 
+def _worker_init(parent: int) -> None:
+    """Set up a pool worker: it dies with its parent and leaves Ctrl-C to the parent.
+
+    A parent killed with SIGKILL runs no clean-up, so each worker asks the kernel for a
+    parent-death signal (Linux prctl PR_SET_PDEATHSIG) and, where that is not available,
+    watches its parent from a thread. The resource tracker exits once every worker, and so
+    every holder of its pipe, is gone. Ctrl-C reaches the whole process group; the parent
+    alone handles it (it stops the pool and says what is kept), the workers ignore it.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if not _set_parent_death_signal():
+        _watch_parent(parent)
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+
+def _set_parent_death_signal() -> bool:
+    """Ask Linux to SIGKILL this process when its parent dies; False where unavailable."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        return libc.prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int, every_s: float = 0.5) -> None:
+    """A daemon thread that ends this process once its parent is gone."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="soaprl-parent-watch", daemon=True).start()
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """End the workers now (an interruption): waiting for running jobs could take minutes."""
+    processes = getattr(pool, "_processes", None) or {}
+    for proc in list(processes.values()):
+        try:
+            proc.terminate()
+        except (OSError, AttributeError):
+            pass
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 class Executor(Protocol):
     """Runs jobs and yields (index, result) as each finishes, in any order."""
 
@@ -91,7 +150,8 @@ class LocalExecutor:
         old = pin_threads()
         try:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx,
+                                     initializer=_worker_init, initargs=(os.getpid(),)) as pool:
                 pending: dict[Future, int] = {}
                 todo = iter(enumerate(payloads))
                 for i, p in todo:
@@ -110,6 +170,7 @@ class LocalExecutor:
                 except BaseException:
                     for fut in pending:
                         fut.cancel()
+                    _stop_pool(pool)
                     raise
         finally:
             restore_threads(old)

@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from soaprl.cli import app, emit, err_console
+from soaprl.cli import app, emit, err_console, interrupt
 from soaprl.errors import SoaprlError
 
 #: The file that marks a folder as the demo's own (the only kind it will clear).
@@ -21,14 +21,16 @@ DEMO_CONFIG = "cartpole-fig2"
 
 def prepare_out(out: Path) -> None:
     """Create ``out``, or clear it if an earlier demo made it; refuse anything else."""
-    if out.exists() and not out.is_dir():
-        raise SoaprlError(f"{out}: exists and is not a directory")
+    from soaprl.paths import check_folder_writable
+
+    check_folder_writable(out, "the demo's folder")
     if out.exists() and any(out.iterdir()):
         if not (out / MARKER).is_file():
             raise SoaprlError(f"{out}: is not empty and was not made by soaprl demo; "
                               "choose another --out (the demo clears only its own folder)")
-        shutil.rmtree(out)
     try:
+        if out.exists() and any(out.iterdir()):
+            shutil.rmtree(out)
         out.mkdir(parents=True, exist_ok=True)
         (out / MARKER).write_text("made by soaprl demo; `soaprl demo` may clear this folder\n")
     except OSError as exc:
@@ -92,6 +94,8 @@ def demo(
     """Teach the cart-pole with a simulated teacher, then the quick studies of both paper tasks."""
     t0 = time.time()
     prepare_out(out)
+    interrupt.set_note(lambda: f"the demo in {out} is incomplete; run soaprl demo again "
+                               "(it starts over in its own folder)")
     err_console.print(f"[1/3] teaching the cart-pole with the noisy simulated teacher (seed {seed})")
     summary = teach_paper_protocol(out / "teaching", seed)
     err_console.print("[2/3] the paper's cart-pole experiments, quick variant (Figs. 2, 3a, 3b, 4a, 4b)")

@@ -7,9 +7,38 @@ the user presses Ctrl-C, :func:`soaprl.cli.main.main` prints ``interrupted: <not
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
+from types import FrameType
 
 _note: Callable[[], str] | None = None
+_received = False
+
+
+def watch_ctrl_c() -> None:
+    """Remember a Ctrl-C, then raise KeyboardInterrupt as Python does.
+
+    Typer turns KeyboardInterrupt into a return value of 130 (with standalone mode off), so
+    the CLI could not otherwise tell an interruption from an exit code.
+    """
+    global _received
+    _received = False
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _on_sigint)
+    except ValueError:  # not the main thread: leave signals alone
+        pass
+
+
+def _on_sigint(signum: int, frame: FrameType | None) -> None:
+    global _received
+    _received = True
+    raise KeyboardInterrupt
+
+
+def received() -> bool:
+    """Whether Ctrl-C was pressed since :func:`watch_ctrl_c`."""
+    return _received
 
 
 def set_note(note: Callable[[], str] | None) -> None:

@@ -12,7 +12,7 @@ from soaprl.errors import SoaprlError
 
 @app.command("learn-reward")
 def learn_reward(
-    sessions: list[Path] = typer.Argument(..., metavar="SESSION.db...",
+    sessions: list[Path] = typer.Argument(..., metavar="SESSION.db",
                                           help="Session files (.db), in teaching order."),
     method: str = typer.Option(
         "soap", "--method", "-m", metavar="soap|reirl|reirlp|perceptron", help="The learner."

@@ -32,6 +32,38 @@ def _kind(exc: BaseException) -> str | None:
     return None
 
 
+#: Plain names of typer's type labels, for options given no metavar.
+_PLAIN_TYPES = {"<int>": "N", "<float>": "X", "<path>": "PATH", "<str>": "TEXT",
+                "<list[str]>": "TEXT", "<list[Path]>": "PATH", "<list[int]>": "N",
+                "<list[float]>": "X"}
+
+
+def _plain_help(command: object) -> None:
+    """Help in plain words: ``TASK``, not ``{task}`` and ``TASK <str>``.
+
+    Typer labels every argument with its Python type and braces required ones in the usage
+    line; arguments show their metavar alone here, and options without a metavar a plain
+    placeholder (N, X, PATH, TEXT) instead of ``<int>``, ``<list[str]>``...
+    """
+    for sub in getattr(command, "commands", {}).values():
+        _plain_help(sub)
+    for param in getattr(command, "params", []):
+        if param.param_type_name == "argument":
+            label = (param.metavar or param.name.upper()) + ("..." if param.nargs != 1 else "")
+            usage = label if param.required else f"[{label}]"
+            param.display_type_rich = lambda ctx: None  # type: ignore[method-assign]
+            param._usage_display_name = lambda usage=usage: usage  # type: ignore[method-assign]
+            param._rich_display_name = lambda label=label: label  # type: ignore[method-assign]
+        elif param.param_type_name == "option" and param.metavar is None and hasattr(param, "display_type"):
+            original = param.display_type
+
+            def plain(ctx: object, original: object = original) -> str | None:
+                shown = original(ctx)  # type: ignore[operator]
+                return _PLAIN_TYPES.get(shown, shown)
+
+            param.display_type_rich = plain  # type: ignore[method-assign]
+
+
 def _interrupted() -> None:
     """Ctrl-C: one line saying what is kept and how to go on, exit 130."""
     print(f"interrupted: {interrupt.note()}", file=sys.stderr)
@@ -42,11 +74,13 @@ def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C."""
     _load_commands()
     command = typer.main.get_command(app)
+    _plain_help(command)
     args = sys.argv[1:] if argv is None else list(argv)
     if not args:
         # `soaprl` alone: the command list on stdout, as `soaprl --help` prints it.
         args = ["--help"]
     interrupt.set_note(None)
+    interrupt.watch_ctrl_c()
     try:
         rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
     except SoaprlError as exc:
@@ -76,4 +110,6 @@ def main(argv: list[str] | None = None) -> None:
             print(f"error: {message}", file=sys.stderr)
             sys.exit(getattr(exc, "exit_code", 2) or 2)
         raise
+    if interrupt.received():
+        _interrupted()  # typer returned Ctrl-C's exit code 130 instead of raising
     sys.exit(rv if isinstance(rv, int) else 0)

@@ -27,6 +27,8 @@ class ConsoleProgress:
         self._total = 0
         self._started = 0.0
         self._last_line = 0.0
+        #: Jobs finished over every stage so far (what Ctrl-C reports as kept).
+        self.finished = 0
 
     def start(self, what: str, total: int, done_before: int) -> None:
         """A stage of ``total`` jobs begins."""
@@ -59,6 +61,7 @@ class ConsoleProgress:
     def advance(self) -> None:
         """One job finished."""
         self._done += 1
+        self.finished += 1
         if self._bar is not None:
             self._bar.advance(self._task)
         elif self.enabled and time.monotonic() - self._last_line >= LINE_EVERY_S:

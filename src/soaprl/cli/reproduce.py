@@ -13,7 +13,7 @@ from typing import Any
 
 import typer
 
-from soaprl.cli import app, emit, err_console
+from soaprl.cli import app, emit, err_console, interrupt
 from soaprl.errors import SoaprlError
 
 
@@ -104,7 +104,9 @@ def reproduce(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Re-run a task's study with simulated teachers; figures, report.md and numbers."""
+    from soaprl.cli.outdir import prune_stale_figures
     from soaprl.cli.progress import ConsoleProgress
+    from soaprl.paths import check_folder_writable
     from soaprl.task import get_task
 
     if workers is not None and workers < 1:
@@ -118,8 +120,15 @@ def reproduce(
         raise SoaprlError(f"{out}: exists and is not a directory")
     if not configs:
         raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
-    summary = reproduce_sweep(configs, out, backend, address, workers, ConsoleProgress(), force,
+    check_folder_writable(out, "the output folder")
+    progress = ConsoleProgress()
+    interrupt.set_note(lambda: f"{progress.finished} jobs finished now are kept in {out}; resume with "
+                               "the same command (stored jobs are skipped)")
+    summary = reproduce_sweep(configs, out, backend, address, workers, progress, force,
                               figures=figure, quick=quick)
+    removed = prune_stale_figures(out)
+    if removed:
+        err_console.print(f"removed {len(removed)} figure images the report no longer shows")
     err_console.print(f"figures and report: {out}")
     human = (f"{summary['claims_reproduced']} of {summary['claims']} claims reproduced "
              f"in {summary['seconds']:.0f} s\nreport: {out / 'report.md'}")

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from soaprl.cli import app, emit, err_console
+from soaprl.cli import app, emit, err_console, interrupt
 from soaprl.errors import SoaprlError
 
 DEFAULT_OUT = Path("runs") / "results.db"
@@ -92,9 +92,12 @@ def train(
     from soaprl.cli.progress import ConsoleProgress
     from soaprl.executors import cap_workers
     from soaprl.experiments.jobs import train_runs
+    from soaprl.paths import check_new_file
 
     if runs < 1:
         raise SoaprlError(f"--runs must be >= 1, got {runs}")
+    # SQLite's journal has the longest name written beside the results file.
+    check_new_file(out, "results file", longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
                           engine)
     capped = cap_workers(workers, runs)
@@ -103,7 +106,10 @@ def train(
                           f"not {workers}")
     workers = capped
     start = time.perf_counter()
-    results, stats = train_runs(config, runs, workers=workers, out=out, progress=ConsoleProgress(),
+    progress = ConsoleProgress()
+    interrupt.set_note(lambda: f"{progress.finished} runs finished now are kept in {out}; resume with "
+                               "the same command (stored runs are skipped)")
+    results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
                                 recompute=force)
     wall = time.perf_counter() - start
     # The paper averages the last 100 of 1000 episodes; shorter runs average their last quarter.

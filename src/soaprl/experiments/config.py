@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+import typing
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -157,10 +158,49 @@ def _tuple(value: Any) -> Any:
 
 def _build(cls: type, data: Any, where: str) -> Any:
     data = {k: _tuple(v) for k, v in _strict(cls, data, where).items()}
+    hints = typing.get_type_hints(cls)
+    for key, value in data.items():
+        if not _fits(value, hints.get(key, Any)):
+            raise SoaprlError(f"{where}: {key} must be {_describe(hints[key])}, got {value!r}")
     try:
         return cls(**data)
     except TypeError as exc:
         raise SoaprlError(f"{where}: {exc}") from None
+
+
+def _fits(value: Any, hint: Any) -> bool:
+    """Whether a TOML value has the type a config field declares (``runs = "many"`` has not)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return True
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if origin is dict or hint is dict:
+        return isinstance(value, dict)
+    if origin is tuple:
+        if not isinstance(value, tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_fits(v, args[0]) for v in value)
+        return not args or (len(args) == len(value) and all(_fits(v, a) for v, a in zip(value, args,
+                                                                                          strict=True)))
+    return True  # a type this check does not know: the dataclass and validate() decide
+
+
+def _describe(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        return f"a list of {_describe(args[0])}s" if args else "a list"
+    if origin is dict or hint is dict:
+        return "a table"
+    names = {int: "a whole number", float: "a number", str: "a string", bool: "true or false"}
+    return names.get(hint, str(hint))
 
 
 def _bad_study(source: str) -> dict[str, Any]:

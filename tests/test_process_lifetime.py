@@ -1,0 +1,156 @@
+"""Processes end with the command: kill -9 of the parent leaves no worker, Ctrl-C says what
+is kept in one line and exits 130.
+
+These run real subprocesses (a signal to the whole process group, as a terminal sends it).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from soaprl.store.sessions import read_session
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+
+
+def _stat(pid: int) -> tuple[str, int] | None:
+    """(state, parent pid) of a process, or None when it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()
+    return fields[0], int(fields[1])
+
+
+def _descendants(root: int) -> set[int]:
+    pids = [int(p) for p in os.listdir("/proc") if p.isdigit()]
+    parents = {}
+    for pid in pids:
+        st = _stat(pid)
+        if st is not None:
+            parents[pid] = st[1]
+    found, frontier = set(), {root}
+    while frontier:
+        children = {pid for pid, ppid in parents.items() if ppid in frontier} - found
+        found |= children
+        frontier = children
+    return found
+
+
+def _alive(pids: set[int]) -> set[int]:
+    # A zombie has exited; only its parent's wait() (init here) removes it.
+    return {pid for pid in pids if (st := _stat(pid)) is not None and st[0] != "Z"}
+
+
+def _start(args: list[str], cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "soaprl", *args], cwd=cwd, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+
+
+def _wait_for_workers(proc: subprocess.Popen, n: int, timeout: float = 90.0) -> set[int]:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        kids = _descendants(proc.pid)
+        workers = {pid for pid in kids if b"multiprocessing" in _cmdline(pid)
+                   and b"resource_tracker" not in _cmdline(pid)}
+        if len(workers) >= n:
+            return kids
+        if proc.poll() is not None:
+            raise AssertionError(f"exited early: {proc.stderr.read()}")
+        time.sleep(0.2)
+    raise AssertionError("workers did not start")
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _kill_left(pids: set[int]) -> None:
+    for pid in _alive(pids):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+
+
+TRAIN = ["train", "cartpole", "--runs", "4", "--episodes", "50000", "--workers", "2"]
+
+
+def test_sigkill_of_train_leaves_no_worker_alive(tmp_path):
+    proc = _start([*TRAIN, "--out", str(tmp_path / "r.db")], tmp_path)
+    kids: set[int] = set()
+    try:
+        kids = _wait_for_workers(proc, 2)
+        time.sleep(0.5)
+        kids |= _descendants(proc.pid)  # the resource tracker and both workers
+        assert any(b"resource_tracker" in _cmdline(pid) for pid in kids)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.time() + 5.0
+        while _alive(kids) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _alive(kids), [_cmdline(pid) for pid in _alive(kids)]
+    finally:
+        proc.kill()
+        proc.wait()
+        _kill_left(kids)
+
+
+def test_ctrl_c_of_train_says_what_is_kept_and_exits_130(tmp_path):
+    proc = _start([*TRAIN, "--out", str(tmp_path / "r.db")], tmp_path)
+    kids: set[int] = set()
+    try:
+        kids = _wait_for_workers(proc, 2)
+        time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C
+        _, err = proc.communicate(timeout=30)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+        assert lines[-1].startswith("interrupted: ") and "runs finished now are kept in" in lines[-1], err
+        assert sum(ln.startswith("interrupted") for ln in lines) == 1
+        deadline = time.time() + 5.0
+        while _alive(kids) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _alive(kids)
+    finally:
+        proc.kill()
+        proc.wait()
+        _kill_left(kids)
+
+
+def test_ctrl_c_of_teach_names_the_episodes_kept_and_how_to_resume(tmp_path):
+    session = tmp_path / "s.db"
+    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60",
+                   "--session", str(session)], tmp_path)
+    try:
+        seen = 0
+        deadline = time.time() + 120
+        while seen < 2 and time.time() < deadline:
+            seen += proc.stderr.readline().startswith("episode")
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130, err
+    last = [ln for ln in err.splitlines() if ln.strip()][-1]
+    kept = len(read_session(session).episodes)
+    assert kept >= 2
+    assert last == (f"interrupted: {kept} episodes kept in {session}; resume with: "
+                    f"soaprl teach cartpole --resume {session}"), err
+    assert "Traceback" not in err
