@@ -56,8 +56,18 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
         assert (tmp_path / "one" / name).is_file(), name
     assert one["claims"] == 4 and 0 <= one["claims_reproduced"] <= 4 and one["seconds"] > 0
     report = (tmp_path / "one" / "report.md").read_text()
-    assert f"**{one['claims_reproduced']} of 4 claims reproduced.**" in report
-    assert report.count("reproduced**: ") == 4 and "| SOAP |" in report
+    assert f"**{one['claims_reproduced']} of 4 claims reproduced on the executed episodes" in report
+    claim_lines = [ln for ln in report.splitlines() if ln.startswith("- **") and "reproduced" in ln[:40]]
+    assert len(claim_lines) == 4 and "| SOAP |" in report
+    # Fig. 7a's claims are checked on both curves; Fig. 6 (the reward) and 7b (executed episodes
+    # scored by both rewards, as the paper describes it) on one.
+    both = {c["text"]: c["reproduced_evaluated"] for c in one["analysis"]["claims"]}
+    assert sum(v is not None for v in both.values()) == 2
+    assert sum("(executed / evaluated)" in ln for ln in claim_lines) == 2
+    assert one["claims_reproduced_evaluated"] == sum(bool(v) for v in both.values())
+    for c in one["analysis"]["curves"].values():
+        assert len(c["eval_curve_mean"]) == len(c["eval_episodes"]) and c["eval_episodes"][0] == 0
+    assert "REIRL's diagnostics" in report and "effective samples, first -> last" in report
     assert "## Learned rewards: do they point at the image centre?" in report
     checks = one["analysis"]["reward_checks"]
     assert set(checks) == {"0", "1"} and all(set(c) == {"soap", "reirl", "reirlp"} for c in checks.values())

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.rl.loop import evaluation_points
 
 #: Curve order in legends and tables; learned rewards first.
 REWARDS = ("soap", "reirl", "reirlp", "baseline")
@@ -110,7 +111,8 @@ def teaching_view(result: dict[str, Any], tdir: Path) -> dict[str, Any]:
     for name, file in result["rewards"].items():
         reward = LinearReward.load(tdir / file)
         weights[name] = reward.effective_w.tolist()
-        eps[name] = reward.config.get("eps_scale")
+        learner = reward.config.get("learner")
+        eps[name] = learner.get("eps_scale") if isinstance(learner, dict) else None
     return {
         **result,
         "errors": [[float(x["mean_tracking_error"]) for x in run] for run in result["extras"]],
@@ -118,7 +120,19 @@ def teaching_view(result: dict[str, Any], tdir: Path) -> dict[str, Any]:
         "reference_error": teaching_reference_error(),
         "reward_weights": weights,
         "learner_eps_scale": eps,
+        "reirl_diagnostics": {name: _diagnostics_row(d) for name, d in
+                              result.get("reward_diagnostics", {}).items() if isinstance(d, dict)},
     }
+
+
+def _diagnostics_row(d: dict[str, Any]) -> dict[str, Any]:
+    # The report's summary of REIRL's diagnostics (the per-iteration trace stays in the file).
+    ess = d.get("ess_per_iteration") or [[0, float("nan")]]
+    return {"feasible": d.get("primal_feasible"), "hull_gap": d.get("hull_gap"),
+            "ess_first": float(ess[0][1]), "ess_last": float(d.get("effective_samples", ess[-1][1])),
+            "n_samples": d.get("n_samples"), "iterations": d.get("iterations"),
+            "stop_reason": d.get("stop_reason"), "subgradient_norm": d.get("subgradient_norm"),
+            "eps_mean": (d.get("eps") or {}).get("mean")}
 
 
 def run_view(result: dict[str, Any]) -> dict[str, Any]:
@@ -129,6 +143,7 @@ def run_view(result: dict[str, Any]) -> dict[str, Any]:
         "episodes": len(result["env_returns"]),
         "baseline_returns": result["env_returns"],
         "learned_returns": result["returns"],
+        "eval_baseline_returns": result["eval_env_returns"],
         "final_baseline_return": final,
         "final_tracking_error": -final / (100.0 * 600),
     }
@@ -251,20 +266,32 @@ def holding_still_return() -> float:
 
 def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
             runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Every number the figures, the report and the claims use (JSON-ready)."""
-    from soaprl.experiments.claims import evaluate_claim
+    """Every number the figures, the report and the claims use (JSON-ready).
+
+    Both learning curves of every run: the executed exploration episodes and the mean policy
+    evaluated without exploration every k episodes (``eval_baseline_returns`` at
+    ``eval_episodes``). Tables and the Fig. 7a claims are made on each; Fig. 7b is about
+    executed episodes by the paper's own description, and Fig. 6 about the reward alone.
+    """
+    from soaprl.experiments.claims import evaluate_claim_on_curves
 
     steps = runs[next(iter(runs))][0]["episodes"] if runs else exp.episodes
     per_step = 100.0 * 600  # eq. 8 scale x steps: return -> mean tracking error
     hold = holding_still_return()
     curves: dict[str, Any] = {}
     per_run: dict[str, np.ndarray] = {}
+    per_run_eval: dict[str, np.ndarray] = {}
     for name, rows in runs.items():
         base = np.array([r["baseline_returns"] for r in rows], dtype=float)
         last = base[:, -exp.window:].mean(axis=1)
         per_run[name] = last
         first = base[:, : exp.window].mean(axis=1)
         improved = improved_runs(base, exp.window, exp.improve_margin)
+        evals = np.array([r["eval_baseline_returns"] for r in rows], dtype=float)
+        x = np.asarray(rows[0]["eval_episodes"], dtype=float)
+        # The mean policy during the final window (evaluations after >= episodes - window).
+        eval_last = evals[:, x >= steps - exp.window].mean(axis=1)
+        per_run_eval[name] = eval_last
         curves[name] = {
             "label": LABELS[name],
             "runs": int(base.shape[0]),
@@ -282,13 +309,22 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
             "final_error_by_teacher_seed": _by_teacher_seed(exp, -last / per_step, mean=True),
             "curve_mean": base.mean(axis=0).tolist(),
             "curve_std": base.std(axis=0).tolist(),
+            "eval_episodes": x.tolist(),
+            "eval_final_mean": float(eval_last.mean()),
+            "eval_final_std": float(eval_last.std()),
+            "eval_final_error": float(-eval_last.mean() / per_step),
+            "eval_beats_holding_still": int(np.sum(eval_last > hold)),
+            "eval_curve_mean": evals.mean(axis=0).tolist(),
+            "eval_curve_std": evals.std(axis=0).tolist(),
         }
     finals = {k: v["final_mean"] for k, v in curves.items()}
     base_final = finals.get("baseline")
+    base_eval = curves["baseline"]["eval_final_mean"] if "baseline" in curves else None
     for c in curves.values():
         # Returns are negative, so the ratio to the baseline's is also the ratio of tracking
         # errors: below 100% is better than the baseline.
         c["pct_of_baseline"] = 100.0 * c["final_mean"] / base_final if base_final else None
+        c["eval_pct_of_baseline"] = 100.0 * c["eval_final_mean"] / base_eval if base_eval else None
 
     seeds = sorted(teaching)
     ref = {s: teaching[s]["reference_error"] for s in seeds}
@@ -306,7 +342,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     behaviours = reference_behaviours()
     reward_checks = {
         str(s): {name: {**center_rank(w), **reward_signal(w, behaviours),
-                        "eps_scale": teaching[s].get("learner_eps_scale", {}).get(name)}
+                        "eps_scale": teaching[s].get("learner_eps_scale", {}).get(name),
+                        "diagnostics": teaching[s].get("reirl_diagnostics", {}).get(name)}
                  for name, w in teaching[s]["reward_weights"].items()}
         for s in seeds
     }
@@ -322,32 +359,25 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         "figure": "6",
         "text": "the SOAP reward is high where the object is at the image centre",
         "reproduced": centre[str(fig6_seed)]["percentile"] >= 90.0 and 2 * len(top) > len(seeds),
+        "reproduced_evaluated": None,  # about the reward itself, no learning curve
         "detail": f"the centre is in the top 10% of the frame's rewards for {len(top)} of {len(seeds)} "
                   f"teacher seeds ({pcts}); Fig. 6 shows seed {fig6_seed}",
     })
     fig7: dict[str, Any] = {}
     if runs:
-        ok, detail = evaluate_claim("greater_all", {"a": ["soap"], "b": [n for n in curves if n != "soap"]},
-                                    per_run)
-        claims.append({"figure": "7a", "reproduced": bool(ok), "detail": detail,
+        others = [n for n in curves if n != "soap"]
+        verdicts = evaluate_claim_on_curves("greater_all", {"a": ["soap"], "b": others},
+                                            {"executed": per_run, "evaluated": per_run_eval})
+        claims.append({"figure": "7a", **_on_both(verdicts),
                        "text": "SOAP obtains the highest average return (eq. 8), higher than the baseline's"})
-        # "first decreases, later improved with high rate": the SOAP mean curve's early minimum
-        # (5-episode moving average, first third of the run) lies below its start by more than
-        # the start's standard error over runs, and the end lies above the start.
         soap = np.array([r["baseline_returns"] for r in runs["soap"]], dtype=float)
-        mean = soap.mean(axis=0)
+        soap_eval = np.array([r["eval_baseline_returns"] for r in runs["soap"]], dtype=float)
+        x = np.asarray(runs["soap"][0]["eval_episodes"], dtype=float)
         k = max(1, min(5, steps // 10))
-        smooth = np.convolve(mean, np.ones(k) / k, mode="valid")
-        start = float(smooth[0])
-        sem = float(soap[:, :k].mean(axis=1).std() / np.sqrt(soap.shape[0]))
-        early = smooth[: max(1, steps // 3)]
-        dip = float(early.min())
-        end = float(mean[-exp.window:].mean())
         claims.append({
             "figure": "7a", "text": "the SOAP curve first decreases, then improves",
-            "reproduced": bool(dip < start - sem and end > start),
-            "detail": f"SOAP mean return: start {start:.0f} (+- {sem:.0f} s.e.), early minimum {dip:.0f} "
-                      f"(episode {int(early.argmin()) + k}), end {end:.0f}",
+            **_on_both({"executed": _dip_then_rise(soap, np.arange(1, steps + 1), k, exp.window, steps),
+                        "evaluated": _dip_then_rise(soap_eval, x, 1, exp.window, steps)}),
         })
         # Fig. 7b: the learned return follows the baseline return episode by episode
         # ("excepting the first episodes"): correlation over episodes after the first window.
@@ -361,6 +391,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
             "figure": "7b",
             "text": "the learned (SOAP) reward tracks the improvements the baseline reward measures",
             "reproduced": bool(med >= TRACKING_CORRELATION),
+            # The paper's Fig. 7b is executed episodes scored by both rewards: no evaluated check.
+            "reproduced_evaluated": None,
             "detail": f"Pearson r between the SOAP and the baseline return per episode after episode "
                       f"{exp.window}: median {med:.2f} over {len(finite)} SOAP runs (needs >= "
                       f"{TRACKING_CORRELATION}), {shown:.2f} in the run shown",
@@ -370,6 +402,34 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "claims": claims,
             "fig7b": fig7, "finals": finals, "holding_still_return": hold, "reward_checks": reward_checks,
             "reirl_equals_reirlp": same}
+
+
+def _on_both(verdicts: dict[str, tuple[bool, str]]) -> dict[str, Any]:
+    """A claim's fields from its verdicts on the executed and the evaluated curve."""
+    return {"reproduced": bool(verdicts["executed"][0]), "detail": verdicts["executed"][1],
+            "reproduced_evaluated": bool(verdicts["evaluated"][0]),
+            "detail_evaluated": verdicts["evaluated"][1]}
+
+
+def _dip_then_rise(values: np.ndarray, x: np.ndarray, k: int, window: int,
+                   episodes: int) -> tuple[bool, str]:
+    """"First decreases, later improved with high rate", on one curve of (runs, points).
+
+    The mean curve's early minimum (k-point moving average, points in the first third of the
+    run) lies below its start by more than the start's standard error over runs, and its mean
+    over the final ``window`` episodes lies above the start.
+    """
+    mean = values.mean(axis=0)
+    smooth = np.convolve(mean, np.ones(k) / k, mode="valid")
+    start = float(smooth[0])
+    sem = float(values[:, :k].mean(axis=1).std() / np.sqrt(values.shape[0]))
+    xs = x[k - 1:]
+    early = smooth[xs <= max(xs[0], episodes / 3)]
+    dip = float(early.min())
+    end = float(mean[x >= episodes - window].mean())
+    detail = (f"SOAP mean return: start {start:.0f} (+- {sem:.0f} s.e.), early minimum {dip:.0f} "
+              f"(episode {int(xs[int(early.argmin())])}), end {end:.0f}")
+    return bool(dip < start - sem and end > start), detail
 
 
 # --- figures and report -----------------------------------------------------------------------
@@ -436,22 +496,30 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
         data = [CurveData(name, LABELS[name], name, False,
                           np.array([r["baseline_returns"] for r in rows], dtype=float))
                 for name, rows in runs.items()]
+        evaluated = [CurveData(name, LABELS[name], name, False,
+                               np.array([r["eval_baseline_returns"] for r in rows], dtype=float),
+                               x=np.asarray(rows[0]["eval_episodes"], dtype=float))
+                     for name, rows in runs.items()]
         # Eq. 8 returns lie in [-100 sqrt(2) x 600, 0]: the +- std band is clipped to that range.
         plot_curves(data, out / "fig7a", title="Fig. 7a: transfer to the locked arm (A3 + A6)",
-                    ylabel="return (eq. 8)", floor=-100.0 * np.sqrt(2.0) * 600, ceiling=0.0)
+                    ylabel="return (eq. 8)", floor=-100.0 * np.sqrt(2.0) * 600, ceiling=0.0,
+                    evaluated=evaluated)
         plot_fig7b(runs["soap"][0], out / "fig7b")
 
 
 def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
             backend: str, n_ok: int, n_all: int) -> str:
     from soaprl._version import __version__
+    from soaprl.experiments.report import PAPER_CURVE_NOTE
     from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
     options = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
     anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
     lines = [
         "# Visual servoing: the paper's experiments (section IV-B)", "",
-        f"**{n_ok} of {n_all} claims reproduced.**", "",
+        f"**{n_ok} of {n_all} claims reproduced on the executed episodes; of the "
+        f"{sum(c['reproduced_evaluated'] is not None for c in a['claims'])} checked on the evaluated mean "
+        f"policy too, {sum(bool(c['reproduced_evaluated']) for c in a['claims'])} hold there.**", "",
         f"soaprl {__version__}; teacher `{exp.teacher}` with seeds {list(exp.teacher_seeds)}; "
         f"{exp.runs} runs x {exp.episodes} episodes per reward (runs spread evenly over the teacher "
         f"seeds, run j of every reward with RL seed [{exp.rl_seed}, j]); policy search `{exp.method}` "
@@ -459,14 +527,17 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
         f"zero policy{' (rolled out unperturbed as the first episode)' if anchor else ''} on the locked arm "
         "(A1 + A4 locked, A3 + A6 active); backend "
         f"`{backend}`; wall time {seconds:.0f} s.", "",
+        "Two learning curves per run: the **executed** exploration episodes and the **evaluated** "
+        f"mean policy of the search without exploration, every {exp.window} episodes. "
         f"Final performance = mean over runs of each run's mean baseline return (eq. 8) over the last "
-        f"{exp.window} episodes (+- std over runs); the mean tracking error is -return / (100 x 600). "
+        f"{exp.window} episodes (executed), or over the evaluations in those episodes (evaluated; +- std "
+        "over runs); the mean tracking error is -return / (100 x 600). "
         "Returns are negative, so '% of baseline' is also the tracking error relative to the baseline "
         "reward's curve: below 100% is better. A run has *improved* when its last "
         f"{exp.window} episodes' mean return beats its first {exp.window}' by at least "
         f"{100 * exp.improve_margin:.0f}% of the latter's magnitude. A claim is marked reproduced when "
         "the numbers meet the stated check; \"highest\" also needs a one-sided Welch t-test over the "
-        "runs' final returns at p < 0.05.", "",
+        "runs' final returns at p < 0.05.", "", PAPER_CURVE_NOTE, "",
         "## Teaching stage (A1 + A4)", "",
         "Two SOAP runs per teacher seed, w chained; the ratio is a mean tracking error over the "
         "reference IBVS controller's on the same joints (taught: within "
@@ -503,6 +574,21 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
             peak = "zero reward" if c["zero"] else f"({c['peak_x']:+.2f}, {c['peak_y']:+.2f})"
             lines.append(f"| {s} | {LABELS[name]} | {eps} | {c['percentile']:.0f} | {peak} | "
                          f"{c['margin_over_holding']:+.3f} | {c['margin_over_edge']:+.3f} |")
+    lines += ["", "REIRL's diagnostics (docs/objectives.md): is the primal feasible (experts within eps of "
+              "the samples' hull), the effective sample size of the sample weights at the start and at "
+              "the end of the ascent, the iterations run and why it stopped.", "",
+              "| teacher seed | reward | feasible (gap) | effective samples, first -> last | iterations | "
+              "final subgradient norm |", "|---|---|---|---|---|---|"]
+    for s, checks in sorted(a["reward_checks"].items(), key=lambda kv: int(kv[0])):
+        for name in ("reirl", "reirlp"):
+            d = checks[name].get("diagnostics")
+            if not d:
+                continue
+            gap = "-" if d["hull_gap"] is None else f"{d['hull_gap']:.3g}"
+            feasible = {True: "yes", False: "no"}.get(d["feasible"], "?")
+            lines.append(f"| {s} | {LABELS[name]} | {feasible} ({gap}) | {d['ess_first']:.1f} -> "
+                         f"{d['ess_last']:.2f} of {d['n_samples']} | "
+                         f"{d['iterations']} ({d['stop_reason']}) | {d['subgradient_norm']:.3g} |")
     if a["reirl_equals_reirlp"]:
         lines += ["", "REIRL's and REIRLp's rewards are the same up to a positive factor for teacher seeds "
                   f"{', '.join(str(s) for s in a['reirl_equals_reirlp'])}: their RL runs on those seeds are "
@@ -524,18 +610,23 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
     if "7" in figures and a["curves"]:
         lines += ["## Fig. 7a: transfer learning curves, return measured with eq. 8", "",
                   "![Fig. 7a](fig7a.png)", "",
-                  f"| reward | final return | % of baseline | final tracking error | first {exp.window} "
-                  "episodes | mean policy's error at the end | runs improved | runs beating holding still |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  f"| reward | executed: final return | % of baseline | final tracking error | first "
+                  f"{exp.window} episodes | evaluated: final return | % of baseline | final tracking error | "
+                  "mean policy's error at the end | runs improved | runs beating holding still "
+                  "(executed / evaluated) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for name in REWARDS:
             if name not in a["curves"]:
                 continue
             c = a["curves"][name]
             pct = "-" if c["pct_of_baseline"] is None else f"{c['pct_of_baseline']:.0f}%"
+            epct = "-" if c["eval_pct_of_baseline"] is None else f"{c['eval_pct_of_baseline']:.0f}%"
             lines.append(f"| {c['label']} | {c['final_mean']:.0f} +- {c['final_std']:.0f} | {pct} | "
                          f"{c['final_error']:.3f} | {c['first_mean']:.0f} ({c['first_error']:.3f}) | "
+                         f"{c['eval_final_mean']:.0f} +- {c['eval_final_std']:.0f} | {epct} | "
+                         f"{c['eval_final_error']:.3f} | "
                          f"{c['mean_policy_error']:.3f} | {c['improved_runs']}/{c['runs']} | "
-                         f"{c['beats_holding_still']}/{c['runs']} |")
+                         f"{c['beats_holding_still']} / {c['eval_beats_holding_still']} of {c['runs']} |")
         seeds = list(next(iter(a["curves"].values()))["improved_by_teacher_seed"])
         lines += ["", "Runs improved and final tracking error by teacher seed (the baseline's runs use the "
                   "same RL seeds but no teacher):", "",
@@ -574,7 +665,11 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
 
 def _claim_line(c: dict[str, Any]) -> str:
     mark = "reproduced" if c["reproduced"] else "NOT reproduced"
-    return f"- **{mark}**: {c['text']} ({c['detail']})"
+    if c.get("reproduced_evaluated") is None:
+        return f"- **{mark}**: {c['text']} ({c['detail']})"
+    emark = "reproduced" if c["reproduced_evaluated"] else "NOT reproduced"
+    return (f"- **{mark} / {emark}** (executed / evaluated): {c['text']} (executed: {c['detail']}; "
+            f"evaluated: {c['detail_evaluated']})")
 
 
 def experiment_of(config: Any) -> VisualServoExperiment:
@@ -629,9 +724,12 @@ def config_of(exp: VisualServoExperiment, figures: Sequence[str] = FIGURES) -> A
 def _runs_of(result: Any) -> dict[str, list[dict[str, Any]]]:
     runs = {}
     for c in result.curves:
+        episodes = c.env_returns.shape[1]
+        x = evaluation_points(episodes, result.config.rl.eval_every)
         runs[c.curve.reward] = [run_view({"env_returns": c.env_returns[j].tolist(),
                                           "returns": c.returns[j].tolist(),
-                                          "eval_env_returns": c.eval_env_returns[j].tolist()})
+                                          "eval_env_returns": c.eval_env_returns[j].tolist(),
+                                          "eval_episodes": list(x)})
                                 for j in range(c.env_returns.shape[0])]
     return runs
 
@@ -655,12 +753,14 @@ def write_study_report(results: Sequence[Any], out: Path, *, seconds: float, bac
     out.mkdir(parents=True, exist_ok=True)
     write_figures(out, analysis, dirs, teaching, runs, chosen)
     n_ok = sum(bool(c["reproduced"]) for c in analysis["claims"])
+    n_eval = sum(bool(c.get("reproduced_evaluated")) for c in analysis["claims"])
     n_all = len(analysis["claims"])
     (out / "report.md").write_text(_report(exp, analysis, chosen, seconds, backend, n_ok, n_all))
     summary = {
         "kind": "soaprl-reproduction", "task": "visual-servo", "soaprl_version": __version__,
         "quick": bool(quick), "seconds": seconds, "backend": backend, "figures": chosen,
-        "claims_reproduced": n_ok, "claims": n_all, "experiment": exp.to_dict(),
+        "claims_reproduced": n_ok, "claims_reproduced_evaluated": n_eval, "claims": n_all,
+        "experiment": exp.to_dict(),
         "config": result.config.to_dict(), "stats": stats or {},
         "analysis": analysis, "out": str(out), "report": str(out / "report.md"),
     }
