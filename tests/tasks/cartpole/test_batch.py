@@ -100,3 +100,13 @@ def test_avx2_only_target_agrees_in_a_subprocess() -> None:
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "choice" in out.stdout
+
+
+def test_runs_of_several_configs_share_one_lane_batch() -> None:
+    from soaprl.tasks.cartpole.batch import run_training_pairs
+
+    pairs = [(CONFIGS["power-baseline"], 4), (CONFIGS["cem-learned"], 2),
+             (CONFIGS["reuse-rolled-out-start"], 0), (CONFIGS["power-learned-heavy-pole"], 5),
+             (CONFIGS["power-baseline"], 1)]
+    got = run_training_pairs(pairs, engine="lanes")
+    _assert_same(got, [run_training(c, i) for c, i in pairs])

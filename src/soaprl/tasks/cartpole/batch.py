@@ -50,7 +50,7 @@ from soaprl.tasks.cartpole.lanes import (
     run_steps,
 )
 
-__all__ = ["NOISE_BLOCK", "run_training_batch"]
+__all__ = ["NOISE_BLOCK", "run_training_batch", "run_training_pairs"]
 
 #: Exploration episodes of noise drawn per run at a time (memory: runs x block x 256 x 8 B).
 NOISE_BLOCK = 100
@@ -195,9 +195,9 @@ def _multiplex_scalar(next_run, prog, s0, params, w, kind, max_steps, episodes, 
 
 @dataclass
 class _Runs:
-    """The per-run inputs and outputs of one batch (row r = the r-th requested run)."""
+    """The per-run inputs of one batch (row r = the r-th requested run)."""
 
-    indices: list[int]
+    pairs: list[tuple[TrainConfig, int]]
     s0: np.ndarray
     params: np.ndarray
     w: np.ndarray
@@ -211,31 +211,39 @@ class _Runs:
     search: cs.SearchState
 
 
-def _prepare(config: TrainConfig, run_indices: list[int]):  # noqa: ANN202
-    if config.engine != "linear":
-        raise SoaprlError(f"run_training_batch runs the linear engine, not {config.engine}")
-    rollout = make_rollout(config)
-    n = rollout.n_params
-    runs = len(run_indices)
-    points = evaluation_points(config.episodes, config.eval_every)
-    row = cs.config_row(config.method, config.search_options, config.restart_patience, config.restart_tol)
-    theta0 = initial_theta(config, n)
-    data = _Runs(
-        indices=list(run_indices),
-        s0=np.tile(rollout.init_state, (runs, 1)),
-        params=np.tile(rollout._params, (runs, 1)),
-        w=np.tile(rollout._w if rollout._w.shape[0] == n else np.zeros(n), (runs, 1)),
-        linear=np.full(runs, rollout._kind == 1),
-        max_steps=np.full(runs, rollout.max_steps, dtype=np.int64),
-        episodes=np.full(runs, config.episodes, dtype=np.int64),
-        eval_at=np.tile(np.asarray(points, dtype=np.int64), (runs, 1)),
-        n_eval=np.full(runs, len(points), dtype=np.int64),
-        ros=np.full(runs, 1 if config.start_rolled_out else 0, dtype=np.int64),
-        rngs=[np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(i,)))
-              for i in run_indices],
-        search=cs.SearchState(np.tile(row, (runs, 1)), np.tile(theta0, (runs, 1))),
+def _prepare(pairs: list[tuple[TrainConfig, int]], rollouts: dict) -> _Runs:  # noqa: ANN001
+    runs = len(pairs)
+    points = [evaluation_points(c.episodes, c.eval_every) for c, _ in pairs]
+    k = max(len(p) for p in points)
+    rows, theta0, s0, params, w, linear, caps = [], [], [], [], [], [], []
+    for config, _ in pairs:
+        rollout = rollouts[config.config_hash()]
+        n = rollout.n_params
+        rows.append(cs.config_row(config.method, config.search_options, config.restart_patience,
+                                  config.restart_tol))
+        theta0.append(initial_theta(config, n))
+        s0.append(rollout.init_state)
+        params.append(rollout._params)
+        w.append(rollout._w if rollout._w.shape[0] == n else np.zeros(n))
+        linear.append(rollout._kind == 1)
+        caps.append(rollout.max_steps)
+    eval_at = np.full((runs, k), -1, dtype=np.int64)
+    for r, p in enumerate(points):
+        eval_at[r, : len(p)] = p
+    return _Runs(
+        pairs=pairs,
+        s0=np.array(s0),
+        params=np.array(params),
+        w=np.array(w),
+        linear=np.array(linear, dtype=np.bool_),
+        max_steps=np.array(caps, dtype=np.int64),
+        episodes=np.array([c.episodes for c, _ in pairs], dtype=np.int64),
+        eval_at=eval_at,
+        n_eval=np.array([len(p) for p in points], dtype=np.int64),
+        ros=np.array([1 if c.start_rolled_out else 0 for c, _ in pairs], dtype=np.int64),
+        rngs=[np.random.default_rng(np.random.SeedSequence(c.seed, spawn_key=(i,))) for c, i in pairs],
+        search=cs.SearchState(np.array(rows), np.array(theta0)),
     )
-    return rollout, data
 
 
 def choose_engine(rollout) -> str:  # noqa: ANN001
@@ -251,28 +259,64 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
     """Runs ``run_indices`` of ``config``, multiplexed; equal to ``[run_training(config, i) ...]``.
 
     Up to the round-off described in the module docstring. ``engine``: ``lanes``, ``scalar``
-    or None (choose: :func:`choose_engine`). ``wall_time`` of each result is the batch's
-    wall time divided evenly over its runs.
+    or None (choose: :func:`choose_engine`).
     """
-    indices = [int(i) for i in run_indices]
-    if any(i < 0 for i in indices):
+    return run_training_pairs([(config, int(i)) for i in run_indices], engine=engine)
+
+
+def run_training_pairs(pairs, *, engine: str | None = None) -> list[RunResult]:  # noqa: ANN001
+    """Runs of several configs at once: ``pairs`` of (TrainConfig, run index), results in order.
+
+    Every run that can go on the lanes shares one lane batch whatever its config (scenario,
+    reward, search, budget), so lanes stay busy until the last runs; the others run on the
+    scalar engine, config by config. ``wall_time`` of each result is its batch's wall time
+    divided evenly over the batch's runs.
+    """
+    pairs = [(c, int(i)) for c, i in pairs]
+    if any(i < 0 for _, i in pairs):
         raise SoaprlError("run indices must be >= 0")
-    if not indices:
-        return []
-    start = time.perf_counter()
-    rollout, d = _prepare(config, indices)
-    engine = engine or choose_engine(rollout)
-    if engine not in ("lanes", "scalar"):
+    if engine not in (None, "lanes", "scalar"):
         raise SoaprlError(f"unknown engine {engine!r}; choose lanes or scalar")
-    if engine == "lanes" and not lanes_support(rollout):
-        raise SoaprlError("this rollout (policy or reward grid) does not run on lanes; use engine='scalar'")
-    runs, n = d.s0.shape[0], rollout.n_params
-    block = min(NOISE_BLOCK, config.episodes)
+    rollouts: dict[str, object] = {}
+    for config, _ in pairs:
+        if config.engine != "linear":
+            raise SoaprlError(f"the batch path runs the linear engine, not {config.engine}")
+        key = config.config_hash()
+        if key not in rollouts:
+            rollouts[key] = make_rollout(config)
+    groups: dict[tuple, list[int]] = {}
+    for j, (config, _) in enumerate(pairs):
+        rollout = rollouts[config.config_hash()]
+        use = engine or choose_engine(rollout)
+        if use == "lanes" and not lanes_support(rollout):
+            raise SoaprlError("this rollout (policy or reward grid) does not run on lanes; "
+                              "use engine='scalar'")
+        # Lanes share one policy grid; the scalar engine runs one config at a time.
+        key = ("lanes", rollout.policy_spec) if use == "lanes" else ("scalar", config.config_hash())
+        groups.setdefault(key, []).append(j)
+    results: list[RunResult | None] = [None] * len(pairs)
+    for (kind, what), members in groups.items():
+        sub = [pairs[j] for j in members]
+        out = _run_group(sub, rollouts, None if kind == "lanes" else rollouts[what])
+        for j, res in zip(members, out, strict=True):
+            results[j] = res
+    return results  # type: ignore[return-value]
+
+
+def _run_group(pairs: list[tuple[TrainConfig, int]], rollouts: dict,
+               scalar_rollout) -> list[RunResult]:  # noqa: ANN001
+    # One compiled batch: all on the lanes (scalar_rollout None), or all of one config on
+    # the scalar engine (scalar_rollout: that config's rollout).
+    start = time.perf_counter()
+    d = _prepare(pairs, rollouts)
+    runs, n = d.search.mean.shape
+    e_max = int(d.episodes.max())
+    block = min(NOISE_BLOCK, e_max)
     noise = np.zeros((runs, block, n))
     noise_start = np.full(runs, -(10**9), dtype=np.int64)
     prog = np.zeros((runs, 2), dtype=np.int64)
-    out_steps = np.zeros((runs, config.episodes), dtype=np.int64)
-    out_ret = np.zeros((runs, config.episodes))
+    out_steps = np.zeros((runs, e_max), dtype=np.int64)
+    out_ret = np.zeros((runs, e_max))
     k = d.eval_at.shape[1]
     out_esteps = np.zeros((runs, k), dtype=np.int64)
     out_eret = np.zeros((runs, k))
@@ -281,7 +325,8 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
     search = (s.cfg, s.theta0, s.mean, s.sigma, s.mem_theta, s.mem_ret, s.mem_arrival, s.st, s.hist, s.work)
     next_run = np.zeros(1, dtype=np.int64)
     need = np.zeros(1, dtype=np.int64)
-    if engine == "lanes":
+    if scalar_rollout is None:
+        rollout = rollouts[pairs[0][0].config_hash()]
         dims, centers, counts, iw, steps = rollout._p
         grid = (np.ascontiguousarray(centers[:, 0]), iw, np.ascontiguousarray(steps[:, 0]),
                 np.ascontiguousarray(steps[:, 1]), dims, centers, counts, steps)
@@ -292,9 +337,9 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
         def call() -> int:
             return _multiplex_lanes(lane_run, lane_job, next_run, prog, d.s0, d.params, d.w, d.linear,
                                     d.max_steps, d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start,
-                                    out_steps,
-                                    out_ret, out_esteps, out_eret, cur, search, grid, bufs, need)
+                                    out_steps, out_ret, out_esteps, out_eret, cur, search, grid, bufs, need)
     else:
+        rollout = scalar_rollout
         r_normalized = rollout.reward.spec.normalized if rollout.reward is not None else True
         w_full = np.tile(rollout._w, (runs, 1))
 
@@ -307,23 +352,24 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
     while call() == 1:
         r = int(need[0])
         first = int(prog[r, 0] - d.ros[r])  # index of the run's next draw
-        rows = min(block, config.episodes - int(d.ros[r]) - first)
+        rows = min(block, int(d.episodes[r] - d.ros[r]) - first)
         # One block = `rows` consecutive standard_normal(n) draws of this run's generator.
         noise[r, :rows] = d.rngs[r].standard_normal((rows, n))
         noise_start[r] = first
     wall = (time.perf_counter() - start) / runs
     results = []
-    for r, i in enumerate(indices):
+    for r, (config, i) in enumerate(pairs):
+        e, kr = int(d.episodes[r]), int(d.n_eval[r])
         results.append(RunResult(
             run_index=i,
             key=config.run_key(i),
-            steps=out_steps[r].copy(),
-            returns=out_ret[r].copy(),
-            env_returns=out_steps[r].astype(np.float64),  # +1 per step: the env's return is the length
-            eval_episodes=d.eval_at[r].copy(),
-            eval_steps=out_esteps[r].copy(),
-            eval_returns=out_eret[r].copy(),
-            eval_env_returns=out_esteps[r].astype(np.float64),
+            steps=out_steps[r, :e].copy(),
+            returns=out_ret[r, :e].copy(),
+            env_returns=out_steps[r, :e].astype(np.float64),  # +1 per step: the env's return is the length
+            eval_episodes=d.eval_at[r, :kr].copy(),
+            eval_steps=out_esteps[r, :kr].copy(),
+            eval_returns=out_eret[r, :kr].copy(),
+            eval_env_returns=out_esteps[r, :kr].astype(np.float64),
             final_theta=s.mean[r].copy(),
             restarts=int(s.st[r, cs.RESTARTS]),
             wall_time=wall,
