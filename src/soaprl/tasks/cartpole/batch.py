@@ -291,8 +291,13 @@ def run_training_pairs(pairs, *, engine: str | None = None) -> list[RunResult]: 
         if use == "lanes" and not lanes_support(rollout):
             raise SoaprlError("this rollout (policy or reward grid) does not run on lanes; "
                               "use engine='scalar'")
-        # Lanes share one policy grid; the scalar engine runs one config at a time.
-        key = ("lanes", rollout.policy_spec) if use == "lanes" else ("scalar", config.config_hash())
+        # Lanes share one policy grid, and learned-reward runs go apart from baseline ones: a
+        # batch with any learned reward computes w . f on every lane (3.2x vs 2.0x the
+        # single-episode kernel, measured). The scalar engine runs one config at a time.
+        if use == "lanes":
+            key: tuple = ("lanes", (rollout.policy_spec, rollout._kind))
+        else:
+            key = ("scalar", config.config_hash())
         groups.setdefault(key, []).append(j)
     results: list[RunResult | None] = [None] * len(pairs)
     for (kind, what), members in groups.items():
