@@ -133,7 +133,8 @@ def _datasets_root(root: Path | None) -> Iterator[Path]:
 
     old = os.environ.get("MINARI_DATASETS_PATH")
     if root is not None:
-        os.environ["MINARI_DATASETS_PATH"] = str(root)
+        # Absolute: Minari joins a relative root onto paths it has already joined it onto.
+        os.environ["MINARI_DATASETS_PATH"] = str(root.resolve())
     try:
         yield Path(get_dataset_path())
     finally:
