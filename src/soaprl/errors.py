@@ -2,7 +2,14 @@
 
 
 class SoaprlError(ValueError):
-    """Bad input or an unusable artifact, explained in one line for the user."""
+    """Bad input or an unusable artifact, explained in one line for the user.
+
+    The message is kept on one line whatever it quotes (SQLite and TOML reasons may span
+    several): runs of whitespace, newlines included, become one space.
+    """
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        super().__init__(" ".join(str(message).split()), *args)
 
 
 def refuse_newer(path: object, what: str, version: object, readable: int) -> None:

@@ -78,7 +78,7 @@ class LinearPolicy:
                 low=body.get("low", -1.0),
                 high=body.get("high", 1.0),
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             if isinstance(exc, SoaprlError):
                 raise
             raise SoaprlError(f"malformed policy: {exc}") from None

@@ -82,12 +82,12 @@ def file_kind(path: Path) -> str:
 def _results_kind(path: Path) -> bool:
     # Read-only peek at meta.kind (plain text in a results file, JSON text in a session).
     import sqlite3
-    import urllib.parse
 
     from soaprl.store.results import KIND
+    from soaprl.store.sqlite import connect_readonly
 
     try:
-        conn = sqlite3.connect(f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro", uri=True)
+        conn = connect_readonly(path)
         try:
             row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
         finally:

@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> None:
     try:
         rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
     except SoaprlError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        # One line, whatever the message holds (a library's multi-line reason included).
+        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         _interrupted()

@@ -289,12 +289,18 @@ def _check_criterion(config: ExperimentConfig, source: str) -> None:
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate a TOML experiment config file."""
     path = Path(path)
+    if path.is_dir():
+        raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise SoaprlError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise SoaprlError(f"{path}: not a TOML file (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as exc:
-        raise SoaprlError(f"{path}: malformed TOML ({exc})") from None
+        raise SoaprlError(f"{path}: malformed TOML ({' '.join(str(exc).split())})") from None
     return parse_config(data, str(path))
 
 

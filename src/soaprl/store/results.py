@@ -21,6 +21,7 @@ before anything is written to it: it stays byte-identical.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -28,13 +29,15 @@ import socket
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from soaprl.errors import SoaprlError, refuse_newer
-from soaprl.store.sqlite import connect_shared, retry_busy
+from soaprl.store.sqlite import connect_readonly, connect_shared, retry_busy
 
 SCHEMA_VERSION = 2
+T = TypeVar("T")
 KIND = "soaprl-results"
 #: A claim not refreshed for this long belongs to a process that died.
 STALE_CLAIM_S = 120.0
@@ -90,7 +93,7 @@ def _inspect_existing(path: Path) -> None:
     if head != _SQLITE_MAGIC:
         raise SoaprlError(f"{path} is not a soaprl results file (not SQLite)")
     try:
-        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        conn = connect_readonly(path)  # creates no -wal/-shm beside a file it may refuse
     except sqlite3.Error as exc:
         raise SoaprlError(f"cannot read results file {path}: {exc}") from None
     try:
@@ -105,6 +108,23 @@ def _inspect_existing(path: Path) -> None:
         conn.close()
     if tables and kind != KIND:
         raise SoaprlError(f"{path} is an SQLite file but not a soaprl results file")
+
+
+def _reported(method: Callable[..., T]) -> Callable[..., T]:
+    """Turn SQLite's "database disk image is malformed" (a damaged file) into one line."""
+
+    @functools.wraps(method)
+    def wrapper(self: ResultsStore, *args: Any, **kwargs: Any) -> T:
+        try:
+            return method(self, *args, **kwargs)
+        except sqlite3.OperationalError as exc:
+            if "locked" in str(exc) or "busy" in str(exc):
+                raise
+            raise SoaprlError(f"{self.path}: unusable results file ({exc})") from None
+        except sqlite3.DatabaseError as exc:
+            raise SoaprlError(f"{self.path}: damaged results file ({exc})") from None
+
+    return wrapper
 
 
 class ResultsStore:
@@ -179,15 +199,18 @@ class ResultsStore:
 
     # --- reading ------------------------------------------------------------------------
 
+    @_reported
     def done_keys(self) -> set[str]:
         """Keys of every finished job."""
         return {k for (k,) in self._conn.execute("SELECT key FROM jobs")}
 
+    @_reported
     def other_engine_keys(self, keys: set[str]) -> set[str]:
         """Of ``keys``, those stored by another engine version."""
         rows = self._conn.execute("SELECT key, engine_version FROM jobs").fetchall()
         return {k for k, v in rows if k in keys and int(v) != self.engine_version}
 
+    @_reported
     def get(self, key: str) -> dict[str, Any] | None:
         """The result of a finished job (checked against its checksum), or None."""
         row = self._conn.execute(
@@ -202,6 +225,7 @@ class ResultsStore:
         except json.JSONDecodeError:
             raise SoaprlError(f"{self.path}: the stored row of job {key[:12]} is corrupt") from None
 
+    @_reported
     def rows(self, kind: str | None = None) -> list[dict[str, Any]]:
         """Every finished job (optionally of one kind) with payload and result, checked."""
         query = "SELECT key, kind, payload, engine_version, soaprl_version, seconds FROM jobs"
@@ -215,6 +239,7 @@ class ResultsStore:
                         "engine_version": engine, "soaprl_version": version, "seconds": seconds})
         return out
 
+    @_reported
     def seconds(self, keys: set[str]) -> float:
         """Compute seconds recorded for the given finished jobs."""
         rows = self._conn.execute("SELECT key, seconds FROM jobs").fetchall()
@@ -222,6 +247,7 @@ class ResultsStore:
 
     # --- writing ------------------------------------------------------------------------
 
+    @_reported
     def put(self, key: str, kind: str, payload: dict[str, Any], result: dict[str, Any],
             seconds: float, *, replace: bool = False) -> None:
         """Record a finished job (a no-op if another writer recorded it first) and drop its claim."""
@@ -240,6 +266,7 @@ class ResultsStore:
             self._conn.execute("ROLLBACK")
             raise
 
+    @_reported
     def claim(self, keys: list[str]) -> list[str]:
         """Claim the given unfinished jobs for this store; returns those it now owns."""
         now = time.time()
@@ -290,11 +317,13 @@ class ResultsStore:
         threading.Thread(target=beat, name="soaprl-claims", daemon=True).start()
         return stop
 
+    @_reported
     def release(self, keys: list[str]) -> None:
         """Give claims back (jobs this store will not compute after all)."""
         self._conn.executemany("DELETE FROM claims WHERE key = ? AND owner = ?",
                                [(k, self.owner) for k in keys])
 
+    @_reported
     def claimed_by_others(self, keys: set[str]) -> set[str]:
         """Of ``keys``, those another live process is computing."""
         cutoff = time.time() - STALE_CLAIM_S
@@ -308,15 +337,12 @@ def summarize_results(path: str | Path, *, verify: bool = False) -> dict[str, An
     With ``verify``, SQLite's integrity check and every row's checksum are checked too; a
     damaged row is a one-line :class:`SoaprlError` naming the job.
     """
-    import urllib.parse
-
     path = Path(path)
     _inspect_existing(path)
     if not path.exists() or path.stat().st_size == 0:
         raise SoaprlError(f"{path}: no such results file" if not path.exists() else f"{path}: empty file")
-    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
     try:
-        conn = sqlite3.connect(uri, uri=True)
+        conn = connect_readonly(path)
     except sqlite3.Error as exc:
         raise SoaprlError(f"cannot read results file {path}: {exc}") from None
     try:
@@ -327,7 +353,7 @@ def summarize_results(path: str | Path, *, verify: bool = False) -> dict[str, An
         if verify:
             problems = [r[0] for r in conn.execute("PRAGMA integrity_check").fetchall()]
             if problems != ["ok"]:
-                raise SoaprlError(f"{path}: SQLite integrity check failed ({problems[0]})")
+                raise SoaprlError(f"{path}: SQLite integrity check failed ({' '.join(problems[0].split())})")
     except sqlite3.Error as exc:
         raise SoaprlError(f"{path}: unreadable results file ({exc})") from None
     finally:

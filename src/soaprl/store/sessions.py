@@ -18,7 +18,6 @@ import json
 import os
 import sqlite3
 import time
-import urllib.parse
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError, refuse_newer
+from soaprl.store.sqlite import connect_readonly
 from soaprl.trajectory import Episode, Session
 
 SESSION_SCHEMA_VERSION = 2
@@ -79,7 +79,8 @@ def _row_checksum(fields: tuple, steps_checksum: str) -> str:
     The values are hashed as JSON of their Python types (int, float, str): a flipped byte
     that changes a value or its type (an INTEGER read back as REAL or BLOB) changes the hash.
     """
-    text = json.dumps([*fields, steps_checksum], allow_nan=False)
+    # default=repr: a value read back as a BLOB hashes (to a mismatch) instead of failing.
+    text = json.dumps([*fields, steps_checksum], default=repr)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -91,7 +92,7 @@ class _StepsDigest:
 
     def add(self, t: object, state: object, action: object, h: object) -> None:
         """Add one step row (the values as stored)."""
-        self._h.update(json.dumps([t, state, action, h]).encode())
+        self._h.update(json.dumps([t, state, action, h], default=repr).encode())
 
     def hexdigest(self) -> str:
         """The checksum so far."""
@@ -277,11 +278,9 @@ def _check_file(path: Path) -> None:
 
 def _connect_readonly(path: Path) -> sqlite3.Connection:
     _check_file(path)
-    # Read-only but not immutable: a live writer's WAL is still seen. Quoted: a path may
-    # hold '?', '#' or '%', which a URI would read as its own syntax.
-    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
+    # Read-only; a live writer's WAL is still seen, and nothing is created beside the file.
     try:
-        return sqlite3.connect(uri, uri=True)
+        return connect_readonly(path)
     except sqlite3.Error as exc:
         raise SoaprlError(f"{path}: cannot open it ({exc})") from None
 
@@ -510,7 +509,7 @@ def verify_session(path: str | Path) -> dict[str, Any]:
     finally:
         conn.close()
     if problems != ["ok"]:
-        raise SoaprlError(f"{path}: SQLite integrity check failed ({problems[0]})")
+        raise SoaprlError(f"{path}: SQLite integrity check failed ({' '.join(problems[0].split())})")
     session = read_session(path)
     conn = _connect_readonly(path)
     try:

@@ -50,3 +50,22 @@ def connect_shared(path: Path, timeout_s: float = BUSY_TIMEOUT_S) -> sqlite3.Con
         conn.close()
         raise
     return conn
+
+
+def connect_readonly(path: Path) -> sqlite3.Connection:
+    """Open an SQLite file to read it without writing anything, beside it included.
+
+    A file in WAL mode (or one whose header says so after a flipped byte) opened read-only
+    makes SQLite create its ``-wal`` and ``-shm`` files when they are missing; with no
+    ``-wal`` there is nothing beyond the main file to read, so it is opened ``immutable`` (no
+    locks, no shared memory). With a ``-wal`` (a live writer, or one killed mid-write) it is
+    read through it, read-only.
+    """
+    import urllib.parse
+
+    path = Path(path)
+    # Quoted: a path may hold '?', '#' or '%', which a URI would read as its own syntax.
+    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
+    if not path.with_name(path.name + "-wal").exists():
+        uri += "&immutable=1"
+    return sqlite3.connect(uri, uri=True)
