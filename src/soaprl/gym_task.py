@@ -346,7 +346,8 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
             raise SoaprlError(f"env: unknown gymnasium id {env!r} ({text})") from None
         raise SoaprlError(f"env: cannot make {env!r}: {text}") from None
     except TypeError as exc:
-        raise SoaprlError(f"make_kwargs: {env!r} does not take these options: {_one_line(exc)}") from None
+        raise SoaprlError(f"make_kwargs (or --env options): {env!r} does not take them: "
+                          f"{_one_line(exc)}") from None
     if not isinstance(made, gym.Env):
         raise SoaprlError(f"env: {env!r} made a {type(made).__name__}, not a gymnasium.Env")
     return made
