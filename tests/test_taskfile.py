@@ -238,6 +238,14 @@ def test_an_edited_task_file_refuses_its_old_sessions_and_rewards(pendulum_copy,
         GymRollout(edited, reward=LinearReward.load(reward_file))
     code, _, err = _cli(["inspect", str(session), "--task", str(task_file)], capsys)
     assert code == 2 and "another version" in err
+    # A session of the edited file learns; mixed with the old one it is refused.
+    fresh = task_file.parent / "fresh.db"
+    teach(TeachConfig(task=str(task_file), teacher="noisy", seed=1, max_episodes=2,
+                      env_options={"max_steps": 30}), fresh)
+    code, _, err = _cli(["learn-reward", str(fresh), str(session), "-o", str(out_file)], capsys)
+    assert code == 2 and "different versions of the task file" in err and not out_file.exists()
+    code, _, err = _cli(["learn-reward", str(fresh), "-o", str(out_file)], capsys)
+    assert code == 0 and LinearReward.load(out_file).task_hash == edited.source_hash
 
 
 def test_a_session_or_reward_of_another_task_is_refused(pendulum_copy, capsys):
