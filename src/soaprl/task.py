@@ -131,9 +131,10 @@ class Task:
     roll_out_start: bool = False
     """RL's first episode rolls out the start policy unperturbed (see :mod:`soaprl.rl.loop`)."""
     train_batch: Callable[..., list[Any]] | None = None
-    """Many runs of one training config at once: ``train_batch(config, run_indices) ->
-    list[RunResult]``, equal to ``[run_training(config, i) for i in run_indices]`` up to
-    round-off (the cart-pole multiplexes runs onto SIMD lanes); None: one run at a time."""
+    """Many runs at once: ``train_batch(pairs) -> list[RunResult]`` for ``pairs`` of
+    (TrainConfig, run index) of this task (any scenarios, rewards, budgets), equal to
+    ``[run_training(c, i) for c, i in pairs]`` up to round-off (the cart-pole multiplexes runs
+    onto SIMD lanes); None: one run at a time."""
     source: str | None = None
     """Where the task came from: ``builtin:NAME``, a task file's path, ``python``."""
     source_hash: str | None = None

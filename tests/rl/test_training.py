@@ -11,7 +11,7 @@ import pytest
 
 from soaprl.errors import SoaprlError
 from soaprl.experiments.jobs import train_runs
-from soaprl.rl.training import TrainConfig, run_training
+from soaprl.rl.training import TrainConfig, run_training, run_training_many
 from soaprl.store.results import ResultsStore
 from tests.rl.helpers import lqr_theta
 
@@ -75,7 +75,8 @@ def test_bad_configs_are_one_line_errors() -> None:
 def test_results_round_trip_and_skip_stored_runs(tmp_path: Path) -> None:
     path = tmp_path / "res.db"
     results, stats = train_runs(SMALL, 2, out=path)
-    assert stats["ran"] == 2 and all(_same(a, run_training(SMALL, i)) for i, a in enumerate(results))
+    assert stats["ran"] == 2 and all(_same(a, b) for a, b in zip(results, run_training_many(SMALL, [0, 1]),
+                                                                 strict=True))
     again, stats = train_runs(SMALL, 3, out=path)
     assert stats["ran"] == 1 and stats["skipped"] == 2
     assert all(_same(a, b) for a, b in zip(results, again, strict=False))

@@ -129,6 +129,20 @@ def run_train(job: dict[str, Any]) -> dict[str, Any]:
     return run_training(TrainConfig.from_dict(p["config"]), int(p["run"])).to_dict()
 
 
+def run_train_batch(job: dict[str, Any]) -> dict[str, Any]:
+    """Many RL runs in one call (``kind = train-batch``), through the tasks' batch paths.
+
+    The payload lists the train payloads; the results come back in the same order, each as
+    its own job would have returned it (the runner stores them under their own keys).
+    """
+    from soaprl.rl.training import TrainConfig, run_training_pairs
+
+    start = time.time()
+    pairs = [(TrainConfig.from_dict(p["config"]), int(p["run"])) for p in job["payload"]["jobs"]]
+    results = [r.to_dict() for r in run_training_pairs(pairs)]
+    return {"results": results, "seconds": time.time() - start}
+
+
 def train_jobs(config: Any, runs: Sequence[int]) -> list[dict[str, Any]]:
     """Jobs for the given runs of one training config (``soaprl train`` and the sweeps)."""
     from soaprl.store.results import job_key
@@ -156,7 +170,7 @@ def train_runs(
     and returned only. Either way every run is :func:`run_train` on the same payload.
     """
     from soaprl.executors import LocalExecutor, cap_workers
-    from soaprl.experiments.runner import JobRunner, run_job
+    from soaprl.experiments.runner import JobRunner, execute_jobs
     from soaprl.rl.training import RunResult
     from soaprl.store.results import ResultsStore
 
@@ -167,17 +181,17 @@ def train_runs(
     if out is None:
         if progress is not None:
             progress.start(what, len(jobs), 0)
-        results: dict[int, Any] = {}
+        results: dict[str, Any] = {}
         try:
-            for i, result in executor.run(run_job, [{"payload": j["payload"], "files": {}} for j in jobs]):
-                results[i] = result
+            for job, result, _ in execute_jobs(executor, jobs):
+                results[job["key"]] = result
                 if progress is not None:
                     progress.advance()
         finally:
             if progress is not None:
                 progress.end()
         stats = {"ran": len(jobs), "skipped": 0}
-        return [RunResult.from_dict(results[i]) for i in range(len(jobs))], stats
+        return [RunResult.from_dict(results[j["key"]]) for j in jobs], stats
     with ResultsStore(out) as store:
         runner = JobRunner(store, executor, progress, recompute=recompute)
         runner.run(jobs, what)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol
 
 from soaprl.errors import SoaprlError
@@ -23,7 +23,11 @@ from soaprl.store.results import ResultsStore
 _CORE_JOBS = {
     "teach": ("soaprl.experiments.jobs", "run_teaching"),
     "train": ("soaprl.experiments.jobs", "run_train"),
+    "train-batch": ("soaprl.experiments.jobs", "run_train_batch"),
 }
+#: Train jobs of tasks with a batch path go to the executor this many at a time. Fixed, not
+#: derived from the worker count, so a run's batch (and so its round-off) never depends on it.
+BATCH_SIZE = 48
 #: How often a runner waiting on another process's claimed jobs looks again.
 POLL_S = 1.0
 
@@ -115,13 +119,9 @@ class JobRunner:
 
     def _execute(self, batch: list[dict[str, Any]], replace: bool) -> None:
         self.stats["ran"] += len(batch)
-        start = time.time()
-        calls = [{"payload": j["payload"], "files": j["files"]} for j in batch]
         beat = self.store.keep_claims_alive()
         try:
-            for i, result in self.executor.run(run_job, calls):
-                job = batch[i]
-                seconds = float(result.get("seconds", time.time() - start))
+            for job, result, seconds in execute_jobs(self.executor, batch):
                 self.stats["job_seconds"] += seconds
                 self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds,
                                replace=replace)
@@ -130,3 +130,44 @@ class JobRunner:
         finally:
             beat.set()
             self.store.release([j["key"] for j in batch])
+
+
+def execute_jobs(executor: Executor, jobs: list[dict[str, Any]]) -> Iterator[tuple[dict, dict, float]]:
+    """Run ``jobs`` through ``executor``; yield (job, result, seconds) as each finishes.
+
+    Train jobs of tasks with a batch path are sent :data:`BATCH_SIZE` at a time (one call
+    computes them all), the rest one by one: every caller, with or without a results store,
+    gets the same numbers for the same job.
+    """
+    start = time.time()
+    groups = _calls(jobs)
+    calls = [call for call, _ in groups]
+    for i, out in executor.run(run_job, calls):
+        members = groups[i][1]
+        batched = calls[i]["payload"]["kind"] == "train-batch"
+        results = out["results"] if batched else [out]
+        seconds = float(out.get("seconds", time.time() - start)) / len(members)
+        for job, result in zip(members, results, strict=True):
+            yield job, result, seconds
+
+
+def _batchable(job: dict[str, Any]) -> bool:
+    from soaprl.task import get_task
+
+    p = job["payload"]
+    if p["kind"] != "train" or p["config"].get("engine", "linear") != "linear":
+        return False
+    return get_task(p["config"]["task"]).train_batch is not None
+
+
+def _calls(jobs: list[dict[str, Any]]) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
+    """Executor calls for ``jobs``: batchable train jobs :data:`BATCH_SIZE` at a time, the rest
+    one by one; each call with the jobs it computes."""
+    single = [j for j in jobs if not _batchable(j)]
+    many = [j for j in jobs if _batchable(j)]
+    out = [({"payload": j["payload"], "files": j["files"]}, [j]) for j in single]
+    for k in range(0, len(many), BATCH_SIZE):
+        chunk = many[k:k + BATCH_SIZE]
+        payload = {"kind": "train-batch", "jobs": [j["payload"] for j in chunk]}
+        out.append(({"payload": payload, "files": {}}, chunk))
+    return out

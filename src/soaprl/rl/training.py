@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -300,8 +300,22 @@ def run_training_many(config: TrainConfig, run_indices: Iterable[int]) -> list[R
     lanes) returns what ``[run_training(config, i) for i in run_indices]`` returns up to
     round-off, much faster; tasks without one, and non-linear engines, run one by one.
     """
-    indices = [int(i) for i in run_indices]
-    batch = get_task(config.task).train_batch
-    if batch is not None and config.engine == "linear" and indices:
-        return list(batch(config, indices))
-    return [run_training(config, i) for i in indices]
+    return run_training_pairs([(config, int(i)) for i in run_indices])
+
+
+def run_training_pairs(pairs: Sequence[tuple[TrainConfig, int]]) -> list[RunResult]:
+    """Runs of several configs, through each task's batch path where it has one; in order."""
+    pairs = [(c, int(i)) for c, i in pairs]
+    results: list[RunResult | None] = [None] * len(pairs)
+    by_task: dict[str, list[int]] = {}
+    for j, (config, _) in enumerate(pairs):
+        batch = get_task(config.task).train_batch
+        if batch is not None and config.engine == "linear":
+            by_task.setdefault(config.task, []).append(j)
+        else:
+            results[j] = run_training(*pairs[j])
+    for task, members in by_task.items():
+        out = get_task(task).train_batch([pairs[j] for j in members])
+        for j, result in zip(members, out, strict=True):
+            results[j] = result
+    return results  # type: ignore[return-value]

@@ -37,7 +37,6 @@ def make_task() -> Task:
         make_rollout=make_cartpole_rollout,
         reference_reward=REFERENCE,
         keyboard_view=cartpole_view,
-        keys={"left": (0, -1), "right": (0, 1)},
         configs=Path(__file__).parent / "configs",
         max_steps=DEFAULT_MAX_STEPS,
         train_batch=_train_batch,
@@ -45,11 +44,11 @@ def make_task() -> Task:
     )
 
 
-def _train_batch(config, run_indices):  # noqa: ANN001, ANN202
+def _train_batch(pairs):  # noqa: ANN001, ANN202
     # Imported on first use: the lanes compile (or load from numba's cache) only for RL.
-    from soaprl.tasks.cartpole.batch import run_training_batch
+    from soaprl.tasks.cartpole.batch import run_training_pairs
 
-    return run_training_batch(config, run_indices)
+    return run_training_pairs(pairs)
 
 
 def register_envs() -> None:
