@@ -53,7 +53,9 @@ def check_folder_writable(folder: Path, what: str) -> None:
     anchor = folder if folder.exists() else existing_ancestor(folder / "x")
     if not anchor.is_dir():
         raise SoaprlError(f"{folder}: {anchor} is a file, not a directory ({what})")
-    if not os.access(anchor, os.W_OK | os.X_OK):
+    # Effective ids: what the open() that follows is checked against (set-uid, sudo -u).
+    effective = os.access in os.supports_effective_ids
+    if not os.access(anchor, os.W_OK | os.X_OK, effective_ids=effective):
         raise SoaprlError(f"{folder}: cannot write into {anchor} (permission denied)")
 
 
