@@ -14,6 +14,8 @@ and projects the whole grid. ``--check k`` also runs k runs per curve through th
 path (``run_training``) and reports how many curves differ, and where.
 
 Until the lead's sweep calls the batch path this times the RL stage only (no results store).
+On a machine shared with other jobs the wall time measures the scheduler too; the busier
+worker's CPU time is what the wall time would be on otherwise idle cores, and is printed too.
 """
 
 from __future__ import annotations
@@ -69,10 +71,10 @@ def grid_pairs(fraction: float) -> list[tuple]:
 def _batch(share: list[tuple]) -> tuple[float, list]:
     from soaprl.tasks.cartpole.batch import run_training_pairs
 
-    t = time.perf_counter()
+    t = time.process_time()
     results = run_training_pairs([(c, j) for c, j, _ in share])
     steps = [int(r.steps.sum() + r.eval_steps.sum()) for r in results]
-    return time.perf_counter() - t, [(r.steps, r.eval_steps, s) for r, s in zip(results, steps, strict=True)]
+    return time.process_time() - t, [(r.steps, r.eval_steps, s) for r, s in zip(results, steps, strict=True)]
 
 
 def _warm(_: int) -> None:
@@ -106,12 +108,15 @@ def main() -> None:
         out = pool.map(_batch, shares)
         wall = time.perf_counter() - t0
     steps = sum(s for _, res in out for _, _, s in res)
+    cpu = max(c for c, _ in out)  # the busier worker's CPU seconds: the wall time on free cores
     curves = len({label for _, _, label in pairs})
     scale = 1.0 / args.fraction
     print(f"grid: {curves} curves, {len(pairs)} RL runs x 1000 episodes (eval every 10), "
           f"{args.workers} processes")
     print(f"wall {wall:.1f} s for {steps / 1e9:.2f} G steps ({steps / wall / 1e6:.1f} M steps/s); "
           f"projected for 50 runs per curve: {wall * scale:.0f} s ({wall * scale / 60:.1f} min)")
+    print(f"CPU of the busier worker {cpu:.1f} s (the wall time on {args.workers} otherwise idle cores); "
+          f"projected: {cpu * scale:.0f} s ({cpu * scale / 60:.1f} min)")
     if args.check:
         by_label: dict[str, list] = {}
         flat = [None] * len(pairs)

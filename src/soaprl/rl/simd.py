@@ -18,13 +18,13 @@ same scalar code computes, on any CPU; LLVM may not reorder anything.
 
 Width. :data:`WIDTH` lanes per vector (8 doubles, 512 bits). On an AVX2 CPU LLVM splits each
 operation into two 256-bit halves, which also gives two independent dependency chains per
-operation; on an AVX-512 CPU it is one zmm operation unless the CPU model prefers 256-bit
-vectors (numba's host target reports Ice Lake/Sapphire Rapids class Xeons as such): set
-``NUMBA_CPU_FEATURES`` to the host features plus ``-prefer-256-bit`` to lift that
-(:func:`host_features` gives the string; it must be set before numba compiles anything, and
-it changes the cache key of every kernel, so set it for every process of a run). Nothing
-here requires AVX-512 or even AVX2 (``NUMBA_CPU_NAME=haswell`` and ``generic`` work; without
-AVX the vectors become SSE pairs).
+operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning of
+numba's Xeon targets (which the issue's prototype had to lift with ``NUMBA_CPU_FEATURES``)
+steers only LLVM's auto-vectorizers, not explicit vector types: compiled for
+``NUMBA_CPU_NAME=icelake-server`` with its default features, these operations are zmm
+instructions (checked; this machine cannot run them). Nothing here requires AVX-512 or even
+AVX2 (``NUMBA_CPU_NAME=haswell`` and ``generic`` work; without AVX the vectors become SSE
+pairs).
 
 Start-up check. :func:`choose` runs a kernel's self-test once per process: the vectorized
 path must agree with the scalar one and be faster, else the scalar path is used and one
@@ -432,14 +432,6 @@ def timed(fn: Callable[[], object], repeat: int = 3) -> float:
         fn()
         best = min(best, time.thread_time() - t)
     return best
-
-
-def host_features() -> str:
-    """The host's LLVM feature string with ``-prefer-256-bit``: a value for NUMBA_CPU_FEATURES."""
-    import llvmlite.binding as llvm
-
-    feats = llvm.get_host_cpu_features().flatten()
-    return feats + ",-prefer-256-bit"
 
 
 @njit(cache=True)
