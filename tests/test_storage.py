@@ -107,3 +107,39 @@ def test_kill_9_mid_episode_keeps_finished_episodes(tmp_path):
     for i, ep in enumerate(s.episodes):
         assert ep.index == i and ep.length == ep.states.shape[0] > 0
     assert not s.episodes[-1].green_light
+
+
+def test_schema_1_files_without_checksums_are_still_read(tmp_path):
+    # A session written before checksums (schema 1): the same tables less the two columns.
+    path = tmp_path / "v1.db"
+    conn = sqlite3.connect(path)
+    conn.executescript("""
+        CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+        CREATE TABLE episodes (idx INTEGER PRIMARY KEY, length INTEGER NOT NULL,
+            baseline_return REAL NOT NULL, terminated INTEGER NOT NULL, preference INTEGER NOT NULL,
+            green_light INTEGER NOT NULL, n_corrections INTEGER NOT NULL, extra TEXT NOT NULL,
+            w TEXT NOT NULL, theta TEXT NOT NULL, psi TEXT NOT NULL, finished_at REAL NOT NULL);
+        CREATE TABLE steps (episode INTEGER NOT NULL, t INTEGER NOT NULL, state TEXT NOT NULL,
+            action TEXT NOT NULL, h TEXT NOT NULL, PRIMARY KEY (episode, t)) WITHOUT ROWID;
+    """)
+    meta = {"kind": "soaprl-session", "schema_version": 1, "task": "cartpole", "w_init": [0.0],
+            "soap_alpha": 1.0, "state_size": 4, "action_dim": 1}
+    conn.executemany("INSERT INTO meta VALUES (?, ?)", [(k, json.dumps(v)) for k, v in meta.items()])
+    conn.executemany("INSERT INTO steps VALUES (0, ?, ?, '[0.5]', '[1]')",
+                     [(t, json.dumps([0.0, 0.0, 0.01 * t, 0.0])) for t in range(3)])
+    conn.execute("INSERT INTO episodes VALUES (0, 3, 3.0, 1, 0, 0, 3, '{}', '[0.0]', '[[1.0]]', "
+                 "'[[0.0]]', 0.0)")
+    conn.commit()
+    conn.close()
+    s = read_session(path)
+    assert s.config["schema_version"] == 1 and len(s.episodes) == 1
+    np.testing.assert_array_equal(s.episodes[0].states[:, 2], [0.0, 0.01, 0.02])
+    from soaprl.store.sessions import verify_session
+
+    assert verify_session(path) == {"ok": True, "episodes": 1, "checksums": False}
+    # Without checksums a changed value is still checked for its type.
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE steps SET state = '[0.0, \"x\"]' WHERE t = 1")
+    conn.close()
+    with pytest.raises(SoaprlError, match="episode 0"):
+        read_session(path)
