@@ -6,7 +6,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test bench lint docs clean
 
 setup: $(STAMP)
 
@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[dev,ray,sb3]"
+	$(PY) -m pip install -q -e ".[dev,ray,sb3,minari,docs]"
 	touch $(STAMP)
 
 demo: setup
@@ -31,5 +31,9 @@ bench: setup
 lint: setup
 	.venv/bin/ruff check src tests benchmarks examples scripts
 
+# The documentation site, into site/; --strict: a broken link or reference fails the build.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict -d site
+
 clean:
-	rm -rf .venv runs
+	rm -rf .venv runs site dist
