@@ -17,7 +17,9 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - Teach it yourself: keyboard.md
-  - Your own environment: own-environment.md
+  - Your own environment:
+      - own-environment.md
+      - Task files: tasks.md
   - Reproducing the paper:
       - reproducing.md
       - Cart-pole report: results/cartpole/report.md
@@ -28,6 +30,7 @@ nav:
   - File formats: formats.md
   - Minari datasets: minari.md
   - API reference: api.md
+  - Troubleshooting: troubleshooting.md
 
 # A README fragment (links relative to the repository root) and the reproductions' raw files.
 exclude_docs: |
