@@ -48,7 +48,9 @@ def _result() -> ExperimentResult:
         rl=RLStage(runs=RUNS, episodes=EPISODES, eval_every=EVERY), curves=tuple(c.curve for c in curves),
         claims=claims,
     )
-    teaching = {0: {"episodes": [3, 4], "solved": [True, True]}}
+    diagnostics = {"reirl": {"primal_feasible": False, "effective_samples": 1.0, "n_samples": 40,
+                             "iterations": 11}, "reirlp": None}
+    teaching = {0: {"episodes": [3, 4], "solved": [True, True], "reward_diagnostics": diagnostics}}
     return ExperimentResult(config=config, curves=curves, teaching=teaching)
 
 
@@ -78,6 +80,7 @@ def test_claims_and_tables_are_made_on_both_curves(tmp_path) -> None:
             "policy.**") in report
     assert PAPER_CURVE_NOTE in report and "evaluated: final steps balanced" in report
     assert "**reproduced / NOT reproduced**: SOAP outperforms the baseline" in report
+    assert "| 0 | 3 | 4 | yes | infeasible, ESS 1.00 of 40, 11 it. | - |" in report
     assert (tmp_path / "fig2.png").is_file() and (tmp_path / "fig2.svg").is_file()
     json.loads((tmp_path / "summary.json").read_text())
 

@@ -213,10 +213,24 @@ def _mark(ok: bool) -> str:
 
 
 def _teaching_table(result: ExperimentResult) -> list[str]:
-    lines = ["## Teaching stage", "", "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 |",
-             "|---|---|---|---|"]
+    lines = ["## Teaching stage", "",
+             "REIRL / REIRLp: is the primal feasible (experts within epsilon of the samples' hull; "
+             "docs/objectives.md), and the effective sample size of the sample weights at the end of "
+             "the ascent (1 = collapsed onto one sample) after how many iterations.", "",
+             "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 | REIRL | REIRLp |",
+             "|---|---|---|---|---|---|"]
     for seed, t in sorted(result.teaching.items()):
         eps = t["episodes"]
         solved = "yes" if all(t["solved"]) else "no"
-        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} |")
+        diag = t.get("reward_diagnostics") or {}
+        cells = [_diagnostics_cell(diag.get(name)) for name in ("reirl", "reirlp")]
+        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} |")
     return [*lines, ""]
+
+
+def _diagnostics_cell(d: Any) -> str:
+    if not isinstance(d, dict):
+        return "-"
+    feasible = {True: "feasible", False: "infeasible"}.get(d.get("primal_feasible"), "?")
+    return (f"{feasible}, ESS {d.get('effective_samples', float('nan')):.2f} of {d.get('n_samples')}, "
+            f"{d.get('iterations')} it.")

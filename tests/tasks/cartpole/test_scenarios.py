@@ -34,3 +34,25 @@ def test_every_builtin_config_evaluates_every_10_episodes() -> None:
     from soaprl.experiments.config import builtin_config_names
 
     assert all(builtin_config(n).rl.eval_every == 10 for n in builtin_config_names("cartpole"))
+
+
+def test_the_steady_configs_choose_the_criterion_and_bad_ones_are_refused() -> None:
+    import tomllib
+    from pathlib import Path
+
+    import pytest
+
+    from soaprl.errors import SoaprlError
+    from soaprl.experiments.config import load_config, parse_config
+
+    root = Path(__file__).resolve().parents[3] / "src/soaprl/tasks/cartpole/configs/steady"
+    for name in ("cartpole-fig2-steady", "cartpole-fig4b-steady"):
+        cfg, plain = load_config(root / f"{name}.toml"), builtin_config(name.replace("-steady", ""))
+        assert cfg.teaching.teach_options() == {"criterion": "steady"}
+        assert cfg.curves == plain.curves and cfg.rl == plain.rl and cfg.figure == plain.figure + "-steady"
+    # The default teacher adds nothing to the teaching jobs (their keys stay as they were).
+    assert builtin_config("cartpole-fig2").teaching.teach_options() == {}
+    text = ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[teaching]\ncriterion = 'pretty'\n"
+            "[[curves]]\nreward = 'soap'\n")
+    with pytest.raises(SoaprlError, match=r"\[teaching\] unknown preference criterion 'pretty'"):
+        parse_config(tomllib.loads(text))
