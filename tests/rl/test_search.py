@@ -238,3 +238,20 @@ def test_power_baseline_mean_keeps_moving_once_capped_on_the_cartpole() -> None:
     after = np.array(search.means[tenth:])
     moves = np.count_nonzero(np.any(np.diff(after, axis=0) != 0, axis=1))
     assert moves >= len(capped) - 10 - 5  # nearly every later capped rollout moved it
+
+
+def test_cem_with_every_return_tied_refits_to_the_first_samples() -> None:
+    # A capped return that every rollout reaches: the stable sort keeps sampling order, so the
+    # elite are the first n_elite fresh samples and the mean moves every generation.
+    from soaprl.rl.search import CEMConfig
+
+    cfg = CEMConfig(sigma=1.0, sigma_min=0.5, population=10, elite_frac=0.3)
+    cem = CEM(np.zeros(3), cfg)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        before = cem.mean.copy()
+        batch = [cem.ask(rng) for _ in range(cfg.population)]
+        for theta in batch:
+            cem.tell(theta, 100.0)
+        np.testing.assert_allclose(cem.mean, np.mean(batch[:3], axis=0))
+        assert not np.allclose(cem.mean, before)
