@@ -86,9 +86,19 @@ def test_noise_blocks_are_the_per_episode_draws() -> None:
     np.testing.assert_array_equal(block, np.stack([b.standard_normal(256) for _ in range(5)]))
 
 
+def _host_has_avx512() -> bool:
+    import llvmlite.binding as llvm
+
+    return "+avx512f" in llvm.get_host_cpu_features().flatten().split(",")
+
+
 @pytest.mark.slow
+@pytest.mark.skipif(not _host_has_avx512() and not os.environ.get("SOAPRL_TEST_AVX2"),
+                    reason="this CPU has no AVX-512: the whole suite already runs AVX2-only "
+                           "(SOAPRL_TEST_AVX2=1 runs it anyway)")
 def test_avx2_only_target_agrees_in_a_subprocess() -> None:
-    # Another CPU model for numba (its own cache entries): AVX2, no AVX-512.
+    # Another CPU model for numba (its own cache entries, compiled afresh: ~100 s once):
+    # AVX2, no AVX-512, on a host that has AVX-512.
     code = (
         "import numpy as np\n"
         "from soaprl.tasks.cartpole.selftest import workload, run_lanes, run_single, agree, lanes_choice\n"
