@@ -52,7 +52,8 @@ from soaprl.tasks.cartpole.lanes import (
 
 __all__ = ["NOISE_BLOCK", "run_training_batch", "run_training_pairs"]
 
-#: Exploration episodes of noise drawn per run at a time (memory: runs x block x 256 x 8 B).
+#: Exploration episodes of noise drawn per run at a time. Noise is held per lane, not per run
+#: (a run stays in its lane until it ends): LANES x block x 256 x 8 B = 1.6 MB.
 NOISE_BLOCK = 100
 
 # Job codes of a run's next episode.
@@ -63,7 +64,7 @@ _FINISHED = 3
 
 
 @njit(cache=True, error_model="numpy")
-def _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, mean, sigma, cur):  # noqa: ANN001
+def _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, slot, mean, sigma, cur):  # noqa: ANN001
     # What run r does next (loop.run_policy_search's order: evaluate at each evaluation
     # point before that episode's rollout; with roll-out-start (ros[r] = 1) episode 0 rolls
     # out the mean and draws nothing); sets cur[r] to the theta to roll out.
@@ -82,7 +83,7 @@ def _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, mean,
     row = e - ros[r] - noise_start[r]
     if row < 0 or row >= noise.shape[1]:
         return _NEED_NOISE
-    cs.ask(r, mean, sigma, noise[r, row], cur[r])
+    cs.ask(r, mean, sigma, noise[slot[r], row], cur[r])
     return _EXPLORE
 
 
@@ -104,8 +105,8 @@ def _finish_job(r, job, steps, ret, failed, prog, out_steps, out_ret, out_esteps
 
 @njit(cache=True, error_model="numpy")
 def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, max_steps, episodes, eval_at,
-                     n_eval, ros, noise, noise_start, out_steps, out_ret, out_esteps, out_eret, cur, search,
-                     grid, bufs, need):  # noqa: ANN001
+                     n_eval, ros, noise, noise_start, slot, out_steps, out_ret, out_esteps, out_eret, cur,
+                     search, grid, bufs, need):  # noqa: ANN001
     # Advance every run on the lanes until all are finished (returns 0) or some run needs a
     # noise block (returns 1; need[0] = that run). State lives in the arrays, so a call
     # resumes exactly where the previous one returned.
@@ -130,7 +131,9 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
                     r = next_run[0]
                     next_run[0] += 1
                     lane_run[ln] = r
-                job = _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, mean, sigma, cur)
+                    slot[r] = ln
+                job = _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, slot, mean,
+                                sigma, cur)
                 if job == _NEED_NOISE:
                     need[0] = r
                     return 1
@@ -162,7 +165,7 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
 
 @njit(cache=True, error_model="numpy")
 def _multiplex_scalar(next_run, prog, s0, params, w, kind, max_steps, episodes, eval_at, n_eval, ros, noise,
-                      noise_start, out_steps, out_ret, out_esteps, out_eret, cur, search, pgrid, rgrid,
+                      noise_start, slot, out_steps, out_ret, out_esteps, out_eret, cur, search, pgrid, rgrid,
                       specialized, r_normalized, shared, need):  # noqa: ANN001
     # The same search loop, each episode by the per-run path's kernel, run after run.
     cfg, theta0, mean, sigma, mem_theta, mem_ret, mem_arrival, st, hist, work = search
@@ -173,7 +176,8 @@ def _multiplex_scalar(next_run, prog, s0, params, w, kind, max_steps, episodes, 
     while next_run[0] < n_runs:
         r = next_run[0]
         while True:
-            job = _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, mean, sigma, cur)
+            job = _next_job(r, prog, eval_at, n_eval, episodes, ros, noise, noise_start, slot, mean, sigma,
+                            cur)
             if job == _NEED_NOISE:
                 need[0] = r
                 return 1
@@ -317,8 +321,9 @@ def _run_group(pairs: list[tuple[TrainConfig, int]], rollouts: dict,
     runs, n = d.search.mean.shape
     e_max = int(d.episodes.max())
     block = min(NOISE_BLOCK, e_max)
-    noise = np.zeros((runs, block, n))
+    noise = np.zeros((LANES if scalar_rollout is None else 1, block, n))
     noise_start = np.full(runs, -(10**9), dtype=np.int64)
+    slot = np.zeros(runs, dtype=np.int64)  # the noise row block of run r: its lane (scalar: 0)
     prog = np.zeros((runs, 2), dtype=np.int64)
     out_steps = np.zeros((runs, e_max), dtype=np.int64)
     out_ret = np.zeros((runs, e_max))
@@ -342,7 +347,8 @@ def _run_group(pairs: list[tuple[TrainConfig, int]], rollouts: dict,
         def call() -> int:
             return _multiplex_lanes(lane_run, lane_job, next_run, prog, d.s0, d.params, d.w, d.linear,
                                     d.max_steps, d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start,
-                                    out_steps, out_ret, out_esteps, out_eret, cur, search, grid, bufs, need)
+                                    slot, out_steps, out_ret, out_esteps, out_eret, cur, search, grid, bufs,
+                                    need)
     else:
         rollout = scalar_rollout
         r_normalized = rollout.reward.spec.normalized if rollout.reward is not None else True
@@ -350,16 +356,16 @@ def _run_group(pairs: list[tuple[TrainConfig, int]], rollouts: dict,
 
         def call() -> int:
             return _multiplex_scalar(next_run, prog, d.s0, d.params, w_full, rollout._kind, d.max_steps,
-                                     d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start, out_steps,
-                                     out_ret, out_esteps, out_eret, cur, search, rollout._p, rollout._r,
-                                     rollout.specialized, r_normalized, rollout._shared, need)
+                                     d.episodes, d.eval_at, d.n_eval, d.ros, noise, noise_start, slot,
+                                     out_steps, out_ret, out_esteps, out_eret, cur, search, rollout._p,
+                                     rollout._r, rollout.specialized, r_normalized, rollout._shared, need)
 
     while call() == 1:
         r = int(need[0])
         first = int(prog[r, 0] - d.ros[r])  # index of the run's next draw
         rows = min(block, int(d.episodes[r] - d.ros[r]) - first)
         # One block = `rows` consecutive standard_normal(n) draws of this run's generator.
-        noise[r, :rows] = d.rngs[r].standard_normal((rows, n))
+        noise[slot[r], :rows] = d.rngs[r].standard_normal((rows, n))
         noise_start[r] = first
     wall = (time.perf_counter() - start) / runs
     results = []
