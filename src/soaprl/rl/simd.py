@@ -47,10 +47,10 @@ from numba import njit, types
 from numba.core.datamodel import models, register_default
 from numba.core.extending import intrinsic, overload
 
-#: Lanes per vector (``SOAPRL_SIMD_WIDTH`` overrides: 4, 8 or 16; read at import).
-WIDTH = int(os.environ.get("SOAPRL_SIMD_WIDTH", "8"))
-if WIDTH not in (4, 8, 16):
-    raise ValueError(f"SOAPRL_SIMD_WIDTH must be 4, 8 or 16, got {WIDTH}")
+#: Lanes per vector. A constant, not a setting: numba's cache does not notice a change of a
+#: global its kernels read, so changing it means clearing the cache (16 measured no faster
+#: than 8 on this machine).
+WIDTH = 8
 
 _F64 = ir.DoubleType()
 _I64 = ir.IntType(64)
