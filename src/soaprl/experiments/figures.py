@@ -57,7 +57,9 @@ def _draw(
             std = np.convolve(std, kernel, mode="valid")
             x = x[smooth - 1:]  # each average is plotted at the last episode it covers
         colour = COLOURS.get(c.reward, None)
-        ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label, lw=1.6)
+        (line,) = ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label,
+                          lw=1.6)
+        colour = line.get_color()  # a reward without a colour of its own: the band follows its line
         low = mean - std if floor is None else np.maximum(mean - std, floor)
         high = mean + std if ceiling is None else np.minimum(mean + std, ceiling)
         ax.fill_between(x, low, high, color=colour, alpha=0.06 if len(curves) > 4 else 0.12, lw=0)
