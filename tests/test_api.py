@@ -34,9 +34,12 @@ def test_import_is_lazy_and_help_lists_the_api():
                           env={"PAGER": "cat", "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"})
     assert proc.returncode == 0, proc.stderr
     assert "heavy []" in proc.stdout  # the CLI does not pay for the library's imports
-    for name in ("teach", "learn_reward", "train", "read_session", "register_task", "LinearReward",
-                 "LearnedReward", "LearnedRewardVecEnv", "gym_task", "task_names"):
-        assert name in proc.stdout, name
+    # Signatures and class headers, which only the generated sections hold (not the docstring).
+    for entry in ("teach(task", "learn_reward(sessions", "train(task", "read_session(path",
+                  "register_task(name", "get_task(task", "task_names()", "gym_task(",
+                  "class LinearReward", "class LearnedReward(", "class LearnedRewardVecEnv(",
+                  "class Task(", "class TrainResult("):
+        assert entry in proc.stdout, entry
 
 
 def test_teach_learn_train_round_trip(tmp_path):
