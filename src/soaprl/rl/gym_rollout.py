@@ -6,7 +6,7 @@ compiled code (:func:`policy_reward_step`): the policy's and the reward's RBF fe
 (:func:`soaprl.features.rbf_periodic_into`, the same kernel as ``RBFSpec.__call__``), the
 action a = clip(theta . f(s), -1, 1) mapped onto the env's Box bounds, the learned reward
 r(s) = w . phi(s) of the state the action is taken in, and the state written into a
-preallocated buffer. soaprl allocates nothing per step; the env allocates what it returns.
+preallocated buffer. soaprl allocates no arrays per step (the env allocates what it returns).
 
 Episodes are deterministic functions of theta: every episode resets with the same seed
 (the task's ``reset_seed``), then the start hook puts the env into the fixed start state, if
