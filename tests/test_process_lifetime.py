@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from soaprl.experiments.runner import BATCH_SIZE
 from soaprl.store.sessions import read_session
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
@@ -87,7 +88,8 @@ def _kill_left(pids: set[int]) -> None:
             pass
 
 
-TRAIN = ["train", "cartpole", "--runs", "4", "--episodes", "50000", "--workers", "2"]
+# Two batches of runs (the runner sends batchable train jobs BATCH_SIZE at a time): two workers.
+TRAIN = ["train", "cartpole", "--runs", str(2 * BATCH_SIZE), "--episodes", "50000", "--workers", "2"]
 
 
 def test_sigkill_of_train_leaves_no_worker_alive(tmp_path):
