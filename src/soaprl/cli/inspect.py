@@ -61,20 +61,12 @@ def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str
 def file_kind(path: Path) -> str:
     """``session``, ``results`` or ``json`` by the file's content (not its name), or a
     one-line error for a missing, directory, empty or unknown file."""
-    from soaprl.store.sessions import SQLITE_MAGIC
+    from soaprl.store.sqlite import is_sqlite
 
-    if not path.exists():
-        raise SoaprlError(f"{path}: no such file")
-    if path.is_dir():
-        raise SoaprlError(f"{path}: is a directory, not a session, results or reward file")
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(len(SQLITE_MAGIC))
-    except OSError as exc:
-        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
-    if not head:
+    sqlite = is_sqlite(path, "session, results or reward file")
+    if path.stat().st_size == 0:
         raise SoaprlError(f"{path}: empty file, not a session, results or reward file")
-    if head == SQLITE_MAGIC:
+    if sqlite:
         return "results" if _results_kind(path) else "session"
     return "json"
 

@@ -34,14 +34,13 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from soaprl.errors import SoaprlError, refuse_newer
-from soaprl.store.sqlite import connect_readonly, connect_shared, retry_busy
+from soaprl.store.sqlite import connect_readonly, connect_shared, is_sqlite, retry_busy
 
 SCHEMA_VERSION = 2
 T = TypeVar("T")
 KIND = "soaprl-results"
 #: A claim not refreshed for this long belongs to a process that died.
 STALE_CLAIM_S = 120.0
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -85,12 +84,7 @@ def _inspect_existing(path: Path) -> None:
         raise SoaprlError(f"{path}: is a directory, not a results file")
     if not path.exists() or path.stat().st_size == 0:
         return
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(len(_SQLITE_MAGIC))
-    except OSError as exc:
-        raise SoaprlError(f"cannot read results file {path}: {exc.strerror}") from None
-    if head != _SQLITE_MAGIC:
+    if not is_sqlite(path, "results file"):
         raise SoaprlError(f"{path} is not a soaprl results file (not SQLite)")
     try:
         conn = connect_readonly(path)  # creates no -wal/-shm beside a file it may refuse

@@ -25,12 +25,11 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError, refuse_newer
-from soaprl.store.sqlite import connect_readonly
+from soaprl.store.sqlite import connect_readonly, is_sqlite
 from soaprl.trajectory import Episode, Session
 
 SESSION_SCHEMA_VERSION = 2
 SESSION_KIND = "soaprl-session"
-SQLITE_MAGIC = b"SQLite format 3\x00"
 #: The meta key holding the checksum of every other meta row.
 META_CHECKSUM = "meta_checksum"
 #: Kinds of other soaprl SQLite files, for a message that says what the file is instead.
@@ -263,16 +262,7 @@ def _file_mode() -> int:
 
 
 def _check_file(path: Path) -> None:
-    if not path.exists():
-        raise SoaprlError(f"{path}: no such session file")
-    if path.is_dir():
-        raise SoaprlError(f"{path} is a directory, not a session file")
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(len(SQLITE_MAGIC))
-    except OSError as exc:
-        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
-    if head != SQLITE_MAGIC:
+    if not is_sqlite(path, "session file"):
         raise SoaprlError(f"{path} is not a soaprl session (not an SQLite file)")
 
 

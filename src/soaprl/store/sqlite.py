@@ -20,6 +20,29 @@ BUSY_TIMEOUT_S = 60.0
 T = TypeVar("T")
 
 
+#: The first 16 bytes of every SQLite database file.
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def is_sqlite(path: Path, what: str) -> bool:
+    """Whether the file at ``path`` starts like an SQLite database (empty: False).
+
+    A missing file, a directory or an unreadable one is a one-line error naming ``what``
+    the caller expected there.
+    """
+    from soaprl.errors import SoaprlError
+
+    if not path.exists():
+        raise SoaprlError(f"{path}: no such {what}")
+    if path.is_dir():
+        raise SoaprlError(f"{path}: is a directory, not a {what}")
+    try:
+        with path.open("rb") as fh:
+            return fh.read(len(SQLITE_MAGIC)) == SQLITE_MAGIC
+    except OSError as exc:
+        raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
+
+
 def _is_busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc).lower()
     return "locked" in text or "busy" in text
