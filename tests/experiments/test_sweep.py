@@ -166,3 +166,16 @@ def test_cli_bad_input_writes_nothing(tmp_path):
         assert_one_line_error(proc)
         assert not out.exists()
     assert_one_line_error(run_cli("reproduce", "mars", "--out", str(out)))
+
+
+def test_the_teacher_criterion_reaches_the_teaching_jobs(tmp_path):
+    from dataclasses import replace as dc_replace
+
+    from soaprl.experiments.sweep import teaching_jobs
+
+    cfg = load_config(_small(tmp_path))
+    default = teaching_jobs(cfg, tmp_path)
+    steady = teaching_jobs(dc_replace(cfg, teaching=dc_replace(cfg.teaching, criterion="steady")), tmp_path)
+    assert all(j["payload"]["teach_options"] == {} for j in default.values())
+    assert all(j["payload"]["teach_options"] == {"criterion": "steady"} for j in steady.values())
+    assert {j["key"] for j in default.values()}.isdisjoint(j["key"] for j in steady.values())

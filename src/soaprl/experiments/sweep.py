@@ -62,7 +62,7 @@ def teaching_jobs(cfg: ExperimentConfig, out: Path) -> dict[int, dict[str, Any]]
     t = cfg.teaching
     jobs = {}
     for seed in t.seeds:
-        payload = teaching_payload(cfg.task, t.teacher, t.runs(seed), t.learners)
+        payload = teaching_payload(cfg.task, t.teacher, t.runs(seed), t.learners, t.teach_options())
         key = job_key(payload)
         name = f"{Path(cfg.task).stem}-{t.teacher}-seed{seed}-{key[:10]}"
         jobs[seed] = {"key": key, "payload": payload, "files": {"out": str(out / "teaching" / name)}}
