@@ -4,8 +4,8 @@ The wheel is installed without its dependencies, which the fresh venv borrows fr
 environment through a ``.pth`` line (a plain path: the ``.pth`` files there, such as the
 editable install's, are not processed). So the test checks what the wheel itself carries
 (modules, experiment configs, examples, ``py.typed``, the console script and the task entry
-points) in about 20 seconds; installing numpy, scipy, numba, ... from an index as well took
-about 6 minutes on this machine.
+points) in about 10 seconds (75 under the load of other sessions); installing numpy, scipy,
+numba, ... from an index as well took about 6 minutes on this machine.
 """
 
 from __future__ import annotations
@@ -49,7 +49,6 @@ def _run(*args: str | Path, cwd: Path, timeout: float = 300) -> subprocess.Compl
                           timeout=timeout, env={**env, "OMP_NUM_THREADS": "1"})
 
 
-@pytest.mark.slow  # 20-75 s of wall time here (9 s of CPU): numba compiles afresh in the venv
 def test_the_wheel_installs_into_a_fresh_venv_and_teaches(tmp_path):
     src = _tracked_copy(tmp_path / "src")
     # --skip-dependency-check: setuptools builds wheels itself now; "wheel" need not be installed.
