@@ -38,7 +38,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SOAP = ROOT / "docs/results/cartpole/teaching/cartpole-noisy-seed0-f5c2681c5e/reward-soap.json"
+SOAP = next((ROOT / "docs/results/cartpole/teaching").glob("cartpole-noisy-seed0-*/reward-soap.json"))
 
 
 def _workload(kind: str, n: int = 400):  # noqa: ANN202
