@@ -18,6 +18,7 @@ from soaprl.errors import SoaprlError
 from soaprl.executors import LocalExecutor, make_executor
 from soaprl.experiments.config import builtin_config, load_config, parse_config
 from soaprl.experiments.sweep import run_sweep
+from soaprl.store.results import STALE_CLAIM_S
 from tests.conftest import assert_one_line_error, run_cli
 
 SMALL = """
@@ -84,8 +85,11 @@ def test_sigkill_and_restart_equals_uninterrupted(tmp_path):
     whole = tmp_path / "whole"
     assert subprocess.run(_sweep_cmd(config, whole), capture_output=True).returncode == 0
     killed = tmp_path / "killed"
+    # Batches of 2 runs (the whole sweep ran its 12 in one): a kill loses only those in flight,
+    # and the numbers must not depend on how runs were batched.
+    env = {**os.environ, "SOAPRL_BATCH_SIZE": "2"}
     proc = subprocess.Popen(_sweep_cmd(config, killed), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+                            stderr=subprocess.DEVNULL, start_new_session=True, env=env)
     db = killed / "results.db"
     deadline = time.time() + 120
     n = 0
@@ -102,8 +106,12 @@ def test_sigkill_and_restart_equals_uninterrupted(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert 2 <= n < 12, "the sweep should be killed part-way through its 12 runs"
-    again = subprocess.run(_sweep_cmd(config, killed), capture_output=True, text=True)
+    started = time.time()
+    again = subprocess.run(_sweep_cmd(config, killed), capture_output=True, text=True, env=env)
     assert again.returncode == 0, again.stderr
+    # The killed sweep's claims are its dead process's: taken over at once, not after the
+    # heartbeat timeout.
+    assert time.time() - started < STALE_CLAIM_S / 2
     assert "done before" in again.stderr
     a = json.loads((whole / "summary.json").read_text())["figures"]
     b = json.loads((killed / "summary.json").read_text())["figures"]

@@ -12,6 +12,7 @@ Progress goes to a :class:`Progress` callback; the library prints nothing itself
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from collections.abc import Callable, Iterator
 from typing import Any, Protocol
@@ -25,9 +26,20 @@ _CORE_JOBS = {
     "train": ("soaprl.experiments.jobs", "run_train"),
     "train-batch": ("soaprl.experiments.jobs", "run_train_batch"),
 }
-#: Train jobs of tasks with a batch path go to the executor this many at a time. Fixed, not
-#: derived from the worker count, so a run's batch (and so its round-off) never depends on it.
+#: Train jobs of tasks with a batch path go to the executor this many at a time
+#: (``SOAPRL_BATCH_SIZE`` overrides it). Not derived from the worker count; a run's numbers do
+#: not depend on its batch anyway (each lane computes its own episode), which a test checks.
 BATCH_SIZE = 48
+
+
+def batch_size() -> int:
+    """:data:`BATCH_SIZE`, or the whole number in ``SOAPRL_BATCH_SIZE``."""
+    text = os.environ.get("SOAPRL_BATCH_SIZE")
+    if text is None:
+        return BATCH_SIZE
+    if not text.isdecimal() or int(text) < 1:
+        raise SoaprlError(f"SOAPRL_BATCH_SIZE must be a whole number >= 1, got {text!r}")
+    return int(text)
 #: How often a runner waiting on another process's claimed jobs looks again.
 POLL_S = 1.0
 
@@ -166,8 +178,9 @@ def _calls(jobs: list[dict[str, Any]]) -> list[tuple[dict[str, Any], list[dict[s
     single = [j for j in jobs if not _batchable(j)]
     many = [j for j in jobs if _batchable(j)]
     out = [({"payload": j["payload"], "files": j["files"]}, [j]) for j in single]
-    for k in range(0, len(many), BATCH_SIZE):
-        chunk = many[k:k + BATCH_SIZE]
+    size = batch_size()
+    for k in range(0, len(many), size):
+        chunk = many[k:k + size]
         payload = {"kind": "train-batch", "jobs": [j["payload"] for j in chunk]}
         out.append(({"payload": payload, "files": {}}, chunk))
     return out

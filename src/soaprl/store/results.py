@@ -121,6 +121,21 @@ def _reported(method: Callable[..., T]) -> Callable[..., T]:
     return wrapper
 
 
+def _dead_local_owner(owner: str) -> bool:
+    """Whether a claim's owner (``host:pid:id``) is a process of this host that has ended."""
+    host, _, rest = owner.partition(":")
+    pid_text = rest.partition(":")[0]
+    if host != socket.gethostname() or not pid_text.isdecimal():
+        return False
+    try:
+        os.kill(int(pid_text), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, someone else's
+        return False
+    return False
+
+
 class ResultsStore:
     """Finished jobs (teaching stages, RL runs) of any task in one SQLite file."""
 
@@ -268,6 +283,11 @@ class ResultsStore:
         self._conn.execute("BEGIN IMMEDIATE")
         try:
             self._conn.execute("DELETE FROM claims WHERE heartbeat < ?", (now - STALE_CLAIM_S,))
+            # A claim of a process of this host that no longer runs (kill -9) is stale at once:
+            # a restarted run must not wait out the heartbeat timeout for its own dead self.
+            for (owner,) in self._conn.execute("SELECT DISTINCT owner FROM claims").fetchall():
+                if _dead_local_owner(owner):
+                    self._conn.execute("DELETE FROM claims WHERE owner = ?", (owner,))
             done = self.done_keys()
             for key in keys:
                 if key in done:
