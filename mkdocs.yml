@@ -32,9 +32,8 @@ nav:
   - API reference: api.md
   - Troubleshooting: troubleshooting.md
 
-# A README fragment (links relative to the repository root) and the reproductions' raw files.
+# The reproductions' raw files.
 exclude_docs: |
-  teach-it-yourself.md
   results/*/teaching/
 
 validation:
