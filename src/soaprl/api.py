@@ -211,6 +211,13 @@ def learn_reward(
         resolved = task_for(loaded[0].config, first, task)
     spec = resolved.reward_features()
     check_sessions(loaded, spec)
+    seen: dict[str, str] = {}
+    for i, s in enumerate(loaded):
+        label = s.path or f"session #{i}"
+        if s.content_hash in seen:
+            # Counting one session's episodes twice would weigh its preferences double.
+            raise SoaprlError(f"{label}: the same session as {seen[s.content_hash]} (given twice)")
+        seen[s.content_hash] = label
     return learner.learn(loaded, spec)
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.cli import app, emit, err_console
+from soaprl.cli import app, emit
 from soaprl.errors import SoaprlError
 
 
@@ -27,31 +27,22 @@ def learn_reward(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
-    from soaprl.objectives.learners import check_sessions, get_learner
+    from soaprl.api import learn_reward as learn
+    from soaprl.objectives.learners import get_learner
     from soaprl.paths import check_new_file, temp_artifact_name
     from soaprl.store.sessions import read_session
     from soaprl.taskfile import task_for
 
-    learner = get_learner(method)  # an unknown method fails before any file is read
+    get_learner(method)  # an unknown method fails before any file is read
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
     check_new_file(out, "reward file", longest=temp_artifact_name(out), overwrite=force)
     loaded = [read_session(path) for path in sessions]
     if not loaded:
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
-    # The recorded task file (or --task), checked against the first session's task and hash;
-    # check_sessions refuses sessions of other tasks or task-file versions among the rest.
+    # The recorded task file (or --task), checked against the first session's task and hash.
     task = task_for(loaded[0].config, f"{sessions[0]}: the session", task_file)
-    spec = task.reward_features()
-    check_sessions(loaded, spec)  # refuse bad input before printing any progress
-    seen: dict[str, Path] = {}
-    for path, s in zip(sessions, loaded, strict=True):
-        if s.content_hash in seen:
-            # Counting one session's episodes twice would weigh its preferences double.
-            raise SoaprlError(f"{path}: the same session as {seen[s.content_hash]} (given twice)")
-        seen[s.content_hash] = path
-    err_console.print(f"learning a {method} reward from {len(loaded)} session(s)")
-    reward = learner.learn(loaded, spec)
+    reward = learn(loaded, method, task=task)
     path = reward.save(out)
     epic = epic_to_reference(reward, task)
     summary = {
