@@ -14,6 +14,7 @@ verdict that holds on one and not the other is visible.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -43,7 +44,11 @@ def greater(finals: Finals, a: str, b: str, margin: float = 0.0) -> tuple[bool, 
         if np.ptp(va) == 0 and np.ptp(scaled) == 0:
             p = 0.0 if va[0] > scaled[0] else 1.0
         else:
-            p = float(stats.ttest_ind(va, scaled, equal_var=False, alternative="greater").pvalue)
+            # One sample constant and the other nearly so (every run at the 5000-step cap) makes
+            # scipy warn about precision; the p-value it returns is still the right verdict.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                p = float(stats.ttest_ind(va, scaled, equal_var=False, alternative="greater").pvalue)
         ok = ok and p < ALPHA
         detail += f", one-sided Welch p = {p:.3g}"
     return ok, detail
