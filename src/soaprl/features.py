@@ -232,6 +232,21 @@ class RBFSpec:
         return self.to_dict() == other.to_dict()
 
 
+@njit(cache=True, inline="always")
+def _tensor_product(g, counts, n_dims, out):  # noqa: ANN001
+    # Row-major tensor product of the rows of g: out[k] = prod_i g[i, idx_i(k)], expanded in
+    # place from the last entry down so no scratch array is needed.
+    out[0] = 1.0
+    size = 1
+    for i in range(n_dims):
+        n = counts[i]
+        for k in range(size - 1, -1, -1):
+            base = out[k]
+            for c in range(n - 1, -1, -1):
+                out[k * n + c] = base * g[i, c]
+        size *= n
+
+
 @njit(cache=True)
 def rbf_into(state, dims, centers, counts, widths, normalized, out):  # noqa: ANN001
     """Separable tensor-product RBF features of ``state`` written into ``out``."""
@@ -257,16 +272,7 @@ def rbf_into(state, dims, centers, counts, widths, normalized, out):  # noqa: AN
             else:
                 for c in range(counts[i]):
                     g[i, c] /= total
-    # Row-major tensor product: out[k] = prod_i g[i, idx_i(k)].
-    out[0] = 1.0
-    size = 1
-    for i in range(n_dims):
-        n = counts[i]
-        for k in range(size - 1, -1, -1):
-            base = out[k]
-            for c in range(n - 1, -1, -1):
-                out[k * n + c] = base * g[i, c]
-        size *= n
+    _tensor_product(g, counts, n_dims, out)
 
 
 @njit(cache=True)
@@ -313,15 +319,7 @@ def rbf_periodic_into(state, dims, centers, counts, widths, periods, normalized,
             else:
                 for c in range(counts[i]):
                     g[i, c] /= total
-    out[0] = 1.0
-    size = 1
-    for i in range(n_dims):
-        n = counts[i]
-        for k in range(size - 1, -1, -1):
-            base = out[k]
-            for c in range(n - 1, -1, -1):
-                out[k * n + c] = base * g[i, c]
-        size *= n
+    _tensor_product(g, counts, n_dims, out)
 
 
 @njit(cache=True)
