@@ -42,7 +42,7 @@ def main() -> None:
     print(f"grid: {len(configs)} figures, {n_runs} RL runs x {configs[0].rl.episodes} episodes "
           f"({runs} runs per curve), {executor.workers} workers")
     print(f"wall time: {seconds:.1f} s; projected for 50 runs per curve: {seconds * scale / 60:.1f} min "
-          f"(limit 15 min, goal 5 min)")
+          f"(at most 10 min wanted; 2 min the lanes' design goal on AVX-512)")
 
 
 if __name__ == "__main__":
