@@ -51,7 +51,7 @@ class Rollout(Protocol):
 
 
 def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
-    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.tasks.cartpole.kernels`.
+    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.rl.grid_kernels`.
 
     ``steps[i] = (h, exp(-h^2))`` with h the center spacing over the width when dimension i's
     centers are evenly spaced and increasing (the kernel then takes a two-exp recurrence),

@@ -85,10 +85,6 @@ FULL = VisualServoExperiment()
 QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5)
 
 
-def _jsonable(options: dict[str, Any]) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}
-
-
 # --- jobs: the generic teaching and training jobs, and their results as the analysis reads them ---
 
 
