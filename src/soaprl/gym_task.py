@@ -499,6 +499,9 @@ def gym_task(
     reference_reward: ReferenceReward | Mapping[str, Any] | None = None,
     keys: Mapping[str, Sequence[int]] | None = None,
     description: str = "",
+    absorbing: bool | None = None,
+    soap_update: str | None = None,
+    soap_green_light: bool | None = None,
     source: str = "python",
     source_hash: str | None = None,
     folder: Path | None = None,
@@ -634,7 +637,37 @@ def gym_task(
         max_steps=int(steps),
         source=source,
         source_hash=source_hash,
+        **_reward_learning(absorbing, soap_update, soap_green_light, r_spec),
     )
+
+
+#: What a task file's learned rewards use when it does not say (docs/objectives.md, "Defaults").
+TASK_FILE_ABSORBING = True
+TASK_FILE_SOAP_UPDATE = "bounded"
+TASK_FILE_SOAP_GREEN_LIGHT = True
+
+
+def _reward_learning(absorbing: bool | None, update: str | None, green: bool | None,
+                     r_spec: RBFSpec) -> dict[str, Any]:
+    """The Task's reward-learning settings, the task file's defaults filling the gaps."""
+    from soaprl.objectives.reward import check_absorbing_spec
+    from soaprl.objectives.soap import check_update
+
+    for key, value in (("absorbing", absorbing), ("soap_green_light", green)):
+        if value is not None and not isinstance(value, bool):
+            raise SoaprlError(f"{key}: expected true or false, got {value!r}")
+    absorbing = TASK_FILE_ABSORBING if absorbing is None else absorbing
+    if absorbing:
+        try:
+            check_absorbing_spec(r_spec)
+        except SoaprlError as exc:
+            raise SoaprlError(f"absorbing: {exc}") from None
+    try:
+        update = check_update(TASK_FILE_SOAP_UPDATE if update is None else update)
+    except SoaprlError as exc:
+        raise SoaprlError(f"soap_update: {exc}") from None
+    return {"absorbing": absorbing, "soap_update": update,
+            "soap_green_light": TASK_FILE_SOAP_GREEN_LIGHT if green is None else green}
 
 
 def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:

@@ -78,6 +78,9 @@ class ReferenceReward:
     """Draw n states of the documented distribution."""
     description: str
     """One line for reports."""
+    terminal: Callable[[np.ndarray], np.ndarray] | None = None
+    """Which states end an episode (batched, -> bool), if the task can say: there a reward
+    with an absorbing end pays its absorbing weight (EPIC); None: no state is terminal."""
 
 
 RolloutFactory = Callable[..., "Rollout"]
@@ -139,6 +142,14 @@ class Task:
     """Where the task came from: ``builtin:NAME``, a task file's path, ``python``."""
     source_hash: str | None = None
     """SHA-256 of the task file, so sessions and rewards of an edited task are refused."""
+    absorbing: bool = False
+    """Learned rewards get an absorbing end of episode (:mod:`soaprl.objectives.absorbing`):
+    an early-ended episode is padded to ``max_steps`` with an absorbing state of its own
+    learned weight. False is the paper's reward (the built-in tasks' default)."""
+    soap_update: str = "paper"
+    """SOAP's step per comparison: ``paper`` (eq. 5) or ``bounded`` (see docs/objectives.md)."""
+    soap_green_light: bool = False
+    """SOAP also learns from the green light: the approved episode beats every earlier one."""
 
     def scenario(self, name: str | None = None) -> Scenario:
         """The scenario called ``name`` (default: the first), or a one-line error."""

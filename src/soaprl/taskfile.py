@@ -61,6 +61,9 @@ KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
     "reference_reward": ((dict,), False),
     "keys": ((dict,), False),
     "scenarios": ((dict,), False),
+    "absorbing": ((bool,), False),
+    "soap_update": ((str,), False),
+    "soap_green_light": ((bool,), False),
 }
 
 _CACHE: dict[tuple[str, str], Task] = {}
@@ -108,7 +111,7 @@ def check_keys(doc: Mapping[str, Any]) -> None:
         if key not in KEYS:
             raise SoaprlError(f"unknown key {key!r} (see docs/tasks.md for the keys)")
         types, _ = KEYS[key]
-        if isinstance(value, bool) or not isinstance(value, types):
+        if (isinstance(value, bool) and bool not in types) or not isinstance(value, types):
             expected = " or ".join(_TOML_NAMES[t] for t in types)
             raise SoaprlError(f"{key}: expected {expected}, got {type(value).__name__} {value!r}")
     for key, (_, required) in KEYS.items():
@@ -120,7 +123,7 @@ def check_keys(doc: Mapping[str, Any]) -> None:
 
 
 _TOML_NAMES = {str: "a string", int: "an integer", float: "a number", list: "an array",
-               dict: "a table"}
+               dict: "a table", bool: "true or false"}
 
 
 def task_for(recorded: Mapping[str, Any], what: str, override: str | Path | None = None) -> Task:

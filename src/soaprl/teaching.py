@@ -17,8 +17,9 @@ import numpy as np
 
 from soaprl.coach import Coach, CoachConfig
 from soaprl.errors import SoaprlError
-from soaprl.objectives.reward import LinearReward
-from soaprl.objectives.soap import soap_update
+from soaprl.objectives.absorbing import episode_phi, split_weights
+from soaprl.objectives.reward import LinearReward, check_absorbing_spec
+from soaprl.objectives.soap import check_update, green_light_update, soap_update
 from soaprl.policy import LinearPolicy
 from soaprl.store.sessions import SessionWriter, read_session
 from soaprl.task import Task, get_task
@@ -49,6 +50,12 @@ class TeachConfig:
     criterion: str | None = None
     """What a simulated teacher's preferences compare: one of the task teacher's criteria
     (the cart-pole's: ``steps``, ``steady``); None: the teacher's default."""
+    absorbing: bool | None = None
+    """Absorbing end of episode in SOAP's Phi (None: the task's ``absorbing`` setting)."""
+    soap_update: str | None = None
+    """SOAP's step, ``paper`` or ``bounded`` (None: the task's ``soap_update``)."""
+    soap_green_light: bool | None = None
+    """At the green light, prefer the approved episode to every earlier one (None: the task's)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -188,10 +195,13 @@ def teach(
     action_dim = int(np.prod(env.action_space.shape))
     policy = LinearPolicy(policy_spec, action_dim=action_dim)
     psi = None
-    w = np.zeros(reward_spec.n_features)
+    horizon, update, green_pairs = soap_settings(config, task)
+    w = np.zeros(reward_spec.n_features + (horizon is not None))
     if init_reward is not None:
         init_reward.check_task(task.name, reward_spec, task_hash=task.source_hash)
         w = init_reward.w.copy()
+        if horizon is not None:
+            w = np.append(w, init_reward.w_abs or 0.0)
     if init_policy is not None:
         if init_policy.task != task.name or init_policy.policy_theta is None:
             raise SoaprlError("--init-policy needs a finished session of the same task")
@@ -231,7 +241,9 @@ def teach(
             writer.record_meta("resumes", [*done.config.get("resumes", []),
                                            {"episodes_done": len(done.episodes), "changed": changed}])
     else:
-        extra = {"init_reward": init_reward.sessions if init_reward else None,
+        extra = {"absorbing": horizon is not None, "horizon": horizon, "soap_update": update,
+                 "soap_green_light": green_pairs,
+                 "init_reward": init_reward.sessions if init_reward else None,
                  "init_policy": init_policy.content_hash if init_policy else None,
                  "coach_resolved": coach.config.to_dict()}
         writer = SessionWriter.create(session_path, _session_meta(config, task, w, action_dim, extra))
@@ -240,7 +252,7 @@ def teach(
     try:
         while len(episodes) < config.max_episodes:
             index = writer.next_index
-            _tell_reward(teacher, w)
+            _tell_reward(teacher, w[:reward_spec.n_features])
             try:
                 ep = run_episode(env, policy, coach, teacher, index)
                 pref = 0 if previous is None else int(teacher.preference(ep, previous))
@@ -253,15 +265,23 @@ def teach(
                     raise SoaprlError(f"a preference must be -1, 0 or +1, got {pref}")
                 w = soap_update(
                     w,
-                    reward_spec.summed(previous.states),
-                    reward_spec.summed(ep.states),
+                    episode_phi(reward_spec, previous.states, horizon),
+                    episode_phi(reward_spec, ep.states, horizon),
                     pref,
                     config.soap_alpha,
+                    update,
                 )
             ep = replace(ep, preference=pref, extra=_episode_extras(task, ep))
-            green = bool(teacher.green_light([*episodes, ep])) or index + 1 >= config.max_episodes
+            approved = bool(teacher.green_light([*episodes, ep]))
+            if approved and green_pairs:
+                w = green_light_update(w, [episode_phi(reward_spec, e.states, horizon) for e in episodes],
+                                       episode_phi(reward_spec, ep.states, horizon), config.soap_alpha,
+                                       update)
+            green = approved or index + 1 >= config.max_episodes
             ep = replace(ep, green_light=green)
             writer.append(ep, w, policy.theta, coach.psi)
+            if approved:  # the teacher's own green light, not the episode budget
+                writer.record_meta("approved_episode", index)
             episodes.append(ep)
             previous = ep
             if on_episode is not None:
@@ -275,14 +295,18 @@ def teach(
         # COACH already moved the policy during the dropped episode: return what was saved.
         theta = session.policy_theta if session.episodes else theta_start
         policy = LinearPolicy(policy_spec, theta.copy())
+    w, w_abs = split_weights(w, horizon)
     reward = LinearReward(
         spec=reward_spec,
         w=w,
+        w_abs=w_abs,
+        horizon=horizon,
         task=task.name,
         task_hash=task.source_hash,
         method="soap",
         sessions=[*(init_reward.sessions if init_reward else []), session.content_hash],
-        config={"soap_alpha": config.soap_alpha, "teach": config.to_dict()},
+        config={"soap_alpha": config.soap_alpha, "teach": config.to_dict(), "update": update,
+                "green_light": green_pairs},
     )
     last = session.episodes[-1] if session.episodes else None
     satisfied = getattr(teacher, "satisfied", None)
@@ -294,6 +318,20 @@ def teach(
         solved = last.green_light
     return TeachResult(session=session, reward=reward, policy=policy, solved=solved,
                        stopped=stopped)
+
+
+def soap_settings(config: TeachConfig, task: Task) -> tuple[int | None, str, bool]:
+    """(absorbing horizon or None, SOAP update, green-light pairs) of a run: its config, else the task's."""
+    absorbing = task.absorbing if config.absorbing is None else config.absorbing
+    horizon = None
+    if absorbing:
+        check_absorbing_spec(task.reward_features())
+        if task.max_steps is None:
+            raise SoaprlError(f"task {task.name} declares no step cap; an absorbing end needs one")
+        horizon = int(task.max_steps)
+    update = check_update(task.soap_update if config.soap_update is None else config.soap_update)
+    green = task.soap_green_light if config.soap_green_light is None else config.soap_green_light
+    return horizon, update, bool(green)
 
 
 def _tell_reward(teacher: Teacher, w: np.ndarray) -> None:

@@ -59,7 +59,8 @@ class LearnedRewardVecEnv(VecEnvWrapper):
         """Step every env; rewards are r of the states the actions were taken in."""
         if self._states is None:
             raise SoaprlError("call reset() before step()")
-        learned = self.reward.batch(self._states)  # all envs' features in one call
+        # All envs' features in one call; an absorbing end pays shifted weights (LinearReward.step_reward).
+        learned = self.reward.step_reward(self._states)
         obs, base, dones, infos = self.venv.step_wait()
         reset_infos = getattr(self.venv, "reset_infos", None) or [{}] * self.num_envs
         states = np.empty_like(self._states)

@@ -5,6 +5,8 @@ on a reward learned by SOAP, REIRL or REIRLp. The reward of step t is r(s_t) = w
 the state the action was taken in, the convention of the compiled rollouts and of SOAP's
 Phi(zeta) = sum_t phi(s_t), so an episode's summed wrapper rewards equal
 ``reward.episode_return(states)``. The env's own reward is kept in ``info["baseline_reward"]``.
+A reward with an absorbing end pays (w - w_abs) . phi(s_t) per step, the absorbing state 0:
+the sum then differs from ``episode_return`` by the constant H w_abs, which no RL update sees.
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ class LearnedReward(gym.Wrapper):
             )
         self.reward = reward
         self.state_key = state_key
-        self._w = reward.effective_w
+        # An absorbing end: shifted per-step weights, the absorbing state pays 0 (LinearReward.step_weights).
+        self._w = reward.step_weights()[0]
         self._state: np.ndarray | None = None
 
     def _state_of(self, obs: Any, info: dict[str, Any]) -> np.ndarray:

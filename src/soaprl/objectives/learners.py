@@ -39,6 +39,7 @@ _REGISTRY: dict[str, str] = {
     "reirl": "soaprl.objectives.reirl:ReirlLearner",
     "reirlp": "soaprl.objectives.reirl:ReirlpLearner",
     "perceptron": "soaprl.objectives.perceptron:PerceptronLearner",
+    "bt": "soaprl.objectives.bt:BradleyTerryLearner",
 }
 
 
@@ -155,16 +156,24 @@ class TrajectoryFeatures:
         return 1.0 / self.t_ref
 
 
-def trajectory_features(sessions: Sequence[Session], spec: RBFSpec) -> TrajectoryFeatures:
+def trajectory_features(sessions: Sequence[Session], spec: RBFSpec,
+                        horizon: int | None = None) -> TrajectoryFeatures:
     """f(zeta) = Phi(zeta) / T_ref for every episode, T_ref the longest episode.
 
     Normalized RBF features sum to 1 per step, so Phi(zeta) sums to the episode length and
     reaches thousands; dividing every episode by the same T_ref keeps the exponents of
     exp(theta . f) of order |theta| while keeping the differences in length that tell a
-    long balance from an early fall (a per-episode mean would erase them).
+    long balance from an early fall (a per-episode mean would erase them). With an absorbing
+    ``horizon`` H (:mod:`soaprl.objectives.absorbing`) each f gains the absorbing count as a
+    last entry and T_ref is H (every padded episode lasts H steps).
     """
+    from soaprl.objectives.absorbing import episode_phi
+
     t_ref = max(ep.length for s in sessions for ep in s.episodes)
+    if horizon is not None:
+        t_ref = max(t_ref, int(horizon))
     feats = tuple(
-        np.stack([spec.summed(ep.states) for ep in s.episodes]) / t_ref for s in sessions
+        np.stack([episode_phi(spec, ep.states, horizon) for ep in s.episodes]) / t_ref
+        for s in sessions
     )
     return TrajectoryFeatures(feats, int(t_ref))

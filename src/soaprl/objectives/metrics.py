@@ -38,6 +38,8 @@ from soaprl.task import ReferenceReward
 
 StateReward = Callable[[np.ndarray], np.ndarray]
 """r(states): (n, state_size) -> (n,) rewards."""
+StateMask = Callable[[np.ndarray], np.ndarray]
+"""terminal(states): (n, state_size) -> (n,) bools."""
 
 
 @dataclass(frozen=True)
@@ -55,10 +57,22 @@ class TransitionReward:
 AnyReward = LinearReward | TransitionReward | StateReward
 
 
-def as_state_reward(reward: LinearReward | StateReward) -> StateReward:
-    """A batched r(states) for a LinearReward or a batched callable."""
+def as_state_reward(reward: LinearReward | StateReward,
+                    terminal: StateMask | None = None) -> StateReward:
+    """A batched r(states) for a LinearReward or a batched callable.
+
+    A LinearReward with an absorbing end pays scale * w_abs on the states ``terminal`` marks
+    (the episode has ended there: it sits in the absorbing state), w . phi(s) elsewhere.
+    """
     if isinstance(reward, LinearReward):
-        return reward.batch
+        if not reward.absorbing or terminal is None:
+            return reward.batch
+        lin, w_abs = reward, reward.scale * float(reward.w_abs)
+
+        def absorbed(states: np.ndarray) -> np.ndarray:
+            return np.where(np.asarray(terminal(states), dtype=bool), w_abs, lin.batch(states))
+
+        return absorbed
     if isinstance(reward, TransitionReward):
         raise SoaprlError("a transition reward R(s, s') has no per-state return")
     return reward
@@ -84,10 +98,11 @@ def canonicalize(
     next_states: np.ndarray,
     canon_states: np.ndarray,
     gamma: float,
+    terminal: StateMask | None = None,
 ) -> np.ndarray:
     """C(R)(s, s') for each transition, expectations over ``canon_states``."""
     if not isinstance(reward, TransitionReward):
-        r = as_state_reward(reward)
+        r = as_state_reward(reward, terminal)
         return gamma * (r(next_states) - float(np.mean(r(canon_states))))
     n, m = states.shape[0], canon_states.shape[0]
 
@@ -114,8 +129,12 @@ def epic_distance(
     next_states: np.ndarray | None = None,
     canon_states: np.ndarray | None = None,
     gamma: float = 0.99,
+    terminal: StateMask | None = None,
 ) -> float:
     """EPIC distance in [0, 1] over transitions (states[i], next_states[i]).
+
+    ``terminal`` marks states where an episode has ended: a reward with an absorbing end pays
+    its absorbing weight there (:func:`as_state_reward`).
 
     Without ``next_states`` the transitions pair each state with the next row of
     ``states`` (independent pairs when the rows are independent draws); without
@@ -130,13 +149,15 @@ def epic_distance(
     canon = states if canon_states is None else _check_states(canon_states, "canon_states")
     if not 0.0 < gamma <= 1.0:
         raise SoaprlError(f"EPIC gamma must be in (0, 1], got {gamma}")
-    ca = canonicalize(reward_a, states, next_states, canon, gamma)
-    cb = canonicalize(reward_b, states, next_states, canon, gamma)
+    ca = canonicalize(reward_a, states, next_states, canon, gamma, terminal)
+    cb = canonicalize(reward_b, states, next_states, canon, gamma, terminal)
     return pearson_distance(ca, cb)
 
 
 def episode_returns(reward: LinearReward | StateReward, rollouts: Sequence[np.ndarray]) -> np.ndarray:
-    """The return (sum of r over the states) of each rollout."""
+    """The return (sum of r over the states) of each rollout; an absorbing end pads each to its horizon."""
+    if isinstance(reward, LinearReward):
+        return np.array([reward.episode_return(np.asarray(s, dtype=np.float64)) for s in rollouts])
     r = as_state_reward(reward)
     return np.array([float(np.sum(r(np.asarray(s, dtype=np.float64)))) for s in rollouts])
 
@@ -178,7 +199,7 @@ def epic_to_baseline(
     """EPIC distance of ``reward`` to its task's engineered reward over the task's states."""
     base = baseline_for(reward.task)
     states = base.states(rng, n_states)
-    return epic_distance(reward, base.reward, states)
+    return epic_distance(reward, base.reward, states, terminal=base.terminal)
 
 
 def _check_states(states: np.ndarray, what: str) -> np.ndarray:

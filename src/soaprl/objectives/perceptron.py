@@ -19,6 +19,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
+from soaprl.objectives.absorbing import resolve_horizon, split_weights
 from soaprl.objectives.learners import check_sessions, trajectory_features
 from soaprl.objectives.reward import LinearReward
 from soaprl.trajectory import Session
@@ -30,6 +31,8 @@ class PerceptronConfig:
 
     epochs: int = 1
     """Passes over the compared pairs (1 = Algorithm 1)."""
+    absorbing: bool | None = None
+    """Absorbing end of episode (None: as the sessions were taught, else the task's setting)."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -51,8 +54,9 @@ class PerceptronLearner:
     def learn(self, sessions: Sequence[Session], spec: RBFSpec) -> LinearReward:
         """w after the last round."""
         task = check_sessions(sessions, spec)
-        tf = trajectory_features(sessions, spec)
-        w = np.zeros(spec.n_features)
+        horizon = resolve_horizon(sessions, spec, self.config.absorbing)
+        tf = trajectory_features(sessions, spec, horizon)
+        w = np.zeros(tf.features[0].shape[1])
         rounds = mistakes = 0
         for _ in range(self.config.epochs):
             for s, f in zip(sessions, tf.features, strict=True):
@@ -65,9 +69,12 @@ class PerceptronLearner:
                     if w @ better <= w @ worse:  # presented the worse one (or a tie)
                         w = w + (better - worse)
                         mistakes += 1
+        w, w_abs = split_weights(w, horizon)
         return LinearReward(
             spec=spec,
             w=w,
+            w_abs=w_abs,
+            horizon=horizon,
             task=task,
             method=self.name,
             scale=tf.scale,

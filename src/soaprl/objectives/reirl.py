@@ -74,6 +74,7 @@ from scipy.special import logsumexp
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
+from soaprl.objectives.absorbing import resolve_horizon, split_weights
 from soaprl.objectives.learners import check_sessions, trajectory_features
 from soaprl.objectives.reward import LinearReward
 from soaprl.trajectory import Session
@@ -99,6 +100,8 @@ class ReirlConfig:
     p_tol: float = 1e-6
     """Stop when an iteration changes P over the samples by less than this in total
     variation (0 = never): past that point, in a dual without maximum, only |theta| grows."""
+    absorbing: bool | None = None
+    """Absorbing end of episode (None: as the sessions were taught, else the task's setting)."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.delta < 1.0:
@@ -253,9 +256,14 @@ def primal_feasibility(problem: ReirlProblem) -> dict[str, Any]:
 
 
 def hoeffding_eps(
-    sessions: Sequence[Session], spec: RBFSpec, t_ref: int, config: ReirlConfig
+    sessions: Sequence[Session], spec: RBFSpec, t_ref: int, config: ReirlConfig,
+    horizon: int | None = None,
 ) -> np.ndarray:
-    """eps_i = scale x (b_i - a_i) x H x sqrt(-ln(1 - delta) / (2 n)) / T_ref (module docstring)."""
+    """eps_i = scale x (b_i - a_i) x H x sqrt(-ln(1 - delta) / (2 n)) / T_ref (module docstring).
+
+    With an absorbing ``horizon`` the absorbing feature (1 on a padded step, 0 otherwise) is a
+    last entry: its range is 1 when some episode ended early, else 0.
+    """
     lo = np.full(spec.n_features, np.inf)
     hi = np.full(spec.n_features, -np.inf)
     for s in sessions:
@@ -263,6 +271,9 @@ def hoeffding_eps(
             phi = spec.batch(ep.states)
             lo = np.minimum(lo, phi.min(axis=0))
             hi = np.maximum(hi, phi.max(axis=0))
+    if horizon is not None:
+        padded = any(ep.length < horizon for s in sessions for ep in s.episodes)
+        lo, hi = np.append(lo, 0.0), np.append(hi, 1.0 if padded else 0.0)
     horizon, n = eps_horizon_and_experts(sessions)
     bound = (hi - lo) * horizon * np.sqrt(-np.log(1.0 - config.delta) / (2.0 * n))
     return config.eps_scale * bound / t_ref
@@ -286,7 +297,8 @@ def build_problem(
     sessions: Sequence[Session], spec: RBFSpec, config: ReirlConfig, use_preferences: bool
 ) -> tuple[ReirlProblem, int]:
     """The REIRL (or REIRLp) dual of ``sessions``, and T_ref."""
-    tf = trajectory_features(sessions, spec)
+    horizon = resolve_horizon(sessions, spec, config.absorbing)
+    tf = trajectory_features(sessions, spec, horizon)
     samples = np.concatenate([f[:-1] for f in tf.features])
     experts = np.stack([f[-1] for f in tf.features])
     if use_preferences:
@@ -296,7 +308,7 @@ def build_problem(
         q = ranks / ranks.sum()
     else:
         q = np.full(samples.shape[0], 1.0 / samples.shape[0])
-    eps = hoeffding_eps(sessions, spec, tf.t_ref, config)
+    eps = hoeffding_eps(sessions, spec, tf.t_ref, config, horizon)
     return ReirlProblem(samples, np.log(q), experts.mean(axis=0), eps), tf.t_ref
 
 
@@ -332,9 +344,13 @@ class ReirlLearner:
             },
         }
         stop = {k: v for k, v in report.items() if k != "ess_trace"}
+        horizon = resolve_horizon(sessions, spec, self.config.absorbing)
+        theta, w_abs = split_weights(theta, horizon)
         return LinearReward(
             spec=spec,
             w=theta,
+            w_abs=w_abs,
+            horizon=horizon,
             task=task,
             method=self.name,
             scale=1.0 / t_ref,

@@ -1,4 +1,14 @@
-"""`LinearReward`: r(s) = w . phi(s) over an RBF feature spec, with provenance, as JSON."""
+"""`LinearReward`: r(s) = w . phi(s) over an RBF feature spec, with provenance, as JSON.
+
+**Absorbing end of episode** (Kostrikov et al. 2019, "Discriminator-Actor-Critic"): a reward
+may carry an absorbing weight ``w_abs`` and a horizon H. An episode that ended after t_end < H
+steps then spends its remaining H - t_end steps in an absorbing state with its own feature,
+paid w_abs each; its return is sum_t w . phi(s_t) + (H - t_end) w_abs. Over normalized features
+(each phi(s) sums to 1) this equals sum_t (w - w_abs) . phi(s_t) + H w_abs, so every RL
+kernel runs unchanged on the shifted per-step weights and the constant is added where a
+return is reported: :meth:`LinearReward.step_weights` is the one place that gives both.
+Format 2 records the absorbing weight; format-1 files (no absorbing end) still read.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +25,8 @@ from soaprl.features import RBFSpec
 from soaprl.jsonio import read_artifact, write_artifact
 
 REWARD_KIND = "soaprl-linear-reward"
-REWARD_FORMAT = 1
+REWARD_FORMAT = 2
+"""2: optional ``absorbing`` {w, horizon}; 1 is read as a reward without an absorbing end."""
 
 
 @dataclass
@@ -38,6 +49,11 @@ class LinearReward:
     """The learner's configuration and diagnostics."""
     task_hash: str | None = None
     """SHA-256 of the task file the sessions were taught on (None: a built-in task)."""
+    w_abs: float | None = None
+    """Weight of the absorbing state an early-ended episode spends its remaining steps in
+    (None: no absorbing end, the paper's reward); scaled by ``scale`` like ``w``."""
+    horizon: int | None = None
+    """H, the step cap the absorbing end pads an episode up to (the teaching episodes' cap)."""
 
     def __post_init__(self) -> None:
         self.w = np.asarray(self.w, dtype=np.float64).reshape(-1)
@@ -47,6 +63,33 @@ class LinearReward:
             )
         if not np.all(np.isfinite(self.w)) or not np.isfinite(self.scale):
             raise SoaprlError("reward weights must be finite")
+        if (self.w_abs is None) != (self.horizon is None):
+            raise SoaprlError("an absorbing end needs both its weight and a horizon")
+        if self.w_abs is not None:
+            self.w_abs = float(self.w_abs)
+            if not np.isfinite(self.w_abs):
+                raise SoaprlError("the absorbing weight must be finite")
+            if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+                raise SoaprlError(f"the absorbing horizon must be an integer >= 1, got {self.horizon!r}")
+            self.horizon = int(self.horizon)
+            check_absorbing_spec(self.spec)
+
+    @property
+    def absorbing(self) -> bool:
+        """True when the reward has an absorbing end of episode."""
+        return self.w_abs is not None
+
+    def step_weights(self, horizon: int | None = None) -> tuple[np.ndarray, float]:
+        """(per-step weights, return offset) the RL engines use: return = sum_t w' . phi(s_t) + c.
+
+        Without an absorbing end: (scale w, 0). With one: (scale (w - w_abs), scale H w_abs),
+        H = ``horizon`` (the cap of the episodes being run; default the reward's own), which
+        equals sum_t w . phi(s_t) + (H - t_end) w_abs on normalized features.
+        """
+        if self.w_abs is None:
+            return self.effective_w, 0.0
+        h = self.horizon if horizon is None else int(horizon)
+        return self.scale * (self.w - self.w_abs), float(self.scale * self.w_abs * h)
 
     @property
     def effective_w(self) -> np.ndarray:
@@ -61,9 +104,21 @@ class LinearReward:
         """r(s) for each row of ``states``."""
         return self.spec.batch(states) @ self.effective_w
 
-    def episode_return(self, states: np.ndarray) -> float:
-        """Sum of r over a trajectory's states."""
-        return float(self.batch(states).sum()) if len(states) else 0.0
+    def step_reward(self, states: np.ndarray) -> np.ndarray:
+        """Per-step reward RL is run on: (w - w_abs) . phi(s) with an absorbing end, else r(s).
+
+        Its episode sum plus the constant of :meth:`step_weights` is :meth:`episode_return`;
+        under discounting it is the absorbing state's reward shifted to 0 (a constant apart).
+        """
+        return self.spec.batch(states) @ self.step_weights()[0]
+
+    def episode_return(self, states: np.ndarray, horizon: int | None = None) -> float:
+        """Sum of r over a trajectory's states, plus its absorbing steps up to the horizon."""
+        ret = float(self.batch(states).sum()) if len(states) else 0.0
+        if self.w_abs is not None:
+            h = self.horizon if horizon is None else int(horizon)
+            ret += self.scale * self.w_abs * max(h - len(states), 0)
+        return ret
 
     def check_task(self, task: str, spec: RBFSpec | None = None, *,
                    task_hash: str | None = None) -> None:
@@ -92,6 +147,9 @@ class LinearReward:
             "config": self.config,
             # Only for task files, so built-in rewards keep their bodies (and identity hashes).
             **({"task_hash": self.task_hash} if self.task_hash is not None else {}),
+            # Only with an absorbing end, so format-1 bodies keep their identity hashes.
+            **({"absorbing": {"w": self.w_abs, "horizon": self.horizon}}
+               if self.w_abs is not None else {}),
         }
 
     def identity_hash(self) -> str:
@@ -116,6 +174,8 @@ class LinearReward:
                 sessions=list(body.get("sessions", [])),
                 config=dict(body.get("config", {})),
                 task_hash=None if body.get("task_hash") is None else str(body["task_hash"]),
+                w_abs=None if body.get("absorbing") is None else float(body["absorbing"]["w"]),
+                horizon=None if body.get("absorbing") is None else body["absorbing"]["horizon"],
             )
         except SoaprlError:
             raise
@@ -143,3 +203,15 @@ class LinearReward:
             except SoaprlError as exc:
                 raise SoaprlError(f"{path}: {exc}") from None
         return reward
+
+
+def check_absorbing_spec(spec: RBFSpec) -> None:
+    """Refuse an absorbing end over features that are not normalized.
+
+    The shift w - w_abs (and the padded count H - t_end standing for the absorbing feature)
+    relies on each phi(s) summing to 1; unnormalized features would pay the absorbing state
+    a different amount than the shift assumes.
+    """
+    if not spec.normalized:
+        raise SoaprlError("an absorbing end of episode needs normalized reward features "
+                          "(each phi(s) sums to 1); set normalized = true or absorbing = false")

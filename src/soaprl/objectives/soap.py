@@ -24,42 +24,119 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
+from soaprl.objectives.absorbing import episode_phi, resolve_horizon, split_weights
 from soaprl.objectives.learners import check_sessions, session_label
 from soaprl.objectives.reward import LinearReward
 from soaprl.trajectory import Session
 
+#: How one comparison moves the weights: ``paper`` is eq. 5 as published; ``bounded`` divides
+#: the difference Phi_j - Phi_{j-1} by its L1 norm, so every comparison moves w by alpha in
+#: L1 whatever the two episodes' lengths (one mistaken comparison between a full-length and
+#: an early episode no longer outweighs all the others).
+SOAP_UPDATES = ("paper", "bounded")
+
+
+def check_update(update: str) -> str:
+    """``update`` if it names a SOAP update, else a one-line SoaprlError."""
+    if update not in SOAP_UPDATES:
+        raise SoaprlError(f"unknown SOAP update {update!r}; choose from {', '.join(SOAP_UPDATES)}")
+    return update
+
 
 def soap_update(
-    w: np.ndarray, phi_prev: np.ndarray, phi_cur: np.ndarray, p: int, alpha: float
+    w: np.ndarray, phi_prev: np.ndarray, phi_cur: np.ndarray, p: int, alpha: float,
+    update: str = "paper",
 ) -> np.ndarray:
-    """w + alpha (Phi(zeta_j) - Phi(zeta_{j-1})) p_j, as a new array."""
-    return w + alpha * (phi_cur - phi_prev) * p
+    """w + alpha (Phi(zeta_j) - Phi(zeta_{j-1})) p_j (``paper``), or its L1-bounded step, as a new array."""
+    if update == "paper":
+        return w + alpha * (phi_cur - phi_prev) * p
+    check_update(update)
+    d = phi_cur - phi_prev
+    norm = float(np.abs(d).sum())
+    return w + alpha * (d / norm) * p if norm > 0 else w.copy()
 
 
-def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray) -> list[np.ndarray]:
+def green_light_update(
+    w: np.ndarray, phis_before: Sequence[np.ndarray], phi_final: np.ndarray, alpha: float,
+    update: str = "paper",
+) -> np.ndarray:
+    """The green light's comparisons: the approved final episode preferred to every earlier one.
+
+    Applied once, after the last episode's own comparison; with the ``paper`` step the pair
+    (final, previous) cancels a mistaken last preference exactly.
+    """
+    for phi in phis_before:
+        w = soap_update(w, phi, phi_final, 1, alpha, update)
+    return w
+
+
+def approved(session: Session) -> bool:
+    """True when the teacher approved the last episode (a green light, not the episode budget).
+
+    The teaching loop records ``approved_episode``; an older session counts its green light
+    unless the session used its whole budget (where the loop set the flag itself).
+    """
+    last = session.episodes[-1]
+    if "approved_episode" in session.config:
+        return session.config["approved_episode"] == last.index
+    budget = session.config.get("config", {}).get("max_episodes") if isinstance(
+        session.config.get("config"), dict) else None
+    return bool(last.green_light) and (budget is None or len(session.episodes) < int(budget))
+
+
+def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray, *,
+                 horizon: int | None = None, update: str = "paper",
+                 green_light: bool = False) -> list[np.ndarray]:
     """Eq. 5 replayed over one session from ``w_start``: the weights after each episode.
 
     Mirrors the online loop: w is unchanged after zeta_0, then updated after every later
-    episode with its preference (p = 0 leaves it unchanged).
+    episode with its preference (p = 0 leaves it unchanged); ``horizon`` appends the
+    absorbing count to every Phi (:func:`~soaprl.objectives.absorbing.episode_phi`);
+    ``green_light`` adds the approved final episode's comparisons to its weights.
     """
     w = np.array(w_start, dtype=np.float64)
     out = [w]
-    phi_prev = spec.summed(session.episodes[0].states)
+    phis = [episode_phi(spec, session.episodes[0].states, horizon)]
     for ep in session.episodes[1:]:
-        phi_cur = spec.summed(ep.states)
-        w = soap_update(w, phi_prev, phi_cur, ep.preference, session.soap_alpha)
+        phi_cur = episode_phi(spec, ep.states, horizon)
+        w = soap_update(w, phis[-1], phi_cur, ep.preference, session.soap_alpha, update)
+        phis.append(phi_cur)
         out.append(w)
-        phi_prev = phi_cur
+    if green_light and approved(session):
+        out[-1] = w = green_light_update(w, phis[:-1], phis[-1], session.soap_alpha, update)
     return out
 
 
 @dataclass(frozen=True)
 class SoapConfig:
-    """SOAP has no settings of its own: alpha and w_init come from each session."""
+    """SOAP's settings; alpha and w_init come from each session.
+
+    Each None means "as the session was taught" (what the online loop recorded), so the batch
+    result reproduces the online weights by default.
+    """
+
+    update: str | None = None
+    """``paper`` (eq. 5) or ``bounded`` (see :data:`SOAP_UPDATES`)."""
+    green_light: bool | None = None
+    """Add the green light's comparisons (the approved final episode preferred to each earlier one)."""
+    absorbing: bool | None = None
+    """Absorbing end of episode (:mod:`soaprl.objectives.absorbing`)."""
+
+    def __post_init__(self) -> None:
+        if self.update is not None:
+            check_update(self.update)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return asdict(self)
+
+
+def taught_settings(sessions: Sequence[Session]) -> tuple[str, bool]:
+    """(update, green_light) the sessions were taught with online (old sessions: the paper's)."""
+    updates = {str(s.config.get("soap_update", "paper")) for s in sessions}
+    greens = {bool(s.config.get("soap_green_light", False)) for s in sessions}
+    return (updates.pop() if len(updates) == 1 else "paper",
+            greens.pop() if len(greens) == 1 else False)
 
 
 class SoapLearner:
@@ -73,13 +150,22 @@ class SoapLearner:
     def learn(self, sessions: Sequence[Session], spec: RBFSpec) -> LinearReward:
         """The SOAP reward after the last episode of the last session."""
         task = check_sessions(sessions, spec)
+        horizon = resolve_horizon(sessions, spec, self.config.absorbing)
+        taught_update, taught_green = taught_settings(sessions)
+        update = taught_update if self.config.update is None else self.config.update
+        green = taught_green if self.config.green_light is None else self.config.green_light
+        size = spec.n_features + (horizon is not None)
         w = None
         report = []
         for i, s in enumerate(sessions):
             w_init = np.asarray(s.w_init, dtype=np.float64).reshape(-1)
             if w_init.size == 0:  # a session that did not record w_init started from zero
-                w_init = np.zeros(spec.n_features)
-            if w_init.shape[0] != spec.n_features:
+                w_init = np.zeros(size)
+            if horizon is not None and w_init.shape[0] == spec.n_features:
+                w_init = np.append(w_init, 0.0)  # a w_init without absorbing weight starts it at 0
+            if horizon is None and w_init.shape[0] == size + 1:
+                w_init = w_init[:-1]  # taught with an absorbing end, learned without one
+            if w_init.shape[0] != size:
                 raise SoaprlError(
                     f"{session_label(s, i)}: w_init has {w_init.shape[0]} weights, the reward "
                     f"features have {spec.n_features}"
@@ -87,7 +173,8 @@ class SoapLearner:
             if not np.isfinite(s.soap_alpha):
                 raise SoaprlError(f"{session_label(s, i)}: soap_alpha must be finite")
             chained = w is None or bool(np.array_equal(w_init, w))
-            trace = soap_weights(s, spec, w_init if w is None else w)
+            trace = soap_weights(s, spec, w_init if w is None else w, horizon=horizon,
+                                 update=update, green_light=green)
             w = trace[-1]
             online = s.weights[-1] if len(s.weights) == len(s.episodes) else None
             report.append(
@@ -102,13 +189,17 @@ class SoapLearner:
                 }
             )
         assert w is not None  # check_sessions refused an empty list
+        w, w_abs = split_weights(w, horizon)
         return LinearReward(
             spec=spec,
             w=w,
+            w_abs=w_abs,
+            horizon=horizon,
             task=task,
             method=self.name,
             scale=1.0,
             sessions=[s.content_hash for s in sessions],
-            config={"learner": self.config.to_dict(), "sessions": report,
+            config={"learner": self.config.to_dict(), "update": update, "green_light": green,
+                    "sessions": report,
                     "normalization": "none (raw feature sums, as taught online)"},
         )

@@ -153,9 +153,12 @@ class GymRollout:
         self._p = _grid(self.policy_spec)
         if reward is None:
             self._r, self._w = _NO_GRID, np.zeros(0)
+            self.return_offset = 0.0
         else:
             self._r = _NO_GRID if reward.spec.same_as(self.policy_spec) else _grid(reward.spec)
-            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
+            # An absorbing end runs as shifted per-step weights plus a constant (LinearReward.step_weights).
+            w, self.return_offset = reward.step_weights(self.max_steps)
+            self._w = np.ascontiguousarray(w, dtype=np.float64)
         self._f = np.zeros(self.policy_spec.n_features)
         self._phi = np.zeros(reward.spec.n_features if reward is not None else 0)
         self._states = np.zeros((self.max_steps, state_size))
@@ -207,7 +210,7 @@ class GymRollout:
         failed = bool(terminated)
         if self._failure is not None:
             failed = bool(self._failure(self._episode(t, env_return, bool(terminated))))
-        ret = learned if self.reward is not None else env_return
+        ret = learned + self.return_offset if self.reward is not None else env_return
         return EpisodeOutcome(
             steps=t,
             ret=float(ret),

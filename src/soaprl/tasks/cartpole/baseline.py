@@ -25,8 +25,14 @@ def cartpole_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(-half, half, size=(int(n), 4))
 
 
+def cartpole_failed(states: np.ndarray) -> np.ndarray:
+    """True where the pole is down or the cart off the track (the episode has ended)."""
+    return cartpole_baseline_reward(states) == 0.0
+
+
 REFERENCE = ReferenceReward(
     cartpole_baseline_reward,
     cartpole_reference_states,
     "+1 per step while the pole is up; EPIC over uniform states in twice the failure box",
+    terminal=cartpole_failed,
 )

@@ -371,15 +371,17 @@ def _run_group(pairs: list[tuple[TrainConfig, int]], rollouts: dict,
     results = []
     for r, (config, i) in enumerate(pairs):
         e, kr = int(d.episodes[r]), int(d.n_eval[r])
+        # The search is shift-invariant; an absorbing end's constant joins the reported returns.
+        offset = rollouts[config.config_hash()].return_offset
         results.append(RunResult(
             run_index=i,
             key=config.run_key(i),
             steps=out_steps[r, :e].copy(),
-            returns=out_ret[r, :e].copy(),
+            returns=out_ret[r, :e] + offset,
             env_returns=out_steps[r, :e].astype(np.float64),  # +1 per step: the env's return is the length
             eval_episodes=d.eval_at[r, :kr].copy(),
             eval_steps=out_esteps[r, :kr].copy(),
-            eval_returns=out_eret[r, :kr].copy(),
+            eval_returns=out_eret[r, :kr] + offset,
             eval_env_returns=out_esteps[r, :kr].astype(np.float64),
             final_theta=s.mean[r].copy(),
             restarts=int(s.st[r, cs.RESTARTS]),

@@ -41,4 +41,7 @@ def reference_episode(
         steps += 1
         if terminated or truncated:
             break
+    if reward is not None and reward.absorbing:
+        # The absorbing state's steps up to the env's cap, paid directly (no shift: the reference).
+        ret += reward.scale * reward.w_abs * (env.max_steps - steps)
     return EpisodeOutcome(steps, ret, bool(terminated), states=np.array(states))

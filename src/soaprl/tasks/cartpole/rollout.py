@@ -46,13 +46,16 @@ class CartPoleRollout:
         if reward is None:
             self._kind = REWARD_BASELINE
             self._w = np.zeros(1)
+            self.return_offset = 0.0
             self._r = self._p
             self._shared = True
         else:
             if reward.spec.state_size != 4:
                 raise SoaprlError("the cart-pole reward features must be over a 4-entry state")
             self._kind = REWARD_LINEAR
-            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
+            # An absorbing end runs as shifted per-step weights plus a constant (LinearReward.step_weights).
+            w, self.return_offset = reward.step_weights(self.max_steps)
+            self._w = np.ascontiguousarray(w, dtype=np.float64)
             self._r = kernel_grid(reward.spec)
             self._shared = reward.spec.same_as(self.policy_spec)
         self._no_record = np.empty((0, 4))
@@ -91,7 +94,7 @@ class CartPoleRollout:
                 self._kind, self._w, *self._r, r_normalized, self._shared, self.max_steps, out,
             )
         states = out[:steps].copy() if record else None
-        return EpisodeOutcome(int(steps), float(ret), bool(failed), states=states)
+        return EpisodeOutcome(int(steps), float(ret) + self.return_offset, bool(failed), states=states)
 
 
 def make_cartpole_rollout(

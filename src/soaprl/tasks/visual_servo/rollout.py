@@ -303,11 +303,14 @@ class VisualServoRollout:
             reward.check_task(TASK_NAME)
             if reward.spec.state_size != OBS_SIZE:
                 raise SoaprlError(f"visual-servo reward features must be over a {OBS_SIZE}-entry state")
-            self._w = np.ascontiguousarray(reward.effective_w, dtype=np.float64)
+            # Fixed-duration episodes: an absorbing end's shift and constant cancel, kept for one rule.
+            w, self.return_offset = reward.step_weights(self.env.max_steps)
+            self._w = np.ascontiguousarray(w, dtype=np.float64)
             self._r = reward.spec.kernel_arrays()
             self._r_norm = reward.spec.normalized
         else:
             self._w = np.zeros(0)
+            self.return_offset = 0.0
             self._r = visual_servo_reward_features().kernel_arrays()
             self._r_norm = True
         self._p = self.policy_spec.kernel_arrays()
@@ -341,7 +344,8 @@ class VisualServoRollout:
             self._w, *self._r, self._r_norm,
             self.max_steps, out,
         )
-        return VSEpisodeOutcome(float(base), float(learned), out.copy() if record else None)
+        learned = float(learned) + (self.return_offset if self.reward is not None else 0.0)
+        return VSEpisodeOutcome(float(base), learned, out.copy() if record else None)
 
 
 class VisualServoSearchRollout:
