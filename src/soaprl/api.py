@@ -187,7 +187,7 @@ def learn_reward(
     Args:
         sessions: One session or several (files, :class:`~soaprl.trajectory.Session` or
             :class:`~soaprl.teaching.TeachResult` objects), all of one task.
-        method: ``soap``, ``reirl``, ``reirlp`` or ``perceptron``.
+        method: ``soap``, ``reirl``, ``reirlp``, ``perceptron`` or ``bt`` (Bradley-Terry).
         options: The learner's settings (fields of its config dataclass).
         task: The task, where the sessions' recorded task file moved (default: the recorded one).
 

@@ -18,6 +18,7 @@ import numpy as np
 from soaprl.coach import Coach, CoachConfig
 from soaprl.errors import SoaprlError
 from soaprl.objectives.absorbing import episode_phi, split_weights
+from soaprl.objectives.early_end import early_end_check
 from soaprl.objectives.reward import LinearReward, check_absorbing_spec
 from soaprl.objectives.soap import check_update, green_light_update, soap_update
 from soaprl.policy import LinearPolicy
@@ -308,6 +309,8 @@ def teach(
         config={"soap_alpha": config.soap_alpha, "teach": config.to_dict(), "update": update,
                 "green_light": green_pairs},
     )
+    if session.episodes:
+        reward.config["early_end"] = early_end_check(reward, [session])
     last = session.episodes[-1] if session.episodes else None
     satisfied = getattr(teacher, "satisfied", None)
     if last is None:

@@ -14,7 +14,7 @@ from soaprl.objectives.reward import REWARD_FORMAT, REWARD_KIND, LinearReward
 
 from .synth import make_session, small_spec
 
-METHODS = ("soap", "reirl", "reirlp", "perceptron")
+METHODS = ("soap", "reirl", "reirlp", "perceptron", "bt")
 
 
 def one_line(exc: pytest.ExceptionInfo) -> str:
@@ -23,7 +23,7 @@ def one_line(exc: pytest.ExceptionInfo) -> str:
     return msg
 
 
-def test_registry_has_the_four_methods() -> None:
+def test_registry_has_the_five_methods() -> None:
     assert set(learner_names()) == set(METHODS)
     for name in METHODS:
         learner = get_learner(name)

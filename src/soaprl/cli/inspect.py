@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.cli import app, emit
+from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
 
@@ -112,6 +112,8 @@ def inspect(
         from soaprl.objectives.describe import diagnostics_line
 
         summary = describe_reward(path)
+        if summary.get("warning"):
+            err_console.print(summary["warning"])
         if task_file is not None:
             summary.update(_reward_against(path, task_file))
         if verify:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from soaprl.cli import app, emit
+from soaprl.cli import app, emit, err_console
 from soaprl.errors import SoaprlError
 
 
@@ -15,7 +15,7 @@ def learn_reward(
     sessions: list[Path] = typer.Argument(..., metavar="SESSION.db",
                                           help="Session files (.db), in teaching order."),
     method: str = typer.Option(
-        "soap", "--method", "-m", metavar="soap|reirl|reirlp|perceptron", help="The learner."
+        "soap", "--method", "-m", metavar="soap|reirl|reirlp|perceptron|bt", help="The learner."
     ),
     out: Path = typer.Option(..., "--out", "-o", metavar="REWARD.json",
                              help="Where to write the reward (.json)."),
@@ -28,6 +28,7 @@ def learn_reward(
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
     from soaprl.api import learn_reward as learn
+    from soaprl.objectives.early_end import early_end_warning
     from soaprl.objectives.learners import get_learner
     from soaprl.paths import check_new_file, temp_artifact_name
     from soaprl.store.sessions import read_session
@@ -56,6 +57,7 @@ def learn_reward(
         "stop": reward.config.get("stop"),
         "diagnostics": reward.config.get("diagnostics"),
         "epic_to_baseline": epic,
+        "warning": early_end_warning(reward, loaded),
     }
     stop = reward.config.get("stop")
     stop_text = (
@@ -74,6 +76,8 @@ def learn_reward(
         from soaprl.objectives.describe import diagnostics_line
 
         human += "\n" + diagnostics_line(summary["diagnostics"])
+    if summary["warning"]:
+        err_console.print(summary["warning"])
     emit(summary, as_json, human)
 
 
@@ -87,7 +91,8 @@ def epic_to_reference(reward, task, n_states: int = 20000) -> float | None:  # n
     if ref is None:
         return None
     try:
-        return epic_distance(reward, ref.reward, ref.states(np.random.default_rng(0), n_states))
+        return epic_distance(reward, ref.reward, ref.states(np.random.default_rng(0), n_states),
+                             terminal=ref.terminal)
     except SoaprlError:
         return None  # e.g. a reward constant over the states
 

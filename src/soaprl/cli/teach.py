@@ -178,6 +178,11 @@ def teach(
         if person is not None:
             person.close()
     result.reward.save(reward_path)
+    from soaprl.objectives.early_end import early_end_warning
+
+    warning = early_end_warning(result.reward)
+    if warning:
+        err_console.print(warning)
     eps = result.session.episodes
     solved = result.solved
     summary = {
@@ -195,6 +200,7 @@ def teach(
         "reward": str(reward_path),
         "reward_norm": float(np.linalg.norm(result.reward.w)),
         "stopped": result.stopped is not None,
+        "warning": warning,
     }
     human = (
         f"taught {spec_task.name} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "

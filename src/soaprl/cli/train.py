@@ -100,6 +100,13 @@ def train(
     check_new_file(out, "results file", longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
                           engine)
+    if reward != "baseline":
+        from soaprl.objectives.early_end import early_end_warning
+        from soaprl.objectives.reward import LinearReward
+
+        warning = early_end_warning(LinearReward.load(reward))
+        if warning:
+            err_console.print(warning)
     capped = cap_workers(workers, runs)
     if workers is not None and capped < workers:
         err_console.print(f"note: {capped} worker processes (one per core, at most one per run), "

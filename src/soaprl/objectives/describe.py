@@ -9,6 +9,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.jsonio import read_artifact
+from soaprl.objectives.early_end import early_end_warning
 from soaprl.objectives.metrics import baseline_for, epic_to_baseline
 from soaprl.objectives.reward import REWARD_FORMAT, REWARD_KIND, LinearReward
 
@@ -53,6 +54,9 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
             "nonzero": int(np.count_nonzero(w)),
         },
         "spec_matches_task": _spec_matches_task(reward),
+        "absorbing": None if not reward.absorbing else {
+            "w": reward.scale * float(reward.w_abs), "horizon": reward.horizon},
+        "warning": early_end_warning(reward),
     }
     stop = reward.config.get("stop")
     if isinstance(stop, dict):

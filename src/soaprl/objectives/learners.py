@@ -78,9 +78,13 @@ class _Identified:
 
     def learn(self, sessions: Sequence[Session], spec: RBFSpec) -> LinearReward:
         """The wrapped learner's reward, stamped with the sessions' task-file hash."""
+        from soaprl.objectives.early_end import early_end_check
+
         reward = self.learner.learn(sessions, spec)
         if reward.task_hash is None:
             reward.task_hash = task_hash_of(sessions)
+        # Recorded, so inspect and train can warn from the reward file alone.
+        reward.config = {**reward.config, "early_end": early_end_check(reward, sessions)}
         return reward
 
 
