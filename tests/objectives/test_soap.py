@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from soaprl.errors import SoaprlError
 from soaprl.objectives.learners import get_learner
 from soaprl.objectives.soap import soap_update, soap_weights
 
@@ -62,3 +63,34 @@ def test_batch_equals_online_teaching_loop(tmp_path) -> None:
     np.testing.assert_array_equal(reward.w, second.session.weights[-1])
     np.testing.assert_array_equal(reward.w, second.reward.w)
     assert all(r["matches_online"] for r in reward.config["sessions"])
+
+
+def test_bounded_update_moves_by_alpha_whatever_the_lengths() -> None:
+    from soaprl.objectives.soap import SoapConfig, green_light_update
+
+    rng = np.random.default_rng(5)
+    w, a, b = rng.normal(size=(3, 7))
+    step = soap_update(w, 10 * a, 1000 * b, -1, 0.3, "bounded") - w
+    assert np.abs(step).sum() == pytest.approx(0.3)
+    np.testing.assert_allclose(step, -0.3 * (1000 * b - 10 * a) / np.abs(1000 * b - 10 * a).sum())
+    np.testing.assert_array_equal(soap_update(w, a, a, 1, 0.3, "bounded"), w)
+    # The green light's pair (final, previous) undoes a mistaken last paper step exactly.
+    mistaken = soap_update(w, a, b, -1, 1.0)
+    np.testing.assert_allclose(green_light_update(mistaken, [a], b, 1.0), w, rtol=1e-12, atol=1e-12)
+    with pytest.raises(SoaprlError, match="unknown SOAP update"):
+        SoapConfig(update="clipped")
+
+
+def test_batch_follows_the_session_settings_by_default() -> None:
+    from dataclasses import replace
+
+    rng = np.random.default_rng(6)
+    spec = small_spec()
+    s = make_session(rng, spec, n_episodes=6)
+    taught = replace(s, config={**s.config, "soap_update": "bounded", "soap_green_light": True})
+    as_taught = get_learner("soap").learn([taught], spec)
+    explicit = get_learner("soap", {"update": "bounded", "green_light": True}).learn([s], spec)
+    np.testing.assert_array_equal(as_taught.w, explicit.w)
+    assert as_taught.config["update"] == "bounded" and as_taught.config["green_light"]
+    paper = get_learner("soap", {"update": "paper"}).learn([taught], spec)
+    assert paper.config["update"] == "paper"
