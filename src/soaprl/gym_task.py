@@ -51,6 +51,7 @@ import gymnasium as gym
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.objectives.learners import RECOMMENDED_SOAP
 from soaprl.features import RBFSpec
 from soaprl.task import ReferenceReward, Scenario, Task
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
@@ -643,8 +644,8 @@ def gym_task(
 
 #: What a task file's learned rewards use when it does not say (docs/objectives.md, "Defaults").
 TASK_FILE_ABSORBING = True
-TASK_FILE_SOAP_UPDATE = "bounded"
-TASK_FILE_SOAP_GREEN_LIGHT = True
+TASK_FILE_SOAP_UPDATE = RECOMMENDED_SOAP["update"]
+TASK_FILE_SOAP_GREEN_LIGHT = RECOMMENDED_SOAP["green_light"]
 
 
 def _reward_learning(absorbing: bool | None, update: str | None, green: bool | None,

@@ -4,7 +4,9 @@ Over the states a session visited, a step pays r(s) = w . phi(s); ending the epi
 per remaining step, the absorbing weight w_abs (0 without an absorbing end: the episode's
 return simply stops growing). When the mean r over the visited states is below that, RL
 under the reward is better off failing at once than doing what was taught, which matters
-only on a task whose episodes can end early (some taught episode terminated).
+only on a task whose episodes can end early (some taught episode terminated) and where the
+taught behaviour goes on (a session's last, taught episode did not end early): on a task
+where the episode ends at the goal (mountain car), ending early is what was taught.
 
 :func:`early_end_check` measures it when a reward is learned (the numbers go into the reward's
 ``config["early_end"]``, so ``inspect`` and ``train`` can say it from the file alone);
@@ -30,7 +32,8 @@ def early_end_check(reward: LinearReward, sessions: Sequence[Session]) -> dict[s
     r = reward.batch(states)
     end = reward.scale * reward.w_abs if reward.absorbing else 0.0
     return {
-        "can_end_early": any(ep.terminated for s in sessions for ep in s.episodes),
+        "can_end_early": any(ep.terminated for s in sessions for ep in s.episodes)
+        and any(not s.episodes[-1].terminated for s in sessions),
         "visited_states": int(len(states)),
         "visited_mean": float(r.mean()),
         "visited_max": float(r.max()),
@@ -56,5 +59,5 @@ def early_end_warning(reward: LinearReward, sessions: Sequence[Session] | None =
     return (f"warning: this {reward.method} reward pays more for ending an episode early than for "
             f"going on: over the {check['visited_states']} states the sessions visited a step pays "
             f"{mean:.4g} on average (max {float(check['visited_max']):.4g}, "
-            f"{100 * float(check['share_below_end']):.0f}% of them below {what}); RL under it "
-            "will learn to fail")
+            f"{100 * float(check['share_below_end']):.0f}% of them below {what}), though the "
+            "taught episode went on: RL under it learns to end episodes early")

@@ -43,6 +43,12 @@ _REGISTRY: dict[str, str] = {
 }
 
 
+#: The learner recommended to new users and the task-file default (docs/objectives.md,
+#: "Defaults"): SOAP with the bounded step per comparison and the green light's comparisons.
+#: The paper's update stays available as ``{"update": "paper"}`` (the paper figures run it).
+RECOMMENDED_SOAP: dict[str, Any] = {"update": "bounded", "green_light": True}
+
+
 def learner_names() -> tuple[str, ...]:
     """Names of the registered learners."""
     return tuple(_REGISTRY)
