@@ -51,8 +51,8 @@ import gymnasium as gym
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.objectives.learners import RECOMMENDED_SOAP
 from soaprl.features import RBFSpec
+from soaprl.objectives.learners import RECOMMENDED_SOAP
 from soaprl.task import ReferenceReward, Scenario, Task
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode

@@ -60,3 +60,22 @@ def test_rl_from_the_taught_policy_under_the_default_learner_keeps_balancing(fli
     runs = run_training_many(replace(config, roll_out_start=True), range(10))
     balanced = sum(int(r.eval_steps[-1]) >= 0.9 * 5000 for r in runs)
     assert balanced >= 9, [int(r.eval_steps[-1]) for r in runs]
+
+
+def test_learn_reward_and_inspect_print_the_warning_line(flipped, tmp_path) -> None:
+    from soaprl.store.sessions import SessionWriter
+    from tests.conftest import run_cli
+
+    meta = {k: v for k, v in flipped.config.items()
+            if k not in ("kind", "schema_version", "soaprl_version", "created", "meta_checksum")}
+    writer = SessionWriter.create(tmp_path / "flipped.db", meta)
+    for ep, w in zip(flipped.episodes, flipped.weights, strict=True):
+        writer.append(ep, w, flipped.policy_theta, flipped.psi)
+    writer.close()
+    paper = run_cli("learn-reward", str(tmp_path / "flipped.db"), "--update", "paper",
+                    "--out", str(tmp_path / "paper.json"))
+    assert paper.returncode == 0, paper.stderr
+    lines = [x for x in paper.stderr.splitlines() if x.startswith("warning:")]
+    assert len(lines) == 1 and "ending an episode early" in lines[0]
+    shown = run_cli("inspect", str(tmp_path / "paper.json"))
+    assert shown.returncode == 0 and "warning: this soap reward pays more" in shown.stderr

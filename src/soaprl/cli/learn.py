@@ -25,6 +25,13 @@ def learn_reward(
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
+    update: str = typer.Option(None, "--update", metavar="paper|bounded",
+                               help="SOAP's step per comparison (default: as taught)."),
+    green_light: bool = typer.Option(None, "--green-light/--no-green-light",
+                                     help="soap, bt: the approved episode beats every earlier one "
+                                     "(default: as taught)."),
+    absorbing: bool = typer.Option(None, "--absorbing/--no-absorbing",
+                                   help="An absorbing end of episode (default: as taught, else the task's)."),
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
     from soaprl.api import learn_reward as learn
@@ -34,7 +41,9 @@ def learn_reward(
     from soaprl.store.sessions import read_session
     from soaprl.taskfile import task_for
 
-    get_learner(method)  # an unknown method fails before any file is read
+    chosen = {k: v for k, v in (("update", update), ("green_light", green_light),
+                                ("absorbing", absorbing)) if v is not None}
+    get_learner(method, chosen)  # an unknown method or option fails before any file is read
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
     check_new_file(out, "reward file", longest=temp_artifact_name(out), overwrite=force)
@@ -43,7 +52,7 @@ def learn_reward(
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
     # The recorded task file (or --task), checked against the first session's task and hash.
     task = task_for(loaded[0].config, f"{sessions[0]}: the session", task_file)
-    reward = learn(loaded, method, task=task)
+    reward = learn(loaded, method, options=chosen, task=task)
     path = reward.save(out)
     epic = epic_to_reference(reward, task)
     summary = {
