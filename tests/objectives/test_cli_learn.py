@@ -57,7 +57,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     return {p.stem: p for p in d.glob("*.db")} | {"dir": d}
 
 
-@pytest.mark.parametrize("method", ["soap", "reirl", "reirlp", "perceptron"])
+@pytest.mark.parametrize("method", ["soap", "reirl", "reirlp", "perceptron", "bt"])
 def test_learn_reward_json(files, method: str) -> None:
     out = files["dir"] / f"{method}.json"
     proc = run("learn-reward", str(files["run1"]), str(files["run2"]), "--method", method,

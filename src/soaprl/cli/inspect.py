@@ -121,7 +121,7 @@ def inspect(
         # The diagnostics hold a per-iteration trace: one summary line for people instead.
         human = "\n".join(
             f"{k}: {diagnostics_line(v) if k == 'diagnostics' else v}"
-            for k, v in summary.items() if not isinstance(v, list)
+            for k, v in summary.items() if not isinstance(v, list) and k != "warning"
         )
     elif kind == "results":
         from soaprl.store.results import summarize_results

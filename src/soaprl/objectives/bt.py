@@ -127,7 +127,7 @@ class BradleyTerryLearner:
                 "t_ref": tf.t_ref,
                 "comparisons": len(rows),
                 "ranked_right": agree,
-                "stop": {"reason": str(res.message), "iterations": int(res.nit),
+                "fit": {"reason": str(res.message), "iterations": int(res.nit),
                          "loss": float(res.fun)},
             },
         )
