@@ -116,3 +116,20 @@ def test_absorbing_needs_normalized_features_and_both_fields() -> None:
         LinearReward(raw, np.zeros(4), "synthetic", w_abs=0.0, horizon=10)
     with pytest.raises(SoaprlError, match="both"):
         LinearReward(small_spec(), np.zeros(25), "synthetic", w_abs=0.0)
+
+
+@pytest.mark.parametrize("engine", ["lanes", "scalar"])
+def test_the_cartpole_batch_path_reports_absorbing_returns_like_the_per_run_path(engine: str) -> None:
+    from soaprl.rl.training import TrainConfig, run_training
+    from soaprl.tasks.cartpole.batch import run_training_batch
+    from tests.tasks.cartpole.test_batch import _assert_same, _learned
+
+    body = {**_learned(), "absorbing": {"w": 0.25, "horizon": 5000}}
+    config = TrainConfig(reward=body, reward_name="shaped-absorbing", episodes=40, eval_every=20)
+    runs = [0, 2]
+    want = [run_training(config, i) for i in runs]
+    _assert_same(run_training_batch(config, runs, engine=engine), want)
+    # Every reported return holds the constant H w_abs: a failed rollout of t steps gets
+    # sum_t (w - w_abs) . phi + 5000 * 0.25, far above what its t living steps pay alone.
+    short = [(s, r) for w in want for s, r in zip(w.steps, w.returns, strict=True) if s < 100]
+    assert short and all(r > 0.25 * (5000 - 100) - 2.0 * s for s, r in short)
