@@ -94,3 +94,27 @@ def test_batch_follows_the_session_settings_by_default() -> None:
     assert as_taught.config["update"] == "bounded" and as_taught.config["green_light"]
     paper = get_learner("soap", {"update": "paper"}).learn([taught], spec)
     assert paper.config["update"] == "paper"
+
+
+def test_online_absorbing_bounded_green_light_session_equals_batch(tmp_path) -> None:
+    from soaprl.task import get_task
+    from soaprl.teaching import TeachConfig, teach
+
+    spec = get_task("cartpole").reward_features()
+    cfg = TeachConfig(seed=0, max_episodes=40, absorbing=True, soap_update="bounded",
+                      soap_green_light=True)
+    result = teach(cfg, tmp_path / "s.db")
+    s = result.session
+    assert result.solved
+    assert s.config["absorbing"] is True and s.config["horizon"] == 5000
+    assert s.config["soap_update"] == "bounded" and s.config["soap_green_light"] is True
+    assert s.config["approved_episode"] == s.episodes[-1].index
+    assert all(w.shape == (spec.n_features + 1,) for w in s.weights)
+    batch = get_learner("soap").learn([s], spec)  # as taught: the session's own settings
+    assert batch.absorbing and batch.horizon == 5000
+    np.testing.assert_array_equal(batch.w, s.weights[-1][:-1])
+    assert batch.w_abs == s.weights[-1][-1] == result.reward.w_abs
+    np.testing.assert_array_equal(result.reward.w, batch.w)
+    assert batch.config["sessions"][0]["matches_online"]
+    # Going on pays more than the absorbing state, where the taught episodes went.
+    assert batch.w_abs < float(np.mean(batch.batch(s.episodes[-1].states)))

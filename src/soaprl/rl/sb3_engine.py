@@ -106,6 +106,8 @@ def evaluate(model: Any, env: gym.Env, reward: Any, cap: int) -> tuple[int, floa
         steps += 1
         if terminated or truncated:
             break
+    if reward is not None and reward.absorbing:
+        ret += reward.scale * reward.w_abs * (cap - steps)  # the absorbing steps up to the cap
     return steps, ret, env_ret
 
 
@@ -194,6 +196,9 @@ def run_sb3(config: TrainConfig, run_index: int, reward: LinearReward | None) ->
     if len(executed) < config.episodes or len(evals) < len(eval_at):
         raise SoaprlError(f"{config.engine} stopped after {len(executed)} of {config.episodes} episodes")
     steps, returns, env_returns = (np.asarray(v) for v in zip(*executed, strict=True))
+    if reward is not None:
+        # The wrapper paid the shifted per-step reward; its constant makes these the returns.
+        returns = returns + reward.step_weights(cap)[1]
     e_steps, e_returns, e_env = (np.asarray(v) for v in zip(*evals, strict=True))
     return SearchCurves(
         steps=steps.astype(np.int64), returns=returns.astype(np.float64),
