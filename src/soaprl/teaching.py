@@ -286,7 +286,7 @@ def teach(
             episodes.append(ep)
             previous = ep
             if on_episode is not None:
-                on_episode(ep, w)
+                on_episode(ep, w[:reward_spec.n_features])  # the weights over phi (w_abs aside)
             if green:
                 break
     finally:
