@@ -54,7 +54,7 @@ def test_green_light_pairs_and_no_comparisons() -> None:
     assert green[4:] == [(4, 0), (4, 1), (4, 2), (4, 3)]
     zero = make_session(rng, spec, n_episodes=4, preferences="zero")
     zero = replace(zero, episodes=tuple(replace(e, green_light=False) for e in zero.episodes))
-    with pytest.raises(SoaprlError, match="no comparison"):
-        get_learner("bt").learn([zero], spec)
+    nothing = get_learner("bt").learn([zero], spec)  # no data: the prior's optimum
+    assert nothing.config["comparisons"] == 0 and np.all(nothing.w == 0)
     with pytest.raises(SoaprlError, match="l2"):
         BradleyTerryConfig(l2=0.0)

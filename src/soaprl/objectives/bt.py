@@ -100,10 +100,8 @@ class BradleyTerryLearner:
         rows = [f[a] - f[b] for s, f in zip(sessions, tf.features, strict=True)
                 for a, b in comparison_pairs(s, green)]
         k = tf.features[0].shape[1]
-        if not rows:
-            raise SoaprlError("the sessions hold no comparison (every preference is 0): "
-                              "Bradley-Terry has nothing to fit")
-        diffs = np.stack(rows)
+        # No comparison (every preference 0, no green light): the prior's optimum, w = 0.
+        diffs = np.stack(rows) if rows else np.zeros((0, k))
         res = minimize(bt_loss, np.zeros(k), args=(diffs, self.config.l2), jac=True,
                        method="L-BFGS-B", options={"maxiter": self.config.max_iter})
         if not np.all(np.isfinite(res.x)):

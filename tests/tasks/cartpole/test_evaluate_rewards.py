@@ -16,7 +16,7 @@ def test_evaluate_smoke(tmp_path) -> None:
     result = evaluate(cfg)
     json.dumps(result, allow_nan=False)
     methods = {r["method"] for r in result["rows"]}
-    assert methods == {"soap", "reirl", "reirlp", "perceptron", "random"}
+    assert methods == {"soap", "reirl", "reirlp", "perceptron", "bt", "random"}
     for row in result["rows"]:
         assert 0.0 <= row["epic"] <= 1.0
         assert row["rho_other_seeds"] is None  # one seed: no other seeds' episodes
