@@ -84,7 +84,7 @@ def _results_kind(path: Path) -> bool:
             row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
         finally:
             conn.close()
-    except sqlite3.Error:
+    except (sqlite3.Error, UnicodeDecodeError):  # a flipped byte can make the text invalid UTF-8
         return False  # the session reader says what is wrong with it
     return row is not None and row[0] == KIND
 
