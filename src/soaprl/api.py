@@ -62,13 +62,22 @@ def default_session_path(task: str, teacher: str, seed: int) -> Path:
     return Path("runs") / "sessions" / f"{task}-{teacher}-seed{seed}-{stamp}.db"
 
 
+def coach_config(task: Task, credit_assignment: bool | None) -> CoachConfig:
+    """COACH's settings for ``credit_assignment`` (None: automatic, on for late teachers)."""
+    if credit_assignment is False:
+        return CoachConfig.without_credit_assignment()
+    if credit_assignment is True:
+        return CoachConfig().resolved(task.dt, teacher_reacts_late=True)
+    return CoachConfig()
+
+
 def teach(
     task: TaskLike = "cartpole",
     *,
     teacher: str | Teacher = "noisy",
     seed: int = 0,
     session: str | Path | None = None,
-    max_episodes: int = 100,
+    max_episodes: int | None = None,
     env_options: Mapping[str, Any] | None = None,
     init_reward: RewardLike | None = None,
     init_policy: SessionLike | None = None,
@@ -78,6 +87,8 @@ def teach(
     soap_alpha: float = 1.0,
     on_episode: EpisodeCallback | None = None,
     speed: float = 0.5,
+    keys: Any = None,
+    extra_meta: Mapping[str, Any] | None = None,
 ) -> TeachResult:
     """Teach ``task`` with corrections (COACH) and learn its SOAP reward (Algorithm 3).
 
@@ -92,7 +103,8 @@ def teach(
             :class:`~soaprl.teachers.base.Teacher`.
         seed: Seed of the simulated teacher's noise.
         session: The session file to write (or, with ``resume``, to continue).
-        max_episodes: Stop after this many episodes even without the green light.
+        max_episodes: Stop after this many episodes even without the green light (default
+            100; a resumed session keeps its own budget unless this is given).
         env_options: Options of the task's env (``init_state``, masses, ...).
         init_reward: A reward whose weights start SOAP (the paper's second run).
         init_policy: A session whose final policy and human-feedback model to continue.
@@ -103,6 +115,9 @@ def teach(
         soap_alpha: SOAP's step size alpha (eq. 5).
         on_episode: Called with each finished episode and the SOAP weights after it.
         speed: Playback speed of the keyboard teacher's window (1 = real time).
+        keys: The keyboard teacher's keymap (a :class:`~soaprl.teachers.keys.KeyMap` or a
+            TOML file; None: ``$SOAPRL_KEYS``, else ``~/.config/soaprl/keys.toml``).
+        extra_meta: JSON-ready entries added to a new session's metadata (e.g. a study's).
 
     Returns:
         The :class:`~soaprl.teaching.TeachResult`: the session as recorded, the SOAP reward,
@@ -117,34 +132,35 @@ def teach(
     path = Path(session) if session is not None else default_session_path(spec.name, preset, seed)
     if not resume and path.exists():
         raise SoaprlError(f"{path} already exists; pass resume=True to continue it")
-    if max_episodes < 1:
+    if max_episodes is not None and max_episodes < 1:
         raise SoaprlError("max_episodes must be at least 1")
-    coach = CoachConfig()
-    if credit_assignment is False:
-        coach = CoachConfig.without_credit_assignment()
-    elif credit_assignment is True:
-        coach = CoachConfig().resolved(spec.dt, teacher_reacts_late=True)
+    coach = coach_config(spec, credit_assignment)
     options = dict(env_options or {})
     try:  # bad env options fail here, before a session file exists
         spec.make_env(**{**spec.default_env_options, **options})
     except TypeError as exc:
         raise SoaprlError(f"bad env option for {spec.name}: {exc}") from None
     config = TeachConfig(task=ref, teacher=preset, seed=seed, env_options=options,
-                         max_episodes=max_episodes, soap_alpha=soap_alpha, coach=coach,
-                         criterion=criterion)
+                         max_episodes=100 if max_episodes is None else max_episodes,
+                         soap_alpha=soap_alpha, coach=coach, criterion=criterion)
     reward0 = _reward(init_reward, spec) if init_reward is not None else None
     # A session, not a bare policy: teaching continues its human-feedback model too.
     session0 = _as_session(init_policy) if init_policy is not None else None
     person = None
     if teacher == "keyboard":
+        from soaprl.store.sessions import read_meta
         from soaprl.teachers.keyboard import KeyboardTeacher
 
-        person = KeyboardTeacher.for_task(spec, speed=speed, env_options=options)
+        # Draw the env the session teaches on (a resumed session keeps its own options).
+        drawn = read_meta(path)["config"]["env_options"] if resume else options
+        person = KeyboardTeacher.for_task(spec, speed=speed, keymap=keys, env_options=drawn)
     elif not isinstance(teacher, str):
         person = teacher
     try:
         return run_teach(config, path, teacher=person, init_reward=reward0, init_policy=session0,
-                         resume=resume, on_episode=on_episode)
+                         resume=resume, on_episode=on_episode,
+                         max_episodes=max_episodes if resume else None,
+                         extra_meta=dict(extra_meta) if extra_meta else None)
     finally:
         if teacher == "keyboard" and person is not None:
             person.close()

@@ -20,6 +20,9 @@ from soaprl.policy import LinearPolicy
 
 #: Reaction delays of people correcting a robot, seconds (credit-assignment window).
 CREDIT_WINDOW_S = (0.1, 0.3)
+#: Steps a correction may arrive after the frame it was given on (a browser's network lag)
+#: and still be credited to what the person saw (:meth:`Coach.step`'s ``lag``).
+MAX_LAG_STEPS = 250
 
 
 @dataclass(frozen=True)
@@ -100,15 +103,16 @@ class Coach:
         weights = np.asarray(config.credit_weights or np.ones(len(delays)), dtype=float)
         self._delays = delays
         self._weights = weights / weights.sum()
-        self._history: deque[np.ndarray] = deque(maxlen=int(delays.max()) + 1)
+        self._history: deque[np.ndarray] = deque(maxlen=int(delays.max()) + 1 + MAX_LAG_STEPS)
 
     def start_episode(self) -> None:
         """Forget the previous episode's features (credit never crosses episodes)."""
         self._history.clear()
 
-    def credited_features(self) -> np.ndarray:
-        """Weighted average of the remembered features at the credit delays."""
-        n = len(self._history)
+    def credited_features(self, lag: int = 0) -> np.ndarray:
+        """Weighted average of the remembered features at the credit delays (counted back from
+        ``lag`` steps ago: the step whose frame the person was looking at)."""
+        n = len(self._history) - min(max(int(lag), 0), len(self._history) - 1)
         total, wsum = None, 0.0
         for d, w in zip(self._delays, self._weights, strict=True):
             if d < n:
@@ -121,13 +125,17 @@ class Coach:
             return self._history[0]
         return total / wsum
 
-    def step(self, features: np.ndarray, h: np.ndarray) -> bool:
-        """Remember this step's features and apply correction ``h``; True if it changed theta."""
+    def step(self, features: np.ndarray, h: np.ndarray, lag: int = 0) -> bool:
+        """Remember this step's features and apply correction ``h``; True if it changed theta.
+
+        ``lag``: the correction concerns the frame shown ``lag`` steps ago (it travelled over a
+        network), so its credit is counted back from that step instead of this one.
+        """
         self._history.append(features)
         h = np.asarray(h)
         if not np.any(h):
             return False
-        f = self.credited_features()
+        f = self.credited_features(lag)
         cfg = self.config
         for i in np.flatnonzero(h):
             hi = float(h[i])

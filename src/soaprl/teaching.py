@@ -79,6 +79,86 @@ class TeachResult:
 EpisodeCallback = Callable[[Episode, np.ndarray], None]
 
 
+class EpisodeRun:
+    """One COACH episode (Algorithm 2) step by step: act, take a correction, update online.
+
+    :meth:`begin` resets the env and shows the first state; each :meth:`step` takes the
+    correction h for the state on show (whoever gave it: a simulated teacher, keys in a
+    window or in a browser), updates the policy and steps the env, until it returns True;
+    :meth:`episode` is the finished episode. :func:`run_episode` and
+    :class:`TeachingSession` both run episodes through it.
+    """
+
+    def __init__(self, env: Any, policy: LinearPolicy, coach: Coach | None, index: int) -> None:
+        self.env = env
+        self.policy = policy
+        self.coach = coach
+        self.index = index
+        self.t = 0
+        self.done = False
+        self._states: list[np.ndarray] = []
+        self._actions: list[np.ndarray] = []
+        self._hs: list[np.ndarray] = []
+        self._total = 0.0
+        self._terminated = False
+
+    def begin(self) -> np.ndarray:
+        """Reset the env; the observation of the first step."""
+        obs, info = self.env.reset()
+        if self.coach is not None:
+            self.coach.start_episode()
+        self._show(np.asarray(obs, dtype=np.float64), info)
+        return self.obs
+
+    def _show(self, obs: np.ndarray, info: dict) -> None:
+        if not np.all(np.isfinite(obs)):
+            raise SoaprlError(f"episode {self.index}: the env produced a non-finite state {obs.tolist()}")
+        self.obs = obs
+        # The full state on show (what a teacher judges and a window draws), and the action
+        # about to be taken in it.
+        self.state = np.asarray(info.get("state", obs))
+        self._f = self.policy.spec(obs)
+        self.action = self.policy.act_features(self._f)
+
+    def step(self, h: np.ndarray | None = None, lag: int = 0) -> bool:
+        """Apply correction ``h`` (None: none) to the step on show, then step; True at the end.
+
+        ``lag``: the correction was given on the frame of ``lag`` steps ago (see
+        :meth:`soaprl.coach.Coach.step`); it is recorded at this step, where it acted.
+        """
+        if self.done:
+            raise SoaprlError(f"episode {self.index} is over; begin the next one")
+        no_h = np.zeros(self.policy.action_dim, dtype=np.int8)
+        h = no_h if h is None else np.asarray(h)
+        self._states.append(self.obs)
+        self._actions.append(self.action)
+        self._hs.append(h.astype(np.int8))
+        if self.coach is not None:
+            self.coach.step(self._f, h, lag)
+        obs, reward, terminated, truncated, info = self.env.step(self.action)
+        self._total += float(reward)
+        self.t += 1
+        if terminated or truncated:
+            self.done = True
+            self._terminated = bool(terminated)
+        else:
+            self._show(np.asarray(obs, dtype=np.float64), info)
+        return self.done
+
+    def episode(self) -> Episode:
+        """The finished episode (no preference or green light yet)."""
+        if not self.done:
+            raise SoaprlError(f"episode {self.index} is still running")
+        return Episode(
+            index=self.index,
+            states=np.array(self._states),
+            actions=np.array(self._actions),
+            corrections=np.array(self._hs, dtype=np.int8),
+            baseline_return=self._total,
+            terminated=self._terminated,
+        )
+
+
 def run_episode(
     env: Any,
     policy: LinearPolicy,
@@ -86,41 +166,15 @@ def run_episode(
     teacher: Teacher | None,
     index: int,
 ) -> Episode:
-    """One COACH episode (Algorithm 2): act, get corrections, update the policy online."""
-    obs, info = env.reset()
-    obs = np.asarray(obs, dtype=np.float64)
+    """One COACH episode (Algorithm 2) with ``teacher`` correcting every step (None: no one)."""
+    run = EpisodeRun(env, policy, coach, index)
+    obs = run.begin()
     if teacher is not None:
         teacher.start_episode(index, obs)
-    if coach is not None:
-        coach.start_episode()
-    states, actions, hs = [], [], []
-    total = 0.0
-    terminated = False
-    no_h = np.zeros(policy.action_dim, dtype=np.int8)
     while True:
-        if not np.all(np.isfinite(obs)):
-            raise SoaprlError(f"episode {index}: the env produced a non-finite state {obs.tolist()}")
-        f = policy.spec(obs)
-        action = policy.act_features(f)
-        h = no_h if teacher is None else np.asarray(teacher.correction(info.get("state", obs), action))
-        states.append(obs)
-        actions.append(action)
-        hs.append(h.astype(np.int8))
-        if coach is not None:
-            coach.step(f, h)
-        obs, reward, terminated, truncated, info = env.step(action)
-        obs = np.asarray(obs, dtype=np.float64)
-        total += float(reward)
-        if terminated or truncated:
-            break
-    return Episode(
-        index=index,
-        states=np.array(states),
-        actions=np.array(actions),
-        corrections=np.array(hs, dtype=np.int8),
-        baseline_return=total,
-        terminated=bool(terminated),
-    )
+        h = None if teacher is None else teacher.correction(run.state, run.action)
+        if run.step(h):
+            return run.episode()
 
 
 def _session_meta(
@@ -142,6 +196,226 @@ def _session_meta(
     }
 
 
+class TeachingSession:
+    """Algorithm 3 step by step: the one teaching loop, whoever drives it.
+
+    The blocking :func:`teach` drives it with a :class:`~soaprl.teachers.base.Teacher` (a
+    simulated one or the pygame window); the study server drives it from a browser's keys.
+    Per episode: :meth:`begin_episode`, :meth:`step` with each step's correction until it
+    returns True, :meth:`episode` (the finished episode, to judge), :meth:`end_episode` with
+    the preference (the SOAP update), :meth:`commit` with the green light (one transaction in
+    the session file). :meth:`abandon` drops an episode in progress (Esc, a dropped
+    connection); :meth:`finish` closes the file and returns the :class:`TeachResult`.
+
+    ``simulated``: the config's preset teaches (its noise decides COACH's credit assignment;
+    :meth:`simulated_teacher` builds it); False: a person, who reacts late.
+    """
+
+    def __init__(
+        self,
+        config: TeachConfig,
+        session_path: str | Path,
+        *,
+        simulated: bool,
+        env: Any = None,
+        init_reward: LinearReward | None = None,
+        init_policy: Session | None = None,
+        resume: bool = False,
+        max_episodes: int | None = None,
+        extra_meta: dict[str, Any] | None = None,
+    ) -> None:
+        session_path = Path(session_path)
+        self.path = session_path
+        self.previous: Episode | None = None
+        if resume:
+            done = read_session(session_path)
+            config = TeachConfig.from_dict(done.config["config"])
+            if done.episodes and done.episodes[-1].green_light:
+                raise SoaprlError(f"{session_path}: the session already finished (green light given)")
+            changed = {}
+            if max_episodes is not None and max_episodes != config.max_episodes:
+                if max_episodes <= len(done.episodes):
+                    raise SoaprlError(f"{session_path}: the session has {len(done.episodes)} episodes; "
+                                      f"--max-episodes {max_episodes} leaves none to teach")
+                changed["max_episodes"] = [config.max_episodes, max_episodes]
+                config = replace(config, max_episodes=max_episodes)
+        self.config = config
+        task = get_task(config.task)
+        self.task = task
+        if resume:
+            task.check_identity(done.config, str(session_path))
+        if env is None:
+            env = task.make_env(**{**task.default_env_options, **config.env_options})
+        self.env = env
+        policy_spec, reward_spec = task.policy_features(), task.reward_features()
+        self.reward_spec = reward_spec
+        # The env decides the action size: a task's env options may change the active joints.
+        action_dim = int(np.prod(env.action_space.shape))
+        policy = LinearPolicy(policy_spec, action_dim=action_dim)
+        psi = None
+        w = np.zeros(reward_spec.n_features)
+        self.init_reward = init_reward
+        if init_reward is not None:
+            init_reward.check_task(task.name, reward_spec, task_hash=task.source_hash)
+            w = init_reward.w.copy()
+        if init_policy is not None:
+            if init_policy.task != task.name or init_policy.policy_theta is None:
+                raise SoaprlError("--init-policy needs a finished session of the same task")
+            task.check_identity(init_policy.config, "--init-policy")
+            policy = LinearPolicy(policy_spec, init_policy.policy_theta.copy())
+            if policy.action_dim != action_dim:
+                raise SoaprlError(
+                    f"--init-policy has {policy.action_dim} action dims, this env has {action_dim}"
+                )
+            psi = init_policy.psi
+        self.episodes: list[Episode] = []
+        if resume:
+            if done.episodes:
+                policy = LinearPolicy(policy_spec, done.policy_theta.copy())
+                psi = done.psi
+                w = done.weights[-1].copy()
+                self.previous = done.episodes[-1]
+            else:
+                w = done.w_init.copy()
+            self.episodes = list(done.episodes)
+        self.policy = policy
+        self.w = w
+        self.noise = None
+        if simulated:
+            chosen = {} if config.criterion is None else {"criterion": config.criterion}
+            self.noise = preset(config.teacher, dt=task.dt, max_episodes=config.max_episodes,
+                                **chosen, **config.noise_overrides)
+        # A person reacts late; an anticipating simulated teacher corrects the present state.
+        reacts_late = self.noise is None or self.noise.corrections_lag
+        self.coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
+        if resume:
+            self.writer = SessionWriter.append_to(session_path)
+            if changed:
+                # Recorded, so the file says what the rest of it was taught under.
+                self.writer.record_meta("config", config.to_dict())
+                self.writer.record_meta("resumes", [*done.config.get("resumes", []),
+                                                    {"episodes_done": len(done.episodes),
+                                                     "changed": changed}])
+        else:
+            extra = {"init_reward": init_reward.sessions if init_reward else None,
+                     "init_policy": init_policy.content_hash if init_policy else None,
+                     "coach_resolved": self.coach.config.to_dict(), **(extra_meta or {})}
+            self.writer = SessionWriter.create(session_path,
+                                               _session_meta(config, task, w, action_dim, extra))
+        self.theta_start = policy.theta.copy()
+        self.run: EpisodeRun | None = None
+        self._judged: Episode | None = None
+        self.green = False
+
+    def simulated_teacher(self) -> Teacher:
+        """The config's simulated teacher, seeded by (seed, episodes done) so a resumed session
+        is reproducible too."""
+        if self.noise is None:
+            raise SoaprlError("this teaching session is taught by a person, not a simulated teacher")
+        rng = np.random.default_rng([self.config.seed, len(self.episodes)])
+        return self.task.make_teacher(self.noise, rng, self.env)
+
+    @property
+    def finished(self) -> bool:
+        """The green light was given or the episode budget is spent."""
+        return self.green or len(self.episodes) >= self.config.max_episodes
+
+    def begin_episode(self) -> np.ndarray:
+        """Start the next episode; the observation of its first step."""
+        if self.finished:
+            raise SoaprlError(f"{self.path}: the session is finished")
+        self.run = EpisodeRun(self.env, self.policy, self.coach, self.writer.next_index)
+        self._judged = None
+        return self.run.begin()
+
+    def step(self, h: np.ndarray | None = None, lag: int = 0) -> bool:
+        """One step of the running episode under correction ``h`` (see :meth:`EpisodeRun.step`)."""
+        if self.run is None:
+            raise SoaprlError("no episode is running; begin_episode first")
+        return self.run.step(h, lag)
+
+    def episode(self) -> Episode:
+        """The finished episode in hand, before its preference (what the teacher judges)."""
+        if self.run is None:
+            raise SoaprlError("no episode is running")
+        return self.run.episode()
+
+    def end_episode(self, preference: int) -> Episode:
+        """Judge the finished episode against the previous one (+1 better, -1 worse, 0 can't
+        tell; ignored for the first) and move the SOAP weights (eq. 5)."""
+        ep = self.episode()
+        pref = 0 if self.previous is None else int(preference)
+        if self.previous is not None:
+            if pref not in (-1, 0, 1):
+                raise SoaprlError(f"a preference must be -1, 0 or +1, got {preference}")
+            self.w = soap_update(
+                self.w,
+                self.reward_spec.summed(self.previous.states),
+                self.reward_spec.summed(ep.states),
+                pref,
+                self.config.soap_alpha,
+            )
+        self._judged = replace(ep, preference=pref, extra=_episode_extras(self.task, ep))
+        return self._judged
+
+    def commit(self, green_light: bool, extra: dict[str, Any] | None = None) -> Episode:
+        """Record the judged episode (the budget's last one gets the green light anyway);
+        ``extra`` adds JSON-ready fields to the episode's extras (e.g. a browser's latencies)."""
+        if self._judged is None:
+            raise SoaprlError("no judged episode to commit; end_episode first")
+        ep = self._judged
+        green = bool(green_light) or ep.index + 1 >= self.config.max_episodes
+        ep = replace(ep, green_light=green, extra={**ep.extra, **(extra or {})})
+        self.writer.append(ep, self.w, self.policy.theta, self.coach.psi)
+        self.episodes.append(ep)
+        self.previous = ep
+        self.green = green
+        self.run, self._judged = None, None
+        return ep
+
+    def abandon(self) -> None:
+        """Drop the episode in progress (its COACH updates stay in the live policy until
+        :meth:`finish`, which returns the policy as saved)."""
+        self.run, self._judged = None, None
+
+    def finish(self, teacher: Teacher | None = None, stopped: TeachingStopped | None = None
+               ) -> TeachResult:
+        """Close the session file and read it back; ``teacher.satisfied`` (a simulated
+        teacher's) judges whether the task is solved, else the green light does."""
+        self.writer.close()
+        task, config = self.task, self.config
+        session = read_session(self.path)
+        policy = self.policy
+        if stopped is not None or self.run is not None:
+            # COACH already moved the policy during a dropped episode: return what was saved.
+            theta = session.policy_theta if session.episodes else self.theta_start
+            policy = LinearPolicy(task.policy_features(), theta.copy())
+        init = self.init_reward
+        reward = LinearReward(
+            spec=self.reward_spec,
+            w=self.w,
+            task=task.name,
+            task_hash=task.source_hash,
+            method="soap",
+            sessions=[*(init.sessions if init else []), session.content_hash],
+            config={"soap_alpha": config.soap_alpha, "teach": config.to_dict()},
+        )
+        last = session.episodes[-1] if session.episodes else None
+        satisfied = getattr(teacher, "satisfied", None)
+        if last is None:
+            solved = False
+        elif satisfied is not None:
+            solved = bool(satisfied(last))
+        else:  # a person: the green light is the verdict
+            solved = last.green_light
+        return TeachResult(session=session, reward=reward, policy=policy, solved=solved,
+                           stopped=stopped)
+
+    def close(self) -> None:
+        """Close the session file (every committed episode is on disk)."""
+        self.writer.close()
+
+
 def teach(
     config: TeachConfig,
     session_path: str | Path,
@@ -152,6 +426,7 @@ def teach(
     resume: bool = False,
     on_episode: EpisodeCallback | None = None,
     max_episodes: int | None = None,
+    extra_meta: dict[str, Any] | None = None,
 ) -> TeachResult:
     """Run Algorithm 3 until the green light, recording into ``session_path``.
 
@@ -159,141 +434,43 @@ def teach(
     ``init_reward`` gives w_1 (the paper's second run); ``init_policy`` starts the policy and
     the human model from an earlier session's; ``resume`` continues ``session_path`` itself,
     with the session's own config except ``max_episodes`` when given (the new budget is
-    recorded in the session's meta, under ``resumes``).
+    recorded in the session's meta, under ``resumes``); ``extra_meta`` adds entries to a new
+    session's metadata. The loop is a
+    :class:`TeachingSession` driven by the teacher.
     """
-    session_path = Path(session_path)
-    previous: Episode | None = None
-    if resume:
-        done = read_session(session_path)
-        config = TeachConfig.from_dict(done.config["config"])
-        if done.episodes and done.episodes[-1].green_light:
-            raise SoaprlError(f"{session_path}: the session already finished (green light given)")
-        changed = {}
-        if max_episodes is not None and max_episodes != config.max_episodes:
-            if max_episodes <= len(done.episodes):
-                raise SoaprlError(f"{session_path}: the session has {len(done.episodes)} episodes; "
-                                  f"--max-episodes {max_episodes} leaves none to teach")
-            changed["max_episodes"] = [config.max_episodes, max_episodes]
-            config = replace(config, max_episodes=max_episodes)
-    task = get_task(config.task)
-    if resume:
-        task.check_identity(done.config, str(session_path))
     # A teacher that watches the env it teaches (the keyboard window drawing the live frame)
-    # brings that env; everyone else gets one made here.
+    # brings that env; everyone else gets one made by the session.
     env = getattr(teacher, "env", None) if teacher is not None else None
-    if env is None:
-        env = task.make_env(**{**task.default_env_options, **config.env_options})
-    policy_spec, reward_spec = task.policy_features(), task.reward_features()
-    # The env decides the action size: a task's env options may change the active joints.
-    action_dim = int(np.prod(env.action_space.shape))
-    policy = LinearPolicy(policy_spec, action_dim=action_dim)
-    psi = None
-    w = np.zeros(reward_spec.n_features)
-    if init_reward is not None:
-        init_reward.check_task(task.name, reward_spec, task_hash=task.source_hash)
-        w = init_reward.w.copy()
-    if init_policy is not None:
-        if init_policy.task != task.name or init_policy.policy_theta is None:
-            raise SoaprlError("--init-policy needs a finished session of the same task")
-        task.check_identity(init_policy.config, "--init-policy")
-        policy = LinearPolicy(policy_spec, init_policy.policy_theta.copy())
-        if policy.action_dim != action_dim:
-            raise SoaprlError(
-                f"--init-policy has {policy.action_dim} action dims, this env has {action_dim}"
-            )
-        psi = init_policy.psi
-    episodes: list[Episode] = []
-    if resume:
-        if done.episodes:
-            policy = LinearPolicy(policy_spec, done.policy_theta.copy())
-            psi = done.psi
-            w = done.weights[-1].copy()
-            previous = done.episodes[-1]
-        else:
-            w = done.w_init.copy()
-        episodes = list(done.episodes)
-    noise = None
+    session = TeachingSession(config, session_path, simulated=teacher is None, env=env,
+                              init_reward=init_reward, init_policy=init_policy, resume=resume,
+                              max_episodes=max_episodes, extra_meta=extra_meta)
     if teacher is None:
-        chosen = {} if config.criterion is None else {"criterion": config.criterion}
-        noise = preset(config.teacher, dt=task.dt, max_episodes=config.max_episodes,
-                       **chosen, **config.noise_overrides)
-        # Resuming reseeds from (seed, episodes done) so the rest is reproducible too.
-        rng = np.random.default_rng([config.seed, len(episodes)])
-        teacher = task.make_teacher(noise, rng, env)
-    # A person reacts late; an anticipating simulated teacher corrects the present state.
-    reacts_late = noise is None or noise.corrections_lag
-    coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
-    if resume:
-        writer = SessionWriter.append_to(session_path)
-        if changed:
-            # Recorded, so the file says what the rest of it was taught under.
-            writer.record_meta("config", config.to_dict())
-            writer.record_meta("resumes", [*done.config.get("resumes", []),
-                                           {"episodes_done": len(done.episodes), "changed": changed}])
-    else:
-        extra = {"init_reward": init_reward.sessions if init_reward else None,
-                 "init_policy": init_policy.content_hash if init_policy else None,
-                 "coach_resolved": coach.config.to_dict()}
-        writer = SessionWriter.create(session_path, _session_meta(config, task, w, action_dim, extra))
+        teacher = session.simulated_teacher()
     stopped: TeachingStopped | None = None
-    theta_start = policy.theta.copy()
     try:
-        while len(episodes) < config.max_episodes:
-            index = writer.next_index
-            _tell_reward(teacher, w)
+        while not session.finished:
+            _tell_reward(teacher, session.w)
             try:
-                ep = run_episode(env, policy, coach, teacher, index)
+                obs = session.begin_episode()
+                assert session.run is not None
+                run = session.run
+                teacher.start_episode(run.index, obs)
+                while not session.step(teacher.correction(run.state, run.action)):
+                    pass
+                ep = session.episode()
+                previous = session.previous
                 pref = 0 if previous is None else int(teacher.preference(ep, previous))
             except TeachingStopped as exc:
                 # Esc: the episode in progress is dropped, every finished one is on disk.
                 stopped = exc
                 break
-            if previous is not None:
-                if pref not in (-1, 0, 1):
-                    raise SoaprlError(f"a preference must be -1, 0 or +1, got {pref}")
-                w = soap_update(
-                    w,
-                    reward_spec.summed(previous.states),
-                    reward_spec.summed(ep.states),
-                    pref,
-                    config.soap_alpha,
-                )
-            ep = replace(ep, preference=pref, extra=_episode_extras(task, ep))
-            green = bool(teacher.green_light([*episodes, ep])) or index + 1 >= config.max_episodes
-            ep = replace(ep, green_light=green)
-            writer.append(ep, w, policy.theta, coach.psi)
-            episodes.append(ep)
-            previous = ep
+            ep = session.end_episode(pref)
+            ep = session.commit(bool(teacher.green_light([*session.episodes, ep])))
             if on_episode is not None:
-                on_episode(ep, w)
-            if green:
-                break
+                on_episode(ep, session.w)
     finally:
-        writer.close()
-    session = read_session(session_path)
-    if stopped is not None:
-        # COACH already moved the policy during the dropped episode: return what was saved.
-        theta = session.policy_theta if session.episodes else theta_start
-        policy = LinearPolicy(policy_spec, theta.copy())
-    reward = LinearReward(
-        spec=reward_spec,
-        w=w,
-        task=task.name,
-        task_hash=task.source_hash,
-        method="soap",
-        sessions=[*(init_reward.sessions if init_reward else []), session.content_hash],
-        config={"soap_alpha": config.soap_alpha, "teach": config.to_dict()},
-    )
-    last = session.episodes[-1] if session.episodes else None
-    satisfied = getattr(teacher, "satisfied", None)
-    if last is None:
-        solved = False
-    elif satisfied is not None:
-        solved = bool(satisfied(last))
-    else:  # a person: the green light is the verdict
-        solved = last.green_light
-    return TeachResult(session=session, reward=reward, policy=policy, solved=solved,
-                       stopped=stopped)
+        session.close()
+    return session.finish(teacher, stopped)
 
 
 def _tell_reward(teacher: Teacher, w: np.ndarray) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,18 +69,15 @@ def teach(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Teach TASK with corrections; record the session and learn the SOAP reward."""
-    from soaprl.coach import CoachConfig
+    from soaprl.api import coach_config
+    from soaprl.api import teach as api_teach
     from soaprl.objectives.reward import LinearReward
     from soaprl.paths import check_new_file, temp_artifact_name
     from soaprl.store.sessions import read_session, session_temp_name
     from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
-    from soaprl.teaching import TeachConfig
-    from soaprl.teaching import teach as run_teach
 
     spec_task = get_task(task)
-    # A task file is recorded by its absolute path, so --resume works from any directory.
-    task_ref = spec_task.source if spec_task.source_hash is not None else spec_task.name
     if teacher not in (*PRESETS, "keyboard"):
         raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
     if max_episodes < 1:
@@ -98,20 +94,11 @@ def teach(
         default = spec_task.default_env_options.get("init_state")
         size = len(default) if default is not None else None
         env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
-    coach = CoachConfig()
-    if credit_assignment is False:
-        coach = CoachConfig.without_credit_assignment()
-    elif credit_assignment is True:
-        coach = CoachConfig().resolved(spec_task.dt, teacher_reacts_late=True)
-    config = TeachConfig(
-        task=task_ref, teacher=teacher, seed=seed, env_options=env_options,
-        max_episodes=max_episodes, coach=coach, criterion=criterion,
-    )
+    coach = coach_config(spec_task, credit_assignment)
     # Build the env once up front so bad parameters fail before any file is written.
     env_options = check_env_options(spec_task, env_options)
     if resume is None:
         check_start(spec_task, env_options)
-    config = replace(config, env_options=env_options)
     if resume is not None:
         _check_resume(ctx, resume, spec_task, session, dict(
             teacher=teacher, seed=seed, criterion=criterion, coach=coach.to_dict(),
@@ -138,7 +125,6 @@ def teach(
     # Checked now, not after minutes of teaching; a resumed session's own reward is replaced.
     check_new_file(reward_path, "reward file", longest=temp_artifact_name(reward_path),
                    overwrite=resume is not None, force_hint="--reward-out with another name")
-    person = None
     if resume is not None:
         from soaprl.store.sessions import read_meta
 
@@ -147,14 +133,6 @@ def teach(
         taught_by = recorded.get("teacher")
         if taught_by == "keyboard" and teacher != "keyboard":
             raise SoaprlError(f"{resume} was taught with --teacher keyboard; resume it with that")
-    if teacher == "keyboard":
-        from soaprl.store.sessions import read_meta
-        from soaprl.teachers.keyboard import KeyboardTeacher
-
-        # Draw the env the session teaches on (a resumed session keeps its own options).
-        drawn = env_options if resume is None else read_meta(resume)["config"]["env_options"]
-        person = KeyboardTeacher.for_task(spec_task, speed=speed, keymap=keys, env_options=drawn)
-
     kept = {"episodes": 0 if resume is None else len(read_session(resume, with_steps=False).episodes)}
     interrupt.set_note(lambda: f"{kept['episodes']} episodes kept in {session_path}; resume with: "
                                f"soaprl teach {task} --resume {session_path}")
@@ -168,15 +146,14 @@ def teach(
             + ("  [green light]" if ep.green_light else "")
         )
 
-    try:
-        result = run_teach(
-            config, session_path, teacher=person, init_reward=reward0, init_policy=policy0,
-            resume=resume is not None, on_episode=progress,
-            max_episodes=max_episodes if _given(ctx, "max_episodes") else None,
-        )
-    finally:
-        if person is not None:
-            person.close()
+    # The same front door as the Python API's (which opens and closes a keyboard window).
+    result = api_teach(
+        spec_task, teacher=teacher, seed=seed, session=session_path,
+        max_episodes=max_episodes if resume is None or _given(ctx, "max_episodes") else None,
+        env_options=env_options, init_reward=reward0, init_policy=policy0,
+        resume=resume is not None, criterion=criterion, credit_assignment=credit_assignment,
+        on_episode=progress, speed=speed, keys=keys,
+    )
     result.reward.save(reward_path)
     eps = result.session.episodes
     solved = result.solved
