@@ -11,7 +11,8 @@ from soaprl.cli import app, interrupt
 from soaprl.errors import SoaprlError
 
 #: Command modules; each registers its commands on import.
-COMMAND_MODULES = ("teach", "inspect", "learn", "train", "reproduce", "demo", "tasks", "export")
+COMMAND_MODULES = ("teach", "inspect", "learn", "train", "reproduce", "demo", "tasks", "export",
+                   "serve")
 
 
 def _load_commands() -> None:

@@ -38,7 +38,7 @@ import pygame  # noqa: E402
 from soaprl.errors import SoaprlError  # noqa: E402
 from soaprl.features import RBFSpec  # noqa: E402
 from soaprl.teachers.base import TeachingStopped  # noqa: E402
-from soaprl.teachers.keys import KeyMap  # noqa: E402
+from soaprl.teachers.keys import KeyMap, KeyState  # noqa: E402
 from soaprl.teachers.view import TaskView, generic_view  # noqa: E402
 from soaprl.trajectory import Episode  # noqa: E402
 
@@ -184,8 +184,7 @@ class KeyboardTeacher:
         self._w: np.ndarray | None = None
         self._need_ready = True
         self._stop_before_next = False
-        self._held: set[str] = set()
-        self._pressed: set[str] = set()
+        self._keys = KeyState(view.directions, action_dim)
         self._paused = False
         self._deadline: float | None = None
         self.episode = 0
@@ -288,8 +287,7 @@ class KeyboardTeacher:
         self.last_correction = None
         self.reward_now = None
         self.reward_sum = 0.0
-        self._held.clear()
-        self._pressed.clear()
+        self._keys.clear()
         self._paused = False
         self._deadline = None
         self._active[:] = 0
@@ -310,7 +308,7 @@ class KeyboardTeacher:
         if self._deadline is None or now - self._deadline > budget:
             self._deadline = now  # fell behind (or just started): do not rush to catch up
         self._deadline += budget
-        self._pressed.clear()
+        self._keys.new_frame()
         self._render("step")
         self._hook("step")
         self._read_step_keys()
@@ -502,7 +500,7 @@ class KeyboardTeacher:
                     out.append(("down" if event.type == pygame.KEYDOWN else "up", action))
             elif event.type == pygame.WINDOWFOCUSLOST:
                 # The KEYUP of a key held while focus leaves never arrives: drop held keys.
-                self._held.clear()
+                self._keys.held.clear()
         return out
 
     def _read_step_keys(self) -> None:
@@ -511,10 +509,9 @@ class KeyboardTeacher:
                 raise TeachingStopped(self.episode, during_episode=True)
             if action in DIRECTIONS:
                 if kind == "down":
-                    self._held.add(action)
-                    self._pressed.add(action)  # a tap shorter than a frame still counts
+                    self._keys.down(action)  # a tap shorter than a frame still counts
                 else:
-                    self._held.discard(action)
+                    self._keys.up(action)
             elif kind == "down" and action == "pause":
                 self._paused = not self._paused
 
@@ -525,7 +522,7 @@ class KeyboardTeacher:
             self._read_step_keys()
             self.sleep(1.0 / PROMPT_FPS)
         # Keys tapped while paused do not correct the step shown when the pause ends.
-        self._pressed.clear()
+        self._keys.new_frame()
 
     def _ask(self, phase: str, lines: Sequence[str], allowed: set[str]) -> str:
         """Show ``lines`` over the last picture until a key of ``allowed`` (or close) comes."""
@@ -539,9 +536,9 @@ class KeyboardTeacher:
                     return "close"
                 if action in DIRECTIONS:
                     if kind == "down":
-                        self._held.add(action)
+                        self._keys.held.add(action)
                     else:
-                        self._held.discard(action)
+                        self._keys.up(action)
                 elif kind == "down" and action == "quit" and phase == "ready":
                     raise TeachingStopped(self.episode, during_episode=True)
                 elif kind == "down" and action in allowed:
@@ -549,13 +546,7 @@ class KeyboardTeacher:
             self.sleep(1.0 / PROMPT_FPS)
 
     def _h(self) -> np.ndarray:
-        h = np.zeros(self.action_dim, dtype=np.int64)
-        for direction in self._held | self._pressed:
-            dim, sign = self.view.directions.get(direction, (-1, 0))
-            if 0 <= dim < self.action_dim:
-                h[dim] += sign
-        # Opposite keys together cancel out.
-        return np.clip(h, -1, 1).astype(np.int8)
+        return self._keys.h()
 
 
 def _signs(h: np.ndarray) -> str:

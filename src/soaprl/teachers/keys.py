@@ -26,6 +26,7 @@ from pathlib import Path
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # keep stdout clean for --json
 
+import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
 from soaprl.errors import SoaprlError  # noqa: E402
@@ -185,3 +186,53 @@ class KeyMap:
     def label(self, action: str) -> str:
         """The keys of ``action`` for on-screen hints, e.g. ``Return/C``."""
         return "/".join(key_label(c) for c in self.bindings[action])
+
+
+class KeyState:
+    """Which direction keys are down, as key events arrive: the correction h they mean.
+
+    The one place a person's keys become h, whatever carries them (the pygame window's
+    events, a browser's keydown/keyup over a socket): a held key corrects every frame it is
+    down; a tap shorter than a frame still counts on the frame it came in; opposite keys
+    cancel. ``directions`` maps a direction (``left``...) to (action dimension, sign).
+    :attr:`lag` is how many steps late the latest key event came (a browser's: the frame it
+    was given on is older than the step it arrives at); COACH credits from that frame.
+    """
+
+    def __init__(self, directions: Mapping[str, tuple[int, int]], action_dim: int) -> None:
+        self.directions = dict(directions)
+        self.action_dim = int(action_dim)
+        self.held: set[str] = set()
+        self.pressed: set[str] = set()
+        self.lag = 0
+
+    def down(self, action: str, lag: int = 0) -> None:
+        """A direction key went down (``lag`` steps before the step it is applied to)."""
+        self.held.add(action)
+        self.pressed.add(action)
+        self.lag = int(lag)
+
+    def up(self, action: str, lag: int = 0) -> None:
+        """A direction key came up."""
+        self.held.discard(action)
+        self.lag = int(lag)
+
+    def new_frame(self) -> None:
+        """A new frame is on show: forget taps of the last one."""
+        self.pressed.clear()
+
+    def clear(self) -> None:
+        """Forget every key (a new episode, focus lost)."""
+        self.held.clear()
+        self.pressed.clear()
+        self.lag = 0
+
+    def h(self) -> np.ndarray:
+        """h per action dimension (int8) for the frame on show."""
+        h = np.zeros(self.action_dim, dtype=np.int64)
+        for direction in self.held | self.pressed:
+            dim, sign = self.directions.get(direction, (-1, 0))
+            if 0 <= dim < self.action_dim:
+                h[dim] += sign
+        # Opposite keys together cancel out.
+        return np.clip(h, -1, 1).astype(np.int8)

@@ -1,0 +1,315 @@
+"""The study server's web app (Starlette): participant pages, the live socket, the dashboard.
+
+Routes (``{token}`` is a participant's random token; admin routes need the admin token as
+``?token=`` or an ``Authorization: Bearer`` header and refuse without it):
+
+- ``GET /p/{token}``: the participant's page (consent, instructions, teaching, questionnaire).
+- ``GET /api/p/{token}``: where the participant is; ``POST /api/p/{token}/consent``,
+  ``POST /api/p/{token}/questionnaire``.
+- ``WS /ws/{token}``: live teaching (:mod:`soaprl.server.live`).
+- ``GET /admin``: the dashboard; ``GET /admin/api/progress``; ``GET /admin/download/answers.csv``;
+  ``GET /admin/download/sessions.zip``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import io
+import json
+import secrets
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, JSONResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from soaprl.errors import SoaprlError
+from soaprl.server.live import Disconnected, LiveTeaching, ProtocolError, parse_message, session_path
+from soaprl.server.page import ADMIN_HTML, PARTICIPANT_HTML
+from soaprl.server.store import StudyStore, snapshot, token_hash
+from soaprl.server.study import Study
+from soaprl.task import get_task
+
+#: Largest request body the JSON routes read (bytes).
+MAX_BODY = 64 * 1024
+
+
+@dataclass
+class ServerState:
+    """What every route shares: the study, its store, the working folder, live connections."""
+
+    study: Study
+    store: StudyStore
+    root: Path
+    admin_hash: str
+    live: dict[str, asyncio.Task] = field(default_factory=dict)
+
+    def sessions_dir(self) -> Path:
+        """Where sessions are taught."""
+        return self.root / "sessions"
+
+
+def ensure_participants(study: Study, store: StudyStore, links: Path, base_url: str) -> list[str]:
+    """Create the study's missing participants (assigned counterbalanced, recorded); their links.
+
+    Tokens are shown once (written to ``links``, mode 0600) and stored only hashed.
+    """
+    new = []
+    while store.count() < study.participants:
+        position = store.count()
+        condition, tasks = study.assign(position)
+        token = secrets.token_urlsafe(18)
+        store.add_participant(token, condition.name, [t.ref for t in tasks])
+        new.append(f"{base_url}/p/{token}")
+    if new:
+        links.parent.mkdir(parents=True, exist_ok=True)
+        with open(links, "a") as fh:
+            links.chmod(0o600)
+            fh.writelines(line + "\n" for line in new)
+    return new
+
+
+def _participant(state: ServerState, token: str) -> dict[str, Any] | None:
+    if len(token) > 100:
+        return None
+    return state.store.participant(token)
+
+
+def _phase(state: ServerState, p: dict[str, Any]) -> str:
+    if p["finished"]:
+        return "done"
+    if not p["consented"]:
+        return "consent"
+    prog = state.store.participants()[p["position"]]["progress"]
+    taught = all(prog.get(ref, {}).get("green_light") for ref in p["task_order"])
+    return "questionnaire" if taught else "teach"
+
+
+def _is_admin(state: ServerState, request: Request) -> bool:
+    given = request.query_params.get("token", "")
+    auth = request.headers.get("authorization", "")
+    if auth.lower().startswith("bearer "):
+        given = auth[7:].strip()
+    return bool(given) and hmac.compare_digest(token_hash(given), state.admin_hash)
+
+
+async def _json_body(request: Request) -> Any:
+    body = await request.body()
+    if len(body) > MAX_BODY:
+        raise SoaprlError("request too large")
+    try:
+        return json.loads(body or b"{}")
+    except ValueError:
+        raise SoaprlError("request body is not JSON") from None
+
+
+def build_app(state: ServerState) -> Starlette:
+    """The Starlette app serving ``state``'s study."""
+
+    def not_found() -> JSONResponse:
+        return JSONResponse({"error": "unknown participant link"}, status_code=404)
+
+    async def page(request: Request) -> Response:
+        if _participant(state, request.path_params["token"]) is None:
+            return HTMLResponse("<h1>Unknown link</h1>", status_code=404)
+        return HTMLResponse(PARTICIPANT_HTML)
+
+    async def where(request: Request) -> Response:
+        p = _participant(state, request.path_params["token"])
+        if p is None:
+            return not_found()
+        study = state.study
+        phase = _phase(state, p)
+        out = {"title": study.title, "phase": phase, "consent": study.consent,
+               "instructions": study.instructions, "condition": p["condition"],
+               "tasks": [get_task(t).name for t in p["task_order"]]}
+        if phase == "questionnaire":
+            state.store.mark(p["token_hash"], "questionnaire_shown")
+            out["questions"] = [{"id": q.id, "text": q.text, "kind": q.kind} for q in study.questions]
+        if phase == "done":
+            out["completion_code"] = study.completion_code
+        return JSONResponse(out)
+
+    async def consent(request: Request) -> Response:
+        p = _participant(state, request.path_params["token"])
+        if p is None:
+            return not_found()
+        try:
+            body = await _json_body(request)
+        except SoaprlError as exc:
+            return JSONResponse({"error": str(exc)}, status_code=400)
+        if not isinstance(body, dict) or body.get("agree") is not True:
+            return JSONResponse({"error": "consent needs {\"agree\": true}"}, status_code=400)
+        state.store.mark(p["token_hash"], "consented")
+        return JSONResponse({"ok": True})
+
+    async def questionnaire(request: Request) -> Response:
+        p = _participant(state, request.path_params["token"])
+        if p is None:
+            return not_found()
+        if _phase(state, p) != "questionnaire":
+            return JSONResponse({"error": "the questionnaire comes after teaching"}, status_code=409)
+        try:
+            body = await _json_body(request)
+            if not isinstance(body, dict):
+                raise SoaprlError("answers must be a JSON object")
+            answers = {}
+            for q in state.study.questions:
+                value = body.get(q.id)
+                if q.kind == "scale":
+                    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 21:
+                        raise SoaprlError(f"{q.id}: answer a whole number from 1 to 21")
+                    answers[q.id] = str(value)
+                else:
+                    if not isinstance(value, str) or len(value) > 5000:
+                        raise SoaprlError(f"{q.id}: answer text (at most 5000 characters)")
+                    answers[q.id] = value
+            shown = p["questionnaire_shown"] or time.time()
+            state.store.save_answers(p["token_hash"], answers, shown)
+        except SoaprlError as exc:
+            return JSONResponse({"error": str(exc)}, status_code=400)
+        return JSONResponse({"ok": True, "completion_code": state.study.completion_code})
+
+    async def socket(ws: WebSocket) -> None:
+        p = _participant(state, ws.path_params["token"])
+        await ws.accept()
+        if p is None:
+            await ws.send_json({"type": "error", "message": "unknown participant link"})
+            await ws.close(code=4404)
+            return
+        if not p["consented"]:
+            await ws.send_json({"type": "error", "message": "consent first"})
+            await ws.close(code=4403)
+            return
+        hashed = p["token_hash"]
+        old = state.live.pop(hashed, None)
+        if old is not None:  # a reconnect takes over from a connection that has not noticed yet
+            old.cancel()
+            try:
+                await old
+            except (asyncio.CancelledError, Exception):  # noqa: BLE001
+                pass
+        inbox: asyncio.Queue = asyncio.Queue()
+
+        async def send(msg: dict[str, Any]) -> None:
+            await ws.send_text(json.dumps(msg))
+
+        async def read() -> None:
+            try:
+                while True:
+                    raw = await ws.receive()
+                    if raw["type"] == "websocket.disconnect":
+                        break
+                    text = raw.get("text")
+                    if text is None:
+                        text = raw.get("bytes") or b""
+                    try:
+                        inbox.put_nowait(parse_message(text))
+                    except ProtocolError as exc:
+                        inbox.put_nowait(exc)
+            except (WebSocketDisconnect, RuntimeError):
+                pass
+            finally:
+                inbox.put_nowait(None)
+
+        live = LiveTeaching(state.study, state.store, p, state.sessions_dir(), send, inbox)
+        reader = asyncio.create_task(read())
+        runner = asyncio.create_task(live.run())
+        state.live[hashed] = runner
+        try:
+            await runner
+            await ws.close()
+        except (Disconnected, WebSocketDisconnect, asyncio.CancelledError):
+            pass
+        except SoaprlError as exc:
+            try:
+                await send({"type": "error", "message": str(exc), "fatal": True})
+                await ws.close(code=1011)
+            except Exception:  # noqa: BLE001 (the socket is gone already)
+                pass
+        except Exception:  # noqa: BLE001 (never a traceback in the page; the server logs it)
+            import logging
+
+            logging.getLogger("soaprl.server").exception("live teaching failed")
+            try:
+                await send({"type": "error", "message": "internal error; reload the page", "fatal": True})
+                await ws.close(code=1011)
+            except Exception:  # noqa: BLE001
+                pass
+        finally:
+            reader.cancel()
+            if state.live.get(hashed) is runner:
+                del state.live[hashed]
+
+    def refuse() -> JSONResponse:
+        return JSONResponse({"error": "admin token required"}, status_code=403)
+
+    async def admin(request: Request) -> Response:
+        if not _is_admin(state, request):
+            return refuse()
+        return HTMLResponse(ADMIN_HTML)
+
+    async def progress(request: Request) -> Response:
+        if not _is_admin(state, request):
+            return refuse()
+        rows = state.store.participants()
+        for row in rows:
+            row["participant"] = row.pop("token_hash")[:16]
+            row["tasks"] = [get_task(t).name for t in row.pop("task_order")]
+            row["progress"] = {get_task(k).name: v for k, v in row["progress"].items()}
+            row["connected"] = any(h.startswith(row["participant"]) for h in state.live)
+        return JSONResponse({"study": state.study.name, "title": state.study.title,
+                             "participants": rows})
+
+    async def answers_csv(request: Request) -> Response:
+        if not _is_admin(state, request):
+            return refuse()
+        return Response(state.store.answers_csv(), media_type="text/csv",
+                        headers={"content-disposition": f"attachment; filename={state.study.name}"
+                                                        "-answers.csv"})
+
+    async def sessions_zip(request: Request) -> Response:
+        if not _is_admin(state, request):
+            return refuse()
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, data in study_sessions(state):
+                zf.writestr(name, data)
+        return Response(buf.getvalue(), media_type="application/zip",
+                        headers={"content-disposition": f"attachment; filename={state.study.name}"
+                                                        "-sessions.zip"})
+
+    routes = [
+        Route("/p/{token}", page),
+        Route("/api/p/{token}", where),
+        Route("/api/p/{token}/consent", consent, methods=["POST"]),
+        Route("/api/p/{token}/questionnaire", questionnaire, methods=["POST"]),
+        WebSocketRoute("/ws/{token}", socket),
+        Route("/admin", admin),
+        Route("/admin/api/progress", progress),
+        Route("/admin/download/answers.csv", answers_csv),
+        Route("/admin/download/sessions.zip", sessions_zip),
+    ]
+    return Starlette(routes=routes)
+
+
+def study_sessions(state: ServerState) -> list[tuple[str, bytes]]:
+    """(file name, bytes) of every committed session: PostgreSQL's copies, else the files."""
+    out = []
+    if state.store.postgres:
+        for hashed, ref, data in state.store.session_copies():
+            out.append((session_path(Path("."), hashed, get_task(ref)).name, data))
+        return out
+    for row in state.store.participants():
+        for ref in row["task_order"]:
+            path = session_path(state.sessions_dir(), row["token_hash"], get_task(ref))
+            if path.exists():
+                out.append((path.name, snapshot(path)))
+    return out

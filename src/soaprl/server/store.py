@@ -1,0 +1,234 @@
+"""The study store: participants, their assignment, questionnaire answers, and session copies.
+
+Embedded SQLite by default (``runs/studies/<study>/study.db``); with a ``postgresql://`` URL
+(psycopg 3) several server processes or hosts share one store. Each participant-task pair is
+an ordinary soaprl session file, taught in the server's working folder; with PostgreSQL
+every committed episode also replaces that session's copy in the ``session_files`` table (one
+transaction), so another process can continue it and ``soaprl study export`` writes every
+session out. Tokens are never stored, only their SHA-256.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import sqlite3
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from soaprl.errors import SoaprlError
+
+STORE_SCHEMA = 1
+STORE_KIND = "soaprl-study"
+
+_TABLES = (
+    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+    """CREATE TABLE IF NOT EXISTS participants (
+        token_hash TEXT PRIMARY KEY, position INTEGER NOT NULL UNIQUE, condition TEXT NOT NULL,
+        task_order TEXT NOT NULL, created REAL NOT NULL, consented REAL, questionnaire_shown REAL,
+        finished REAL)""",
+    """CREATE TABLE IF NOT EXISTS answers (
+        token_hash TEXT NOT NULL, item TEXT NOT NULL, answer TEXT NOT NULL, shown REAL NOT NULL,
+        answered REAL NOT NULL, PRIMARY KEY (token_hash, item))""",
+    """CREATE TABLE IF NOT EXISTS progress (
+        token_hash TEXT NOT NULL, task TEXT NOT NULL, episodes INTEGER NOT NULL,
+        corrections INTEGER NOT NULL, green_light INTEGER NOT NULL, reward REAL,
+        updated REAL NOT NULL, PRIMARY KEY (token_hash, task))""",
+    """CREATE TABLE IF NOT EXISTS session_files (
+        token_hash TEXT NOT NULL, task TEXT NOT NULL, episodes INTEGER NOT NULL, data BLOB NOT NULL,
+        PRIMARY KEY (token_hash, task))""",
+)
+
+
+def snapshot(path: Path) -> bytes:
+    """A consistent copy of a SQLite session file being written (its WAL included)."""
+    conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        data = conn.serialize()
+    finally:
+        conn.close()
+    # Header bytes 18-19 say WAL (2); a copy has no -wal file beside it: mark it rollback (1).
+    return data[:18] + b"\x01\x01" + data[20:]
+
+
+def token_hash(token: str) -> str:
+    """SHA-256 of a token (what the store keeps)."""
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+class StudyStore:
+    """One study's store (SQLite file or PostgreSQL database)."""
+
+    def __init__(self, url: str, study_name: str) -> None:
+        self.url = url
+        self.postgres = url.startswith(("postgresql://", "postgres://"))
+        if self.postgres:
+            try:
+                import psycopg
+            except ImportError:
+                raise SoaprlError("--db postgresql://... needs psycopg: pip install 'soaprl[server]'"
+                                  ) from None
+            try:
+                self._conn: Any = psycopg.connect(url, autocommit=True)
+            except psycopg.Error as exc:
+                raise SoaprlError(f"cannot connect to {url}: {str(exc).strip().splitlines()[0]}") from None
+        else:
+            Path(url).parent.mkdir(parents=True, exist_ok=True)
+            self._conn = sqlite3.connect(url, isolation_level=None, check_same_thread=False,
+                                         timeout=30)
+            self._conn.execute("PRAGMA journal_mode=WAL")
+        with self.transaction():
+            for sql in _TABLES:
+                self._exec(sql.replace("BLOB", "BYTEA") if self.postgres else sql)
+        recorded = self.meta("study")
+        if recorded is None:
+            self.set_meta("kind", STORE_KIND)
+            self.set_meta("schema", STORE_SCHEMA)
+            self.set_meta("study", study_name)
+        elif recorded != study_name:
+            raise SoaprlError(f"{url}: the store belongs to study {recorded!r}, not {study_name!r}")
+
+    # --- plumbing -------------------------------------------------------------------------
+
+    def _exec(self, sql: str, args: Sequence[Any] = ()) -> Any:
+        if self.postgres:
+            sql = sql.replace("?", "%s")
+        return self._conn.execute(sql, tuple(args))
+
+    @contextmanager
+    def transaction(self) -> Iterator[None]:
+        """One transaction (all or nothing)."""
+        if self.postgres:
+            with self._conn.transaction():
+                yield
+        else:
+            self._conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+            self._conn.execute("COMMIT")
+
+    def close(self) -> None:
+        """Close the connection."""
+        self._conn.close()
+
+    def meta(self, key: str) -> Any:
+        """A meta value (JSON), or None."""
+        row = self._exec("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def set_meta(self, key: str, value: Any) -> None:
+        """Set a meta value (JSON)."""
+        self._exec("INSERT INTO meta (key, value) VALUES (?, ?) ON CONFLICT (key) DO UPDATE "
+                   "SET value = excluded.value", (key, json.dumps(value)))
+
+    # --- participants ---------------------------------------------------------------------
+
+    def add_participant(self, token: str, condition: str, task_order: Sequence[str]) -> int:
+        """Record a new participant at the next position; their position."""
+        with self.transaction():
+            row = self._exec("SELECT COALESCE(MAX(position), -1) FROM participants").fetchone()
+            position = int(row[0]) + 1
+            self._exec("INSERT INTO participants (token_hash, position, condition, task_order, "
+                       "created) VALUES (?, ?, ?, ?, ?)",
+                       (token_hash(token), position, condition, json.dumps(list(task_order)),
+                        time.time()))
+        return position
+
+    def count(self) -> int:
+        """Participants recorded so far."""
+        return int(self._exec("SELECT COUNT(*) FROM participants").fetchone()[0])
+
+    def participant(self, token: str) -> dict[str, Any] | None:
+        """The participant whose token this is, or None."""
+        row = self._exec("SELECT token_hash, position, condition, task_order, consented, "
+                         "questionnaire_shown, finished FROM participants WHERE token_hash = ?",
+                         (token_hash(token),)).fetchone()
+        if row is None:
+            return None
+        return {"token_hash": row[0], "position": int(row[1]), "condition": row[2],
+                "task_order": json.loads(row[3]), "consented": row[4],
+                "questionnaire_shown": row[5], "finished": row[6]}
+
+    def mark(self, hashed: str, column: str) -> None:
+        """Set a participant's time stamp (consented, questionnaire_shown, finished) once."""
+        if column not in ("consented", "questionnaire_shown", "finished"):
+            raise SoaprlError(f"unknown participant time stamp {column!r}")
+        self._exec(f"UPDATE participants SET {column} = ? WHERE token_hash = ? AND {column} IS NULL",
+                   (time.time(), hashed))
+
+    def participants(self) -> list[dict[str, Any]]:
+        """Every participant in order, with progress per task."""
+        rows = self._exec("SELECT token_hash, position, condition, task_order, consented, finished "
+                          "FROM participants ORDER BY position").fetchall()
+        prog: dict[str, dict[str, dict]] = {}
+        for h, task, eps, corr, green, reward, updated in self._exec(
+                "SELECT token_hash, task, episodes, corrections, green_light, reward, updated "
+                "FROM progress").fetchall():
+            prog.setdefault(h, {})[task] = {"episodes": int(eps), "corrections": int(corr),
+                                            "green_light": bool(green), "reward": reward,
+                                            "updated": updated}
+        return [{"token_hash": h, "position": int(p), "condition": c, "task_order": json.loads(o),
+                 "consented": cons, "finished": fin, "progress": prog.get(h, {})}
+                for h, p, c, o, cons, fin in rows]
+
+    # --- teaching -------------------------------------------------------------------------
+
+    def record_progress(self, hashed: str, task: str, episodes: int, corrections: int,
+                        green: bool, reward: float | None, session_file: Path | None) -> None:
+        """After a committed episode: the dashboard's numbers, and (PostgreSQL) the session."""
+        with self.transaction():
+            self._exec("INSERT INTO progress (token_hash, task, episodes, corrections, green_light, "
+                       "reward, updated) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (token_hash, task) "
+                       "DO UPDATE SET episodes = excluded.episodes, corrections = excluded.corrections,"
+                       " green_light = excluded.green_light, reward = excluded.reward, "
+                       "updated = excluded.updated",
+                       (hashed, task, episodes, corrections, int(green), reward, time.time()))
+            if self.postgres and session_file is not None:
+                self._exec("INSERT INTO session_files (token_hash, task, episodes, data) VALUES "
+                           "(?, ?, ?, ?) ON CONFLICT (token_hash, task) DO UPDATE SET "
+                           "episodes = excluded.episodes, data = excluded.data",
+                           (hashed, task, episodes, snapshot(session_file)))
+
+    def session_copy(self, hashed: str, task: str) -> tuple[int, bytes] | None:
+        """(episodes, file bytes) of a session kept in PostgreSQL, or None."""
+        row = self._exec("SELECT episodes, data FROM session_files WHERE token_hash = ? AND task = ?",
+                         (hashed, task)).fetchone()
+        return None if row is None else (int(row[0]), bytes(row[1]))
+
+    def session_copies(self) -> list[tuple[str, str, bytes]]:
+        """(token hash, task, file bytes) of every session kept in the store."""
+        return [(h, t, bytes(d)) for h, t, d in
+                self._exec("SELECT token_hash, task, data FROM session_files").fetchall()]
+
+    # --- questionnaire --------------------------------------------------------------------
+
+    def save_answers(self, hashed: str, answers: dict[str, str], shown: float) -> None:
+        """Record the questionnaire's answers (once: a second submission is refused)."""
+        with self.transaction():
+            row = self._exec("SELECT COUNT(*) FROM answers WHERE token_hash = ?", (hashed,)).fetchone()
+            if int(row[0]):
+                raise SoaprlError("the questionnaire was already submitted")
+            now = time.time()
+            for item, answer in answers.items():
+                self._exec("INSERT INTO answers (token_hash, item, answer, shown, answered) "
+                           "VALUES (?, ?, ?, ?, ?)", (hashed, item, answer, shown, now))
+            self._exec("UPDATE participants SET finished = ? WHERE token_hash = ?", (now, hashed))
+
+    def answers_csv(self) -> str:
+        """Every answer as CSV: participant (token hash), condition, item, answer, times."""
+        out = io.StringIO()
+        writer = csv.writer(out)
+        writer.writerow(["participant", "condition", "item", "answer", "shown", "answered"])
+        for row in self._exec("SELECT a.token_hash, p.condition, a.item, a.answer, a.shown, a.answered"
+                              " FROM answers a JOIN participants p ON p.token_hash = a.token_hash "
+                              "ORDER BY p.position, a.item").fetchall():
+            writer.writerow(row)
+        return out.getvalue()

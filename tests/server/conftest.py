@@ -1,0 +1,127 @@
+"""Fixtures of the study-server tests: a study file and a real server process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("starlette", reason="the study server needs the 'server' extra")
+pytest.importorskip("uvicorn", reason="the study server needs the 'server' extra")
+pytest.importorskip("websockets", reason="the study server needs the 'server' extra")
+
+ADMIN = "admin-test-token"
+ROOT = Path(__file__).resolve().parents[2]
+
+STUDY = """
+[study]
+name = "pilot"
+title = "Teach the cart-pole"
+participants = {participants}
+instructions = "Keep the pole up with the arrow keys."
+consent = "Your keys and answers are recorded."
+completion_code = "SOAP-4711"
+nasa_tlx = true
+
+[[task]]
+name = "cartpole"
+episodes = {episodes}
+
+[[condition]]
+name = "fast"
+speed = {speed}
+
+[[condition]]
+name = "slow"
+speed = {speed}
+show_reward = false
+
+[[question]]
+id = "comments"
+text = "Anything else?"
+kind = "text"
+"""
+
+
+def free_port() -> int:
+    """A free loopback port."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def write_study(folder: Path, participants: int = 2, episodes: int = 3, speed: float = 4.0) -> Path:
+    """A study file of the cart-pole."""
+    path = folder / "study.toml"
+    path.write_text(STUDY.format(participants=participants, episodes=episodes, speed=speed))
+    return path
+
+
+class Server:
+    """A ``soaprl serve`` process."""
+
+    def __init__(self, study: Path, root: Path, db: str | None = None) -> None:
+        self.study, self.root, self.db = study, root, db
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> Server:
+        env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+        cmd = [sys.executable, "-m", "soaprl", "serve", str(self.study), "--port", str(self.port),
+               "--root", str(self.root), "--admin-token", ADMIN]
+        if self.db:
+            cmd += ["--db", self.db]
+        self.log = open(self.root.parent / f"server-{self.port}.log", "a")
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                urllib.request.urlopen(self.url + "/admin", timeout=1)
+            except urllib.error.HTTPError:
+                return self  # 403: up
+            except OSError:
+                if self.proc.poll() is not None:
+                    raise RuntimeError(f"server exited: {self.log_text()}")
+                time.sleep(0.2)
+        raise RuntimeError("server did not start")
+
+    def log_text(self) -> str:
+        return (self.root.parent / f"server-{self.port}.log").read_text()
+
+    def tokens(self) -> list[str]:
+        return [line.rsplit("/", 1)[1] for line in (self.root / "links.txt").read_text().split()]
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL)
+            self.proc.wait()
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@pytest.fixture
+def server_factory(tmp_path):
+    started: list[Server] = []
+
+    def make(study: Path | None = None, db: str | None = None, **kw) -> Server:
+        s = Server(study or write_study(tmp_path, **kw), tmp_path / "studyroot", db).start()
+        started.append(s)
+        return s
+
+    yield make
+    for s in started:
+        s.stop()
