@@ -89,7 +89,7 @@ class Server:
                 return self  # 403: up
             except OSError:
                 if self.proc.poll() is not None:
-                    raise RuntimeError(f"server exited: {self.log_text()}")
+                    raise RuntimeError(f"server exited: {self.log_text()}") from None
                 time.sleep(0.2)
         raise RuntimeError("server did not start")
 

@@ -46,3 +46,157 @@ def test_simulated_participants_teach_a_study_end_to_end(server_factory):
         with pytest.raises(urllib.error.HTTPError) as err:
             urllib.request.urlopen(server.url + path)
         assert err.value.code == 403
+
+
+def _replay(server_session, path):
+    """The server session's key events given to the teaching code directly (no socket)."""
+    from soaprl.teachers.keys import KeyState
+    from soaprl.teaching import TeachConfig, TeachingSession
+
+    config = server_session.config["config"]
+    direct = TeachingSession(TeachConfig.from_dict(config), path, simulated=False)
+    for ep in server_session.episodes:
+        direct.begin_episode()
+        keys = KeyState({"left": (0, -1), "right": (0, 1)}, 1)
+        events = ep.extra["keys"]
+        while True:
+            for step, frame, kind, action, _ms in events:
+                if step == direct.run.t:
+                    (keys.down if kind == "down" else keys.up)(action, step - frame)
+            if direct.step(keys.h(), keys.lag):
+                break
+            keys.new_frame()
+        direct.end_episode(ep.preference)
+        direct.commit(ep.green_light)
+    return direct.finish()
+
+
+def test_the_same_key_timeline_through_the_socket_and_directly_gives_the_same_session(
+        server_factory, tmp_path):
+    server = server_factory(participants=1, episodes=3)
+    timeline = [(0, 2, "down", "right"), (0, 6, "up", "right"), (0, 8, "down", "left"),
+                (0, 12, "up", "left"), (1, 1, "down", "left"), (1, 5, "up", "left"),
+                (2, 3, "down", "right"), (2, 9, "up", "right")]
+    p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy", timeline=timeline)
+    p.consent()
+    asyncio.run(p.teach())
+    assert not p.stats.errors
+    served = read_session(_sessions(server)[0])
+    sent = sorted((ep.index, e[1], e[2], e[3]) for ep in served.episodes for e in ep.extra["keys"])
+    assert sent == sorted(timeline)  # every key event credited to the frame it was given on
+    direct = _replay(served, tmp_path / "direct.db").session
+    assert len(direct.episodes) == 3
+    for a, b in zip(served.episodes, direct.episodes, strict=True):
+        np.testing.assert_array_equal(a.corrections, b.corrections)
+        np.testing.assert_array_equal(a.states, b.states)
+        assert a.preference == b.preference
+    np.testing.assert_array_equal(served.weights, direct.weights)
+    np.testing.assert_array_equal(served.policy_theta, direct.policy_theta)
+    assert served.episodes[0].n_corrections > 0
+
+
+async def _raw(url, token, script):
+    import websockets
+
+    async with websockets.connect(url.replace("http://", "ws://") + f"/ws/{token}") as ws:
+        return await script(ws)
+
+
+def test_bad_messages_get_a_clean_error_and_tokens_are_isolated(server_factory):
+    import websockets
+
+    server = server_factory(participants=2, episodes=2)
+    a, b = server.tokens()
+    SimulatedParticipant(server.url, a).consent()
+
+    async def script(ws):
+        errors = []
+
+        async def until(kind):
+            while True:
+                m = json.loads(await ws.recv())
+                if m["type"] == "error":
+                    errors.append(m["message"])
+                if m["type"] == kind:
+                    return m
+
+        await until("ready")
+        for bad in ("not json", json.dumps({"type": 5}), "x" * 5000, json.dumps({"type": "what"})):
+            await ws.send(bad)
+        await ws.send(json.dumps({"type": "start"}))
+        frame = await until("frame")
+        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "left", "frame": 10**6}))
+        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "nosuchkey",
+                                  "frame": frame["id"]}))
+        await ws.send(json.dumps({"type": "key", "kind": "sideways", "key": "left", "frame": 0}))
+        while len(errors) < 7:
+            m = json.loads(await ws.recv())
+            if m["type"] == "error":
+                errors.append(m["message"])
+        return errors
+
+    errors = asyncio.run(_raw(server.url, a, script))
+    assert len(errors) == 7 and not any("Traceback" in e for e in errors)
+    assert "not JSON" in errors[0] and "too long" in errors[2] and "out of order" in errors[4]
+    # Nothing of a dropped episode is kept; the participant continues where they were.
+    p = SimulatedParticipant(server.url, a, teacher="noisy")
+    asyncio.run(p.teach())
+    assert p.stats.episodes == 2
+    files = _sessions(server)
+    assert len(files) == 1  # b's session does not exist: a wrote only their own
+    assert read_session(files[0]).config["study"]["participant"] != __import__(
+        "soaprl.server.store", fromlist=["token_hash"]).token_hash(b)
+    # A made-up token reads and writes nothing; b has not consented, so b's socket is refused.
+    for token in ("made-up", b):
+        async def first(ws):
+            return json.loads(await ws.recv())
+
+        assert asyncio.run(_raw(server.url, token, first))["type"] == "error"
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(server.url + "/api/p/made-up")
+    assert err.value.code == 404
+    with pytest.raises(urllib.error.HTTPError) as err:  # b's questionnaire is not open to a's data
+        urllib.request.urlopen(urllib.request.Request(
+            server.url + f"/api/p/{b}/questionnaire", data=b"{}", method="POST"))
+    assert err.value.code == 409
+    assert websockets  # imported for the client
+
+
+def test_kill_9_mid_episode_keeps_every_committed_episode_and_the_participant_continues(
+        server_factory):
+    import time
+
+    server = server_factory(participants=1, episodes=4, speed=2.0)
+    token = server.tokens()[0]
+    p = SimulatedParticipant(server.url, token, teacher="noisy")
+    p.consent()
+    path = server.root / "sessions"
+
+    async def teach_until_killed():
+        task = asyncio.create_task(p.teach())
+        while True:
+            await asyncio.sleep(0.05)
+            files = list(path.glob("*.db"))
+            if files and p.stats.episodes >= 2 and p.stats.frames > 0:
+                break
+        await asyncio.sleep(0.1)
+        server.kill()
+        try:
+            await task
+        except Exception:  # noqa: BLE001 (the connection dropped, as intended)
+            pass
+
+    asyncio.run(teach_until_killed())
+    file = list(path.glob("*.db"))[0]
+    verify_session(file)
+    kept = len(read_session(file).episodes)
+    assert kept >= 2
+    server.start()
+    t0 = time.time()
+    q = SimulatedParticipant(server.url, token, teacher="noisy", seed=1)
+    asyncio.run(q.teach())
+    assert time.time() - t0 < 60
+    verify_session(file)
+    s = read_session(file)
+    assert len(s.episodes) == 4 and s.episodes[-1].green_light
+    assert [e.index for e in s.episodes] == [0, 1, 2, 3]

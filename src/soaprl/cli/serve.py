@@ -31,7 +31,8 @@ def serve(
 ) -> None:
     """Serve STUDY to participants in their browsers (live teaching, questionnaire, dashboard)."""
     _need_server()
-    from soaprl.server.run import open_state, serve as run
+    from soaprl.server.run import open_state
+    from soaprl.server.run import serve as run
 
     if not 0 < port < 65536:
         raise SoaprlError(f"--port must be in 1..65535, got {port}")

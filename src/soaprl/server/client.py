@@ -62,6 +62,7 @@ class SimulatedParticipant:
         self.teacher_name = teacher
         self.seed = seed
         self.latency = latency
+        self.scripted = timeline is not None
         self.timeline = sorted(timeline or [], key=lambda e: (e[0], e[1]))
         self.max_episodes = max_episodes
         self.answers = answers
@@ -177,7 +178,7 @@ class SimulatedParticipant:
     async def _react(self, ws: Any, msg: dict[str, Any], teacher: Any, pressed: dict,
                      pending: list, now: float) -> None:
         fid, ep = msg["id"], msg["episode"]
-        if self.timeline:
+        if self.scripted:
             due = [e for e in self.timeline if e[0] == ep and e[1] == fid]
             for e in due:
                 self.timeline.remove(e)

@@ -4,6 +4,7 @@ The page draws the cart-pole on a canvas from the state in each frame message (o
 from the JPEG each frame carries), sends every keydown/keyup with the id of the frame on
 screen, and clears the screen when the socket drops (then reconnects).
 """
+# ruff: noqa: E501 (the page's HTML and JavaScript keep their own line lengths)
 
 from __future__ import annotations
 
