@@ -96,6 +96,19 @@ def test_the_library_does_not_import_the_cli(graph):
     assert not bad, "library modules import the CLI:\n" + "\n".join(bad)
 
 
+def test_the_core_does_not_import_the_study_server(graph):
+    # The server sits above the core like the CLI: only the CLI (its `serve` command) may use it.
+    bad = sorted(
+        f"{m} -> {dep}"
+        for m, deps in graph.items()
+        if not m.startswith(("soaprl.server", "soaprl.cli"))
+        for dep in deps
+        if dep.startswith("soaprl.server")
+    )
+    assert not bad, "core modules import the study server:\n" + "\n".join(bad)
+    assert "soaprl.teaching" in graph["soaprl.server.live"]  # the graph sees the server
+
+
 def test_no_import_cycles(graph):
     # Tarjan's strongly connected components; any component of two or more is a cycle.
     index: dict[str, int] = {}

@@ -125,3 +125,44 @@ def server_factory(tmp_path):
     yield make
     for s in started:
         s.stop()
+
+
+def _pg_bin() -> Path | None:
+    for base in sorted(Path("/usr/lib/postgresql").glob("*/bin"), reverse=True):
+        if (base / "initdb").exists():
+            return base
+    return None
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """A throwaway PostgreSQL server (initdb in a temp dir, pg_ctl on a loopback port)."""
+    import shutil
+
+    bindir = _pg_bin()
+    if bindir is None:
+        pytest.skip("PostgreSQL is not installed (initdb missing); install it with "
+                    "scripts/ci_services.sh")
+    import tempfile
+
+    # Not under pytest's tmp folder: the postgres user must be able to reach it.
+    data = Path(tempfile.mkdtemp(prefix="soaprl-pg-"))
+    port = free_port()
+    # PostgreSQL refuses to run as root: run it as the postgres user when we are root.
+    prefix: list[str] = []
+    if os.geteuid() == 0:
+        runuser = shutil.which("runuser")
+        if runuser is None:
+            pytest.skip("PostgreSQL refuses root and runuser is missing")
+        prefix = [runuser, "-u", "postgres", "--"]
+        shutil.chown(data, "postgres")
+        os.chmod(data, 0o700)
+    run = lambda *cmd: subprocess.run([*prefix, *cmd], check=True, capture_output=True)  # noqa: E731
+    run(str(bindir / "initdb"), "-D", str(data), "-U", "soaprl", "--auth=trust", "-E", "UTF8")
+    run(str(bindir / "pg_ctl"), "-D", str(data), "-o", f"-p {port} -k {data} -h 127.0.0.1",
+        "-l", str(data / "log"), "-w", "start")
+    run(str(bindir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "soaprl", "study")
+    yield f"postgresql://soaprl@127.0.0.1:{port}/study"
+    subprocess.run([*prefix, str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop"],
+                   capture_output=True)
+    shutil.rmtree(data, ignore_errors=True)

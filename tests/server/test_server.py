@@ -200,3 +200,49 @@ def test_kill_9_mid_episode_keeps_every_committed_episode_and_the_participant_co
     s = read_session(file)
     assert len(s.episodes) == 4 and s.episodes[-1].green_light
     assert [e.index for e in s.episodes] == [0, 1, 2, 3]
+
+
+def test_postgresql_store_serves_two_processes_and_exports_the_sessions(server_factory, postgres_url,
+                                                                        tmp_path):
+    import subprocess
+    import sys
+
+    from tests.server.conftest import ROOT, Server, write_study
+
+    study = write_study(tmp_path, participants=1, episodes=3)
+    first = server_factory(study=study, db=postgres_url)
+    token = first.tokens()[0]
+    p = SimulatedParticipant(first.url, token, teacher="noisy", max_episodes=3)
+    p.consent()
+
+    async def two_episodes_then_kill():
+        task = asyncio.create_task(p.teach())
+        while p.stats.episodes < 2:
+            await asyncio.sleep(0.02)
+        first.kill()
+        try:
+            await task
+        except Exception:  # noqa: BLE001 (the connection dropped, as intended)
+            pass
+
+    asyncio.run(two_episodes_then_kill())
+    # Another process with an empty working folder (another host) continues from PostgreSQL.
+    second = Server(study, tmp_path / "other-host", postgres_url).start()
+    try:
+        q = SimulatedParticipant(second.url, token, teacher="noisy", seed=1)
+        asyncio.run(q.teach())
+        assert q.stats.episodes >= 1
+    finally:
+        second.stop()
+    out = tmp_path / "export"
+    done = subprocess.run([sys.executable, "-m", "soaprl", "study", "export", str(study), "--db",
+                           postgres_url, "-o", str(out), "--root", str(tmp_path / "x")],
+                          capture_output=True, text=True, env={**__import__("os").environ,
+                                                               "PYTHONPATH": str(ROOT / "src")})
+    assert done.returncode == 0, done.stderr
+    files = sorted(out.glob("*.db"))
+    assert len(files) == 1
+    verify_session(files[0])
+    s = read_session(files[0])
+    assert len(s.episodes) == 3 and s.episodes[-1].green_light
+    assert (out / "answers.csv").read_text().startswith("participant,")

@@ -195,8 +195,8 @@ function draw(m) {
     img.src = m.image;
   }
   const r = lastReward === null || !task.show_reward ? "" : "   SOAP reward w·φ(s) " + lastReward.toFixed(3);
-  $("bar").textContent = "task " + task.task + "   episode " + m.episode + " (" + (task.episodes_done + 0) +
-    " saved before)   step " + m.id + r;
+  $("bar").textContent = "task " + task.task + "   episode " + m.episode + " of at most " + task.budget +
+    "   step " + m.id + "   ←/→ push the cart, Space pauses" + r;
 }
 
 function drawArrows(ctx, W, H) {
