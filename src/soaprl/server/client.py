@@ -35,9 +35,9 @@ class ClientStats:
     frames: int = 0
     """Frames received."""
     late: int = 0
-    """Frames that arrived more than half a period after their schedule."""
+    """Frames that came more than 1.5 periods after the previous one (a stall)."""
     round_trips_ms: list[float] = field(default_factory=list)
-    """Per key event: from sending it to seeing the next frame that carries its effect."""
+    """Per key event: from sending it to the server's acknowledgement (applied to a step)."""
     episodes: int = 0
     """Episodes committed."""
     errors: list[str] = field(default_factory=list)
@@ -99,7 +99,7 @@ class SimulatedParticipant:
     async def _session(self, ws: Any, stop_after: int | None) -> None:
         task = teacher = None
         period = 0.02
-        first_time = first_id = None
+        first_time = None
         pressed: dict[int, str | None] = {}
         pending: list[tuple[float, int]] = []  # (sent time, frame id) of key events in flight
         episodes_done = 0
@@ -123,9 +123,13 @@ class SimulatedParticipant:
                 dims = {tuple(v): k for k, v in msg["directions"].items()}
                 self._dims = dims
                 prev_ep = None
+            elif kind == "key_ack":
+                if pending:
+                    sent, _ = pending.pop(0)
+                    self.stats.round_trips_ms.append((time.perf_counter() - sent) * 1000.0)
             elif kind == "ready":
                 ep_index = msg["episode"]
-                first_time = first_id = None
+                first_time = None
                 pressed = {}
                 ep_states = []
                 await self._send(ws, {"type": "start"})
@@ -133,13 +137,9 @@ class SimulatedParticipant:
                 now = time.perf_counter()
                 frames_seen += 1
                 self.stats.frames += 1
-                if first_time is None:
-                    first_time, first_id = now, msg["id"]
-                elif now - (first_time + (msg["id"] - first_id) * period) > period / 2:
+                if first_time is not None and now - first_time > 1.5 * period:
                     self.stats.late += 1
-                if pending:
-                    sent, _ = pending.pop(0)
-                    self.stats.round_trips_ms.append((now - sent) * 1000.0)
+                first_time = now
                 if stop_after is not None and frames_seen >= stop_after:
                     return
                 state = np.asarray(msg["state"], dtype=np.float64)
@@ -182,9 +182,9 @@ class SimulatedParticipant:
             due = [e for e in self.timeline if e[0] == ep and e[1] == fid]
             for e in due:
                 self.timeline.remove(e)
+                pending.append((time.perf_counter(), fid))
                 await self._send(ws, {"type": "key", "kind": e[2], "key": e[3], "frame": fid,
                                       "episode": ep})
-                pending.append((now, fid))
             return
         if teacher is None:
             return
@@ -196,10 +196,11 @@ class SimulatedParticipant:
             if want == have:
                 continue
             if have is not None:
+                pending.append((time.perf_counter(), fid))
                 await self._send(ws, {"type": "key", "kind": "up", "key": DIRECTION_KEYS[have],
                                       "frame": fid, "episode": ep})
             if want is not None:
+                pending.append((time.perf_counter(), fid))
                 await self._send(ws, {"type": "key", "kind": "down", "key": DIRECTION_KEYS[want],
                                       "frame": fid, "episode": ep})
-            pending.append((now, fid))
             pressed[dim] = want

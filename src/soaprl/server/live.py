@@ -352,6 +352,8 @@ class LiveTeaching:
         # was sent (the page's reaction plus the network's round trip).
         ms = round((now - sent[frame]) * 1000.0, 2) if frame in sent else None
         log.append([fid, frame, kind, action, ms])
+        # The page (and a simulated participant) learn the correction's round trip from this.
+        await self.send({"type": "key_ack", "step": fid, "frame": frame, "lag": lag})
 
 
 def key_action(keymap: KeyMap, name: str) -> str | None:

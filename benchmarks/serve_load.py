@@ -1,0 +1,94 @@
+"""Load on the study server: N simulated participants teaching the cart-pole at 50 Hz.
+
+Starts ``soaprl serve`` (SQLite, or PostgreSQL with ``--db``), runs N simulated participants
+(the ``noisy`` teacher) over loopback in this process for ``--seconds`` each, and prints per
+N: the share of frames on time (at most 1.5 periods, 30 ms, after the frame before), the
+key round trip (a key event sent -> the server's acknowledgement) p50 / p99, and
+the server's CPU (share of one core). The largest N with >= 95% frames on time is the
+capacity. The clients share the machine with the server, so the numbers are a lower bound.
+
+    python benchmarks/serve_load.py --n 5,10,20,30 --seconds 8
+    python benchmarks/serve_load.py --db postgresql://user@127.0.0.1:5432/study
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from soaprl.server.client import SimulatedParticipant  # noqa: E402
+from tests.server.conftest import Server, write_study  # noqa: E402
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+async def _run(clients: list[SimulatedParticipant], frames: int) -> None:
+    await asyncio.gather(*(c.teach(stop_after_frames=frames) for c in clients))
+
+
+def measure(n: int, seconds: float, db: str | None) -> dict[str, float]:
+    """One load level: n participants for ``seconds``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        study = write_study(folder, participants=n, episodes=1000, speed=1.0)
+        if db:  # a fresh store per level: one study name per database
+            import psycopg
+
+            with psycopg.connect(db, autocommit=True) as conn:
+                for table in ("meta", "participants", "answers", "progress", "session_files"):
+                    conn.execute(f"DROP TABLE IF EXISTS {table}")
+        server = Server(study, folder / "root", db).start()
+        try:
+            clients = [SimulatedParticipant(server.url, t, teacher="noisy", seed=i)
+                       for i, t in enumerate(server.tokens())]
+            for c in clients:
+                c.consent()
+            cpu0, t0 = _cpu_seconds(server.proc.pid), time.perf_counter()
+            asyncio.run(_run(clients, int(seconds * 50)))
+            cpu = (_cpu_seconds(server.proc.pid) - cpu0) / (time.perf_counter() - t0)
+        finally:
+            server.stop()
+    frames = sum(c.stats.frames for c in clients)
+    late = sum(c.stats.late for c in clients)
+    rtt = np.array([r for c in clients for r in c.stats.round_trips_ms]) if clients else np.zeros(1)
+    return {"n": n, "frames": frames, "on_time": 1 - late / max(frames, 1),
+            "rtt_p50": float(np.percentile(rtt, 50)) if rtt.size else float("nan"),
+            "rtt_p99": float(np.percentile(rtt, 99)) if rtt.size else float("nan"),
+            "cpu": cpu, "episodes": sum(c.stats.episodes for c in clients)}
+
+
+def main() -> None:
+    """Measure every load level and print the table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", default="5,10,20,30", help="participant counts, comma-separated")
+    ap.add_argument("--seconds", type=float, default=8.0, help="teaching time per participant")
+    ap.add_argument("--db", default=None, help="postgresql://... (default: SQLite)")
+    args = ap.parse_args()
+    store = "PostgreSQL" if args.db else "SQLite"
+    print(f"store {store}, {os.cpu_count()} cores, {args.seconds:g} s per level, 50 Hz frames")
+    print(f"{'N':>4} {'frames':>7} {'on time':>8} {'rtt p50':>8} {'rtt p99':>8} {'server CPU':>10}")
+    best = 0
+    for n in (int(v) for v in args.n.split(",")):
+        r = measure(n, args.seconds, args.db)
+        print(f"{n:>4} {r['frames']:>7} {r['on_time']:>8.1%} {r['rtt_p50']:>6.1f}ms "
+              f"{r['rtt_p99']:>6.1f}ms {r['cpu']:>9.0%}", flush=True)
+        if r["on_time"] >= 0.95:
+            best = n
+    print(f"largest N with >= 95% frames on time: {best}")
+
+
+if __name__ == "__main__":
+    main()
