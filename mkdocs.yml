@@ -17,6 +17,7 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - Teach it yourself: keyboard.md
+  - Teach from a browser (studies): studies.md
   - Your own environment:
       - own-environment.md
       - Task files: tasks.md

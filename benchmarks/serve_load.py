@@ -4,21 +4,26 @@ Starts ``soaprl serve`` (SQLite, or PostgreSQL with ``--db``), runs N simulated 
 (the ``noisy`` teacher) over loopback in this process for ``--seconds`` each, and prints per
 N: the share of frames on time (at most 1.5 periods, 30 ms, after the frame before), the
 key round trip (a key event sent -> the server's acknowledgement) p50 / p99, and
-the server's CPU (share of one core). The largest N with >= 95% frames on time is the
-capacity. The clients share the machine with the server, so the numbers are a lower bound.
+the server's CPU (share of one core); and, as the server counts them, the share of frames it
+sent within half a period of their schedule. The largest N with >= 95% of frames on time
+(received, the stricter of the two) is the capacity. The clients share the machine with the
+server, so the numbers are a lower bound.
 
     python benchmarks/serve_load.py --n 5,10,20,30 --seconds 8
     python benchmarks/serve_load.py --db postgresql://user@127.0.0.1:5432/study
+    python benchmarks/serve_load.py --temp-postgres     # a throwaway local PostgreSQL
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from soaprl.server.client import SimulatedParticipant  # noqa: E402
-from tests.server.conftest import Server, write_study  # noqa: E402
+from tests.server.conftest import ADMIN, Server, write_study  # noqa: E402
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -59,12 +64,16 @@ def measure(n: int, seconds: float, db: str | None) -> dict[str, float]:
             cpu0, t0 = _cpu_seconds(server.proc.pid), time.perf_counter()
             asyncio.run(_run(clients, int(seconds * 50)))
             cpu = (_cpu_seconds(server.proc.pid) - cpu0) / (time.perf_counter() - t0)
+            req = urllib.request.Request(server.url + "/admin/api/progress",
+                                         headers={"authorization": f"Bearer {ADMIN}"})
+            sent = json.loads(urllib.request.urlopen(req).read())["frames"]
         finally:
             server.stop()
     frames = sum(c.stats.frames for c in clients)
     late = sum(c.stats.late for c in clients)
     rtt = np.array([r for c in clients for r in c.stats.round_trips_ms]) if clients else np.zeros(1)
     return {"n": n, "frames": frames, "on_time": 1 - late / max(frames, 1),
+            "sent_on_time": 1 - sent["late"] / max(sent["frames"], 1),
             "rtt_p50": float(np.percentile(rtt, 50)) if rtt.size else float("nan"),
             "rtt_p99": float(np.percentile(rtt, 99)) if rtt.size else float("nan"),
             "cpu": cpu, "episodes": sum(c.stats.episodes for c in clients)}
@@ -76,14 +85,30 @@ def main() -> None:
     ap.add_argument("--n", default="5,10,20,30", help="participant counts, comma-separated")
     ap.add_argument("--seconds", type=float, default=8.0, help="teaching time per participant")
     ap.add_argument("--db", default=None, help="postgresql://... (default: SQLite)")
+    ap.add_argument("--temp-postgres", action="store_true",
+                    help="start a throwaway PostgreSQL (initdb + pg_ctl) and use it")
     args = ap.parse_args()
+    if args.temp_postgres:
+        from tests.server.conftest import temp_postgres
+
+        with temp_postgres() as url:
+            args.db = url
+            run_levels(args)
+    else:
+        run_levels(args)
+
+
+def run_levels(args: argparse.Namespace) -> None:
+    """Print the table for every load level of ``args``."""
     store = "PostgreSQL" if args.db else "SQLite"
     print(f"store {store}, {os.cpu_count()} cores, {args.seconds:g} s per level, 50 Hz frames")
-    print(f"{'N':>4} {'frames':>7} {'on time':>8} {'rtt p50':>8} {'rtt p99':>8} {'server CPU':>10}")
+    print(f"{'N':>4} {'frames':>7} {'sent on time':>12} {'received on time':>16} {'rtt p50':>8} "
+          f"{'rtt p99':>8} {'server CPU':>10}")
     best = 0
     for n in (int(v) for v in args.n.split(",")):
         r = measure(n, args.seconds, args.db)
-        print(f"{n:>4} {r['frames']:>7} {r['on_time']:>8.1%} {r['rtt_p50']:>6.1f}ms "
+        print(f"{n:>4} {r['frames']:>7} {r['sent_on_time']:>12.1%} {r['on_time']:>16.1%} "
+              f"{r['rtt_p50']:>6.1f}ms "
               f"{r['rtt_p99']:>6.1f}ms {r['cpu']:>9.0%}", flush=True)
         if r["on_time"] >= 0.95:
             best = n

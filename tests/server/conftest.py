@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -134,17 +135,19 @@ def _pg_bin() -> Path | None:
     return None
 
 
-@pytest.fixture(scope="session")
-def postgres_url():
-    """A throwaway PostgreSQL server (initdb in a temp dir, pg_ctl on a loopback port)."""
+@contextlib.contextmanager
+def temp_postgres():
+    """A throwaway PostgreSQL server (initdb in a temp dir, pg_ctl on a loopback port): its URL.
+
+    Raises LookupError (with what is missing) where PostgreSQL cannot run.
+    """
     import shutil
+    import tempfile
 
     bindir = _pg_bin()
     if bindir is None:
-        pytest.skip("PostgreSQL is not installed (initdb missing); install it with "
-                    "scripts/ci_services.sh")
-    import tempfile
-
+        raise LookupError("PostgreSQL is not installed (initdb missing); install it with "
+                          "scripts/ci_services.sh")
     # Not under pytest's tmp folder: the postgres user must be able to reach it.
     data = Path(tempfile.mkdtemp(prefix="soaprl-pg-"))
     port = free_port()
@@ -153,16 +156,31 @@ def postgres_url():
     if os.geteuid() == 0:
         runuser = shutil.which("runuser")
         if runuser is None:
-            pytest.skip("PostgreSQL refuses root and runuser is missing")
+            raise LookupError("PostgreSQL refuses root and runuser is missing")
         prefix = [runuser, "-u", "postgres", "--"]
         shutil.chown(data, "postgres")
         os.chmod(data, 0o700)
-    run = lambda *cmd: subprocess.run([*prefix, *cmd], check=True, capture_output=True)  # noqa: E731
-    run(str(bindir / "initdb"), "-D", str(data), "-U", "soaprl", "--auth=trust", "-E", "UTF8")
-    run(str(bindir / "pg_ctl"), "-D", str(data), "-o", f"-p {port} -k {data} -h 127.0.0.1",
-        "-l", str(data / "log"), "-w", "start")
-    run(str(bindir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "soaprl", "study")
-    yield f"postgresql://soaprl@127.0.0.1:{port}/study"
-    subprocess.run([*prefix, str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop"],
-                   capture_output=True)
-    shutil.rmtree(data, ignore_errors=True)
+
+    def run(*cmd: str) -> None:
+        subprocess.run([*prefix, *cmd], check=True, capture_output=True)
+
+    try:
+        run(str(bindir / "initdb"), "-D", str(data), "-U", "soaprl", "--auth=trust", "-E", "UTF8")
+        run(str(bindir / "pg_ctl"), "-D", str(data), "-o", f"-p {port} -k {data} -h 127.0.0.1",
+            "-l", str(data / "log"), "-w", "start")
+        run(str(bindir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "soaprl", "study")
+        yield f"postgresql://soaprl@127.0.0.1:{port}/study"
+    finally:
+        subprocess.run([*prefix, str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop"],
+                       capture_output=True)
+        shutil.rmtree(data, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """A throwaway PostgreSQL for the tests (skipped, saying why, where it cannot run)."""
+    try:
+        with temp_postgres() as url:
+            yield url
+    except LookupError as exc:
+        pytest.skip(str(exc))

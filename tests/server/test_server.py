@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import subprocess
+import sys
 import urllib.request
 
 import numpy as np
@@ -11,7 +14,7 @@ import pytest
 
 from soaprl.server.client import SimulatedParticipant
 from soaprl.store.sessions import read_session, verify_session
-from tests.server.conftest import ADMIN
+from tests.server.conftest import ADMIN, ROOT
 
 
 def _sessions(server):
@@ -36,6 +39,13 @@ def test_simulated_participants_teach_a_study_end_to_end(server_factory):
         assert len(s.episodes) == 3 and s.episodes[-1].green_light
         assert s.config["study"]["name"] == "pilot"
         assert {s.config["study"]["condition"] for s in map(read_session, files)} == {"fast", "slow"}
+    # Ordinary sessions: the command line verifies and exports them like any other.
+    for argv in (["inspect", "--verify", str(files[0])],
+                 ["export", str(files[0]), "--format", "minari", "--dataset-id", "soaprl/study-v0",
+                  "--out", str(server.root.parent / "datasets")]):
+        proc = subprocess.run([sys.executable, "-m", "soaprl", *argv], capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+        assert proc.returncode == 0, proc.stderr
     req = urllib.request.Request(server.url + "/admin/api/progress",
                                  headers={"authorization": f"Bearer {ADMIN}"})
     rows = json.loads(urllib.request.urlopen(req).read())["participants"]

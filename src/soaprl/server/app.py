@@ -50,6 +50,7 @@ class ServerState:
     root: Path
     admin_hash: str
     live: dict[str, asyncio.Task] = field(default_factory=dict)
+    stats: dict[str, int] = field(default_factory=dict)
 
     def sessions_dir(self) -> Path:
         """Where sessions are taught."""
@@ -219,7 +220,8 @@ def build_app(state: ServerState) -> Starlette:
             finally:
                 inbox.put_nowait(None)
 
-        live = LiveTeaching(state.study, state.store, p, state.sessions_dir(), send, inbox)
+        live = LiveTeaching(state.study, state.store, p, state.sessions_dir(), send, inbox,
+                            stats=state.stats)
         reader = asyncio.create_task(read())
         runner = asyncio.create_task(live.run())
         state.live[hashed] = runner
@@ -266,7 +268,7 @@ def build_app(state: ServerState) -> Starlette:
             row["progress"] = {get_task(k).name: v for k, v in row["progress"].items()}
             row["connected"] = any(h.startswith(row["participant"]) for h in state.live)
         return JSONResponse({"study": state.study.name, "title": state.study.title,
-                             "participants": rows})
+                             "participants": rows, "frames": dict(state.stats)})
 
     async def answers_csv(request: Request) -> Response:
         if not _is_admin(state, request):

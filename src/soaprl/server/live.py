@@ -19,6 +19,7 @@ import base64
 import io
 import json
 from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,8 +131,8 @@ class LiveTeaching:
     """
 
     def __init__(self, study: Study, store: StudyStore, participant: dict[str, Any], root: Path,
-                 send: Send, inbox: asyncio.Queue, on_commit: Callable[[], None] | None = None
-                 ) -> None:
+                 send: Send, inbox: asyncio.Queue, on_commit: Callable[[], None] | None = None,
+                 stats: dict[str, int] | None = None) -> None:
         self.study = study
         self.store = store
         self.participant = participant
@@ -143,6 +144,14 @@ class LiveTeaching:
         self.on_commit = on_commit
         self.paused = False
         self.keymap = KeyMap.default()
+        # Frames sent, and those sent more than half a period after their schedule (shared
+        # by every connection of a server: the dashboard's and the load benchmark's figure).
+        self.stats = stats if stats is not None else {}
+        self.stats.setdefault("frames", 0)
+        self.stats.setdefault("late", 0)
+        # The session file is opened, committed and closed on one thread of its own, so a
+        # slow disk (fsync) or PostgreSQL upload never stalls the other participants' frames.
+        self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="soaprl-session")
 
     async def error(self, message: str) -> None:
         """A clean error message to the page."""
@@ -162,13 +171,19 @@ class LiveTeaching:
             return {"type": "_invalid"}
         return item
 
+    async def _io(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        return await asyncio.get_running_loop().run_in_executor(self.io, lambda: fn(*args, **kwargs))
+
     async def run(self) -> None:
         """Teach every task of the participant's order that is not finished yet."""
-        order = self.participant["task_order"]
-        by_ref = {t.ref: t for t in self.study.tasks}
-        for position, ref in enumerate(order):
-            await self.teach_task(by_ref[ref], position)
-        await self.send({"type": "done"})
+        try:
+            order = self.participant["task_order"]
+            by_ref = {t.ref: t for t in self.study.tasks}
+            for position, ref in enumerate(order):
+                await self.teach_task(by_ref[ref], position)
+            await self.send({"type": "done"})
+        finally:
+            self.io.shutdown(wait=True)
 
     def _open(self, spec: StudyTask, position: int) -> tuple[TeachingSession | None, TaskRuntime]:
         task = get_task(spec.ref)
@@ -196,7 +211,7 @@ class LiveTeaching:
 
     async def teach_task(self, spec: StudyTask, position: int) -> None:
         """Teach one task until the green light or its budget (resuming what is committed)."""
-        session, rt = self._open(spec, position)
+        session, rt = await self._io(self._open, spec, position)
         if session is None:
             return
         try:
@@ -212,7 +227,9 @@ class LiveTeaching:
             while not session.finished:
                 await self.episode(session, rt, spec)
         finally:
-            session.close()
+            # Shielded: a cancelled connection (a reconnect taking over) still closes its file
+            # before the new one opens it.
+            await asyncio.shield(self._io(session.close))
 
     async def _wait_for(self, kinds: set[str], allowed: dict[str, set[str]] | None = None
                         ) -> dict[str, Any]:
@@ -259,6 +276,9 @@ class LiveTeaching:
                 phi = features(rt.view.observe(run.state))
                 frame["reward"] = round(float(w @ phi), 4)
             now = loop.time()
+            self.stats["frames"] += 1
+            if now - deadline > period / 2:
+                self.stats["late"] += 1
             sent[fid] = now
             sent.pop(fid - MAX_LAG_STEPS - 1, None)
             await self.send(frame)
@@ -305,15 +325,20 @@ class LiveTeaching:
                              "outcome": rt.view.outcome(ep), "corrections": ep.n_corrections})
             answer = await self._wait_for({"green_light"}, {"green_light": {"continue", "finish"}})
             green = answer["value"] == "finish"
+        committed = await self._io(self._commit, session, rt, spec, green, log)
+        if self.on_commit is not None:
+            self.on_commit()
+        await self.send({"type": "committed", "episode": index, "green_light": committed.green_light,
+                         "steps": committed.length, "corrections": committed.n_corrections})
+
+    def _commit(self, session: TeachingSession, rt: TaskRuntime, spec: StudyTask, green: bool,
+                log: list) -> Any:
         committed = session.commit(green, extra={"keys": log})
         reward = float(session.w @ rt.task.reward_features().summed(committed.states))
         corrections = sum(e.n_corrections for e in session.episodes)
         self.store.record_progress(self.hashed, spec.ref, len(session.episodes), corrections,
                                    committed.green_light, reward, session.path)
-        if self.on_commit is not None:
-            self.on_commit()
-        await self.send({"type": "committed", "episode": index, "green_light": committed.green_light,
-                         "steps": committed.length, "corrections": committed.n_corrections})
+        return committed
 
     async def _toggle_pause(self, keys: KeyState) -> None:
         self.paused = not self.paused

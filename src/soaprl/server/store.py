@@ -15,6 +15,7 @@ import hashlib
 import io
 import json
 import sqlite3
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -56,6 +57,19 @@ def snapshot(path: Path) -> bytes:
     return data[:18] + b"\x01\x01" + data[20:]
 
 
+class _Rows:
+    """Rows fetched while the lock was held (so no other thread's statement interleaves)."""
+
+    def __init__(self, rows: list) -> None:
+        self.rows = rows
+
+    def fetchone(self) -> Any:
+        return self.rows[0] if self.rows else None
+
+    def fetchall(self) -> list:
+        return self.rows
+
+
 def token_hash(token: str) -> str:
     """SHA-256 of a token (what the store keeps)."""
     return hashlib.sha256(token.encode()).hexdigest()
@@ -66,6 +80,8 @@ class StudyStore:
 
     def __init__(self, url: str, study_name: str) -> None:
         self.url = url
+        # Live connections commit from their own threads: one statement or transaction at a time.
+        self._lock = threading.RLock()
         self.postgres = url.startswith(("postgresql://", "postgres://"))
         if self.postgres:
             try:
@@ -98,22 +114,27 @@ class StudyStore:
     def _exec(self, sql: str, args: Sequence[Any] = ()) -> Any:
         if self.postgres:
             sql = sql.replace("?", "%s")
-        return self._conn.execute(sql, tuple(args))
+        with self._lock:
+            cursor = self._conn.execute(sql, tuple(args))
+            if cursor.description is not None:
+                return _Rows(cursor.fetchall())
+            return cursor
 
     @contextmanager
     def transaction(self) -> Iterator[None]:
         """One transaction (all or nothing)."""
-        if self.postgres:
-            with self._conn.transaction():
-                yield
-        else:
-            self._conn.execute("BEGIN IMMEDIATE")
-            try:
-                yield
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
-            self._conn.execute("COMMIT")
+        with self._lock:
+            if self.postgres:
+                with self._conn.transaction():
+                    yield
+            else:
+                self._conn.execute("BEGIN IMMEDIATE")
+                try:
+                    yield
+                except BaseException:
+                    self._conn.execute("ROLLBACK")
+                    raise
+                self._conn.execute("COMMIT")
 
     def close(self) -> None:
         """Close the connection."""
