@@ -56,7 +56,8 @@ class SimulatedParticipant:
 
     def __init__(self, base_url: str, token: str, *, teacher: str = "human-like", seed: int = 0,
                  latency: float = 0.0, timeline: list[tuple[int, int, str, str]] | None = None,
-                 max_episodes: int | None = None, answers: dict[str, Any] | None = None) -> None:
+                 max_episodes: int | None = None, answers: dict[str, Any] | None = None,
+                 task_files: dict[str, str] | None = None) -> None:
         self.base = base_url.rstrip("/")
         self.token = token
         self.teacher_name = teacher
@@ -66,6 +67,8 @@ class SimulatedParticipant:
         self.timeline = sorted(timeline or [], key=lambda e: (e[0], e[1]))
         self.max_episodes = max_episodes
         self.answers = answers
+        # The server names a task; a task file's path (for the simulated teacher) is ours.
+        self.task_files = dict(task_files or {})
         self.stats = ClientStats()
 
     def consent(self) -> None:
@@ -166,7 +169,7 @@ class SimulatedParticipant:
                 return
 
     def _ref(self, name: str) -> str:
-        return name
+        return self.task_files.get(name, name)
 
     def _episode(self, index: int, states: list[np.ndarray]) -> Episode:
         arr = np.array(states) if states else np.zeros((0, 4))

@@ -267,10 +267,9 @@ class LiveTeaching:
             fid = run.t
             # The action is what the person sees the robot do (a simulated participant needs it).
             frame: dict[str, Any] = {"type": "frame", "id": fid, "episode": index,
-                                     "action": [round(float(v), 4) for v in run.action]}
-            if rt.canvas:
-                frame["state"] = [round(float(v), 5) for v in run.state]
-            else:
+                                     "action": [round(float(v), 4) for v in run.action],
+                                     "state": [round(float(v), 5) for v in run.state]}
+            if not rt.canvas:
                 frame["image"] = rt.picture(run.state)
             if self.condition.show_reward and np.any(w):
                 phi = features(rt.view.observe(run.state))
