@@ -6,7 +6,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
 
-.PHONY: setup demo test bench lint docs clean
+.PHONY: setup demo test bench lint docs clean ci-services
 
 setup: $(STAMP)
 
@@ -24,6 +24,10 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q --durations=15 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+# Chromium, chromium-driver and PostgreSQL for the study-server tests (apt; only what is missing).
+ci-services:
+	bash scripts/ci_services.sh
 
 bench: setup
 	$(PY) benchmarks/rollout_throughput.py
