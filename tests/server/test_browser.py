@@ -55,6 +55,18 @@ def _wait(driver, css, timeout=30.0):
     raise AssertionError(f"{css} did not show up; page: {driver.find_element(By.TAG_NAME, 'body').text}")
 
 
+def _wait_text(driver, css, text, timeout=30.0):
+    from selenium.webdriver.common.by import By
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        found = driver.find_elements(By.CSS_SELECTOR, css)
+        if found and text in found[0].text:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{text!r} did not show in {css}")
+
+
 def test_a_participant_teaches_the_cartpole_in_headless_chromium(server_factory, browser, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
@@ -68,13 +80,22 @@ def test_a_participant_teaches_the_cartpole_in_headless_chromium(server_factory,
     _wait(browser, "#agree").click()
     _wait(browser, "#begin").click()
     for episode in range(3):
+        if episode == 1:
+            # The connection drops mid-episode: the screen clears, the page reconnects, and
+            # the participant continues after the last committed episode (episode 1 again).
+            _wait(browser, "#start-episode").click()
+            _wait_text(browser, "#bar", "episode 1")
+            browser.execute_script("ws.close()")
+            _wait_text(browser, "#overlay", "Connection lost")
+            assert _wait(browser, "#start-episode").text.startswith("Start episode 1")
         _wait(browser, "#start-episode").click()
         # Hold right, then left, while the episode runs (real keydown/keyup events).
-        keys = ActionChains(browser)
-        keys.key_down(Keys.ARROW_RIGHT).pause(0.25).key_up(Keys.ARROW_RIGHT).pause(0.1)
-        keys.key_down(Keys.ARROW_LEFT).pause(0.25).key_up(Keys.ARROW_LEFT).perform()
-        if shots and episode == 1:
+        ActionChains(browser).key_down(Keys.ARROW_RIGHT).perform()
+        if shots and episode == 2:  # with the right correction held and the reward shown
             browser.save_screenshot(str(ROOT / "docs" / "images" / "study-teaching.png"))
+        keys = ActionChains(browser)
+        keys.pause(0.25).key_up(Keys.ARROW_RIGHT).pause(0.1)
+        keys.key_down(Keys.ARROW_LEFT).pause(0.25).key_up(Keys.ARROW_LEFT).perform()
         if episode > 0:
             _wait(browser, "#better" if episode == 1 else "#worse").click()
         if episode < 2:
@@ -92,6 +113,7 @@ def test_a_participant_teaches_the_cartpole_in_headless_chromium(server_factory,
     s = read_session(session)
     assert len(s.episodes) == 3 and s.episodes[-1].green_light
     assert [e.preference for e in s.episodes] == [0, 1, -1]
+    assert [e.index for e in s.episodes] == [0, 1, 2]  # the dropped episode 1 is not kept
     assert sum(e.n_corrections for e in s.episodes) > 0
     reward = soaprl.learn_reward(session)
     assert reward.w.shape[0] > 0
