@@ -31,11 +31,12 @@ def serve(
 ) -> None:
     """Serve STUDY to participants in their browsers (live teaching, questionnaire, dashboard)."""
     _need_server()
-    from soaprl.server.run import open_state
+    from soaprl.server.run import check_port, open_state
     from soaprl.server.run import serve as run
 
     if not 0 < port < 65536:
         raise SoaprlError(f"--port must be in 1..65535, got {port}")
+    check_port(host, port)
     shown = "localhost" if host in ("127.0.0.1", "::1") else host
     state, links, admin = open_state(study, db, root, admin_token, f"http://{shown}:{port}")
     err_console.print(f"study {state.study.name}: {state.store.count()} participants; "

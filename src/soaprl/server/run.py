@@ -40,6 +40,20 @@ def open_state(study_file: str | Path, db: str | None, root: str | Path | None,
     return state, links, new_admin
 
 
+def check_port(host: str, port: int) -> None:
+    """Refuse, in one line, an address that cannot be listened on (before anything is made)."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        with socket.socket(family) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn binds
+            probe.bind((host, port))
+            probe.listen(1)
+    except OSError as exc:
+        raise SoaprlError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+
+
 def serve(state, host: str, port: int) -> None:  # noqa: ANN001
     """Serve until interrupted (uvicorn, one process)."""
     import uvicorn
