@@ -81,19 +81,28 @@ def _replay(server_session, path):
     return direct.finish()
 
 
+@pytest.mark.parametrize("latency", [0.0, 0.012])
 def test_the_same_key_timeline_through_the_socket_and_directly_gives_the_same_session(
-        server_factory, tmp_path):
+        server_factory, tmp_path, latency):
     server = server_factory(participants=1, episodes=3)
     timeline = [(0, 2, "down", "right"), (0, 6, "up", "right"), (0, 8, "down", "left"),
                 (0, 12, "up", "left"), (1, 1, "down", "left"), (1, 5, "up", "left"),
                 (2, 3, "down", "right"), (2, 9, "up", "right")]
-    p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy", timeline=timeline)
+    p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy", timeline=timeline,
+                             latency=latency)
     p.consent()
     asyncio.run(p.teach())
     assert not p.stats.errors
     served = read_session(_sessions(server)[0])
-    sent = sorted((ep.index, e[1], e[2], e[3]) for ep in served.episodes for e in ep.extra["keys"])
-    assert sent == sorted(timeline)  # every key event credited to the frame it was given on
+    logged = [(ep.index, *e) for ep in served.episodes for e in ep.extra["keys"]]
+    sent = sorted((i, frame, kind, key) for i, _step, frame, kind, key, _ms in logged)
+    if latency == 0:
+        assert sent == sorted(timeline)  # every key event credited to the frame it was given on
+    else:
+        # A late key is still credited to the frame it was given on (those that arrived
+        # before their episode ended), and it did arrive late.
+        assert sent and set(sent) <= set(timeline)
+        assert max(step - frame for _i, step, frame, *_ in logged) >= 1
     direct = _replay(served, tmp_path / "direct.db").session
     assert len(direct.episodes) == 3
     for a, b in zip(served.episodes, direct.episodes, strict=True):

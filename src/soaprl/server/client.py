@@ -70,6 +70,7 @@ class SimulatedParticipant:
         # The server names a task; a task file's path (for the simulated teacher) is ours.
         self.task_files = dict(task_files or {})
         self.stats = ClientStats()
+        self._in_flight: set[asyncio.Task] = set()
 
     def consent(self) -> None:
         """Agree to the consent text."""
@@ -95,9 +96,20 @@ class SimulatedParticipant:
             await self._session(ws, stop_after_frames)
 
     async def _send(self, ws: Any, msg: dict[str, Any]) -> None:
-        if self.latency > 0:
+        if self.latency <= 0:
+            await ws.send(json.dumps(msg))
+            return
+
+        async def later(text: str) -> None:
+            # On the wire for ``latency`` seconds; the participant meanwhile watches on.
             await asyncio.sleep(self.latency)
-        await ws.send(json.dumps(msg))
+            try:
+                await ws.send(text)
+            except Exception:  # noqa: BLE001 (the connection closed meanwhile)
+                pass
+
+        self._in_flight.add(task := asyncio.create_task(later(json.dumps(msg))))
+        task.add_done_callback(self._in_flight.discard)
 
     async def _session(self, ws: Any, stop_after: int | None) -> None:
         task = teacher = None
