@@ -50,9 +50,16 @@ def test_simulated_participants_teach_a_study_end_to_end(server_factory):
                                  headers={"authorization": f"Bearer {ADMIN}"})
     rows = json.loads(urllib.request.urlopen(req).read())["participants"]
     assert [r["progress"]["cartpole"]["episodes"] for r in rows] == [3, 3]
+    import io
+    import zipfile
+
+    zipped = urllib.request.urlopen(server.url + f"/admin/download/sessions.zip?token={ADMIN}").read()
+    names = zipfile.ZipFile(io.BytesIO(zipped)).namelist()
+    assert sorted(names) == sorted(f.name for f in files)
     csv = urllib.request.urlopen(server.url + f"/admin/download/answers.csv?token={ADMIN}").read()
     assert b"tlx_mental" in csv and b"comments" in csv
-    for path in ("/admin", "/admin/api/progress", "/admin/download/answers.csv"):
+    for path in ("/admin", "/admin/api/progress", "/admin/download/answers.csv",
+                 "/admin/download/sessions.zip", f"/admin?token={tokens[0]}"):
         with pytest.raises(urllib.error.HTTPError) as err:
             urllib.request.urlopen(server.url + path)
         assert err.value.code == 403
