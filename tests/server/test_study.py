@@ -30,6 +30,8 @@ def test_a_study_file_is_read_and_checked(tmp_path):
     (lambda t: t.replace("speed = 4.0", "speed = -1", 1), "speed must be in"),
     (lambda t: t + "[[question]]\nid = \"comments\"\ntext = \"again\"\n", "distinct"),
     (lambda t: t.replace("[study]", "[study\n"), "not a valid TOML"),
+    (lambda t: t + "[keys]\nleft = \"nosuchkey\"\n", "unknown key name"),
+    (lambda t: t + "[keys]\nsideways = \"a\"\n", "unknown action"),
 ])
 def test_a_bad_study_file_is_refused_in_one_line(tmp_path, edit, words):
     path = tmp_path / "study.toml"
@@ -37,6 +39,14 @@ def test_a_bad_study_file_is_refused_in_one_line(tmp_path, edit, words):
     with pytest.raises(SoaprlError, match=words) as err:
         load_study(path)
     assert "\n" not in str(err.value)
+
+
+def test_a_study_rebinds_keys_as_the_window_does(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY.format(participants=1, episodes=1, speed=1.0) + '[keys]\nleft = ["a", "left"]\n')
+    from soaprl.teachers.keys import key_code
+
+    assert load_study(path).keymap().action_of(key_code("a")) == "left"
 
 
 def test_assignment_is_counterbalanced(tmp_path):

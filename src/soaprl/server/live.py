@@ -74,14 +74,14 @@ class TaskRuntime:
     env: Any
 
     @classmethod
-    def build(cls, ref: str, env: Any) -> TaskRuntime:
+    def build(cls, ref: str, env: Any, keymap: KeyMap | None = None) -> TaskRuntime:
         """The runtime of task ``ref`` teaching on ``env`` (made with ``render_mode``)."""
         task = get_task(ref)
         if task.keyboard_view is not None:
             view = task.keyboard_view(env)
         else:
             view = generic_view(task.name, env, task.keys or None)
-        return cls(task=task, view=view, keymap=KeyMap.default(), env=env)
+        return cls(task=task, view=view, keymap=keymap or KeyMap.default(), env=env)
 
     @property
     def canvas(self) -> bool:
@@ -143,7 +143,7 @@ class LiveTeaching:
         self.inbox = inbox
         self.on_commit = on_commit
         self.paused = False
-        self.keymap = KeyMap.default()
+        self.keymap = study.keymap()
         # Frames sent, and those sent more than half a period after their schedule (shared
         # by every connection of a server: the dashboard's and the load benchmark's figure).
         self.stats = stats if stats is not None else {}
@@ -198,7 +198,7 @@ class LiveTeaching:
                 tmp.write_bytes(copy[1])
                 tmp.replace(path)
         env = task.make_env(**task.default_env_options, render_mode="rgb_array")
-        runtime = TaskRuntime.build(spec.ref, env)
+        runtime = TaskRuntime.build(spec.ref, env, self.keymap)
         if path.exists():
             done = read_session(path, with_steps=False)
             if done.episodes and (done.episodes[-1].green_light or len(done.episodes) >= spec.episodes):

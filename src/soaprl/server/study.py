@@ -95,6 +95,14 @@ class Study:
     """SHA-256 of the file's bytes (recorded with every session)."""
     raw: dict[str, Any] = field(default_factory=dict, compare=False)
     """The parsed TOML, recorded in the store."""
+    keys: dict[str, Any] = field(default_factory=dict)
+    """Key rebindings, the keyboard window's ``[keys]`` table (action -> key name(s))."""
+
+    def keymap(self) -> Any:
+        """The study's :class:`~soaprl.teachers.keys.KeyMap` (defaults with ``[keys]`` applied)."""
+        from soaprl.teachers.keys import KeyMap
+
+        return KeyMap.from_names(self.keys, source=f"{self.source} [keys]")
 
     def assign(self, position: int) -> tuple[Condition, tuple[StudyTask, ...]]:
         """The condition and task order of the ``position``-th participant (from 0).
@@ -117,7 +125,7 @@ class Study:
         raise SoaprlError(f"study {self.name}: no condition {name!r}")
 
 
-_TOP = {"study", "task", "condition", "question"}
+_TOP = {"study", "task", "condition", "question", "keys"}
 _STUDY = {"name", "title", "participants", "instructions", "consent", "completion_code", "nasa_tlx"}
 _TASK = {"name", "episodes"}
 _CONDITION = {"name", "speed", "show_reward", "task_order"}
@@ -206,7 +214,10 @@ def load_study(path: str | Path) -> Study:
         questions.append(Question(id=qid, text=_typed(where, q.get("text", ""), str, "text"), kind=kind))
     if len({q.id for q in questions}) != len(questions) or not all(q.id for q in questions):
         raise SoaprlError(f"{path}: questions need distinct, non-empty ids")
-    return Study(
+    keys = raw.get("keys", {})
+    if not isinstance(keys, dict):
+        raise SoaprlError(f"{path} [keys]: expected a table")
+    study = Study(
         name=name,
         title=_typed(f"{path} [study]", st.get("title", name), str, "title"),
         tasks=tuple(tasks),
@@ -220,4 +231,7 @@ def load_study(path: str | Path) -> Study:
         source=str(path.resolve()),
         source_hash=hashlib.sha256(data).hexdigest(),
         raw=raw,
+        keys=keys,
     )
+    study.keymap()  # a bad binding fails now, in one line
+    return study
