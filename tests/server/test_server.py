@@ -1,0 +1,274 @@
+"""The study server end to end over loopback: simulated participants, faults, isolation."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import urllib.request
+
+import numpy as np
+import pytest
+
+from soaprl.server.client import SimulatedParticipant
+from soaprl.store.sessions import read_session, verify_session
+from tests.server.conftest import ADMIN, ROOT
+
+
+def _sessions(server):
+    return sorted((server.root / "sessions").glob("*.db"))
+
+
+def test_simulated_participants_teach_a_study_end_to_end(server_factory):
+    server = server_factory(participants=2, episodes=3)
+    tokens = server.tokens()
+    assert len(tokens) == 2
+    for i, token in enumerate(tokens):
+        p = SimulatedParticipant(server.url, token, teacher="noisy", seed=i)
+        p.consent()
+        asyncio.run(p.teach())
+        assert p.stats.episodes == 3 and not p.stats.errors
+        assert p.questionnaire()["completion_code"] == "SOAP-4711"
+    files = _sessions(server)
+    assert len(files) == 2
+    for f in files:
+        verify_session(f)
+        s = read_session(f)
+        assert len(s.episodes) == 3 and s.episodes[-1].green_light
+        assert s.config["study"]["name"] == "pilot"
+        assert {s.config["study"]["condition"] for s in map(read_session, files)} == {"fast", "slow"}
+    # Ordinary sessions: the command line verifies and exports them like any other.
+    for argv in (["inspect", "--verify", str(files[0])],
+                 ["export", str(files[0]), "--format", "minari", "--dataset-id", "soaprl/study-v0",
+                  "--out", str(server.root.parent / "datasets")]):
+        proc = subprocess.run([sys.executable, "-m", "soaprl", *argv], capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+        assert proc.returncode == 0, proc.stderr
+    req = urllib.request.Request(server.url + "/admin/api/progress",
+                                 headers={"authorization": f"Bearer {ADMIN}"})
+    rows = json.loads(urllib.request.urlopen(req).read())["participants"]
+    assert [r["progress"]["cartpole"]["episodes"] for r in rows] == [3, 3]
+    import io
+    import zipfile
+
+    zipped = urllib.request.urlopen(server.url + f"/admin/download/sessions.zip?token={ADMIN}").read()
+    names = zipfile.ZipFile(io.BytesIO(zipped)).namelist()
+    assert sorted(names) == sorted(f.name for f in files)
+    csv = urllib.request.urlopen(server.url + f"/admin/download/answers.csv?token={ADMIN}").read()
+    assert b"tlx_mental" in csv and b"comments" in csv
+    for path in ("/admin", "/admin/api/progress", "/admin/download/answers.csv",
+                 "/admin/download/sessions.zip", f"/admin?token={tokens[0]}"):
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(server.url + path)
+        assert err.value.code == 403
+
+
+def _replay(server_session, path):
+    """The server session's key events given to the teaching code directly (no socket)."""
+    from soaprl.teachers.keys import KeyState
+    from soaprl.teaching import TeachConfig, TeachingSession
+
+    config = server_session.config["config"]
+    direct = TeachingSession(TeachConfig.from_dict(config), path, simulated=False)
+    for ep in server_session.episodes:
+        direct.begin_episode()
+        keys = KeyState({"left": (0, -1), "right": (0, 1)}, 1)
+        events = ep.extra["keys"]
+        while True:
+            for step, frame, kind, action, _ms in events:
+                if step == direct.run.t:
+                    (keys.down if kind == "down" else keys.up)(action, step - frame)
+            if direct.step(keys.h(), keys.lag):
+                break
+            keys.new_frame()
+        direct.end_episode(ep.preference)
+        direct.commit(ep.green_light)
+    return direct.finish()
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.012])
+def test_the_same_key_timeline_through_the_socket_and_directly_gives_the_same_session(
+        server_factory, tmp_path, latency):
+    server = server_factory(participants=1, episodes=3)
+    timeline = [(0, 2, "down", "right"), (0, 6, "up", "right"), (0, 8, "down", "left"),
+                (0, 12, "up", "left"), (1, 1, "down", "left"), (1, 5, "up", "left"),
+                (2, 3, "down", "right"), (2, 9, "up", "right")]
+    p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy", timeline=timeline,
+                             latency=latency)
+    p.consent()
+    asyncio.run(p.teach())
+    assert not p.stats.errors
+    served = read_session(_sessions(server)[0])
+    logged = [(ep.index, *e) for ep in served.episodes for e in ep.extra["keys"]]
+    sent = sorted((i, frame, kind, key) for i, _step, frame, kind, key, _ms in logged)
+    if latency == 0:
+        assert sent == sorted(timeline)  # every key event credited to the frame it was given on
+    else:
+        # A late key is still credited to the frame it was given on (those that arrived
+        # before their episode ended), and it did arrive late.
+        assert sent and set(sent) <= set(timeline)
+        assert max(step - frame for _i, step, frame, *_ in logged) >= 1
+    direct = _replay(served, tmp_path / "direct.db").session
+    assert len(direct.episodes) == 3
+    for a, b in zip(served.episodes, direct.episodes, strict=True):
+        np.testing.assert_array_equal(a.corrections, b.corrections)
+        np.testing.assert_array_equal(a.states, b.states)
+        assert a.preference == b.preference
+    np.testing.assert_array_equal(served.weights, direct.weights)
+    np.testing.assert_array_equal(served.policy_theta, direct.policy_theta)
+    assert served.episodes[0].n_corrections > 0
+
+
+async def _raw(url, token, script):
+    import websockets
+
+    async with websockets.connect(url.replace("http://", "ws://") + f"/ws/{token}") as ws:
+        return await script(ws)
+
+
+def test_bad_messages_get_a_clean_error_and_tokens_are_isolated(server_factory):
+    import websockets
+
+    server = server_factory(participants=2, episodes=2)
+    a, b = server.tokens()
+    SimulatedParticipant(server.url, a).consent()
+
+    async def script(ws):
+        errors = []
+
+        async def until(kind):
+            while True:
+                m = json.loads(await ws.recv())
+                if m["type"] == "error":
+                    errors.append(m["message"])
+                if m["type"] == kind:
+                    return m
+
+        await until("ready")
+        for bad in ("not json", json.dumps({"type": 5}), "x" * 5000, json.dumps({"type": "what"})):
+            await ws.send(bad)
+        await ws.send(json.dumps({"type": "start"}))
+        frame = await until("frame")
+        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "left", "frame": 10**6}))
+        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "nosuchkey",
+                                  "frame": frame["id"]}))
+        await ws.send(json.dumps({"type": "key", "kind": "sideways", "key": "left", "frame": 0}))
+        while len(errors) < 7:
+            m = json.loads(await ws.recv())
+            if m["type"] == "error":
+                errors.append(m["message"])
+        return errors
+
+    errors = asyncio.run(_raw(server.url, a, script))
+    assert len(errors) == 7 and not any("Traceback" in e for e in errors)
+    assert "not JSON" in errors[0] and "too long" in errors[2] and "out of order" in errors[4]
+    # Nothing of a dropped episode is kept; the participant continues where they were.
+    p = SimulatedParticipant(server.url, a, teacher="noisy")
+    asyncio.run(p.teach())
+    assert p.stats.episodes == 2
+    files = _sessions(server)
+    assert len(files) == 1  # b's session does not exist: a wrote only their own
+    assert read_session(files[0]).config["study"]["participant"] != __import__(
+        "soaprl.server.store", fromlist=["token_hash"]).token_hash(b)
+    # A made-up token reads and writes nothing; b has not consented, so b's socket is refused.
+    for token in ("made-up", b):
+        async def first(ws):
+            return json.loads(await ws.recv())
+
+        assert asyncio.run(_raw(server.url, token, first))["type"] == "error"
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(server.url + "/api/p/made-up")
+    assert err.value.code == 404
+    with pytest.raises(urllib.error.HTTPError) as err:  # b's questionnaire is not open to a's data
+        urllib.request.urlopen(urllib.request.Request(
+            server.url + f"/api/p/{b}/questionnaire", data=b"{}", method="POST"))
+    assert err.value.code == 409
+    assert websockets  # imported for the client
+
+
+def test_kill_9_mid_episode_keeps_every_committed_episode_and_the_participant_continues(
+        server_factory):
+    import time
+
+    server = server_factory(participants=1, episodes=4, speed=2.0)
+    token = server.tokens()[0]
+    p = SimulatedParticipant(server.url, token, teacher="noisy")
+    p.consent()
+    path = server.root / "sessions"
+
+    async def teach_until_killed():
+        task = asyncio.create_task(p.teach())
+        while True:
+            await asyncio.sleep(0.05)
+            files = list(path.glob("*.db"))
+            if files and p.stats.episodes >= 2 and p.stats.frames > 0:
+                break
+        await asyncio.sleep(0.1)
+        server.kill()
+        try:
+            await task
+        except Exception:  # noqa: BLE001 (the connection dropped, as intended)
+            pass
+
+    asyncio.run(teach_until_killed())
+    file = list(path.glob("*.db"))[0]
+    verify_session(file)
+    kept = len(read_session(file).episodes)
+    assert kept >= 2
+    server.start()
+    t0 = time.time()
+    q = SimulatedParticipant(server.url, token, teacher="noisy", seed=1)
+    asyncio.run(q.teach())
+    assert time.time() - t0 < 60
+    verify_session(file)
+    s = read_session(file)
+    assert len(s.episodes) == 4 and s.episodes[-1].green_light
+    assert [e.index for e in s.episodes] == [0, 1, 2, 3]
+
+
+def test_postgresql_store_serves_two_processes_and_exports_the_sessions(server_factory, postgres_url,
+                                                                        tmp_path):
+    import subprocess
+    import sys
+
+    from tests.server.conftest import ROOT, Server, write_study
+
+    study = write_study(tmp_path, participants=1, episodes=3)
+    first = server_factory(study=study, db=postgres_url)
+    token = first.tokens()[0]
+    p = SimulatedParticipant(first.url, token, teacher="noisy", max_episodes=3)
+    p.consent()
+
+    async def two_episodes_then_kill():
+        task = asyncio.create_task(p.teach())
+        while p.stats.episodes < 2:
+            await asyncio.sleep(0.02)
+        first.kill()
+        try:
+            await task
+        except Exception:  # noqa: BLE001 (the connection dropped, as intended)
+            pass
+
+    asyncio.run(two_episodes_then_kill())
+    # Another process with an empty working folder (another host) continues from PostgreSQL.
+    second = Server(study, tmp_path / "other-host", postgres_url).start()
+    try:
+        q = SimulatedParticipant(second.url, token, teacher="noisy", seed=1)
+        asyncio.run(q.teach())
+        assert q.stats.episodes >= 1
+    finally:
+        second.stop()
+    out = tmp_path / "export"
+    done = subprocess.run([sys.executable, "-m", "soaprl", "study", "export", str(study), "--db",
+                           postgres_url, "-o", str(out), "--root", str(tmp_path / "x")],
+                          capture_output=True, text=True, env={**__import__("os").environ,
+                                                               "PYTHONPATH": str(ROOT / "src")})
+    assert done.returncode == 0, done.stderr
+    files = sorted(out.glob("*.db"))
+    assert len(files) == 1
+    verify_session(files[0])
+    s = read_session(files[0])
+    assert len(s.episodes) == 3 and s.episodes[-1].green_light
+    assert (out / "answers.csv").read_text().startswith("participant,")
