@@ -40,7 +40,8 @@ def teach(
         ..., help="Task to teach: a registered name (cartpole, visual-servo) or a task file (*.toml)."
     ),
     teacher: str = typer.Option(
-        "noisy", help="oracle, noisy, human-like, human-like-anticipating, or keyboard."
+        "noisy", help="oracle, noisy, human-like, human-like-anticipating, the literature's "
+        "bpref-oracle/stochastic/myopic/skip/equal/mistake, mistake-0/5/10/20, d-coach, or keyboard."
     ),
     criterion: str = typer.Option(
         None, help="What a simulated teacher prefers (cart-pole: steps, steady; default: steps)."

@@ -73,7 +73,11 @@ class RLStage:
     search: dict[str, Any] = field(default_factory=dict)
     """Overrides of the search method's settings (after the task's own)."""
     roll_out_start: bool | None = None
-    """Roll the start out unperturbed as each run's first episode (None: the task's default)."""
+    """Roll the start out unperturbed as each run's first episode (None: on for reuse curves,
+    else the task's default)."""
+    reuse_exploration: float | None = None
+    """Reuse curves: initial exploration relative to scratch (None: the default,
+    :data:`soaprl.rl.training.REUSE_EXPLORATION`)."""
     rollout_options: dict[str, Any] = field(default_factory=dict)
     """Keyword options of the task's rollout (e.g. the arm's ``policy`` parameterization)."""
 

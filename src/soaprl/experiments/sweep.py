@@ -91,6 +91,7 @@ def curve_config(cfg: ExperimentConfig, curve: Curve, teaching: dict[str, Any]) 
         init_theta=init_theta, method=cfg.rl.method, search=dict(cfg.rl.search),
         episodes=cfg.rl.episodes, eval_every=cfg.rl.eval_every, seed=cfg.rl.seed,
         roll_out_start=cfg.rl.roll_out_start, rollout_options=dict(cfg.rl.rollout_options),
+        reuse_exploration=cfg.rl.reuse_exploration,
     )
 
 

@@ -38,6 +38,11 @@ DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
     "cem": asdict(CEMConfig()),
 }
 
+#: Reuse runs (``init_theta`` given) explore with the search's initial sigma and its floor
+#: times this, relative to a run from scratch (:attr:`TrainConfig.reuse_exploration`).
+#: Chosen from benchmarks/reuse_protocol.py (docs/rl.md, "Reusing a taught policy").
+REUSE_EXPLORATION = 1.0
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -68,7 +73,11 @@ class TrainConfig:
     max_steps: int | None = None
     """Step cap of an episode (None: the task's)."""
     roll_out_start: bool | None = None
-    """Roll the start out unperturbed as the first episode (None: the task's default)."""
+    """Roll the start out unperturbed as the first episode (None: on for reuse runs, which
+    so keep the taught policy's rollout in the search's memory; else the task's default)."""
+    reuse_exploration: float | None = None
+    """Reuse runs only: the initial exploration (sigma and sigma_min) times this, relative to a
+    run from scratch (None: :data:`REUSE_EXPLORATION`)."""
     rollout_options: dict[str, Any] = field(default_factory=dict)
     """Keyword options of the task's rollout factory (e.g. the arm's ``policy`` parameterization)."""
     seed: int = 0
@@ -99,6 +108,10 @@ class TrainConfig:
             raise SoaprlError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise SoaprlError(f"--seed must be an integer >= 0, got {self.seed!r}")
+        scale = self.reuse_exploration
+        if scale is not None and (isinstance(scale, bool) or not isinstance(scale, int | float)
+                                  or not (0 < scale < float("inf"))):
+            raise SoaprlError(f"reuse_exploration must be a positive number, got {scale!r}")
 
     @property
     def search_options(self) -> dict[str, Any]:
@@ -112,10 +125,32 @@ class TrainConfig:
                 **self.search}
 
     @property
+    def exploration_scale(self) -> float:
+        """Factor on the initial exploration: :attr:`reuse_exploration` for reuse runs, else 1."""
+        if self.init_theta is None or self.engine != "linear":
+            return 1.0
+        return float(REUSE_EXPLORATION if self.reuse_exploration is None else self.reuse_exploration)
+
+    @property
+    def run_search_options(self) -> dict[str, Any]:
+        """:attr:`search_options` as the search runs them: sigma and sigma_min times
+        :attr:`exploration_scale` (the recorded config keeps the unscaled options)."""
+        options = self.search_options
+        scale = self.exploration_scale
+        if scale != 1.0:
+            options = {**options, "sigma": options["sigma"] * scale,
+                       "sigma_min": options["sigma_min"] * scale}
+        return options
+
+    @property
     def start_rolled_out(self) -> bool:
-        """Whether the first episode rolls out the start (the config's, else the task's)."""
+        """Whether the first episode rolls out the start: the config's; else on for reuse runs
+        (the reuse protocol: the taught policy's own rollout enters the search's memory); else
+        the task's."""
         if self.roll_out_start is not None:
             return bool(self.roll_out_start)
+        if self.init_theta is not None:
+            return True
         return bool(get_task(self.task).roll_out_start)
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,6 +161,10 @@ class TrainConfig:
         d["scenario"] = get_task(self.task).scenario(self.scenario).name
         d["roll_out_start"] = self.start_rolled_out
         d["task_hash"] = get_task(self.task).source_hash
+        if self.init_theta is None or self.engine != "linear":
+            del d["reuse_exploration"]  # only reuse runs have it (scratch configs keep their hash)
+        else:
+            d["reuse_exploration"] = self.exploration_scale
         if self.engine == "linear":
             del d["engine"]  # so configs (and results keys) from before engines keep their hash
         return d
@@ -271,7 +310,7 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
         search = make_search(
             config.method,
             initial_theta(config, rollout.n_params),
-            config.search_options,
+            config.run_search_options,
             RestartConfig(config.restart_patience, config.restart_tol),
         )
         curves = run_policy_search(rollout, search, config.episodes, rng,

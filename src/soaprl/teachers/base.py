@@ -60,7 +60,11 @@ class TeacherNoise:
     feedback_p0: float = 0.6
     """Probability of giving feedback at the session's first step."""
     feedback_decay: float = 0.0003
-    """k in p0 * exp(-k t), t the steps taught so far in the session."""
+    """k in p0 * exp(-k t), t the steps taught so far in the session (or the episodes, with
+    ``decay_per = "episode"``)."""
+    decay_per: str = "step"
+    """What t in p0 * exp(-k t) counts: ``step`` (steps taught, COACH's public code) or
+    ``episode`` (the episode's index, D-COACH's simulated teacher)."""
     flip_prob: float = 0.1
     """Probability that a correction's sign is flipped."""
     delay_steps: int = 0
@@ -68,9 +72,22 @@ class TeacherNoise:
     dead_zone: float = 0.05
     """No correction when |a_ref - a| is below this."""
     preference_mistake: float = 0.05
-    """Probability that a preference is flipped."""
+    """Probability that a preference is flipped (B-Pref's eps_mistake)."""
     equal_threshold: float = 0.0
     """'Can't tell' (p = 0) when the two outcomes differ by at most this."""
+    preference_beta: float = 0.0
+    """B-Pref's beta: 0 prefers rationally (the higher outcome); beta > 0 draws the preference
+    from P(episode preferred) = sigmoid(beta (R_episode - R_previous)) (softmax over the two)."""
+    preference_gamma: float = 1.0
+    """B-Pref's myopia gamma: an episode's score weighs its step t of T by gamma^(T-1-t) (the
+    last step counts fully); 1 is the plain outcome. Per-step scores are the outcome spread
+    evenly over the steps (exact for the cart-pole's steps, see :meth:`ReferenceTeacher.preference`)."""
+    skip_eps: float = 0.0
+    """B-Pref's eps_skip: no preference (p = 0) when both outcomes are at most eps_skip times the
+    mean outcome of the last :data:`BPREF_WINDOW` episodes."""
+    equal_eps: float = 0.0
+    """B-Pref's eps_equal: 'can't tell' (p = 0) when the outcomes differ by less than eps_equal
+    times that mean."""
     max_episodes: int = 100
     """Green light at the latest after this many episodes."""
     criterion: str | None = None
@@ -83,13 +100,17 @@ class TeacherNoise:
     (:attr:`ReferenceTeacher.predict`); False: judge the delayed state itself."""
 
     def __post_init__(self) -> None:
-        for name in ("feedback_p0", "flip_prob", "preference_mistake"):
+        for name in ("feedback_p0", "flip_prob", "preference_mistake", "skip_eps", "equal_eps"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise SoaprlError(f"teacher noise {name} must be in [0, 1], got {v}")
-        for name in ("feedback_decay", "dead_zone", "equal_threshold"):
+        for name in ("feedback_decay", "dead_zone", "equal_threshold", "preference_beta"):
             if getattr(self, name) < 0:
                 raise SoaprlError(f"teacher noise {name} must be >= 0")
+        if not 0.0 < self.preference_gamma <= 1.0:
+            raise SoaprlError(f"teacher noise preference_gamma must be in (0, 1], got {self.preference_gamma}")
+        if self.decay_per not in ("step", "episode"):
+            raise SoaprlError(f"teacher noise decay_per must be step or episode, got {self.decay_per!r}")
         if self.delay_steps < 0 or self.max_episodes < 1:
             raise SoaprlError("teacher noise: delay_steps >= 0 and max_episodes >= 1 required")
         if self.criterion is not None and (not isinstance(self.criterion, str) or not self.criterion):
@@ -111,12 +132,42 @@ class TeacherNoise:
 #: present state it predicts (see :class:`ReferenceTeacher`), as a person who has learned the
 #: fixed start does. Tasks with another step rate rescale ``delay_steps`` with :func:`preset`'s
 #: ``dt``.
+#:
+#: The teacher models of the literature, with their published parameters:
+#:
+#: - ``bpref-*``: B-Pref's simulated preference teachers (Lee et al. 2021, ``get_label`` of
+#:   rll-research/BPref): ``oracle`` (rational, no noise), ``stochastic`` (beta = 1),
+#:   ``myopic`` (gamma = 0.9), ``skip`` (eps_skip = 0.1), ``equal`` (eps_equal = 0.1),
+#:   ``mistake`` (eps_mistake = 0.1). Their corrections are the ``oracle`` teacher's, so only
+#:   the preference model differs. B-Pref compares segments; here the session compares whole
+#:   consecutive episodes, so a segment is an episode and its thresholds' segment / max steps
+#:   is 1. A skipped query and an "equal" one are both recorded as p = 0 (can't tell).
+#: - ``mistake-N``: the ``oracle`` teacher whose preferences are flipped with probability N%.
+#: - ``d-coach``: D-COACH's simulated corrective teacher (Perez-Dattari et al.): feedback with
+#:   probability alpha exp(-tau episode), (alpha, tau) = (0.6, 3e-4) as for its cart-pole,
+#:   h = sign(a_teacher - a_agent) (no dead zone), each dimension flipped with error_prob =
+#:   ``flip_prob`` (0.1 here; override it); preferences rational.
+_ORACLE = TeacherNoise(feedback_p0=0.6, flip_prob=0.0, preference_mistake=0.0)
 PRESETS: dict[str, TeacherNoise] = {
-    "oracle": TeacherNoise(feedback_p0=0.6, flip_prob=0.0, preference_mistake=0.0),
+    "oracle": _ORACLE,
     "noisy": TeacherNoise(),
     "human-like": TeacherNoise(delay_steps=10),
     "human-like-anticipating": TeacherNoise(delay_steps=10, anticipate=True),
+    "bpref-oracle": _ORACLE,
+    "bpref-stochastic": replace(_ORACLE, preference_beta=1.0),
+    "bpref-myopic": replace(_ORACLE, preference_gamma=0.9),
+    "bpref-skip": replace(_ORACLE, skip_eps=0.1),
+    "bpref-equal": replace(_ORACLE, equal_eps=0.1),
+    "bpref-mistake": replace(_ORACLE, preference_mistake=0.1),
+    **{f"mistake-{pct}": replace(_ORACLE, preference_mistake=pct / 100) for pct in (0, 5, 10, 20)},
+    "d-coach": TeacherNoise(feedback_p0=0.6, feedback_decay=3e-4, decay_per="episode", flip_prob=0.1,
+                            dead_zone=0.0, preference_mistake=0.0),
 }
+#: The B-Pref presets, in the order B-Pref lists them.
+BPREF_PRESETS = ("bpref-oracle", "bpref-stochastic", "bpref-myopic", "bpref-skip", "bpref-equal",
+                 "bpref-mistake")
+#: B-Pref's thresholds scale with the mean true return of the last this many episodes.
+BPREF_WINDOW = 10
 HUMAN_REACTION_S = 0.2
 
 
@@ -128,6 +179,23 @@ def preset(name: str, dt: float = 0.02, **overrides: Any) -> TeacherNoise:
     if noise.delay_steps:
         noise = replace(noise, delay_steps=int(round(HUMAN_REACTION_S / dt)))
     return replace(noise, **overrides)
+
+
+def myopic_score(outcome: float, length: int, gamma: float) -> float:
+    """sum_t gamma^(T-1-t) R/T over a T-step episode of outcome R (B-Pref's myopic return)."""
+    if length <= 0:
+        return 0.0
+    if gamma == 1.0:
+        return float(outcome)
+    return float(outcome) / length * (1.0 - gamma**length) / (1.0 - gamma)
+
+
+def _sigmoid(x: float) -> float:
+    # softmax([S_previous, S_episode])[1], without overflow for large |x|.
+    if x >= 0:
+        return 1.0 / (1.0 + math.exp(-x))
+    z = math.exp(x)
+    return z / (1.0 + z)
 
 
 Criterion = Callable[[Episode], float]
@@ -188,10 +256,13 @@ class ReferenceTeacher:
         self._step = 0
         self._start_actions: list[np.ndarray] = []
         self._last_start_actions: list[np.ndarray] = []
+        self._episode = 0
+        self._seen: deque[float] = deque(maxlen=BPREF_WINDOW)
 
     def start_episode(self, index: int, initial_state: np.ndarray) -> None:
         """Forget what was seen in the previous episode (the delay line restarts)."""
         self._pending.clear()
+        self._episode = int(index)
         self._start = np.array(initial_state, dtype=np.float64)
         self._step = 0
         if self._start_actions:
@@ -219,7 +290,8 @@ class ReferenceTeacher:
         else:
             return h
         # Draw every random number every step so the stream does not depend on the outcome.
-        give = self.rng.random() < n.feedback_p0 * math.exp(-n.feedback_decay * t)
+        clock = t if n.decay_per == "step" else self._episode
+        give = self.rng.random() < n.feedback_p0 * math.exp(-n.feedback_decay * clock)
         flips = self.rng.random(action.shape[0]) < n.flip_prob
         if not give:
             return h
@@ -242,13 +314,44 @@ class ReferenceTeacher:
         return self.predict(seen_state, actions), expected
 
     def preference(self, episode: Episode, previous: Episode) -> int:
-        """Compare the true outcomes; ties within ``equal_threshold`` give 0."""
-        diff = self.outcome(episode) - self.outcome(previous)
-        mistake = self.rng.random() < self.noise.preference_mistake
-        if abs(diff) <= self.noise.equal_threshold:
+        """Compare the true outcomes (B-Pref's ``get_label`` for one pair, in its order).
+
+        1. skip (``skip_eps``): p = 0 when both outcomes are at most the skip threshold;
+        2. 'equal' (``equal_eps``, or ``equal_threshold``) decided on the plain outcomes;
+        3. the myopic scores (``preference_gamma``): the outcome R of a T-step episode spread
+           evenly, R/T per step, weighted by gamma^(T-1-t) (exact for a +1-per-step outcome);
+        4. the label: the higher score (a tie: the previous episode, as B-Pref), or with
+           ``preference_beta`` > 0 a Bernoulli draw from sigmoid(beta (S_episode - S_previous));
+        5. flipped with ``preference_mistake``; 6. 'equal' overrides the flip (p = 0).
+
+        B-Pref's thresholds are eps x the mean true return of the recent episodes x segment /
+        max steps; the segment here is the whole episode, so the factor is the mean outcome of
+        the last :data:`BPREF_WINDOW` episodes (this one included). One uniform draw decides the
+        mistake for every preference (as before these models), a second the Bernoulli label
+        only when ``preference_beta`` > 0, so the oracle and noisy streams are unchanged.
+        """
+        n = self.noise
+        r_new, r_old = float(self.outcome(episode)), float(self.outcome(previous))
+        if not self._seen:
+            self._seen.append(r_old)
+        self._seen.append(r_new)
+        mistake = self.rng.random() < n.preference_mistake
+        draw = self.rng.random() if n.preference_beta > 0 else 0.0
+        margin = float(np.mean(self._seen))
+        if n.skip_eps > 0 and max(r_new, r_old) <= n.skip_eps * margin:
             return 0
-        p = 1 if diff > 0 else -1
-        return -p if mistake else p
+        diff = r_new - r_old
+        equal = abs(diff) <= n.equal_threshold or (n.equal_eps > 0 and abs(diff) < n.equal_eps * margin)
+        if n.preference_gamma < 1.0:
+            diff = myopic_score(r_new, episode.length, n.preference_gamma) - myopic_score(
+                r_old, previous.length, n.preference_gamma)
+        if n.preference_beta > 0:
+            p = 1 if draw < _sigmoid(n.preference_beta * diff) else -1
+        else:
+            p = 1 if diff > 0 else -1
+        if mistake:
+            p = -p
+        return 0 if equal else p
 
     def green_light(self, episodes: Sequence[Episode]) -> bool:
         """Satisfied with the latest episode, or out of patience."""

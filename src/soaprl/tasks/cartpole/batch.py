@@ -223,7 +223,7 @@ def _prepare(pairs: list[tuple[TrainConfig, int]], rollouts: dict) -> _Runs:  # 
     for config, _ in pairs:
         rollout = rollouts[config.config_hash()]
         n = rollout.n_params
-        rows.append(cs.config_row(config.method, config.search_options, config.restart_patience,
+        rows.append(cs.config_row(config.method, config.run_search_options, config.restart_patience,
                                   config.restart_tol))
         theta0.append(initial_theta(config, n))
         s0.append(rollout.init_state)
