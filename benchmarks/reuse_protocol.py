@@ -67,7 +67,8 @@ def teaching_job(task: str, seed: int, out: Path) -> dict[str, Any]:
         return teaching_jobs(cfg, out)[seed]
     payload = teaching_payload(TASKS[task], "noisy", [{"seed": seed, "max_episodes": 100, "env_options": {}}])
     key = job_key(payload)
-    return {"key": key, "payload": payload, "files": {"out": str(out / "teaching" / f"{task}-{seed}-{key[:10]}")}}
+    folder = out / "teaching" / f"{task}-{seed}-{key[:10]}"
+    return {"key": key, "payload": payload, "files": {"out": str(folder)}}
 
 
 def taught(store: Any, job: dict[str, Any]) -> tuple[tuple[float, ...], dict[str, Any]]:
@@ -84,7 +85,8 @@ def taught(store: Any, job: dict[str, Any]) -> tuple[tuple[float, ...], dict[str
 
 def main() -> None:
     """Teach (or read back), run the RL jobs, print the tables."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--runs", type=int, default=10, help="RL runs per curve")
     parser.add_argument("--curve-episodes", type=int, default=100)

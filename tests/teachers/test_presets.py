@@ -106,13 +106,14 @@ def test_equal_overrides_a_mistake():
 
 def test_dcoach_feedback_rate_decays_per_episode():
     noise = preset("d-coach")
-    assert (noise.feedback_p0, noise.feedback_decay, noise.decay_per, noise.dead_zone) == (0.6, 3e-4, "episode",
-                                                                                            0.0)
+    got = (noise.feedback_p0, noise.feedback_decay, noise.decay_per, noise.dead_zone)
+    assert got == (0.6, 3e-4, "episode", 0.0)
     n = 3000
     for episode, flip in ((0, 0.1), (2000, 0.1), (0, 0.3)):
         t = ReferenceTeacher(lambda s: np.array([1.0, -1.0]), TeacherNoise(
             feedback_p0=0.6, feedback_decay=3e-4, decay_per="episode", flip_prob=flip, dead_zone=0.0),
-            np.random.default_rng(episode + int(10 * flip)), outcome=lambda ep: 0.0, satisfied=lambda ep: False)
+            np.random.default_rng(episode + int(10 * flip)), outcome=lambda ep: 0.0,
+            satisfied=lambda ep: False)
         t.start_episode(episode, np.zeros(1))
         hs = np.array([t.correction(np.zeros(1), np.zeros(2)) for _ in range(n)])
         given = np.any(hs != 0, axis=1)

@@ -108,7 +108,8 @@ class TeacherNoise:
             if getattr(self, name) < 0:
                 raise SoaprlError(f"teacher noise {name} must be >= 0")
         if not 0.0 < self.preference_gamma <= 1.0:
-            raise SoaprlError(f"teacher noise preference_gamma must be in (0, 1], got {self.preference_gamma}")
+            raise SoaprlError(
+                f"teacher noise preference_gamma must be in (0, 1], got {self.preference_gamma}")
         if self.decay_per not in ("step", "episode"):
             raise SoaprlError(f"teacher noise decay_per must be step or episode, got {self.decay_per!r}")
         if self.delay_steps < 0 or self.max_episodes < 1:
