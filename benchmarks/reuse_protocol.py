@@ -13,6 +13,10 @@ policy evaluated without exploration every 5 episodes), for the protocol's setti
 side: the old runs (no roll-out of the start, scratch exploration), the taught policy rolled
 out first with exploration x1, x0.5, x0.3, x0.1 of scratch.
 
+``transfer``: the same settings on the cart-pole's heavy-pole and cart-position scenarios,
+where the taught policy falls within tens of steps: what less exploration costs when the
+taught policy has to be relearned (300 episodes, evaluated every 10).
+
 ``keep``: on every task's teaching env (the scenario ``nominal``), the mean policy after 30
 episodes against the taught policy's own score (the evaluation at episode 0), under each
 reward, for the old runs and the protocol's default. A run keeps it when its score after 30
@@ -40,6 +44,9 @@ TASKS = {
     "mountain-car": str(REPO / "examples" / "mountain_car" / "mountain_car.toml"),
 }
 REWARDS = ("baseline", "soap", "reirl", "reirlp")
+#: Cart-pole scenarios where the taught policy falls within tens of steps (docs/rl.md): what
+#: less exploration costs a reuse run that must learn anew.
+TRANSFER = ("heavy-pole", "cart-position")
 #: The settings compared: label -> (roll_out_start, reuse_exploration). ``old``: no roll-out
 #: of the start, scratch exploration (the runs before the protocol); ``xS``: the taught policy
 #: rolled out first, exploration S x scratch.
@@ -83,6 +90,18 @@ def taught(store: Any, job: dict[str, Any]) -> tuple[tuple[float, ...], dict[str
     return tuple(float(v) for v in theta), rewards
 
 
+def pays_for_it(job: dict[str, Any]) -> bool:
+    """Whether a run's reward pays for the taught behaviour: the taught policy's return under it
+    exceeds the zero policy's (which does nothing: the cart-pole falls, the pendulum hangs, the
+    car stays in the valley). A constant reward (all-zero weights) pays for nothing."""
+    from soaprl.rl.training import TrainConfig, make_rollout
+
+    config = TrainConfig.from_dict(job["payload"]["config"])
+    rollout = make_rollout(config)
+    theta = np.asarray(config.init_theta, dtype=np.float64)
+    return bool(rollout.run(theta).ret > rollout.run(np.zeros_like(theta)).ret)
+
+
 def main() -> None:
     """Teach (or read back), run the RL jobs, print the tables."""
     parser = argparse.ArgumentParser(description=__doc__,
@@ -90,7 +109,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--runs", type=int, default=10, help="RL runs per curve")
     parser.add_argument("--curve-episodes", type=int, default=100)
-    parser.add_argument("--part", default="curve,keep")
+    parser.add_argument("--transfer-episodes", type=int, default=300)
+    parser.add_argument("--part", default="curve,transfer,keep")
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--keep-variants", default="old,x1,x0.3")
     parser.add_argument("--workers", type=int, default=2)
@@ -128,6 +148,10 @@ def main() -> None:
         if "curve" in parts:
             for v in VARIANTS:
                 add(("curve", v), "cartpole", "heavy-pole-teach-start", "baseline", args.curve_episodes, 5, v)
+        if "transfer" in parts:
+            for scen in TRANSFER:
+                for v in VARIANTS:
+                    add(("transfer", scen, v), "cartpole", scen, "baseline", args.transfer_episodes, 10, v)
         keep_variants = args.keep_variants.split(",")
         if "keep" in parts:
             for task in tasks:
@@ -148,11 +172,26 @@ def main() -> None:
             ev = np.array([rows[("curve", v, j)]["eval_steps"] for j in range(args.runs)], dtype=float)
             idx = [list(rows[("curve", v, 0)]["eval_episodes"]).index(e) for e in at]
             print(f"| {v} | " + " | ".join(f"{ev[:, i].mean():.0f}" for i in idx) + " |")
+    if "transfer" in parts:
+        at = [0, 10, 30, 100, 200, args.transfer_episodes]
+        print("\ncart-pole transfer scenarios where the taught policy falls early, reuse, env reward: "
+              f"evaluated mean policy (steps), mean over {args.runs} runs\n")
+        print("| scenario | setting | " + " | ".join(f"ep {e}" for e in at) + " |")
+        print("|---|---|" + "---|" * len(at))
+        for scen in TRANSFER:
+            for v in VARIANTS:
+                ev = np.array([rows[("transfer", scen, v, j)]["eval_steps"] for j in range(args.runs)],
+                              dtype=float)
+                idx = [list(rows[("transfer", scen, v, 0)]["eval_episodes"]).index(e) for e in at]
+                print(f"| {scen} | {v} | " + " | ".join(f"{ev[:, i].mean():.0f}" for i in idx) + " |")
     if "keep" in parts:
         print("\nteaching env, reuse, 30 episodes: runs whose mean policy keeps >= 90% of the taught "
-              "score (score: env return; mean score taught -> after 30)\n")
+              "score / runs whose reward pays for the taught behaviour (score: env return; mean score "
+              "taught -> after 30 over all runs)\n")
         print("| task | reward | " + " | ".join(keep_variants) + " |")
         print("|---|---|" + "---|" * len(keep_variants))
+        paying = {(task, reward, j): pays_for_it(jobs[("keep", task, reward, keep_variants[0], j)])
+                  for task in tasks for reward in REWARDS for j in range(args.runs)}
         for task in tasks:
             for reward in REWARDS:
                 cells = []
@@ -161,7 +200,12 @@ def main() -> None:
                                    for j in range(args.runs)], dtype=float)
                     start, end = ev[:, 0], ev[:, -1]
                     kept = end >= start - 0.1 * np.abs(start)
-                    cells.append(f"{kept.sum()}/{kept.size} ({start.mean():.0f} -> {end.mean():.0f})")
+                    pays = np.array([paying[(task, reward, j)] for j in range(args.runs)])
+                    cell = (f"{int((kept & pays).sum())}/{int(pays.sum())} "
+                            f"({start.mean():.0f} -> {end.mean():.0f})")
+                    if (~pays).any():
+                        cell += f"; {int((~pays).sum())} not paying: {int((kept & ~pays).sum())} kept"
+                    cells.append(cell)
                 print(f"| {task} | {reward} | " + " | ".join(cells) + " |")
 
 

@@ -604,7 +604,11 @@ def gym_task(
         else (lambda ep: ep.baseline_return))
 
     def make_teacher(noise: TeacherNoise, rng: np.random.Generator, env: gym.Env) -> ReferenceTeacher:
-        return ReferenceTeacher(teacher_action, noise, rng, outcome=outcome, satisfied=solved)
+        # A myopic teacher weighs the env's per-step rewards; episodes are deterministic (one
+        # reset seed), so replaying an episode's actions gives them (only when it asks).
+        replay = _replay_rewards(env) if preference_fn is None else None
+        return ReferenceTeacher(teacher_action, noise, rng, outcome=outcome, satisfied=solved,
+                                step_rewards=replay)
 
     nominal_text = description or f"{name}: the teaching env"
     found: dict[str, Scenario] = {"nominal": Scenario("nominal", nominal_text, dict(defaults))}
@@ -635,6 +639,23 @@ def gym_task(
         source=source,
         source_hash=source_hash,
     )
+
+
+def _replay_rewards(env: gym.Env) -> Callable[[Episode], np.ndarray]:
+    """The env's per-step rewards of an episode, by replaying its actions from the env's reset
+    (the teacher checks that they add up to the episode's return)."""
+
+    def rewards(ep: Episode) -> np.ndarray:
+        env.reset()
+        out = []
+        for action in ep.actions:
+            _, r, terminated, truncated, _ = env.step(action)
+            out.append(float(r))
+            if terminated or truncated:
+                break
+        return np.array(out)
+
+    return rewards
 
 
 def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:

@@ -140,3 +140,23 @@ def test_noisy_and_oracle_streams_are_unchanged():
     for k in range(200):
         want = 1 if rng.random() >= 0.05 else -1
         assert t.preference(_episode(50 + k), _episode(10)) == want
+
+
+def test_a_task_files_myopic_teacher_weighs_the_envs_own_step_rewards():
+    from pathlib import Path
+
+    from soaprl.policy import LinearPolicy
+    from soaprl.task import get_task
+    from soaprl.teaching import run_episode
+
+    task = get_task(Path(__file__).resolve().parents[2] / "examples" / "pendulum" / "pendulum.toml")
+    env = task.make_env(**task.default_env_options)
+    teacher = task.make_teacher(preset("bpref-myopic"), np.random.default_rng(0), env)
+    policy = LinearPolicy(task.policy_features(), action_dim=1)
+    policy.theta[:] = 0.3
+    ep = run_episode(env, policy, None, None, 0)
+    rewards = teacher.step_rewards(ep)
+    assert rewards.shape == (ep.length,) and rewards.sum() == pytest.approx(ep.baseline_return, rel=1e-12)
+    assert np.ptp(rewards) > 0  # not the outcome spread evenly
+    weights = 0.9 ** np.arange(ep.length - 1, -1, -1.0)
+    assert teacher._myopic(ep, ep.baseline_return) == pytest.approx(float(rewards @ weights))

@@ -41,7 +41,7 @@ DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
 #: Reuse runs (``init_theta`` given) explore with the search's initial sigma and its floor
 #: times this, relative to a run from scratch (:attr:`TrainConfig.reuse_exploration`).
 #: Chosen from benchmarks/reuse_protocol.py (docs/rl.md, "Reusing a taught policy").
-REUSE_EXPLORATION = 1.0
+REUSE_EXPLORATION = 0.3
 
 
 @dataclass(frozen=True)

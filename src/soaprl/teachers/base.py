@@ -182,8 +182,12 @@ def preset(name: str, dt: float = 0.02, **overrides: Any) -> TeacherNoise:
     return replace(noise, **overrides)
 
 
-def myopic_score(outcome: float, length: int, gamma: float) -> float:
-    """sum_t gamma^(T-1-t) R/T over a T-step episode of outcome R (B-Pref's myopic return)."""
+def myopic_score(outcome: float, length: int, gamma: float, rewards: np.ndarray | None = None) -> float:
+    """B-Pref's myopic return sum_t gamma^(T-1-t) r_t of a T-step episode: of its per-step
+    ``rewards`` when given, else of its outcome R spread evenly (r_t = R/T)."""
+    if rewards is not None:
+        r = np.asarray(rewards, dtype=np.float64)
+        return float(np.sum(r * gamma ** np.arange(r.shape[0] - 1, -1, -1.0)))
     if length <= 0:
         return 0.0
     if gamma == 1.0:
@@ -202,6 +206,8 @@ def _sigmoid(x: float) -> float:
 Criterion = Callable[[Episode], float]
 """A preference criterion: a score of an episode, higher is better."""
 Predictor = Callable[[np.ndarray, Sequence[np.ndarray]], np.ndarray]
+StepRewards = Callable[[Episode], np.ndarray]
+"""``step_rewards(episode)``: the per-step rewards whose sum is the episode's outcome."""
 """``predict(state, actions)``: the state after applying ``actions`` in turn from ``state``."""
 
 
@@ -234,6 +240,7 @@ class ReferenceTeacher:
         satisfied: Callable[[Episode], bool],
         criteria: Mapping[str, Criterion] | None = None,
         predict: Predictor | None = None,
+        step_rewards: StepRewards | None = None,
     ) -> None:
         self.controller = controller
         self.noise = noise
@@ -243,6 +250,9 @@ class ReferenceTeacher:
         """Named preference criteria this teacher can use (``noise.criterion``)."""
         self.predict = predict
         """The task's model for anticipation (None: this teacher cannot anticipate)."""
+        self.step_rewards = step_rewards if noise.criterion is None else None
+        """Per-step rewards summing to the default outcome, for the myopic teacher (None: the
+        outcome spread evenly over the steps)."""
         if noise.criterion is not None and noise.criterion not in self.criteria:
             known = ", ".join(self.criteria) or "none besides the default"
             raise SoaprlError(f"unknown preference criterion {noise.criterion!r} for this task's "
@@ -319,8 +329,9 @@ class ReferenceTeacher:
 
         1. skip (``skip_eps``): p = 0 when both outcomes are at most the skip threshold;
         2. 'equal' (``equal_eps``, or ``equal_threshold``) decided on the plain outcomes;
-        3. the myopic scores (``preference_gamma``): the outcome R of a T-step episode spread
-           evenly, R/T per step, weighted by gamma^(T-1-t) (exact for a +1-per-step outcome);
+        3. the myopic scores (``preference_gamma``): the per-step rewards (the task's
+           ``step_rewards``; else the outcome R of a T-step episode spread evenly, R/T per step,
+           exact for a +1-per-step outcome) weighted by gamma^(T-1-t);
         4. the label: the higher score (a tie: the previous episode, as B-Pref), or with
            ``preference_beta`` > 0 a Bernoulli draw from sigmoid(beta (S_episode - S_previous));
         5. flipped with ``preference_mistake``; 6. 'equal' overrides the flip (p = 0).
@@ -344,8 +355,7 @@ class ReferenceTeacher:
         diff = r_new - r_old
         equal = abs(diff) <= n.equal_threshold or (n.equal_eps > 0 and abs(diff) < n.equal_eps * margin)
         if n.preference_gamma < 1.0:
-            diff = myopic_score(r_new, episode.length, n.preference_gamma) - myopic_score(
-                r_old, previous.length, n.preference_gamma)
+            diff = self._myopic(episode, r_new) - self._myopic(previous, r_old)
         if n.preference_beta > 0:
             p = 1 if draw < _sigmoid(n.preference_beta * diff) else -1
         else:
@@ -353,6 +363,15 @@ class ReferenceTeacher:
         if mistake:
             p = -p
         return 0 if equal else p
+
+    def _myopic(self, episode: Episode, outcome: float) -> float:
+        rewards = None
+        if self.step_rewards is not None:
+            rewards = np.asarray(self.step_rewards(episode), dtype=np.float64)
+        if rewards is not None and not (rewards.shape[0] == episode.length and math.isclose(
+                float(rewards.sum()), outcome, rel_tol=1e-9, abs_tol=1e-9)):
+            rewards = None  # they do not add up to the outcome: spread it evenly instead
+        return myopic_score(outcome, episode.length, self.noise.preference_gamma, rewards)
 
     def green_light(self, episodes: Sequence[Episode]) -> bool:
         """Satisfied with the latest episode, or out of patience."""

@@ -1,0 +1,342 @@
+"""The robustness study: how often a learned reward, used by RL, still does the task under a noisy teacher.
+
+For each task, teacher condition (preference-mistake rates and the B-Pref presets of
+:mod:`soaprl.teachers.base`) and teacher seed, a session is taught; a reward is learned from
+it by every learner (:func:`soaprl.objectives.learners.learner_names`), with and without the
+absorbing end of episode; RL runs under that reward from scratch and from the taught policy;
+the final mean policy is rolled out once on the teaching env and judged by the task's own
+success test (:attr:`soaprl.task.Task.solved`, the simulated teacher's green light). The
+result is the share of sessions whose RL result does the task, per task x learner x absorbing
+x start x condition.
+
+Four stages of jobs, all through :class:`~soaprl.experiments.runner.JobRunner` and one results
+store (so an interrupted study resumes, and finished jobs are never recomputed):
+
+1. ``teach`` (the core teaching job, :func:`soaprl.experiments.jobs.run_teaching`);
+2. :func:`run_learn`: one reward per (stage, learner, absorbing);
+3. ``train`` (the core RL job; the cart-pole's go through its lane-batched path);
+4. :func:`run_verdict`: the final policies of one stage rolled out and judged.
+
+Absorbing end: the setting is forwarded to a learner as its ``absorbing`` option when the
+learner's config has that field; a learner without it has no absorbing variant, and its
+absorbing cells are recorded as unsupported (no numbers are made up for them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soaprl.errors import SoaprlError
+from soaprl.executors import Executor
+from soaprl.experiments.jobs import teaching_payload, train_payload
+from soaprl.experiments.runner import JobRunner, Progress
+from soaprl.store.results import ResultsStore, job_key
+from soaprl.teachers.base import BPREF_PRESETS, PRESETS
+
+#: Study file format (the JSON :func:`run_study` writes).
+FORMAT = 1
+#: The teacher conditions: the plain mistake rates, then B-Pref's presets.
+CONDITIONS = ("mistake-0", "mistake-5", "mistake-10", "mistake-20", *BPREF_PRESETS)
+#: RL starts: from zero weights, and from the taught policy (the reuse protocol).
+STARTS = ("scratch", "reuse")
+#: The env's own reward, run beside the learned ones as the reference row.
+BASELINE = "baseline"
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """One robustness study (every field recorded in the output)."""
+
+    task: str
+    """Task name or task-file path."""
+    teaching_runs: tuple[Mapping[str, Any], ...] = ({"max_episodes": 100},)
+    """The chained teaching runs of one session (``max_episodes``, optional ``env_options``);
+    the teacher seed fills each run's ``seed``."""
+    conditions: tuple[str, ...] = CONDITIONS
+    """Teacher presets (:data:`soaprl.teachers.base.PRESETS` names)."""
+    seeds: int = 20
+    """Teacher seeds 0 .. seeds - 1 per condition."""
+    learners: tuple[str, ...] | None = None
+    """Learner names (None: every registered learner)."""
+    absorbing: tuple[bool, ...] = (False, True)
+    """The absorbing-end settings to learn with."""
+    starts: tuple[str, ...] = STARTS
+    """RL starts: ``scratch``, ``reuse``."""
+    baseline: bool = True
+    """Also run RL under the env's own reward (no learner, no absorbing setting)."""
+    episodes: int = 1000
+    """RL episodes per run."""
+    method: str = "power"
+    """Policy search method."""
+    scenario: str | None = None
+    """Where RL runs and the result is judged (None: the task's first scenario)."""
+    rl_seed: int = 0
+    """Root seed of the RL runs; run index = the teacher seed."""
+    learner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Options per learner (their config fields)."""
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.conditions if c not in PRESETS]
+        if unknown:
+            raise SoaprlError(f"unknown teacher condition(s) {', '.join(unknown)}; choose from "
+                              f"{', '.join(PRESETS)}")
+        if self.seeds < 1 or self.episodes < 1:
+            raise SoaprlError("robustness study: seeds >= 1 and episodes >= 1 required")
+        bad = [s for s in self.starts if s not in STARTS]
+        if bad:
+            raise SoaprlError(f"unknown start(s) {', '.join(bad)}; choose from {', '.join(STARTS)}")
+
+    @property
+    def learner_list(self) -> tuple[str, ...]:
+        """The learners studied."""
+        from soaprl.objectives.learners import learner_names
+
+        names = learner_names() if self.learners is None else self.learners
+        known = set(learner_names())
+        bad = [n for n in names if n not in known]
+        if bad:
+            raise SoaprlError(f"unknown learner(s) {', '.join(bad)}; choose from {', '.join(sorted(known))}")
+        return tuple(names)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        d = dataclasses.asdict(self)
+        d["learners"] = list(self.learner_list)
+        d["teaching_runs"] = [dict(r) for r in self.teaching_runs]
+        return d
+
+
+def canonical_teacher(name: str) -> str:
+    """The first preset with the same settings as ``name`` (``bpref-oracle`` is ``mistake-0``),
+    so identical teachers share one teaching job."""
+    for other, noise in PRESETS.items():
+        if noise == PRESETS[name]:
+            return other
+    return name
+
+
+def learner_setting(learner: str, absorbing: bool,
+                    options: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+    """The learner's options with the absorbing setting, or None if it has no absorbing variant."""
+    from soaprl.objectives.learners import get_learner
+
+    config = get_learner(learner).config
+    names = {f.name for f in dataclasses.fields(config)} if dataclasses.is_dataclass(config) else set()
+    opts = dict(options or {})
+    if "absorbing" in names:
+        opts["absorbing"] = bool(absorbing)
+    elif absorbing:
+        return None
+    return opts
+
+
+def run_learn(job: dict[str, Any]) -> dict[str, Any]:
+    """Learn one reward from a teaching stage's sessions (job kind ``...robustness:run_learn``)."""
+    from soaprl.objectives.learners import get_learner
+    from soaprl.store.sessions import read_session
+    from soaprl.task import get_task
+
+    p = job["payload"]
+    task = get_task(p["task"])
+    folder = Path(job["files"]["teaching"])
+    sessions = [read_session(folder / f"run{k}.db") for k in range(1, int(p["runs"]) + 1)]
+    start = time.time()
+    reward = get_learner(p["learner"], p["options"]).learn(sessions, task.reward_features())
+    return {"reward": reward.to_dict(), "seconds": time.time() - start}
+
+
+def run_verdict(job: dict[str, Any]) -> dict[str, Any]:
+    """Roll each policy out once on the scenario's env; the task's success test on each episode."""
+    from soaprl.policy import LinearPolicy
+    from soaprl.task import get_task
+    from soaprl.teaching import run_episode
+
+    p = job["payload"]
+    task = get_task(p["task"])
+    env = task.make_env(**dict(p["env_options"]))
+    spec = task.policy_features()
+    out = []
+    for theta in p["thetas"]:
+        policy = LinearPolicy(spec, np.asarray(theta, dtype=np.float64).reshape(-1, spec.n_features))
+        ep = run_episode(env, policy, None, None, 0)
+        out.append({"solved": bool(task.solved(ep)), "length": ep.length, "env_return": ep.baseline_return})
+    env.close()
+    return {"verdicts": out}
+
+
+def _job(payload: dict[str, Any], files: dict[str, Any] | None = None) -> dict[str, Any]:
+    return {"key": job_key(payload), "payload": payload, "files": files or {}}
+
+
+@dataclass(frozen=True)
+class _Cell:
+    condition: str
+    seed: int
+    reward: str  # a learner or BASELINE
+    absorbing: bool
+    start: str
+
+
+def _cells(cfg: StudyConfig) -> list[_Cell]:
+    cells = []
+    for c in cfg.conditions:
+        for s in range(cfg.seeds):
+            for start in cfg.starts:
+                if cfg.baseline:
+                    cells.append(_Cell(c, s, BASELINE, False, start))
+                for learner in cfg.learner_list:
+                    for a in cfg.absorbing:
+                        cells.append(_Cell(c, s, learner, a, start))
+    return cells
+
+
+def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Progress | None = None,
+              log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run (or finish) the study into ``out`` (results.db, robustness.json); returns the summary."""
+    from soaprl import __version__
+    from soaprl.engine import ENGINE_VERSION
+    from soaprl.rl.training import TrainConfig
+    from soaprl.store.sessions import read_session
+    from soaprl.task import get_task
+
+    say = log or (lambda _m: None)
+    out = Path(out)
+    task = get_task(cfg.task)
+    scenario = task.scenario(cfg.scenario)
+    t0 = time.time()
+    with ResultsStore(out / "results.db") as store:
+        runner = JobRunner(store, executor, progress)
+        # 1. teaching
+        stages: dict[tuple[str, int], dict[str, Any]] = {}
+        for c in cfg.conditions:
+            teacher = canonical_teacher(c)
+            for s in range(cfg.seeds):
+                runs = [{**dict(r), "seed": s} for r in cfg.teaching_runs]
+                payload = teaching_payload(cfg.task, teacher, runs)
+                key = job_key(payload)
+                name = f"{Path(cfg.task).stem}-{teacher}-seed{s}-{key[:10]}"
+                stages[(c, s)] = _job(payload, {"out": str(out / "teaching" / name)})
+        runner.run(list({j["key"]: j for j in stages.values()}.values()), "teaching")
+        say(f"teaching: {len(stages)} sessions ({time.time() - t0:.0f} s)")
+        taught = {k: store.get(j["key"]) for k, j in stages.items()}
+        # 2. rewards
+        learn: dict[tuple[str, int, str, bool], dict[str, Any]] = {}
+        unsupported: set[tuple[str, bool]] = set()
+        for (c, s), job in stages.items():
+            for learner in cfg.learner_list:
+                for a in cfg.absorbing:
+                    opts = learner_setting(learner, a, cfg.learner_options.get(learner))
+                    if opts is None:
+                        unsupported.add((learner, a))
+                        continue
+                    payload = {"kind": "soaprl.experiments.robustness:run_learn", "task": cfg.task,
+                               "task_hash": task.source_hash, "teaching": job["key"],
+                               "runs": len(cfg.teaching_runs), "learner": learner, "options": opts}
+                    learn[(c, s, learner, a)] = _job(payload, {"teaching": job["files"]["out"]})
+        runner.run(list({j["key"]: j for j in learn.values()}.values()), "rewards")
+        say(f"rewards: {len(learn)} ({time.time() - t0:.0f} s)")
+        # 3. RL
+        train: dict[_Cell, dict[str, Any]] = {}
+        for cell in _cells(cfg):
+            if cell.reward != BASELINE and (cell.reward, cell.absorbing) in unsupported:
+                continue
+            reward = None
+            if cell.reward != BASELINE:
+                learned = learn[(cell.condition, cell.seed, cell.reward, cell.absorbing)]
+                reward = store.get(learned["key"])["reward"]
+            theta = None
+            if cell.start == "reuse":
+                folder = Path(stages[(cell.condition, cell.seed)]["files"]["out"])
+                session = read_session(folder / taught[(cell.condition, cell.seed)]["policy_session"],
+                                       with_steps=False)
+                theta = tuple(float(v) for v in session.policy_theta.reshape(-1))
+            config = TrainConfig(task=cfg.task, scenario=scenario.name, reward=reward,
+                                 reward_name=cell.reward, init_theta=theta, method=cfg.method,
+                                 episodes=cfg.episodes, eval_every=cfg.episodes, seed=cfg.rl_seed)
+            train[cell] = _job(train_payload(config, cell.seed))
+        runner.run(list({j["key"]: j for j in train.values()}.values()), "RL runs")
+        say(f"RL: {len(train)} runs ({time.time() - t0:.0f} s)")
+        # 4. verdicts, one job per teaching stage
+        by_stage: dict[tuple[str, int], list[_Cell]] = {}
+        for cell in train:
+            by_stage.setdefault((cell.condition, cell.seed), []).append(cell)
+        verdict_jobs = {}
+        for k, cells in by_stage.items():
+            thetas = [store.get(train[cell]["key"])["final_theta"] for cell in cells]
+            payload = {"kind": "soaprl.experiments.robustness:run_verdict", "task": cfg.task,
+                       "task_hash": task.source_hash, "env_options": dict(scenario.env_options),
+                       "thetas": thetas}
+            verdict_jobs[k] = _job(payload)
+        runner.run(list({j["key"]: j for j in verdict_jobs.values()}.values()), "verdicts")
+        rows = []
+        for k, cells in by_stage.items():
+            verdicts = store.get(verdict_jobs[k]["key"])["verdicts"]
+            t = taught[k]
+            for cell, v in zip(cells, verdicts, strict=True):
+                rows.append({"condition": cell.condition, "seed": cell.seed, "reward": cell.reward,
+                             "absorbing": cell.absorbing, "start": cell.start, **v,
+                             "taught_solved": bool(t["solved"][-1]), "taught_episodes": t["episodes"]})
+    summary = {
+        "format": FORMAT, "soaprl": __version__, "engine_version": ENGINE_VERSION,
+        "task": task.name, "task_hash": task.source_hash, "scenario": scenario.name,
+        "config": cfg.to_dict(), "unsupported": sorted([list(u) for u in unsupported]),
+        "shares": shares(rows), "rows": rows, "seconds": round(time.time() - t0, 1),
+    }
+    (out / "robustness.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def shares(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Share of sessions whose RL result does the task, per (reward, absorbing, start, condition)."""
+    groups: dict[tuple, list[bool]] = {}
+    for r in rows:
+        groups.setdefault((r["reward"], r["absorbing"], r["start"], r["condition"]), []).append(r["solved"])
+    return [{"reward": k[0], "absorbing": k[1], "start": k[2], "condition": k[3], "solved": int(sum(v)),
+             "sessions": len(v), "share": float(np.mean(v))} for k, v in sorted(groups.items())]
+
+
+def plot(summary: Mapping[str, Any], path: Path) -> Path:
+    """One figure per task: a heat map of the share per reward x condition, one panel per
+    start x absorbing setting (a blank cell: not run or unsupported)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cfg = summary["config"]
+    conditions = list(cfg["conditions"])
+    rewards = ([BASELINE] if cfg["baseline"] else []) + list(cfg["learners"])
+    panels = [(s, a) for s in cfg["starts"] for a in cfg["absorbing"]]
+    table = {(r["reward"], r["absorbing"], r["start"], r["condition"]): r["share"] for r in summary["shares"]}
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 + 2.6 * len(panels), 0.5 * len(rewards) + 2.2),
+                             squeeze=False, sharey=True)
+    for ax, (start, absorbing) in zip(axes[0], panels, strict=True):
+        grid = np.full((len(rewards), len(conditions)), np.nan)
+        for i, rw in enumerate(rewards):
+            for j, c in enumerate(conditions):
+                grid[i, j] = table.get((rw, False if rw == BASELINE else absorbing, start, c), np.nan)
+        ax.imshow(grid, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+        for i in range(len(rewards)):
+            for j in range(len(conditions)):
+                if np.isfinite(grid[i, j]):
+                    ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                            color="white" if grid[i, j] < 0.6 else "black")
+        ax.set_xticks(range(len(conditions)), conditions, rotation=60, ha="right", fontsize=7)
+        ax.set_yticks(range(len(rewards)), rewards, fontsize=8)
+        ax.set_title(f"{start}, absorbing {'on' if absorbing else 'off'}", fontsize=9)
+    seeds = cfg["seeds"]
+    fig.suptitle(f"{summary['task']}: share of sessions whose RL result does the task "
+                 f"({seeds} teacher seeds, {cfg['episodes']} episodes)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
