@@ -21,7 +21,9 @@ from tests.rl.helpers import lqr_theta
 
 #: Engine version -> fingerprint of :func:`reference_outputs`.
 FINGERPRINTS = {
+    # 2 is the hash of these outputs without the cartpole-reuse-* entries (added with 3).
     2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",
+    3: "9e47ef8b4474334e156adc78c53e68028abf89cf2a5c0dca346cc686a1f68dbb",
 }
 
 
@@ -46,6 +48,14 @@ def reference_outputs() -> dict[str, list[float]]:
         out[f"cartpole-{name}-returns"] = _round(run.returns)
         out[f"cartpole-{name}-theta"] = _round(run.final_theta[:16])
         out[f"cartpole-{name}-lqr"] = _round(make_rollout(config).run(lqr_theta()).ret)
+    # A reuse run (the reuse protocol: the start rolled out first, exploration scaled), on the
+    # heavy-pole scenario where a start near LQR does not balance at once.
+    reuse = TrainConfig(scenario="heavy-pole-teach-start", init_theta=tuple(float(v) for v in lqr_theta()),
+                        episodes=40, eval_every=10, max_steps=300, seed=3)
+    run = run_training(reuse, 0)
+    out["cartpole-reuse-steps"] = _round(run.steps)
+    out["cartpole-reuse-eval-steps"] = _round(run.eval_steps)
+    out["cartpole-reuse-theta"] = _round(run.final_theta[:16])
     vs = TrainConfig(task="visual-servo", scenario="locked-arm", episodes=12, eval_every=6, seed=1)
     run = run_training(vs, 0)
     out["visual-servo-env-returns"] = _round(run.env_returns)

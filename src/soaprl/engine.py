@@ -10,5 +10,8 @@ policy search, a teaching run) to this number: changing the numbers without bump
 """
 
 #: History: 1 = soaprl 0.1.0; 2 = PoWER's memory admits ties (capped returns no longer freeze
-#: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)).
-ENGINE_VERSION = 2
+#: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)); 3 = the reuse
+#: protocol: RL from a taught policy rolls it out first (its rollout enters the search's memory)
+#: and explores with :data:`soaprl.rl.training.REUSE_EXPLORATION` (0.3) of the scratch sigma
+#: (runs from scratch and teaching are unchanged).
+ENGINE_VERSION = 3
