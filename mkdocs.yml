@@ -25,6 +25,7 @@ nav:
       - Cart-pole report: results/cartpole/report.md
       - Visual-servo report: results/visual-servo/report.md
   - RL engines: rl.md
+  - Robustness study: robustness.md
   - Learned rewards: objectives.md
   - Visual servoing: visual_servo.md
   - File formats: formats.md
