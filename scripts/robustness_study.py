@@ -12,8 +12,10 @@ judged by the task's success test. Writes ``OUT/TASK/results.db`` (every job; a 
 
 The cart-pole is taught as in the paper (two chained runs, 40 + 60 episodes at most) and
 judged on its ``nominal`` scenario (the second run's start); the examples with 100 episodes at
-most, judged on their teaching env. ``--estimate`` prints the full study's job counts and a
-wall-time estimate from the small run's own per-job seconds, without running more.
+most, judged on their teaching env. At the end each task prints the CPU seconds of each stage
+and a linear projection to ``--project-seeds`` seeds x ``--project-episodes`` episodes on
+``--workers`` processes (RL scaled by seeds x episodes, teaching and rewards by seeds, rewards
+also by the learners x absorbing settings that had no variant here but will after the merge).
 """
 
 from __future__ import annotations
@@ -58,6 +60,9 @@ def main() -> None:
     parser.add_argument("--starts", default="scratch,reuse")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "robustness")
+    parser.add_argument("--project-seeds", type=int, default=20)
+    parser.add_argument("--project-episodes", type=int, default=1000)
+    parser.add_argument("--project-learners", type=int, default=5, help="learners after the merge (with bt)")
     args = parser.parse_args()
     from soaprl.executors import LocalExecutor
 
@@ -81,7 +86,21 @@ def main() -> None:
             for s in summary["shares"]:
                 print(f"  {s['reward']:10s} absorbing={'on ' if s['absorbing'] else 'off'} {s['start']:7s} "
                       f"{s['condition']:16s} {s['solved']}/{s['sessions']}")
-            print(json.dumps({"task": name, "seconds": summary["seconds"]}))
+            print(json.dumps({"task": name, "seconds": summary["seconds"],
+                              "job_seconds": summary["job_seconds"]}))
+            js = summary["job_seconds"]
+            seeds = args.project_seeds / args.seeds
+            learners = len(cfg.learner_list)
+            have = learners * len(cfg.absorbing) - len(summary["unsupported"])
+            want = args.project_learners * len(cfg.absorbing)
+            cells = (want + cfg.baseline) / (have + cfg.baseline)
+            projected = (js["teaching"] * seeds + js["rewards"] * seeds * want / max(have, 1)
+                         + js["rl"] * seeds * cells * args.project_episodes / args.episodes
+                         + js["verdicts"] * seeds * cells) / args.workers
+            print(f"  projected: {args.project_seeds} seeds x {args.project_episodes} episodes, "
+                  f"{args.project_learners} learners x absorbing on/off: {projected / 3600:.1f} h on "
+                  f"{args.workers} workers (linear in CPU seconds; scratch runs lengthen as they learn, "
+                  "so RL is a lower bound)")
     finally:
         executor.close()
 

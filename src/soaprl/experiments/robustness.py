@@ -276,6 +276,9 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
                        "thetas": thetas}
             verdict_jobs[k] = _job(payload)
         runner.run(list({j["key"]: j for j in verdict_jobs.values()}.values()), "verdicts")
+        # CPU seconds of each stage's jobs (the wall-time estimate of a larger study scales these).
+        stage_seconds = {name: round(store.seconds({j["key"] for j in jobs.values()}), 1) for name, jobs in (
+            ("teaching", stages), ("rewards", learn), ("rl", train), ("verdicts", verdict_jobs))}
         rows = []
         for k, cells in by_stage.items():
             verdicts = store.get(verdict_jobs[k]["key"])["verdicts"]
@@ -289,6 +292,7 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
         "task": task.name, "task_hash": task.source_hash, "scenario": scenario.name,
         "config": cfg.to_dict(), "unsupported": sorted([list(u) for u in unsupported]),
         "shares": shares(rows), "rows": rows, "seconds": round(time.time() - t0, 1),
+        "job_seconds": stage_seconds,
     }
     (out / "robustness.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary

@@ -1,0 +1,51 @@
+"""The robustness-study harness at the smallest scale: every stage runs, the output is whole, a re-run resumes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from soaprl.errors import SoaprlError
+from soaprl.executors import LocalExecutor
+from soaprl.experiments.robustness import StudyConfig, canonical_teacher, learner_setting, plot, run_study
+
+PENDULUM = str(Path(__file__).resolve().parents[2] / "examples" / "pendulum" / "pendulum.toml")
+
+
+def test_a_tiny_study_runs_every_stage_and_resumes(tmp_path: Path) -> None:
+    cfg = StudyConfig(task=PENDULUM, teaching_runs=({"max_episodes": 60},),
+                      conditions=("mistake-0", "bpref-oracle", "mistake-20"), seeds=1,
+                      learners=("soap", "reirl"), episodes=3)
+    summary = run_study(cfg, tmp_path, LocalExecutor(1))
+    on_disk = json.loads((tmp_path / "robustness.json").read_text())
+    assert on_disk["format"] == 1 and on_disk["engine_version"] == summary["engine_version"]
+    assert on_disk["config"]["learners"] == ["soap", "reirl"] and on_disk["task"] == "pendulum"
+    absorbing = [a for _, a in map(tuple, summary["unsupported"])]
+    per_stage = 2 * (1 + 2 * 2 - len(absorbing))  # starts x (baseline + learners x absorbing)
+    rows = summary["rows"]
+    assert len(rows) == 3 * per_stage
+    assert {r["condition"] for r in rows} == {"mistake-0", "bpref-oracle", "mistake-20"}
+    # The oracle and mistake-0 teachers are one teaching job: their cells agree.
+    same = {(r["reward"], r["absorbing"], r["start"]): r["env_return"]
+            for r in rows if r["condition"] == "mistake-0"}
+    assert all(same[(r["reward"], r["absorbing"], r["start"])] == r["env_return"]
+               for r in rows if r["condition"] == "bpref-oracle")
+    # 3 episodes from the taught swing-up keep it under the env's reward; from zero they do not.
+    verdict = {(r["condition"], r["reward"], r["start"]): r["solved"] for r in rows if not r["absorbing"]}
+    assert verdict[("mistake-0", "baseline", "reuse")] and not verdict[("mistake-0", "baseline", "scratch")]
+    assert all(0.0 <= s["share"] <= 1.0 and s["sessions"] == 1 for s in summary["shares"])
+    assert plot(summary, tmp_path / "fig.png").stat().st_size > 0
+    again = run_study(cfg, tmp_path, LocalExecutor(1))
+    assert again["rows"] == rows
+
+
+def test_settings_are_checked_and_forwarded() -> None:
+    assert canonical_teacher("bpref-oracle") == "oracle"
+    assert canonical_teacher("mistake-10") == canonical_teacher("bpref-mistake")
+    assert learner_setting("soap", False) == {}
+    with pytest.raises(SoaprlError, match="unknown teacher condition"):
+        StudyConfig(task="cartpole", conditions=("grumpy",))
+    with pytest.raises(SoaprlError, match="unknown learner"):
+        _ = StudyConfig(task="cartpole", learners=("magic",)).learner_list
