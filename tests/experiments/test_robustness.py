@@ -1,4 +1,4 @@
-"""The robustness-study harness at the smallest scale: every stage runs, the output is whole, a re-run resumes."""
+"""The robustness-study harness at its smallest: every stage runs, the output is whole, a re-run resumes."""
 
 from __future__ import annotations
 
