@@ -80,8 +80,9 @@ class TeacherNoise:
     from P(episode preferred) = sigmoid(beta (R_episode - R_previous)) (softmax over the two)."""
     preference_gamma: float = 1.0
     """B-Pref's myopia gamma: an episode's score weighs its step t of T by gamma^(T-1-t) (the
-    last step counts fully); 1 is the plain outcome. Per-step scores are the outcome spread
-    evenly over the steps (exact for the cart-pole's steps, see :meth:`ReferenceTeacher.preference`)."""
+    last step counts fully); 1 is the plain outcome. Per-step scores: the task teacher's
+    ``step_rewards`` (a task file's env rewards), else the outcome spread evenly over the steps
+    (exact for the cart-pole's steps; see :meth:`ReferenceTeacher.preference`)."""
     skip_eps: float = 0.0
     """B-Pref's eps_skip: no preference (p = 0) when both outcomes are at most eps_skip times the
     mean outcome of the last :data:`BPREF_WINDOW` episodes."""
