@@ -99,8 +99,8 @@ def main() -> None:
                          + js["verdicts"] * seeds * cells) / args.workers
             print(f"  projected: {args.project_seeds} seeds x {args.project_episodes} episodes, "
                   f"{args.project_learners} learners x absorbing on/off: {projected / 3600:.1f} h on "
-                  f"{args.workers} workers (linear in CPU seconds; scratch runs lengthen as they learn, "
-                  "so RL is a lower bound)")
+                  f"{args.workers} workers (linear in the job seconds measured here, under this run's "
+                  "load; episode lengths change as runs learn)")
     finally:
         executor.close()
 

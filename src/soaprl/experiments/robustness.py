@@ -294,7 +294,7 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
         "shares": shares(rows), "rows": rows, "seconds": round(time.time() - t0, 1),
         "job_seconds": stage_seconds,
     }
-    (out / "robustness.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (out / "robustness.json").write_text(json.dumps(summary, separators=(",", ":")) + "\n")
     return summary
 
 
@@ -341,6 +341,6 @@ def plot(summary: Mapping[str, Any], path: Path) -> Path:
                  f"({seeds} teacher seeds, {cfg['episodes']} episodes)", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
