@@ -127,6 +127,8 @@ def test_training_runs_under_the_taught_reward(taught):
     if config.init_theta is not None:
         # The first evaluation is the taught policy itself, on the rollout's env.
         assert run.final_theta.shape == theta.shape
+        # The reuse protocol: episode 0 rolls the taught policy out unperturbed, into the search.
+        assert run.steps[0] == run.eval_steps[0] and run.returns[0] == run.eval_returns[0]
 
 
 @pytest.mark.parametrize("ref", TASKS, ids=_id)

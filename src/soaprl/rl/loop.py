@@ -65,7 +65,9 @@ def run_policy_search(
 
     With ``roll_out_start`` the first episode rolls out the start (the search's mean) without
     exploration and tells the search its return like any other, so samples that do worse
-    cannot pull the mean away from a good start.
+    cannot pull the mean away from a good start. Reuse runs have it on by default (the reuse
+    protocol, :attr:`soaprl.rl.training.TrainConfig.start_rolled_out`), and start with less
+    exploration (:attr:`~soaprl.rl.training.TrainConfig.reuse_exploration`).
     """
     if episodes < 1:
         raise SoaprlError(f"episodes must be >= 1, got {episodes}")
