@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -44,8 +45,48 @@ def test_a_tiny_study_runs_every_stage_and_resumes(tmp_path: Path) -> None:
 def test_settings_are_checked_and_forwarded() -> None:
     assert canonical_teacher("bpref-oracle") == "oracle"
     assert canonical_teacher("mistake-10") == canonical_teacher("bpref-mistake")
-    assert learner_setting("soap", False) == {}
     with pytest.raises(SoaprlError, match="unknown teacher condition"):
         StudyConfig(task="cartpole", conditions=("grumpy",))
     with pytest.raises(SoaprlError, match="unknown learner"):
         _ = StudyConfig(task="cartpole", learners=("magic",)).learner_list
+
+
+@dataclass(frozen=True)
+class _AbsorbingConfig:
+    absorbing: bool | None = None
+    l2: float = 1.0
+
+
+class _AbsorbingLearner:
+    """A stand-in for a learner with the absorbing setting (the merged ones have it)."""
+
+    name = "with-absorbing"
+
+    def __init__(self, config: _AbsorbingConfig | None = None) -> None:
+        self.config = config or _AbsorbingConfig()
+
+
+@dataclass(frozen=True)
+class _PlainConfig:
+    l2: float = 1.0
+
+
+class _PlainLearner:
+    """A learner without the absorbing setting."""
+
+    name = "without"
+
+    def __init__(self, config: _PlainConfig | None = None) -> None:
+        self.config = config or _PlainConfig()
+
+
+def test_the_absorbing_setting_reaches_a_learner_that_has_it(monkeypatch) -> None:
+    from soaprl.objectives import learners
+
+    monkeypatch.setitem(learners._REGISTRY, "with-absorbing", f"{__name__}:_AbsorbingLearner")
+    assert learner_setting("with-absorbing", True, {"l2": 2.0}) == {"l2": 2.0, "absorbing": True}
+    assert learner_setting("with-absorbing", False) == {"absorbing": False}
+    monkeypatch.setitem(learners._REGISTRY, "without", f"{__name__}:_PlainLearner")
+    assert learner_setting("without", True) is None  # no such setting: no absorbing variant
+    assert learner_setting("without", False) == {}
+    assert learners.get_learner("with-absorbing", {"absorbing": True}).config.absorbing is True
