@@ -17,6 +17,9 @@ out first with exploration x1, x0.5, x0.3, x0.1 of scratch.
 where the taught policy falls within tens of steps: what less exploration costs when the
 taught policy has to be relearned (300 episodes, evaluated every 10).
 
+``example``: the same on the examples' transfer scenarios (the pendulum's push and heavy
+gravity, the mountain car's left start), 100 episodes, evaluated every 10 (env return).
+
 ``keep``: on every task's teaching env (the scenario ``nominal``), the mean policy after 30
 episodes against the taught policy's own score (the evaluation at episode 0), under each
 reward, for the old runs and the protocol's default. A run keeps it when its score after 30
@@ -47,6 +50,8 @@ REWARDS = ("baseline", "soap", "reirl", "reirlp")
 #: Cart-pole scenarios where the taught policy falls within tens of steps (docs/rl.md): what
 #: less exploration costs a reuse run that must learn anew.
 TRANSFER = ("heavy-pole", "cart-position")
+#: The examples' transfer scenarios (task, scenario), for the ``example`` part.
+EXAMPLE_TRANSFER = (("pendulum", "push"), ("pendulum", "heavy-gravity"), ("mountain-car", "left-start"))
 #: The settings compared: label -> (roll_out_start, reuse_exploration). ``old``: no roll-out
 #: of the start, scratch exploration (the runs before the protocol); ``xS``: the taught policy
 #: rolled out first, exploration S x scratch.
@@ -110,7 +115,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=10, help="RL runs per curve")
     parser.add_argument("--curve-episodes", type=int, default=100)
     parser.add_argument("--transfer-episodes", type=int, default=300)
-    parser.add_argument("--part", default="curve,transfer,keep")
+    parser.add_argument("--part", default="curve,transfer,example,keep")
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--keep-variants", default="old,x1,x0.3")
     parser.add_argument("--workers", type=int, default=2)
@@ -123,7 +128,7 @@ def main() -> None:
     from soaprl.store.results import ResultsStore, job_key
 
     parts = set(args.part.split(","))
-    tasks = args.tasks.split(",") if "keep" in parts else ["cartpole"]
+    tasks = args.tasks.split(",") if parts & {"keep", "example"} else ["cartpole"]
     executor = LocalExecutor(args.workers)
     t0 = time.perf_counter()
     with ResultsStore(args.out / "results.db") as store:
@@ -152,6 +157,10 @@ def main() -> None:
             for scen in TRANSFER:
                 for v in VARIANTS:
                     add(("transfer", scen, v), "cartpole", scen, "baseline", args.transfer_episodes, 10, v)
+        if "example" in parts:
+            for task, scen in EXAMPLE_TRANSFER:
+                for v in VARIANTS:
+                    add(("example", task, scen, v), task, scen, "baseline", 100, 10, v)
         keep_variants = args.keep_variants.split(",")
         if "keep" in parts:
             for task in tasks:
@@ -184,6 +193,19 @@ def main() -> None:
                               dtype=float)
                 idx = [list(rows[("transfer", scen, v, 0)]["eval_episodes"]).index(e) for e in at]
                 print(f"| {scen} | {v} | " + " | ".join(f"{ev[:, i].mean():.0f}" for i in idx) + " |")
+    if "example" in parts:
+        at = [0, 10, 30, 100]
+        print("\nthe examples' transfer scenarios, reuse, env reward: evaluated mean policy (env return), "
+              f"mean over {args.runs} runs\n")
+        print("| task | scenario | setting | " + " | ".join(f"ep {e}" for e in at) + " |")
+        print("|---|---|---|" + "---|" * len(at))
+        for task, scen in EXAMPLE_TRANSFER:
+            for v in VARIANTS:
+                ev = np.array([rows[("example", task, scen, v, j)]["eval_env_returns"]
+                               for j in range(args.runs)], dtype=float)
+                idx = [list(rows[("example", task, scen, v, 0)]["eval_episodes"]).index(e) for e in at]
+                cells = " | ".join(f"{ev[:, i].mean():.0f}" for i in idx)
+                print(f"| {task} | {scen} | {v} | {cells} |")
     if "keep" in parts:
         print("\nteaching env, reuse, 30 episodes: runs whose mean policy keeps >= 90% of the taught "
               "score / runs whose reward pays for the taught behaviour (score: env return; mean score "
