@@ -299,6 +299,10 @@ class TeachingSession:
         # A person reacts late; an anticipating simulated teacher corrects the present state.
         reacts_late = self.noise is None or self.noise.corrections_lag
         self.coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
+        # Built before the session file exists, so a bad teacher setting leaves no file behind;
+        # seeded by (seed, episodes done) so a resumed session is reproducible too.
+        self._teacher = None if self.noise is None else task.make_teacher(
+            self.noise, np.random.default_rng([config.seed, len(self.episodes)]), env)
         if resume:
             self.writer = SessionWriter.append_to(session_path)
             if changed:
@@ -323,10 +327,9 @@ class TeachingSession:
     def simulated_teacher(self) -> Teacher:
         """The config's simulated teacher, seeded by (seed, episodes done) so a resumed session
         is reproducible too."""
-        if self.noise is None:
+        if self._teacher is None:
             raise SoaprlError("this teaching session is taught by a person, not a simulated teacher")
-        rng = np.random.default_rng([self.config.seed, len(self.episodes)])
-        return self.task.make_teacher(self.noise, rng, self.env)
+        return self._teacher
 
     @property
     def reward_w(self) -> np.ndarray:
