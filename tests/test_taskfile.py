@@ -214,8 +214,11 @@ def test_sessions_and_rewards_record_the_task_file(pendulum_copy, capsys):
     assert summary["task_file"] == str(task_file.resolve()) and summary["task_check"] == "ok"
     assert summary["task_hash"] == task.source_hash
     out_file = task_file.parent.parent / "perceptron.json"
-    code, out, err = _cli(["learn-reward", str(session), "-m", "perceptron", "-o", str(out_file), "--json"],
-                          capsys)
+    code, _, err = _cli(["learn-reward", str(session), "-m", "perceptron", "-o", str(out_file)], capsys)
+    # A task file is code: the path recorded in the session is never run, only one named here.
+    assert code == 2 and "--task" in err and "is code" in err and not out_file.exists()
+    code, out, err = _cli(["learn-reward", str(session), "-m", "perceptron", "-o", str(out_file), "--json",
+                           "--task", str(task_file)], capsys)
     assert code == 0, err
     learned = LinearReward.load(out_file)
     assert learned.task_hash == task.source_hash and learned.method == "perceptron"
@@ -242,9 +245,10 @@ def test_an_edited_task_file_refuses_its_old_sessions_and_rewards(pendulum_copy,
     fresh = task_file.parent / "fresh.db"
     teach(TeachConfig(task=str(task_file), teacher="noisy", seed=1, max_episodes=2,
                       env_options={"max_steps": 30}), fresh)
-    code, _, err = _cli(["learn-reward", str(fresh), str(session), "-o", str(out_file)], capsys)
+    code, _, err = _cli(["learn-reward", str(fresh), str(session), "-o", str(out_file), "--task",
+                         str(task_file)], capsys)
     assert code == 2 and "different versions of the task file" in err and not out_file.exists()
-    code, _, err = _cli(["learn-reward", str(fresh), "-o", str(out_file)], capsys)
+    code, _, err = _cli(["learn-reward", str(fresh), "-o", str(out_file), "--task", str(task_file)], capsys)
     assert code == 0 and LinearReward.load(out_file).task_hash == edited.source_hash
 
 

@@ -226,6 +226,10 @@ def export_minari(
             dataset.storage.update_metadata({"soaprl": metadata})
             dataset.storage.update_episode_metadata(
                 [_episode_metadata(ep, w) for ep, w in zip(loaded.episodes, loaded.weights, strict=True)])
+        except OSError as exc:
+            shutil.rmtree(target, ignore_errors=True)  # no half-made dataset left behind
+            raise SoaprlError(f"cannot write the dataset {target}: "
+                              f"{exc.strerror or ' '.join(str(exc).split())}") from None
         except BaseException:
             shutil.rmtree(target, ignore_errors=True)  # no half-made dataset left behind
             raise

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -18,39 +16,18 @@ def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, An
     no temporary file is left behind when writing fails.
     """
     from soaprl._version import __version__
-    from soaprl.paths import check_new_file, temp_artifact_name
+    from soaprl.paths import atomic_write, check_output, temp_artifact_name
 
     path = Path(path)
     doc = {"kind": kind, "format_version": version, "soaprl_version": __version__, **body}
-    check_new_file(path, "file", longest=temp_artifact_name(path))
+    # Never through a link, nor over a device: the one output check of every command.
+    check_output(path, "file", force=True, longest=temp_artifact_name(path))
     try:
         text = json.dumps(doc, indent=1, allow_nan=False)
     except ValueError as exc:
         raise SoaprlError(f"cannot write {path}: {exc}") from None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise SoaprlError(f"cannot write {path}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, _new_file_mode())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise SoaprlError(f"cannot write {path}: {exc.strerror}") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return path
-
-
-def _new_file_mode() -> int:
-    # mkstemp creates 0600; a result file should be as readable as any file the user makes.
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 def read_artifact(path: str | Path, kind: str, max_version: int) -> dict[str, Any]:

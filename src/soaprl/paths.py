@@ -10,6 +10,8 @@ it), a parent that is a file, a folder that cannot be written, or a file that ex
 from __future__ import annotations
 
 import os
+import stat
+from collections.abc import Callable
 from pathlib import Path
 
 from soaprl.errors import SoaprlError
@@ -85,3 +87,91 @@ def check_new_file(path: Path, what: str, *, longest: str | None = None, overwri
 def temp_artifact_name(path: Path) -> str:
     """The longest temporary name :func:`soaprl.jsonio.write_artifact` writes beside ``path``."""
     return f".{path.name}.{'x' * MKSTEMP_RANDOM}.tmp"
+
+
+def same_file(a: Path | str, b: Path | str) -> bool:
+    """Whether two paths name one file: the same inode, or (not yet existing) the same place."""
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...] | list = (),
+                 force: bool = False, exist_ok: bool = False, longest: str | None = None,
+                 force_hint: str = "--force") -> None:
+    """The one check of every output a command writes, before any work starts.
+
+    Refuses, in one line: a symbolic link at ``path`` (dangling or not: soaprl never writes
+    through a link nor replaces one), a device, FIFO or socket (only regular files are
+    replaced), the file of one of the command's own ``inputs`` (the same inode, whatever its
+    name: even ``force`` does not make an input its own output), an existing file unless
+    ``force`` (or ``exist_ok``, for a file the command continues, like a results store), and
+    everything :func:`check_new_file` refuses.
+    """
+    path = Path(path)
+    if path.is_symlink():
+        target = os.readlink(path)
+        raise SoaprlError(f"{path}: is a symbolic link (to {target}); soaprl neither writes "
+                          f"through a link nor replaces one: give the {what} a real path")
+    try:
+        st = os.lstat(path)
+    except OSError:
+        st = None
+    if st is not None and not stat.S_ISREG(st.st_mode) and not stat.S_ISDIR(st.st_mode):
+        raise SoaprlError(f"{path}: is a device or special file, not a regular file; give the "
+                          f"{what} a file name")
+    for source in inputs:
+        if source is not None and same_file(path, source):
+            same = "" if Path(source).absolute() == path.absolute() else f" ({source})"
+            raise SoaprlError(f"{path}: is also an input of this command{same}; write the {what} "
+                              "to another file (an input is never overwritten, not even with "
+                              f"{force_hint})")
+    check_new_file(path, what, longest=longest, overwrite=force or exist_ok, force_hint=force_hint)
+
+
+def check_output_folder(folder: Path, what: str) -> None:
+    """:func:`check_folder_writable`, and no symbolic link or special file as the folder."""
+    folder = Path(folder)
+    if folder.is_symlink():
+        raise SoaprlError(f"{folder}: is a symbolic link (to {os.readlink(folder)}); give "
+                          f"{what} a real path")
+    if folder.exists() and not folder.is_dir():
+        kind = "a regular file" if folder.is_file() else "a device or special file"
+        raise SoaprlError(f"{folder}: exists and is {kind}, not a directory ({what})")
+    check_folder_writable(folder, what)
+
+
+def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+    """Write ``path`` by ``write(tmp)`` into a temporary file beside it, then rename.
+
+    The rename replaces a regular file only (a link or device there is refused, see
+    :func:`check_output`); readers never see a half-written file, and no temporary file is
+    left when writing fails. The file gets 0666 less the umask, as ``open()`` would give.
+    """
+    import tempfile
+
+    path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        check_output(path, "file", force=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise SoaprlError(f"cannot write {path}: {exc.strerror}") from None
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise SoaprlError(f"cannot write {path}: {exc.strerror or exc}") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path

@@ -137,9 +137,39 @@ def task_for(recorded: Mapping[str, Any], what: str, override: str | Path | None
             raise SoaprlError(f"{what} does not name its task")
         task = get_task(str(name))
     else:
-        if override is None and not Path(str(source)).is_file():
-            raise SoaprlError(f"{what} was made with the task file {source}, which is gone; "
-                              "give its new place with --task FILE")
+        if override is None:
+            # A task file is code: one found through a path inside a file is never run.
+            problem = recorded_task_check(recorded, what)
+            if problem != "ok":
+                raise SoaprlError(problem)
+            raise SoaprlError(f"{what} was made with the task file {source}; a task file is code, "
+                              "so soaprl runs only one named on the command line: give it with "
+                              f"--task {source} (task= in Python)")
         task = get_task(Path(str(source)))
     task.check_identity(recorded, what)
     return task
+
+
+def recorded_task_check(recorded: Mapping[str, Any], what: str) -> str:
+    """``ok``, or why the task an artifact records cannot be used, without running its code.
+
+    A registered task is looked up by name; a task file is only hashed (its bytes against
+    the recorded hash), never loaded: loading it would run its modules.
+    """
+    name = recorded.get("task")
+    source = recorded.get("task_file")
+    if source is None:
+        if not name:
+            return f"{what} does not name its task"
+        return "ok" if str(name) in task_names() else f"{what} is for task {name!r}, which is not installed"
+    path = Path(str(source))
+    try:
+        digest = file_hash(path)
+    except OSError:
+        return (f"{what} was made with the task file {source}, which is gone; give its new place "
+                "with --task FILE")
+    stored = recorded.get("task_hash")
+    if stored is not None and stored != digest:
+        return (f"{what} was made with another version of the task file {source} (hash "
+                f"{str(stored)[:10]} != {digest[:10]})")
+    return "ok"

@@ -34,6 +34,10 @@ def export(
 
     if format not in FORMATS:
         raise SoaprlError(f"unknown --format {format!r}; choose from {', '.join(FORMATS)}")
+    if out is not None:
+        from soaprl.paths import check_output_folder
+
+        check_output_folder(out, "the datasets root (--out)")
     path = export_minari(session, dataset_id, reward=reward, out=out, task=task)
     root = path.parents[len(Path(dataset_id).parts) - 1]
     summary = {"format": format, "dataset_id": dataset_id, "path": str(path), "root": str(root),

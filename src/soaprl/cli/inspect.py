@@ -18,17 +18,16 @@ def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str
     ``task_file`` given, a mismatch is an error instead.
     """
     from soaprl.store.sessions import read_session
-    from soaprl.taskfile import task_for
+    from soaprl.taskfile import recorded_task_check, task_for
 
     s = read_session(path)
     eps = s.episodes
-    try:
-        task_for(s.config, f"{path}: the session", task_file)
+    if task_file is not None:
+        task_for(s.config, f"{path}: the session", task_file)  # named here: may be loaded
         check = "ok"
-    except SoaprlError as exc:
-        if task_file is not None:
-            raise
-        check = str(exc)
+    else:
+        # From the session alone: a recorded task file is hashed, never loaded (it is code).
+        check = recorded_task_check(s.config, f"{path}: the session")
     summary = {
         "kind": "session",
         "path": str(path),

@@ -2,7 +2,7 @@
 
 A long command (teach, train, reproduce, demo) registers a note with :func:`set_note`; when
 the user presses Ctrl-C, :func:`soaprl.cli.main.main` prints ``interrupted: <note>`` and exits
-130. The note is a callable so it reports the count at the moment of the interruption.
+130 (143 after a SIGTERM, handled the same way). The note is a callable so it reports the count at the moment of the interruption.
 """
 
 from __future__ import annotations
@@ -13,27 +13,40 @@ from types import FrameType
 
 _note: Callable[[], str] | None = None
 _received = False
+_signum = int(signal.SIGINT)
 
 
 def watch_ctrl_c() -> None:
-    """Remember a Ctrl-C, then raise KeyboardInterrupt as Python does.
+    """Remember a Ctrl-C (or a SIGTERM), then raise KeyboardInterrupt as Python does.
 
     Typer turns KeyboardInterrupt into a return value of 130 (with standalone mode off), so
-    the CLI could not otherwise tell an interruption from an exit code.
+    the CLI could not otherwise tell an interruption from an exit code. SIGTERM (``kill``,
+    a job scheduler, systemd) is handled the same way: the same clean-up (workers stopped,
+    files closed, no -wal/-shm left) and the one ``interrupted:`` line, exit 143 (128 + 15).
     """
-    global _received
+    global _received, _signum
     _received = False
+    _signum = int(signal.SIGINT)
     try:
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, _on_sigint)
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _on_sigint)
     except ValueError:  # not the main thread: leave signals alone
         pass
 
 
 def _on_sigint(signum: int, frame: FrameType | None) -> None:
-    global _received
+    global _received, _signum
+    if not _received:  # the first signal names the exit code
+        _signum = int(signum)
     _received = True
     raise KeyboardInterrupt
+
+
+def exit_code() -> int:
+    """The exit code of the interruption: 130 for Ctrl-C (SIGINT), 143 for SIGTERM."""
+    return 128 + _signum
 
 
 def received() -> bool:

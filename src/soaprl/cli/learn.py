@@ -29,14 +29,15 @@ def learn_reward(
     """Learn a linear reward from recorded teaching sessions."""
     from soaprl.api import learn_reward as learn
     from soaprl.objectives.learners import get_learner
-    from soaprl.paths import check_new_file, temp_artifact_name
+    from soaprl.paths import check_output, temp_artifact_name
     from soaprl.store.sessions import read_session
     from soaprl.taskfile import task_for
 
     get_learner(method)  # an unknown method fails before any file is read
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
-    check_new_file(out, "reward file", longest=temp_artifact_name(out), overwrite=force)
+    check_output(out, "reward file", inputs=(*sessions, task_file), longest=temp_artifact_name(out),
+                 force=force)
     loaded = [read_session(path) for path in sessions]
     if not loaded:
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
@@ -116,7 +117,7 @@ def plot_reward(
     """Plot a reward's landscape over two state dimensions (surface and top view)."""
     from soaprl.objectives.landscape import resolve_dims, save_landscape
     from soaprl.objectives.reward import LinearReward
-    from soaprl.paths import check_new_file
+    from soaprl.paths import check_output
     from soaprl.task import get_task
 
     held = _parse_fixed(fixed)
@@ -134,7 +135,7 @@ def plot_reward(
     resolve_dims(reward, names)  # bad --dims first, then the place to write
     if not out.suffix and not out.is_dir():
         out = out.with_name(out.name + ".png")  # what matplotlib writes for a bare name
-    check_new_file(out, "figure", overwrite=force)
+    check_output(out, "figure", inputs=(reward_file,), force=force)
     path = save_landscape(reward, names, out, fixed=held)
     emit(
         {"out": str(path), "dims": names, "fixed": held, "method": reward.method},

@@ -65,9 +65,9 @@ def _plain_help(command: object) -> None:
 
 
 def _interrupted() -> None:
-    """Ctrl-C: one line saying what is kept and how to go on, exit 130."""
+    """Ctrl-C: one line saying what is kept and how to go on, exit 130 (SIGTERM: 143)."""
     print(f"interrupted: {interrupt.note()}", file=sys.stderr)
-    sys.exit(130)
+    sys.exit(interrupt.exit_code())
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -72,7 +72,7 @@ def teach(
     """Teach TASK with corrections; record the session and learn the SOAP reward."""
     from soaprl.coach import CoachConfig
     from soaprl.objectives.reward import LinearReward
-    from soaprl.paths import check_new_file, temp_artifact_name
+    from soaprl.paths import check_output, temp_artifact_name
     from soaprl.store.sessions import read_session, session_temp_name
     from soaprl.task import get_task
     from soaprl.teachers.base import PRESETS
@@ -128,16 +128,16 @@ def teach(
         session_path = resume
     else:
         session_path = session or default_session_path(spec_task.name, teacher, seed)
-        check_new_file(session_path, "session file", longest=session_temp_name(session_path))
-        if session_path.is_dir():
-            raise SoaprlError(f"{session_path}: is a directory; give --session a file name")
+        check_output(session_path, "session file", inputs=(init_reward, init_policy), exist_ok=True,
+                     longest=session_temp_name(session_path))
         if session_path.exists():
             raise SoaprlError(f"{session_path} already exists; use --resume to continue it")
-        check_new_file(session_path, "session file", longest=session_temp_name(session_path))
     reward_path = reward_out or session_path.with_suffix(".reward.json")
-    # Checked now, not after minutes of teaching; a resumed session's own reward is replaced.
-    check_new_file(reward_path, "reward file", longest=temp_artifact_name(reward_path),
-                   overwrite=resume is not None, force_hint="--reward-out with another name")
+    # Checked now, not after minutes of teaching; only a resumed session's own default reward
+    # is replaced (a named --reward-out never is, and never the session or another input).
+    check_output(reward_path, "reward file", inputs=(session_path, init_reward, init_policy),
+                 longest=temp_artifact_name(reward_path), force=resume is not None and reward_out is None,
+                 force_hint="--reward-out with another name")
     person = None
     if resume is not None:
         from soaprl.store.sessions import read_meta
@@ -157,7 +157,8 @@ def teach(
 
     kept = {"episodes": 0 if resume is None else len(read_session(resume, with_steps=False).episodes)}
     interrupt.set_note(lambda: f"{kept['episodes']} episodes kept in {session_path}; resume with: "
-                               f"soaprl teach {task} --resume {session_path}")
+                               f"soaprl teach {task} --resume {session_path}" if session_path.exists()
+                       else "nothing was recorded yet (no session file was created)")
 
     def progress(ep, w) -> None:  # noqa: ANN001
         kept["episodes"] = ep.index + 1

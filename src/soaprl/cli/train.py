@@ -92,12 +92,13 @@ def train(
     from soaprl.cli.progress import ConsoleProgress
     from soaprl.executors import cap_workers
     from soaprl.experiments.jobs import train_runs
-    from soaprl.paths import check_new_file
+    from soaprl.paths import check_output
 
     if runs < 1:
         raise SoaprlError(f"--runs must be >= 1, got {runs}")
     # SQLite's journal has the longest name written beside the results file.
-    check_new_file(out, "results file", longest=f"{out.name}-journal")
+    check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
+                 exist_ok=True, longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
                           engine)
     capped = cap_workers(workers, runs)

@@ -116,9 +116,12 @@ def save_landscape(
     if not out.suffix:
         out = out.with_name(out.name + ".png")
     fig = plot_landscape(reward, dim_names, fixed=fixed, resolution=resolution)
+    from soaprl.paths import atomic_write, check_output
+
+    check_output(out, "figure", force=True)  # never through a link, nor over a device
+    fmt = out.suffix.lstrip(".").lower()
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, dpi=120)
-    except (OSError, ValueError) as exc:
+        atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=120, format=fmt))
+    except ValueError as exc:
         raise SoaprlError(f"cannot write {out}: {exc}") from None
     return out

@@ -113,9 +113,12 @@ def session_temp_name(path: Path) -> str:
 class SessionWriter:
     """Appends finished episodes to a session file, one transaction each."""
 
-    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int, schema: int = 2) -> None:
+    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int, schema: int = 2,
+                 lock: int | None = None) -> None:
         self.path = path
         self._conn = conn
+        #: The descriptor holding the one-writer lock (see :func:`_lock_writer`).
+        self._lock = lock
         self.next_index = next_index
         #: Files of schema 1 have no checksum columns; episodes appended to them get none.
         self._checksums = schema >= 2
@@ -124,14 +127,15 @@ class SessionWriter:
     def create(cls, path: str | Path, meta: dict[str, Any]) -> SessionWriter:
         """Start a new session file; refuses to overwrite an existing one."""
         from soaprl._version import __version__
-        from soaprl.paths import check_new_file
+        from soaprl.paths import check_output
 
         path = Path(path)
+        # A link (even a dangling one) or a device is refused, not written through. The
+        # temporary file (and SQLite's journal of it) has the longest name written: check it
+        # fits before any work.
+        check_output(path, "session file", exist_ok=True, longest=session_temp_name(path))
         if path.exists():
             raise SoaprlError(f"{path} already exists; choose another --session or --resume it")
-        # The temporary file (and SQLite's journal of it) has the longest name written: check
-        # it fits before any work.
-        check_new_file(path, "session file", longest=session_temp_name(path))
         header = {
             "kind": SESSION_KIND,
             "schema_version": SESSION_SCHEMA_VERSION,
@@ -144,6 +148,7 @@ class SessionWriter:
         # its schema and meta or does not exist.
         tmp = path.with_name(f".{path.name}.creating")
         conn = None
+        lock = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp.unlink(missing_ok=True)
@@ -155,30 +160,46 @@ class SessionWriter:
             conn.close()
             conn = None
             os.chmod(tmp, _file_mode())
-            os.replace(tmp, path)
+            # A hard link, not a rename: it fails if another writer created the file meanwhile
+            # (a rename would replace that one's session).
+            try:
+                os.link(tmp, path)
+                tmp.unlink()
+            except FileExistsError:
+                raise SoaprlError(f"{path} already exists (created meanwhile by another "
+                                  "process); choose another --session") from None
+            except OSError:  # a file system without hard links
+                os.replace(tmp, path)
+            lock = _lock_writer(path)
             conn = sqlite3.connect(path, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA synchronous=NORMAL")
-        except (OSError, sqlite3.Error) as exc:
+        except (OSError, sqlite3.Error, SoaprlError) as exc:
             if conn is not None:
                 conn.close()
+            if lock is not None:
+                os.close(lock)
             tmp.unlink(missing_ok=True)
+            if isinstance(exc, SoaprlError):
+                raise
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
             raise SoaprlError(f"cannot create session file {path}: {reason}") from None
-        return cls(path, conn, 0)
+        return cls(path, conn, 0, lock=lock)
 
     @classmethod
     def append_to(cls, path: str | Path) -> SessionWriter:
         """Open an existing session to continue it (``--resume``)."""
         path = Path(path)
         meta = read_meta(path)
+        lock = _lock_writer(path)
         try:
             conn = sqlite3.connect(path, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             (count,) = conn.execute("SELECT COUNT(*) FROM episodes").fetchone()
         except sqlite3.Error as exc:
+            os.close(lock)
             raise SoaprlError(f"cannot continue session file {path}: {exc}") from None
-        return cls(path, conn, int(count), int(meta["schema_version"]))
+        return cls(path, conn, int(count), int(meta["schema_version"]), lock=lock)
 
     def record_meta(self, key: str, value: Any) -> None:
         """Set one meta row (e.g. what a ``--resume`` changed) and refresh the meta checksum."""
@@ -252,6 +273,34 @@ class SessionWriter:
         except sqlite3.Error:
             pass  # another reader holds it open; the WAL stays valid and is merged later
         self._conn.close()
+        if self._lock is not None:
+            # After SQLite's connection: closing a descriptor of the file drops the process's
+            # POSIX locks on it, which SQLite's own locking relies on.
+            os.close(self._lock)
+            self._lock = None
+
+
+def _lock_writer(path: Path) -> int:
+    """Take the session's one-writer lock: an exclusive ``flock`` on the file itself.
+
+    Two ``teach --resume`` of one session would both teach and then collide on an episode
+    number; the second is refused here, before teaching, naming the reason. ``flock`` locks
+    are independent of SQLite's POSIX locks, leave no file beside the session, and go away
+    with the process (a kill -9 leaves no stale lock).
+    """
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise SoaprlError(f"cannot open session file {path}: {exc.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise SoaprlError(f"{path}: another process is teaching into this session now (it holds "
+                          "the session's lock); wait for it to finish or stop it, then resume") from None
+    return fd
 
 
 def _file_mode() -> int:
@@ -312,7 +361,30 @@ def _read_meta_rows(path: Path, conn: sqlite3.Connection) -> dict[str, str]:
                 kind.startswith("soaprl-sess"):
             raise _corrupt(path, "the session's metadata", "its kind")
         raise SoaprlError(f"{path} is an SQLite file but not a soaprl session file")
+    _refuse_weaker_claim(path, conn, raw)
     return raw
+
+
+def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, str]) -> None:
+    """Verification is decided by what the file holds, not by what its metadata claims.
+
+    A file whose metadata says schema 1 (no checksums) but which holds schema 2's checksums
+    (the meta checksum row, or the episodes' checksum columns) was edited: the claim would
+    switch verification off, so it is refused as corruption.
+    """
+    try:
+        claimed = json.loads(raw.get("schema_version", "null"))
+    except json.JSONDecodeError:
+        return  # _parse_meta refuses it
+    if not isinstance(claimed, int) or isinstance(claimed, bool) or claimed >= 2:
+        return
+    try:
+        columns = {r[1] for r in conn.execute("PRAGMA table_info(episodes)")}
+    except sqlite3.DatabaseError:
+        columns = set()
+    if META_CHECKSUM in raw or {"checksum", "steps_checksum"} & columns:
+        raise _corrupt(path, "the session's metadata", f"it claims schema {claimed}, but the file "
+                       "holds schema 2 checksums")
 
 
 def _parse_meta(path: Path, raw: dict[str, str]) -> dict[str, Any]:
