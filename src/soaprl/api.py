@@ -110,6 +110,7 @@ def teach(
     """
     from soaprl.teaching import teach as run_teach
 
+    _check_teach_args(teacher, seed, max_episodes, env_options, soap_alpha)
     spec, ref = _task_ref(task)
     preset = teacher if isinstance(teacher, str) else "custom"
     if resume and session is None:
@@ -117,8 +118,6 @@ def teach(
     path = Path(session) if session is not None else default_session_path(spec.name, preset, seed)
     if not resume and path.exists():
         raise SoaprlError(f"{path} already exists; pass resume=True to continue it")
-    if max_episodes < 1:
-        raise SoaprlError("max_episodes must be at least 1")
     coach = CoachConfig()
     if credit_assignment is False:
         coach = CoachConfig.without_credit_assignment()
@@ -148,6 +147,30 @@ def teach(
     finally:
         if teacher == "keyboard" and person is not None:
             person.close()
+
+
+def _check_teach_args(teacher: Any, seed: Any, max_episodes: Any, env_options: Any,
+                      soap_alpha: Any) -> None:
+    """Refuse arguments of the wrong type or range in one line, before any work."""
+    import math
+
+    from soaprl.limits import MAX_EPISODES, check_int
+    from soaprl.teachers.base import PRESETS
+
+    check_int(seed, "seed", low=0, high=2**63 - 1)
+    check_int(max_episodes, "max_episodes", high=MAX_EPISODES)
+    if isinstance(teacher, str):
+        if teacher not in (*PRESETS, "keyboard"):
+            raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
+    elif not all(callable(getattr(teacher, m, None)) for m in ("correction", "preference", "green_light")):
+        raise SoaprlError(f"teacher: expected a preset name or a Teacher (correction, preference, "
+                          f"green_light), got {type(teacher).__name__}")
+    if env_options is not None and not isinstance(env_options, Mapping):
+        raise SoaprlError(f"env_options: expected a mapping of option names to values, got "
+                          f"{type(env_options).__name__}")
+    if isinstance(soap_alpha, bool) or not isinstance(soap_alpha, int | float) or not (
+            math.isfinite(soap_alpha) and soap_alpha > 0):
+        raise SoaprlError(f"soap_alpha: expected a positive number, got {soap_alpha!r}")
 
 
 def _as_session(source: SessionLike) -> Session:
@@ -273,6 +296,15 @@ def train_config(
     options: Mapping[str, Any] | None = None,
 ) -> TrainConfig:
     """The :class:`~soaprl.rl.training.TrainConfig` :func:`train` runs (arguments as there)."""
+    from soaprl.limits import MAX_EPISODES, check_int
+
+    check_int(episodes, "episodes", high=MAX_EPISODES)
+    check_int(eval_every, "eval_every", high=MAX_EPISODES)
+    check_int(seed, "seed", low=0, high=2**63 - 1)
+    if engine != "linear" and method != "power":
+        # The method is the linear engine's policy search; an SB3 engine would ignore it.
+        raise SoaprlError(f"--method {method} is the linear engine's policy search; the {engine} "
+                          "engine trains its own network (leave --method out)")
     spec, ref = _task_ref(task)
     if isinstance(task, str | Path):
         ref = str(task)  # as given, as ``soaprl train`` always recorded it (results keys)
@@ -358,9 +390,9 @@ def train(
         A :class:`TrainResult` with every run's curves.
     """
     from soaprl.experiments.jobs import train_runs
+    from soaprl.limits import MAX_RUNS, check_int
 
-    if not isinstance(runs, int) or runs < 1:
-        raise SoaprlError(f"runs must be an integer >= 1, got {runs!r}")
+    check_int(runs, "runs", high=MAX_RUNS)
     config = train_config(task, reward=reward, scenario=scenario, episodes=episodes, engine=engine,
                           method=method, init_policy=init_policy, seed=seed, eval_every=eval_every,
                           max_steps=max_steps, options=options)

@@ -35,6 +35,7 @@ state and the controller, so mistakes show before anything is recorded.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -52,6 +53,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
+from soaprl.limits import MAX_FEATURES, MAX_STEPS, check_int
 from soaprl.task import ReferenceReward, Scenario, Task
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode
@@ -89,7 +91,7 @@ def resolve(ref: Any, key: str, folder: Path | None = None) -> Any:
         raise SoaprlError(f"{key}: expected 'module:attribute', got {ref!r}")
     try:
         module = _import(module_name, folder)
-    except Exception as exc:  # whatever the user's module raises while importing
+    except (Exception, SystemExit) as exc:  # whatever the user's module raises while importing
         raise SoaprlError(f"{key}: {ref!r} cannot be imported: {type(exc).__name__}: "
                           f"{_one_line(exc)}") from None
     obj: Any = module
@@ -181,11 +183,14 @@ class EnvBinding:
 
     def state_of(self, env: gym.Env, obs: Any) -> np.ndarray:
         """The state for an observation, as a float64 vector of :attr:`state_size`."""
-        raw = obs if self.state is None else self.state(env, obs)
-        state = np.asarray(raw, dtype=np.float64).reshape(-1)
+        raw = obs if self.state is None else _call(self.state, "state", env, obs)
+        what = "state" if self.state is not None else "the env's observation"
+        state = _numbers(raw, what)
         if state.shape[0] != self.state_size:
-            raise SoaprlError(f"state: expected {self.state_size} entries, got shape "
+            raise SoaprlError(f"{what}: expected {self.state_size} entries, got shape "
                               f"{np.shape(raw)}")
+        if not np.all(np.isfinite(state)):
+            raise SoaprlError(f"{what}: not finite: {state.tolist()}")
         return state
 
     def start(self, env: gym.Env, init_state: np.ndarray | None, obs: Any) -> Any:
@@ -195,7 +200,7 @@ class EnvBinding:
         if self.start_hook is None:
             raise SoaprlError("start_state: a fixed start state needs a start_hook "
                               "(module:function(env, state) -> observation)")
-        out = self.start_hook(env, np.array(init_state, dtype=np.float64))
+        out = _call(self.start_hook, "start_hook", env, np.array(init_state, dtype=np.float64))
         if out is None:
             raise SoaprlError("start_hook: must return the observation of the state it set")
         return out
@@ -207,6 +212,9 @@ class GymTaskEnv(gym.Wrapper):
     Observations are the task's state (float64); ``reset()`` without a seed uses the task's
     fixed ``reset_seed``, so every episode starts the same way.
     """
+
+    #: The task's name, so a learned reward of another task is refused (LearnedReward).
+    soaprl_task: str | None = None
 
     def __init__(
         self,
@@ -281,8 +289,12 @@ def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
             if not hi > lo:
                 raise SoaprlError(f"{key}: bounds of dimension {dims[i]} are inverted or empty "
                                   f"(low {lo} >= high {hi})")
-        if any(c < 1 for c in counts) or any(c < 2 and not p for c, p in zip(counts, periodic, strict=True)):
+        if any(c < 2 for c in counts):
             raise SoaprlError(f"{key}.counts: need at least 2 centers per dimension, got {counts}")
+        total = math.prod(counts)
+        if total > MAX_FEATURES:
+            raise SoaprlError(f"{key}.counts: {counts} make {total:,} features, more than soaprl "
+                              f"allows ({MAX_FEATURES:,}; see docs/troubleshooting.md, size limits)")
         if any(d < 0 or d >= state_size for d in dims):
             raise SoaprlError(f"{key}.dims: {dims} out of range for a state of {state_size} entries")
         scale = value.get("width_scale", 1.0)
@@ -348,6 +360,11 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
     except TypeError as exc:
         raise SoaprlError(f"make_kwargs (or --env options): {env!r} does not take them: "
                           f"{_one_line(exc)}") from None
+    except SoaprlError:
+        raise
+    except (Exception, SystemExit) as exc:  # the user's factory (or the env's constructor)
+        raise SoaprlError(f"env: making {getattr(env, '__name__', env)!r} raised "
+                          f"{type(exc).__name__}: {_one_line(exc)}") from None
     if not isinstance(made, gym.Env):
         raise SoaprlError(f"env: {env!r} made a {type(made).__name__}, not a gymnasium.Env")
     return made
@@ -377,7 +394,10 @@ def _checked_controller(controller: Controller, binding: EnvBinding, n_act: int)
     """The controller in the policy's normalized units, refusing a wrong shape or NaN."""
 
     def normalized(state: np.ndarray) -> np.ndarray:
-        a = np.asarray(controller(state), dtype=np.float64)
+        answer = _call(controller, "controller", state)
+        if answer is None:
+            raise SoaprlError("controller: returned None, not an action")
+        a = _numbers(answer, "controller")
         if a.size != n_act:
             raise SoaprlError(f"controller: returned shape {a.shape}, the env has {n_act} action "
                               "dimension(s)")
@@ -459,7 +479,8 @@ def _reference(value: ReferenceReward | Mapping[str, Any] | None, state_size: in
     description = str(value.get("description", "the task's engineered reward"))
 
     def reward(states: np.ndarray) -> np.ndarray:
-        out = np.asarray(fn(np.asarray(states, dtype=np.float64)), dtype=np.float64).reshape(-1)
+        out = _numbers(_call(fn, "reference_reward.function", np.asarray(states, dtype=np.float64)),
+                       "reference_reward.function")
         if out.shape[0] != len(states) or not np.all(np.isfinite(out)):
             raise SoaprlError(f"reference_reward.function: must return {len(states)} finite "
                               f"rewards for {len(states)} states, got shape {out.shape}")
@@ -514,6 +535,10 @@ def gym_task(
     """
     if not isinstance(name, str) or not name or "/" in name or name.endswith(".toml"):
         raise SoaprlError(f"name: a task name must be a non-empty string without '/', got {name!r}")
+    if any(ord(c) < 32 or ord(c) == 127 for c in name) or name != name.strip():
+        # It becomes part of file names (default session paths) and of one-line messages.
+        raise SoaprlError(f"name: a task name must not hold control characters (NUL, newline, "
+                          f"tab) or start or end with a space, got {name!r}")
     if (success is None) == (success_return is None):
         raise SoaprlError("success: give exactly one of success (module:function(episode) -> bool) "
                           "and success_return (a number)")
@@ -523,9 +548,8 @@ def gym_task(
         raise SoaprlError(f"success_return: expected a finite number, got {success_return!r}")
     if not isinstance(reset_seed, int) or isinstance(reset_seed, bool) or reset_seed < 0:
         raise SoaprlError(f"reset_seed: expected an integer >= 0, got {reset_seed!r}")
-    if max_steps is not None and (not isinstance(max_steps, int) or isinstance(max_steps, bool)
-                                  or max_steps < 1):
-        raise SoaprlError(f"max_steps: expected an integer >= 1, got {max_steps!r}")
+    if max_steps is not None:
+        check_int(max_steps, "max_steps", high=MAX_STEPS)
     base_kwargs = dict(make_kwargs or {})
     clash = sorted(set(base_kwargs) & set(RESERVED_OPTIONS))
     if clash:
@@ -555,6 +579,7 @@ def gym_task(
         steps = max_steps if max_steps is not None else spec_steps
         if steps is None:
             raise SoaprlError("max_steps: the env declares no step cap; set max_steps")
+        check_int(steps, "max_steps (the env's step cap)", high=MAX_STEPS)
         if dt is None:
             dt = getattr(probe.unwrapped, "dt", None)
             if dt is None:
@@ -565,9 +590,10 @@ def gym_task(
             obs, _ = probe.reset(seed=reset_seed)
         except Exception as exc:
             raise SoaprlError(f"env: reset(seed={reset_seed}) failed: {_one_line(exc)}") from None
-        first = np.asarray(obs if state_fn is None else _call(state_fn, "state", probe, obs),
-                           dtype=np.float64).reshape(-1)
-        binding = EnvBinding(low, high, int(first.shape[0]), state_fn, hook, failure_fn)
+        first = _numbers(obs if state_fn is None else _call(state_fn, "state", probe, obs),
+                         "state" if state_fn is not None else "the env's observation")
+        failed = None if failure_fn is None else functools.partial(_verdict, failure_fn, "failure")
+        binding = EnvBinding(low, high, int(first.shape[0]), state_fn, hook, failed)
         if init_state is not None:
             obs = _call(binding.start, "start_hook", probe, np.array(init_state), obs)
             first = binding.state_of(probe, obs)
@@ -591,16 +617,18 @@ def gym_task(
                  max_steps: int | None = None, render_mode: str | None = None,
                  **kwargs: Any) -> GymTaskEnv:
         raw = _make_raw(factory, {**base_kwargs, **kwargs}, max_steps or steps, render_mode)
-        return GymTaskEnv(raw, binding, init_state=init_state,
+        made = GymTaskEnv(raw, binding, init_state=init_state,
                           reset_seed=reset_seed if seed is None else seed)
+        made.soaprl_task = name  # LearnedReward refuses a reward of another task
+        return made
 
     if success_fn is not None:
-        solved: Callable[[Episode], bool] = lambda ep: bool(success_fn(ep))  # noqa: E731
+        solved: Callable[[Episode], bool] = lambda ep: _verdict(success_fn, "success", ep)  # noqa: E731
     else:
         threshold = float(success_return)  # type: ignore[arg-type]
         solved = lambda ep: ep.baseline_return >= threshold  # noqa: E731
     outcome: Callable[[Episode], float] = (
-        (lambda ep: float(preference_fn(ep))) if preference_fn is not None  # type: ignore[misc]
+        (lambda ep: _score(preference_fn, "preference", ep)) if preference_fn is not None
         else (lambda ep: ep.baseline_return))
 
     def make_teacher(noise: TeacherNoise, rng: np.random.Generator, env: gym.Env) -> ReferenceTeacher:
@@ -638,10 +666,58 @@ def gym_task(
 
 
 def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:
-    """Call a user function at load time; its exception becomes a one-line error naming ``key``."""
+    """Call a task file's function; what it raises (``SystemExit`` included: a controller's
+    ``sys.exit(0)`` must not end the command with success) becomes a one-line error naming
+    ``key``. Ctrl-C still interrupts."""
     try:
         return fn(*args)
     except SoaprlError:
         raise
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise SoaprlError(f"{key}: raised {type(exc).__name__}: {_one_line(exc)}") from None
+
+
+def _numbers(value: Any, key: str) -> np.ndarray:
+    """A user function's answer as a flat float64 array; a string, None or ragged list is refused."""
+    if value is None or isinstance(value, str | bytes):
+        raise SoaprlError(f"{key}: returned {type(value).__name__} {value!r:.60}, not numbers")
+    try:
+        return np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise SoaprlError(f"{key}: returned {type(value).__name__}, not numbers "
+                          f"({_one_line(exc)})") from None
+
+
+def _verdict(fn: Callable[[Episode], Any], key: str, episode: Episode) -> bool:
+    """A user test (success, failure) answered with True or False, nothing else."""
+    answer = _call(fn, key, episode)
+    if not isinstance(answer, bool | np.bool_):
+        raise SoaprlError(f"{key}: must return True or False, got {type(answer).__name__} {answer!r:.60}")
+    return bool(answer)
+
+
+def _score(fn: Callable[[Episode], Any], key: str, episode: Episode) -> float:
+    """A user score (preference) answered with one finite number."""
+    answer = _call(fn, key, episode)
+    if isinstance(answer, bool) or not isinstance(answer, int | float | np.integer | np.floating):
+        raise SoaprlError(f"{key}: must return a number, got {type(answer).__name__} {answer!r:.60}")
+    value = float(answer)
+    if not math.isfinite(value):
+        raise SoaprlError(f"{key}: returned {value} for episode {episode.index}; a score must be "
+                          "finite to compare episodes")
+    return value
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable as :func:`gym_task`.
+
+    ``soaprl.gym_task`` is the documented function, but importing this module (as loading a
+    task file does) makes Python set the package's attribute of that name to the module. A
+    module that calls :func:`gym_task` keeps ``soaprl.gym_task(...)`` working either way.
+    """
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Task:
+        return gym_task(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

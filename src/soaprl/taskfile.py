@@ -34,6 +34,8 @@ from soaprl.task import Task, file_hash, get_task, task_names
 
 #: The task-file format this soaprl reads (the optional ``format`` key).
 TASK_FILE_FORMAT = 1
+#: The largest task file read (a task file is a short TOML table; /dev/zero is not one).
+MAX_TASK_FILE_BYTES = 1 << 20
 
 #: Top-level keys: name -> (accepted TOML types, required).
 KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
@@ -68,14 +70,25 @@ _CACHE: dict[tuple[str, str], Task] = {}
 
 def load_task_file(path: str | Path) -> Task:
     """The :class:`Task` a task file declares (cached per file content)."""
+    import hashlib
+    import stat
+
     path = Path(path)
     try:
-        data = path.read_bytes()
+        mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):
+            kind = "a directory" if stat.S_ISDIR(mode) else "a device or special file"
+            raise SoaprlError(f"task file {path}: is {kind}, not a TOML file")
+        with path.open("rb") as fh:
+            data = fh.read(MAX_TASK_FILE_BYTES + 1)  # bounded: never read a huge file whole
     except FileNotFoundError:
         raise SoaprlError(f"task file {path}: no such file") from None
     except OSError as exc:
         raise SoaprlError(f"task file {path}: cannot read it ({exc.strerror})") from None
-    digest = file_hash(path)
+    if len(data) > MAX_TASK_FILE_BYTES:
+        raise SoaprlError(f"task file {path}: larger than {MAX_TASK_FILE_BYTES // 1024} KiB; a task "
+                          "file is a short TOML table")
+    digest = hashlib.sha256(data).hexdigest()  # of the bytes read: what is hashed is what is loaded
     key = (str(path.resolve()), digest)
     if key not in _CACHE:
         try:
@@ -164,6 +177,8 @@ def recorded_task_check(recorded: Mapping[str, Any], what: str) -> str:
         return "ok" if str(name) in task_names() else f"{what} is for task {name!r}, which is not installed"
     path = Path(str(source))
     try:
+        if not path.is_file() or path.stat().st_size > MAX_TASK_FILE_BYTES:
+            raise OSError("not a task file")  # a device recorded as the path is never read
         digest = file_hash(path)
     except OSError:
         return (f"{what} was made with the task file {source}, which is gone; give its new place "

@@ -20,6 +20,14 @@ from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
 
 
+def _task_of(venv: VecEnv) -> str | None:
+    """The soaprl task of the first env (None for an env that is not a soaprl env)."""
+    try:
+        return venv.get_attr("soaprl_task", [0])[0]
+    except Exception:  # an env without the attribute, or a wrapper that cannot say
+        return None
+
+
 class LearnedRewardVecEnv(VecEnvWrapper):
     """Replace a VecEnv's rewards by ``reward`` of the states the actions were taken in.
 
@@ -29,6 +37,9 @@ class LearnedRewardVecEnv(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv, reward: LinearReward, *, state_key: str = "state") -> None:
+        from soaprl.wrappers import check_reward_env
+
+        check_reward_env(venv, reward, "LearnedRewardVecEnv", VecEnv, task_of=_task_of)
         super().__init__(venv)
         shape = getattr(venv.observation_space, "shape", None)
         if shape is None or len(shape) != 1 or shape[0] != reward.spec.state_size:

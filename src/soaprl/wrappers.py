@@ -18,6 +18,26 @@ from soaprl.errors import SoaprlError
 from soaprl.objectives.reward import LinearReward
 
 
+def check_reward_env(env: Any, reward: Any, what: str, env_type: type, task_of: Any = None) -> None:
+    """Refuse, in one line, what is not an env of ``env_type`` and a :class:`LinearReward`
+    of the env's task (a soaprl env knows its task: ``soaprl_task``)."""
+    if not isinstance(env, env_type):
+        raise SoaprlError(f"{what}: expected a {env_type.__name__}, got {type(env).__name__}")
+    if not isinstance(reward, LinearReward):
+        raise SoaprlError(f"{what}: expected a LinearReward (soaprl.LinearReward.load(path)), got "
+                          f"{type(reward).__name__}")
+    task = task_of(env) if task_of is not None else _wrapper_attr(env, "soaprl_task")
+    if isinstance(task, str) and reward.task and task != reward.task:
+        raise SoaprlError(f"{what}: the reward is for task {reward.task!r}, the env is task {task!r}'s")
+
+
+def _wrapper_attr(env: Any, name: str) -> Any:
+    try:  # through every wrapper (gymnasium no longer forwards plain attribute lookups)
+        return env.get_wrapper_attr(name)
+    except (AttributeError, Exception):
+        return None
+
+
 class LearnedReward(gym.Wrapper):
     """Reward r(s_t) = ``reward(state)`` for each step, the state before the action.
 
@@ -26,6 +46,7 @@ class LearnedReward(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, reward: LinearReward, *, state_key: str = "state") -> None:
+        check_reward_env(env, reward, "LearnedReward", gym.Env)
         super().__init__(env)
         shape = getattr(env.observation_space, "shape", None)
         if shape is None or len(shape) != 1 or shape[0] != reward.spec.state_size:

@@ -21,9 +21,9 @@ DEMO_CONFIG = "cartpole-fig2"
 
 def prepare_out(out: Path) -> None:
     """Create ``out``, or clear it if an earlier demo made it; refuse anything else."""
-    from soaprl.paths import check_folder_writable
+    from soaprl.paths import check_output_folder
 
-    check_folder_writable(out, "the demo's folder")
+    check_output_folder(out, "the demo's folder")  # no link, no device, writable
     if out.exists() and any(out.iterdir()):
         if not (out / MARKER).is_file():
             raise SoaprlError(f"{out}: is not empty and was not made by soaprl demo; "

@@ -101,9 +101,20 @@ def _int_items(hint: Any) -> bool:
 def check_env_options(task: Any, options: dict[str, object]) -> dict[str, object]:
     """The options with whole numbers where the env takes ints; a wrong name or value is a
     one-line error listing what the env takes. The env is built once to check the values."""
+    from soaprl.limits import MAX_STEPS, check_int
+
     types, complete = env_option_types(task.make_env)
     out: dict[str, object] = {}
     for key, value in options.items():
+        # Options soaprl itself reads, whatever the env's constructor says about them.
+        if key in ("seed", "max_steps"):
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise SoaprlError(f"--env {key} takes one whole number, got {value!r}")
+            whole = _whole(key, value)
+            check_int(whole, f"--env {key}", low=0 if key == "seed" else 1,
+                      high=2**32 - 1 if key == "seed" else MAX_STEPS)
+            out[key] = whole
+            continue
         hint = types.get(key)
         if hint is None and complete:
             raise SoaprlError(f"unknown --env option {key!r} for {task.name}; choose from "
@@ -121,10 +132,11 @@ def check_env_options(task: Any, options: dict[str, object]) -> dict[str, object
             known = f"; choose from {', '.join(sorted(types))}" if types else ""
             raise SoaprlError(f"unknown --env option {found.group(1)!r} for {task.name}{known}") from None
         raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
-    except (ValueError, OverflowError) as exc:
-        if isinstance(exc, SoaprlError):
-            raise
-        raise SoaprlError(f"bad --env option for {task.name}: {exc}") from None
+    except SoaprlError:
+        raise
+    except Exception as exc:  # whatever the env's constructor raises for a bad value
+        raise SoaprlError(f"bad --env option for {task.name}: {type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())[:300]}") from None
     return out
 
 

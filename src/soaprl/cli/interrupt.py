@@ -2,7 +2,8 @@
 
 A long command (teach, train, reproduce, demo) registers a note with :func:`set_note`; when
 the user presses Ctrl-C, :func:`soaprl.cli.main.main` prints ``interrupted: <note>`` and exits
-130 (143 after a SIGTERM, handled the same way). The note is a callable so it reports the count at the moment of the interruption.
+130 (143 after a SIGTERM, handled the same way). The note is a callable so it reports the
+count at the moment of the interruption.
 """
 
 from __future__ import annotations

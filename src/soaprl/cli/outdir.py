@@ -1,4 +1,10 @@
-"""Figure images in a ``reproduce`` folder: none left that the report no longer shows.
+"""A ``reproduce`` folder: reproduce's own, and no figure left that the report no longer shows.
+
+Reproduce writes report.md, summary.json, figures and its results store into its folder.
+It does so only into a folder it made (marked by :data:`FOLDER_MARKER`, or the figures
+manifest of earlier versions) or an empty one, and never where an entry is a symbolic link:
+a user's own report.md there is not overwritten, nor a file outside written through a link
+(:func:`claim_folder`).
 
 ``reproduce --figure 2`` into a folder of an earlier full run rewrites report.md with one
 figure; the other figures' images would stay beside it and look current. A manifest
@@ -16,6 +22,8 @@ from pathlib import Path
 
 #: The list of image files reproduce wrote in its folder.
 MANIFEST = ".soaprl-figures.json"
+#: The file that marks a folder as reproduce's own (the only kind it writes into when not empty).
+FOLDER_MARKER = ".soaprl-reproduce"
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
 _LINK = re.compile(r"\]\(([^)\s]+)\)")
 
@@ -64,3 +72,43 @@ def prune_stale_figures(out: Path, report_name: str = "report.md") -> list[str]:
     except OSError:
         tmp.unlink(missing_ok=True)
     return removed
+
+
+def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = ()) -> None:
+    """Refuse, before any job, a folder ``command`` may not write into; then mark it its own.
+
+    Allowed: a new or empty folder, or one an earlier run marked. Refused: a link or special
+    file as the folder, a non-empty folder of someone else's (its report.md would be
+    overwritten), any symbolic link or special file inside (a write would go through it), and
+    a folder holding one of the command's inputs (its configs).
+    """
+    import stat
+
+    from soaprl.errors import SoaprlError
+    from soaprl.paths import check_output_folder, same_file
+
+    out = Path(out)
+    check_output_folder(out, "the output folder")
+    if out.is_dir():
+        entries = list(out.iterdir())
+        ours = (out / FOLDER_MARKER).is_file() or (out / MANIFEST).is_file()
+        if entries and not ours:
+            raise SoaprlError(f"{out}: is not empty and was not made by soaprl {command}; choose "
+                              "another --out (its report.md, summary.json and figures would be "
+                              "replaced)")
+        for entry in entries:
+            mode = entry.lstat().st_mode
+            if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+                kind = "a symbolic link" if stat.S_ISLNK(mode) else "a device or special file"
+                raise SoaprlError(f"{entry}: is {kind} inside the output folder; soaprl {command} "
+                                  "never writes through one: remove it or choose another --out")
+        for source in inputs:
+            if any(same_file(source, entry) for entry in entries):
+                raise SoaprlError(f"{source}: is an input of this command inside its output "
+                                  "folder; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / FOLDER_MARKER).write_text(f"made by soaprl {command}; it may replace the files "
+                                         "it wrote here\n")
+    except OSError as exc:
+        raise SoaprlError(f"cannot write into {out}: {exc.strerror}") from None

@@ -36,6 +36,10 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
     from soaprl.task import get_task
 
     spec = get_task(task)
+    if spec.source_hash is not None and not config_files:
+        # get_task(spec.name) would look the file's name up among registered tasks.
+        raise SoaprlError(f"{task}: a task file ships no study of its own; give the experiment "
+                          "configs to run with --config X.toml")
     if config_files:
         configs = []
         for path in config_files:
@@ -46,7 +50,7 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
                 raise SoaprlError(f"{path}: the config is for task {cfg.task!r}, not {spec.name!r}")
             configs.append(cfg)
         return configs
-    known = builtin_figures(spec, quick)
+    known = builtin_figures(spec, quick) if spec.source_hash is None else {}
     if not known:
         return []
     chosen = figures or list(known)
@@ -104,9 +108,8 @@ def reproduce(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Re-run a task's study with simulated teachers; figures, report.md and numbers."""
-    from soaprl.cli.outdir import prune_stale_figures
+    from soaprl.cli.outdir import claim_folder, prune_stale_figures
     from soaprl.cli.progress import ConsoleProgress
-    from soaprl.paths import check_folder_writable
     from soaprl.task import get_task
 
     if workers is not None and workers < 1:
@@ -120,7 +123,8 @@ def reproduce(
         raise SoaprlError(f"{out}: exists and is not a directory")
     if not configs:
         raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
-    check_folder_writable(out, "the output folder")
+    # Before any job: the folder is reproduce's own (or new), and nothing in it is a link.
+    claim_folder(out, "reproduce", inputs=config)
     progress = ConsoleProgress()
     interrupt.set_note(lambda: f"{progress.finished} jobs finished now are kept in {out}; resume with "
                                "the same command (stored jobs are skipped)")

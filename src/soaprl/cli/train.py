@@ -10,7 +10,6 @@ import numpy as np
 import typer
 
 from soaprl.cli import app, emit, err_console, interrupt
-from soaprl.errors import SoaprlError
 
 DEFAULT_OUT = Path("runs") / "results.db"
 
@@ -92,10 +91,10 @@ def train(
     from soaprl.cli.progress import ConsoleProgress
     from soaprl.executors import cap_workers
     from soaprl.experiments.jobs import train_runs
+    from soaprl.limits import MAX_RUNS, check_int
     from soaprl.paths import check_output
 
-    if runs < 1:
-        raise SoaprlError(f"--runs must be >= 1, got {runs}")
+    check_int(runs, "--runs", high=MAX_RUNS)
     # SQLite's journal has the longest name written beside the results file.
     check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
                  exist_ok=True, longest=f"{out.name}-journal")

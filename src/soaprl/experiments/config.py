@@ -254,6 +254,10 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp)")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
+    from soaprl.limits import MAX_EPISODES, MAX_RUNS, check_int
+
+    check_int(config.rl.runs, f"{source}: [rl] runs", high=MAX_RUNS)
+    check_int(config.rl.episodes, f"{source}: [rl] episodes", high=MAX_EPISODES)
     task = get_task(config.task)
     names = tuple(task.scenarios) or ("nominal",)
     for curve in config.curves:
@@ -269,6 +273,25 @@ def validate(config: ExperimentConfig, source: str) -> None:
     for claim in config.claims:
         if claim.check not in CHECKS:
             raise SoaprlError(f"{source}: unknown claim check {claim.check!r}")
+        _check_claim_args(config, claim, CHECKS[claim.check], source)
+
+
+def _check_claim_args(config: ExperimentConfig, claim: Claim, check: Any, source: str) -> None:
+    """A claim's arguments fit its check and name curves of the config: found now, not
+    after the whole study has run."""
+    import inspect
+
+    try:
+        inspect.signature(check).bind({}, **claim.args)
+    except TypeError as exc:
+        raise SoaprlError(f"{source}: claim {claim.check!r}: bad arguments ({exc})") from None
+    curves = {c.reward + ("-reuse" if c.reuse else "") for c in config.curves}
+    for key in ("a", "b"):
+        named = claim.args.get(key)
+        for name in (named if isinstance(named, list) else [named] if named is not None else []):
+            if name not in curves:
+                raise SoaprlError(f"{source}: claim {claim.check!r} names curve {name!r}, which the "
+                                  f"config does not have; its curves: {', '.join(sorted(curves))}")
 
 
 def _check_criterion(config: ExperimentConfig, source: str) -> None:
