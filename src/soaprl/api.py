@@ -278,6 +278,13 @@ def policy_weights(source: PolicyLike, task: Task) -> np.ndarray:
     theta = np.asarray(theta, dtype=np.float64)
     if not np.all(np.isfinite(theta)):
         raise SoaprlError(f"{what}: the taught policy has non-finite weights")
+    expected = int(task.action_dim) * spec.n_features
+    if theta.size != expected:
+        # Checked here, before a results file is made for runs that could not start.
+        rows = theta.shape[0] if theta.ndim == 2 else "?"
+        raise SoaprlError(f"{what}: the policy has {rows} weight rows ({theta.size} weights); the "
+                          f"{task.name} task acts in {task.action_dim} dimension(s) of "
+                          f"{spec.n_features} features ({expected} weights)")
     return theta.reshape(-1)
 
 

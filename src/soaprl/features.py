@@ -56,6 +56,16 @@ class RBFSpec:
             raise SoaprlError(f"RBF spec: dims {self.dims} out of range for state size {self.state_size}")
         if any(len(c) == 0 for c in self.centers):
             raise SoaprlError("RBF spec: every dimension needs at least one center")
+        if not all(np.isfinite(v) for c in self.centers for v in c):
+            raise SoaprlError("RBF spec: centers must be finite numbers")
+        total = 1
+        for c in self.centers:
+            total *= len(c)
+        from soaprl.limits import MAX_FEATURES
+
+        if total > MAX_FEATURES:
+            raise SoaprlError(f"RBF spec: {total:,} features, more than soaprl allows "
+                              f"({MAX_FEATURES:,}; see docs/troubleshooting.md, size limits)")
         if any(not np.isfinite(w) or w <= 0 for w in self.widths):
             raise SoaprlError(f"RBF spec: widths must be positive, got {self.widths}")
         if self.names and len(self.names) != len(self.dims):

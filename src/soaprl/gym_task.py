@@ -642,6 +642,13 @@ def gym_task(
         text, options, reuse = _scenario_options(f"scenarios.{scen_name}", table, defaults)
         if "init_state" in options and hook is None:
             raise SoaprlError(f"scenarios.{scen_name}.start_state: needs a start_hook")
+        if table.get("make_kwargs"):
+            # Made once now: a bad keyword shows at load, not in train after files exist.
+            extra = {k: v for k, v in options.items() if k not in RESERVED_OPTIONS}
+            try:
+                _make_raw(factory, {**base_kwargs, **extra}, steps, None).close()
+            except SoaprlError as exc:
+                raise SoaprlError(f"scenarios.{scen_name}.make_kwargs: {exc}") from None
         found[scen_name] = Scenario(scen_name, text or scen_name, options, reuse)
 
     return Task(

@@ -39,6 +39,12 @@ class LinearPolicy:
         if not np.all(np.isfinite(theta)):
             raise SoaprlError("policy weights must be finite")
         self.theta = theta
+        if isinstance(low, bool) or isinstance(high, bool) or not (
+                isinstance(low, int | float) and isinstance(high, int | float)):
+            raise SoaprlError(f"policy action bounds must be numbers, got low {low!r}, high {high!r}")
+        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+            raise SoaprlError(f"policy action bounds must be finite with low < high, got low {low}, "
+                              f"high {high}")
         self.low = float(low)
         self.high = float(high)
 

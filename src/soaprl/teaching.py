@@ -167,6 +167,10 @@ def teach(
         done = read_session(session_path)
         config = TeachConfig.from_dict(done.config["config"])
         if done.episodes and done.episodes[-1].green_light:
+            if len(done.episodes) >= config.max_episodes:  # a used-up budget, not the teacher
+                raise SoaprlError(f"{session_path}: the session ended when it used its budget of "
+                                  f"{config.max_episodes} episodes; to teach on, start a new session "
+                                  f"from it with --init-policy {session_path}")
             raise SoaprlError(f"{session_path}: the session already finished (green light given)")
         changed = {}
         if max_episodes is not None and max_episodes != config.max_episodes:
@@ -268,8 +272,10 @@ def teach(
                 on_episode(ep, w)
             if green:
                 break
-    finally:
-        writer.close()
+    except BaseException:
+        writer.close(discard_empty=True)  # a new session that recorded nothing is not left
+        raise
+    writer.close()
     session = read_session(session_path)
     if stopped is not None:
         # COACH already moved the policy during the dropped episode: return what was saved.

@@ -153,10 +153,13 @@ def _parse_fixed(text: str) -> dict[str, float]:
             continue
         name, sep, value = item.partition("=")
         try:
-            v = float(value)
+            v: float | None = float(value)
         except ValueError:
-            v = math.nan
-        if not sep or not name.strip() or not math.isfinite(v):
+            v = None
+        if not sep or not name.strip() or v is None:
             raise SoaprlError(f"--fixed takes name=value pairs, e.g. xdot=0.1; got {item!r}")
+        if not math.isfinite(v):
+            raise SoaprlError(f"--fixed {name.strip()}: the value must be a finite number, "
+                              f"got {value.strip()}")
         held[name.strip()] = v
     return held

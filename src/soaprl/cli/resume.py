@@ -56,7 +56,9 @@ def resume_conflicts(recorded: dict[str, Any], given: dict[str, Any]) -> list[st
                 out.append("--credit-assignment/--no-credit-assignment (the session's COACH "
                            "settings differ)")
         elif not _same(recorded.get(name), value):
-            out.append(f"{flag} {_show(value)} (the session has {_show(recorded.get(name))})")
+            had = recorded.get(name)
+            was = "the default" if had is None else _show(had)  # None: the option was not given
+            out.append(f"{flag} {_show(value)} (the session has {was})")
     return out
 
 

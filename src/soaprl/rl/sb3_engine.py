@@ -174,6 +174,10 @@ def run_sb3(config: TrainConfig, run_index: int, reward: LinearReward | None) ->
                               policy_kwargs={"net_arch": net_arch}, **options)
         except TypeError as exc:
             raise SoaprlError(f"bad {config.engine} setting: {exc}") from None
+        # SB3's default logger makes an empty SB3-<timestamp> folder in the temp dir per run.
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
         eval_at = evaluation_points(config.episodes, config.eval_every)
         evals: list[tuple[int, float, float]] = [evaluate(model, eval_env, reward, cap)]
 

@@ -119,6 +119,8 @@ class SessionWriter:
         self._conn = conn
         #: The descriptor holding the one-writer lock (see :func:`_lock_writer`).
         self._lock = lock
+        #: Whether this writer created the file (only such a file is discarded when empty).
+        self._created = False
         self.next_index = next_index
         #: Files of schema 1 have no checksum columns; episodes appended to them get none.
         self._checksums = schema >= 2
@@ -184,7 +186,9 @@ class SessionWriter:
                 raise
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
             raise SoaprlError(f"cannot create session file {path}: {reason}") from None
-        return cls(path, conn, 0, lock=lock)
+        writer = cls(path, conn, 0, lock=lock)
+        writer._created = True
+        return writer
 
     @classmethod
     def append_to(cls, path: str | Path) -> SessionWriter:
@@ -266,8 +270,13 @@ class SessionWriter:
             raise SoaprlError(f"could not record episode {episode.index} in {self.path}: {exc}") from None
         self.next_index += 1
 
-    def close(self) -> None:
-        """Close the file, leaving it as one self-contained file (no -wal/-shm beside it)."""
+    def close(self, *, discard_empty: bool = False) -> None:
+        """Close the file, leaving it as one self-contained file (no -wal/-shm beside it).
+
+        ``discard_empty`` (teaching failed or was interrupted): a session this writer created
+        that holds no episode is removed, so it neither blocks ``--session`` nor says more was
+        kept than was.
+        """
         try:
             self._conn.execute("PRAGMA journal_mode=DELETE")
         except sqlite3.Error:
@@ -278,6 +287,10 @@ class SessionWriter:
             # POSIX locks on it, which SQLite's own locking relies on.
             os.close(self._lock)
             self._lock = None
+        if discard_empty and self._created and self.next_index == 0:
+            for leftover in (self.path, self.path.with_name(self.path.name + "-wal"),
+                             self.path.with_name(self.path.name + "-shm")):
+                leftover.unlink(missing_ok=True)
 
 
 def _lock_writer(path: Path) -> int:
