@@ -213,7 +213,12 @@ CELLS = [(subject, c) for subject, row in TABLE.items() for c in CLASSES if row[
 def _snapshot(base: Path) -> dict[str, bytes | None]:
     out: dict[str, bytes | None] = {}
     for p in sorted(base.rglob("*")):
-        out[str(p.relative_to(base))] = None if p.is_dir() else p.read_bytes()
+        if p.is_symlink():  # a link is compared as a link (a dangling one has no bytes)
+            out[str(p.relative_to(base))] = b"-> " + os.fsencode(os.readlink(p))
+        elif stat.S_ISFIFO(p.lstat().st_mode):  # reading a FIFO would wait for a writer
+            out[str(p.relative_to(base))] = b"fifo %d" % p.lstat().st_ino
+        else:
+            out[str(p.relative_to(base))] = None if p.is_dir() else p.read_bytes()
     return out
 
 
@@ -299,3 +304,152 @@ def test_file_modes_follow_the_umask(files: Files, capsys, tmp_path) -> None:
     assert code == 0, err
     assert stat.S_IMODE(os.stat(tmp_path / "r.json").st_mode) == 0o640
     assert stat.S_IMODE(os.stat(files.s_db).st_mode) == stat.S_IMODE(os.stat(files.r_json).st_mode)
+
+
+# --- every output option x every class of unsafe output ----------------------------------------
+
+OUTPUT_CLASSES = ("existing", "own-input", "symlink", "dangling-symlink", "device")
+#: What each class's one line must say.
+OUTPUT_SAYS = {"existing": "already exists", "own-input": "input of this command",
+               "symlink": "symbolic link", "dangling-symlink": "symbolic link",
+               "device": "device or special file"}
+DEVICE = "/dev/null"
+
+
+@pytest.fixture(scope="module")
+def out_files(files: Files) -> Files:
+    """Beside the inputs: links to a file of the folder, dangling links, a user's own folder."""
+    b = files.base
+    (b / "fig.png").write_bytes(b"\x89PNG user's own figure")
+    shutil.copy(b / "s.db", b / "sess.json")  # a session whose name says .json (learn-reward's --out)
+    (b / "victim.txt").write_text("the file a link points to\n")
+    for name in ("link.db", "link.json", "link.png"):
+        (b / name).symlink_to(b / "victim.txt")
+    for name in ("dangling.db", "dangling.json", "dangling.png"):
+        (b / name).symlink_to(b / "nowhere")
+    os.mkfifo(b / "fifo.json")  # a special file with the name an option insists on
+    (b / "linkdir").symlink_to(b / "full")
+    (b / "danglingdir").symlink_to(b / "nowhere-dir")
+    (b / "theirs").mkdir()
+    (b / "theirs" / "report.md").write_text("# my own report\n")
+    own = b / "own"  # reproduce's own folder (marked) holding its config input, and a link
+    own.mkdir()
+    (own / ".soaprl-reproduce").write_text("made by soaprl reproduce\n")
+    shutil.copy(b / "c.toml", own / "c.toml")
+    linked = b / "linked"
+    linked.mkdir()
+    (linked / ".soaprl-reproduce").write_text("made by soaprl reproduce\n")
+    (linked / "report.md").symlink_to(b / "victim.txt")
+    return files
+
+
+#: Why a cell of the output table has nothing to refuse.
+OUTPUT_NOT_APPLICABLE = {
+    ("train --out", "existing"): "a results store is continued (stored runs are skipped)",
+    ("demo --out", "own-input"): "the demo reads no file",
+    ("export --out", "own-input"): "the session may lie anywhere; the dataset goes into a new folder",
+}
+
+OUT_TABLE: dict[str, dict[str, Argv]] = {
+    "teach --session": {
+        "existing": lambda f: [*TEACH, "--session", f.results_db],
+        "own-input": lambda f: [*TEACH, "--init-policy", f.s_db, "--session", f.s_db],
+        "symlink": lambda f: [*TEACH, "--session", f.link_db],
+        "dangling-symlink": lambda f: [*TEACH, "--session", f.dangling_db],
+        "device": lambda f: [*TEACH, "--session", DEVICE],
+    },
+    "teach --reward-out": {
+        "existing": lambda f: [*TEACH, "--session", f.new_db, "--reward-out", f.r_json],
+        "own-input": lambda f: [*TEACH, "--init-reward", f.r_json, "--session", f.new_db,
+                                "--reward-out", f.r_json],
+        "symlink": lambda f: [*TEACH, "--session", f.new_db, "--reward-out", f.link_json],
+        "dangling-symlink": lambda f: [*TEACH, "--session", f.new_db, "--reward-out", f.dangling_json],
+        "device": lambda f: [*TEACH, "--session", f.new_db, "--reward-out", DEVICE],
+    },
+    "teach --resume --reward-out": {
+        "existing": lambda f: ["teach", "cartpole", "--resume", f.s_db, "--reward-out", f.r_json],
+        "own-input": lambda f: ["teach", "cartpole", "--resume", f.s_db, "--reward-out", f.s_db],
+        "symlink": lambda f: ["teach", "cartpole", "--resume", f.s_db, "--reward-out", f.link_json],
+        "dangling-symlink": lambda f: ["teach", "cartpole", "--resume", f.s_db, "--reward-out",
+                                       f.dangling_json],
+        "device": lambda f: ["teach", "cartpole", "--resume", f.s_db, "--reward-out", DEVICE],
+    },
+    "learn-reward --out": {
+        "existing": lambda f: ["learn-reward", f.s_db, "--out", f.r_json],
+        "own-input": lambda f: ["learn-reward", f.sess_json, "--out", f.sess_json, "--force"],
+        "symlink": lambda f: ["learn-reward", f.s_db, "--out", f.link_json, "--force"],
+        "dangling-symlink": lambda f: ["learn-reward", f.s_db, "--out", f.dangling_json],
+        "device": lambda f: ["learn-reward", f.s_db, "--out", f.fifo_json, "--force"],
+    },
+    "plot-reward --out": {
+        "existing": lambda f: ["plot-reward", f.r_json, "--out", f.fig_png],
+        "own-input": lambda f: ["plot-reward", f.r_json, "--out", f.r_json, "--force"],
+        "symlink": lambda f: ["plot-reward", f.r_json, "--out", f.link_png, "--force"],
+        "dangling-symlink": lambda f: ["plot-reward", f.r_json, "--out", f.dangling_png, "--force"],
+        "device": lambda f: ["plot-reward", f.r_json, "--out", DEVICE, "--force"],
+    },
+    "train --out": {
+        "own-input": lambda f: [*TRAIN, "--init-policy", f.s_db, "--out", f.s_db],
+        "symlink": lambda f: [*TRAIN, "--out", f.link_db],
+        "dangling-symlink": lambda f: [*TRAIN, "--out", f.dangling_db],
+        "device": lambda f: [*TRAIN, "--out", DEVICE],
+    },
+    "reproduce --out": {
+        "existing": lambda f: [*REPRODUCE, "--out", str(f.base / "theirs")],
+        "own-input": lambda f: [*REPRODUCE, "--config", str(f.base / "own" / "c.toml"), "--out",
+                                str(f.base / "own")],
+        "symlink": lambda f: [*REPRODUCE, "--out", str(f.base / "linked")],
+        "dangling-symlink": lambda f: [*REPRODUCE, "--out", str(f.base / "danglingdir")],
+        "device": lambda f: [*REPRODUCE, "--out", DEVICE],
+    },
+    "demo --out": {
+        "existing": lambda f: ["demo", "--out", str(f.base / "theirs")],
+        "symlink": lambda f: ["demo", "--out", str(f.base / "linkdir")],
+        "dangling-symlink": lambda f: ["demo", "--out", str(f.base / "danglingdir")],
+        "device": lambda f: ["demo", "--out", DEVICE],
+    },
+    "export --out": {
+        "existing": lambda f: ["export", f.s_db, "--dataset-id", "x-v0", "--out", f.text_txt],
+        "symlink": lambda f: ["export", f.s_db, "--dataset-id", "x-v0", "--out", str(f.base / "linkdir")],
+        "dangling-symlink": lambda f: ["export", f.s_db, "--dataset-id", "x-v0", "--out",
+                                       str(f.base / "danglingdir")],
+        "device": lambda f: ["export", f.s_db, "--dataset-id", "x-v0", "--out", DEVICE],
+    },
+}
+#: What a refused existing output says where it is not "already exists".
+EXISTING_SAYS = {"reproduce --out": "not made by soaprl reproduce", "demo --out": "not made by soaprl demo",
+                 "export --out": "not a directory"}
+OUT_CELLS = [(subject, c) for subject in OUT_TABLE for c in OUTPUT_CLASSES
+             if (subject, c) not in OUTPUT_NOT_APPLICABLE]
+
+
+def test_every_output_option_is_in_the_table() -> None:
+    # Every cell is either tried or says why it does not apply.
+    for subject, row in OUT_TABLE.items():
+        for c in OUTPUT_CLASSES:
+            assert (c in row) != ((subject, c) in OUTPUT_NOT_APPLICABLE), (subject, c)
+
+
+@pytest.mark.parametrize(("subject", "bad"), OUT_CELLS, ids=[f"{s}|{c}" for s, c in OUT_CELLS])
+def test_unsafe_output(out_files: Files, capsys, monkeypatch, subject: str, bad: str) -> None:
+    if subject == "export --out":
+        pytest.importorskip("minari")
+    monkeypatch.chdir(out_files.base)
+    argv = OUT_TABLE[subject][bad](out_files)
+    before = _snapshot(out_files.base)
+    device = os.stat(DEVICE)
+    code, err = run(argv, capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    says = EXISTING_SAYS.get(subject, OUTPUT_SAYS[bad]) if bad == "existing" else OUTPUT_SAYS[bad]
+    if subject == "reproduce --out" and bad == "symlink":
+        says = "symbolic link inside"
+    assert says in lines[0], err
+    after = _snapshot(out_files.base)
+    assert sorted(after) == sorted(before), f"files added or removed: {set(after) ^ set(before)}"
+    assert not [k for k in before if before[k] != after[k]], err
+    now = os.stat(DEVICE)
+    assert (now.st_ino, now.st_mode, now.st_rdev) == (device.st_ino, device.st_mode, device.st_rdev)
+    beside = [p.name for p in Path(DEVICE).parent.iterdir() if p.name.startswith(("null.", ".null"))]
+    assert not beside, f"files written beside the device: {beside}"

@@ -133,6 +133,7 @@ def plot_reward(
     else:
         names = [d.strip() for d in dims.split(",") if d.strip()]
     resolve_dims(reward, names)  # bad --dims first, then the place to write
+    check_output(out, "figure", inputs=(reward_file,), force=True)  # as given: a link, a device
     if not out.suffix and not out.is_dir():
         out = out.with_name(out.name + ".png")  # what matplotlib writes for a bare name
     check_output(out, "figure", inputs=(reward_file,), force=force)

@@ -119,8 +119,9 @@ def reproduce(
     spec = get_task(task)
     configs = reproduce_configs(task, quick, figure, config)
     out = out or Path("runs") / "reproduce" / (Path(spec.name).stem + ("-quick" if quick else ""))
-    if out.exists() and not out.is_dir():
-        raise SoaprlError(f"{out}: exists and is not a directory")
+    from soaprl.paths import check_output_folder
+
+    check_output_folder(out, "the output folder")  # a file, link or device: refused first
     if not configs:
         raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
     # Before any job: the folder is reproduce's own (or new), and nothing in it is a link.

@@ -106,10 +106,16 @@ class LinearReward:
     @classmethod
     def from_dict(cls, body: dict[str, Any]) -> LinearReward:
         """Inverse of :meth:`to_dict`; a malformed body raises a one-line SoaprlError."""
+        w = body.get("w")
+        # Numbers only: np.asarray would read null as one NaN weight and "1.0" as 1.0.
+        if not isinstance(w, list) or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in w):
+            found = "a list holding non-numbers" if isinstance(w, list) else type(w).__name__
+            raise SoaprlError(f"malformed reward (w must be a list of numbers, got {found})")
         try:
             return cls(
                 spec=RBFSpec.from_dict(body["spec"]),
-                w=np.asarray(body["w"], dtype=np.float64),
+                w=np.asarray(w, dtype=np.float64),
                 task=str(body["task"]),
                 method=str(body.get("method", "unknown")),
                 scale=float(body.get("scale", 1.0)),
