@@ -214,9 +214,12 @@ def test_sessions_and_rewards_record_the_task_file(pendulum_copy, capsys):
     assert summary["task_file"] == str(task_file.resolve()) and summary["task_check"] == "ok"
     assert summary["task_hash"] == task.source_hash
     out_file = task_file.parent.parent / "perceptron.json"
-    code, _, err = _cli(["learn-reward", str(session), "-m", "perceptron", "-o", str(out_file)], capsys)
-    # A task file is code: the path recorded in the session is never run, only one named here.
-    assert code == 2 and "--task" in err and "is code" in err and not out_file.exists()
+    # A task file is code: a command (a fresh process) never runs the path recorded in the
+    # session, only one named on its command line.
+    proc = run_cli("learn-reward", str(session), "-m", "perceptron", "-o", str(out_file))
+    assert_one_line_error(proc)
+    assert proc.returncode == 2 and "--task" in proc.stderr and "is code" in proc.stderr
+    assert not out_file.exists()
     code, out, err = _cli(["learn-reward", str(session), "-m", "perceptron", "-o", str(out_file), "--json",
                            "--task", str(task_file)], capsys)
     assert code == 0, err

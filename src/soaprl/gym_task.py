@@ -183,7 +183,7 @@ class EnvBinding:
 
     def state_of(self, env: gym.Env, obs: Any) -> np.ndarray:
         """The state for an observation, as a float64 vector of :attr:`state_size`."""
-        raw = obs if self.state is None else _call(self.state, "state", env, obs)
+        raw = obs if self.state is None else self.state(env, obs)
         what = "state" if self.state is not None else "the env's observation"
         state = _numbers(raw, what)
         if state.shape[0] != self.state_size:
@@ -200,7 +200,7 @@ class EnvBinding:
         if self.start_hook is None:
             raise SoaprlError("start_state: a fixed start state needs a start_hook "
                               "(module:function(env, state) -> observation)")
-        out = _call(self.start_hook, "start_hook", env, np.array(init_state, dtype=np.float64))
+        out = self.start_hook(env, np.array(init_state, dtype=np.float64))
         if out is None:
             raise SoaprlError("start_hook: must return the observation of the state it set")
         return out
@@ -593,7 +593,11 @@ def gym_task(
         first = _numbers(obs if state_fn is None else _call(state_fn, "state", probe, obs),
                          "state" if state_fn is not None else "the env's observation")
         failed = None if failure_fn is None else functools.partial(_verdict, failure_fn, "failure")
-        binding = EnvBinding(low, high, int(first.shape[0]), state_fn, hook, failed)
+        # Guarded where they are kept: every caller (the teaching env, the RL rollouts) gets
+        # one-line errors from them.
+        guarded_state = None if state_fn is None else functools.partial(_call, state_fn, "state")
+        guarded_hook = None if hook is None else functools.partial(_call, hook, "start_hook")
+        binding = EnvBinding(low, high, int(first.shape[0]), guarded_state, guarded_hook, failed)
         if init_state is not None:
             obs = _call(binding.start, "start_hook", probe, np.array(init_state), obs)
             first = binding.state_of(probe, obs)

@@ -150,15 +150,19 @@ def task_for(recorded: Mapping[str, Any], what: str, override: str | Path | None
             raise SoaprlError(f"{what} does not name its task")
         task = get_task(str(name))
     else:
+        # A task file is code: one found through a path inside a file is never run. One this
+        # process has loaded already (named by its user: a Python session that taught it) is
+        # the same code, already run.
+        loaded = _CACHE.get((str(Path(str(source)).resolve()), str(recorded.get("task_hash"))))
         if override is None:
-            # A task file is code: one found through a path inside a file is never run.
-            problem = recorded_task_check(recorded, what)
+            problem = recorded_task_check(recorded, what)  # the file as it is now: moved, edited
             if problem != "ok":
                 raise SoaprlError(problem)
+        if override is None and loaded is None:
             raise SoaprlError(f"{what} was made with the task file {source}; a task file is code, "
                               "so soaprl runs only one named on the command line: give it with "
                               f"--task {source} (task= in Python)")
-        task = get_task(Path(str(source)))
+        task = loaded if override is None else get_task(Path(str(source)))
     task.check_identity(recorded, what)
     return task
 

@@ -75,12 +75,13 @@ def prune_stale_figures(out: Path, report_name: str = "report.md") -> list[str]:
 
 
 def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = ()) -> None:
-    """Refuse, before any job, a folder ``command`` may not write into; then mark it its own.
+    """Refuse, before any job, a folder ``command`` may not write into.
 
     Allowed: a new or empty folder, or one an earlier run marked. Refused: a link or special
     file as the folder, a non-empty folder of someone else's (its report.md would be
     overwritten), any symbolic link or special file inside (a write would go through it), and
-    a folder holding one of the command's inputs (its configs).
+    a folder holding one of the command's inputs (its configs). Nothing is written here:
+    :func:`mark_folder` marks it once the work starts.
     """
     import stat
 
@@ -106,6 +107,13 @@ def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] 
             if any(same_file(source, entry) for entry in entries):
                 raise SoaprlError(f"{source}: is an input of this command inside its output "
                                   "folder; choose another --out")
+
+
+def mark_folder(out: Path, command: str) -> None:
+    """Create ``out`` and mark it as ``command``'s own (before its first file is written)."""
+    from soaprl.errors import SoaprlError
+
+    out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / FOLDER_MARKER).write_text(f"made by soaprl {command}; it may replace the files "

@@ -63,14 +63,26 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
 
 def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | None, workers: int | None,
                     progress: Any = None, recompute: bool = False, figures: list[str] | None = None,
-                    quick: bool = False) -> dict:
-    """Run the sweep of ``configs`` and write the report (the task's own, if it has one)."""
+                    quick: bool = False, mark: str | None = None) -> dict:
+    """Run the sweep of ``configs`` and write the report (the task's own, if it has one).
+
+    ``mark``: mark ``out`` as that command's own once the executor runs (not before: a bad
+    backend leaves no folder behind).
+    """
     from soaprl.executors import make_executor
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import run_sweep
     from soaprl.task import get_task
 
     executor = make_executor(backend, workers=workers, address=address)
+    if mark is not None:
+        from soaprl.cli.outdir import mark_folder
+
+        try:
+            mark_folder(out, mark)
+        except BaseException:
+            executor.close()
+            raise
     t0 = time.time()
     stats: dict = {}
     try:
@@ -130,7 +142,7 @@ def reproduce(
     interrupt.set_note(lambda: f"{progress.finished} jobs finished now are kept in {out}; resume with "
                                "the same command (stored jobs are skipped)")
     summary = reproduce_sweep(configs, out, backend, address, workers, progress, force,
-                              figures=figure, quick=quick)
+                              figures=figure, quick=quick, mark="reproduce")
     removed = prune_stale_figures(out)
     if removed:
         err_console.print(f"removed {len(removed)} figure images the report no longer shows")

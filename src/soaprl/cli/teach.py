@@ -84,8 +84,9 @@ def teach(
     task_ref = spec_task.source if spec_task.source_hash is not None else spec_task.name
     if teacher not in (*PRESETS, "keyboard"):
         raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
-    if max_episodes < 1:
-        raise SoaprlError("--max-episodes must be at least 1")
+    from soaprl.limits import MAX_EPISODES, check_int
+
+    check_int(max_episodes, "--max-episodes", high=MAX_EPISODES)
     if seed < 0:
         raise SoaprlError(f"--seed must be >= 0, got {seed}")
     if not (math.isfinite(speed) and speed > 0):
