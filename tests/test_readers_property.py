@@ -288,3 +288,43 @@ def test_toml_bit_flips_and_truncation(originals, kind, position, bit, keep):
     data = originals[kind].read_bytes()
     _check(TOML_READERS[kind], _damaged_copy(originals[kind], _flip(data, position, bit)))
     _check(TOML_READERS[kind], _damaged_copy(originals[kind], data[: int(len(data) * keep)]))
+
+
+# --- verification cannot be switched off from inside the file ---------------------------------
+
+CLAIMS = st.sampled_from(["1", "0", "-1", "1.0", '"1"', "null"])
+EDITS = st.sampled_from(["step", "episode", "w"])
+
+
+def _claim_older_schema(path: Path, claim: str, edit: str, drop_meta_checksum: bool) -> None:
+    import sqlite3
+
+    from soaprl.store.sessions import META_CHECKSUM
+
+    conn = sqlite3.connect(path)
+    try:
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (claim,))
+        if drop_meta_checksum:
+            conn.execute("DELETE FROM meta WHERE key = ?", (META_CHECKSUM,))
+        if edit == "step":
+            conn.execute("UPDATE steps SET state = '[0.5, 0.5, 0.5, 0.5]' WHERE episode = 1 AND t = 3")
+        elif edit == "episode":
+            conn.execute("UPDATE episodes SET preference = -preference WHERE idx = 2")
+        else:
+            conn.execute("UPDATE episodes SET w = '[9.0, 9.0, 9.0, 9.0]' WHERE idx = 1")
+        conn.commit()
+    finally:
+        conn.close()
+
+
+@settings(max_examples=24, **SETTINGS)
+@given(claim=CLAIMS, edit=EDITS, drop=st.booleans())
+def test_a_claimed_older_schema_does_not_switch_verification_off(originals, claim, edit, drop):
+    # The file holds schema 2's checksums: whatever its metadata says, an edit is found.
+    path = _damaged_copy(originals["session"], originals["session"].read_bytes())
+    _claim_older_schema(path, claim, edit, drop)
+    with pytest.raises(SoaprlError):
+        verify_session(path)
+    with pytest.raises(SoaprlError):
+        read_session(path)
+    shutil.rmtree(path.parent, ignore_errors=True)

@@ -388,16 +388,16 @@ def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, st
     try:
         claimed = json.loads(raw.get("schema_version", "null"))
     except json.JSONDecodeError:
-        return  # _parse_meta refuses it
-    if not isinstance(claimed, int) or isinstance(claimed, bool) or claimed >= 2:
-        return
+        claimed = raw.get("schema_version")
+    if isinstance(claimed, int) and not isinstance(claimed, bool) and claimed >= 2:
+        return  # checked as schema 2 (or refused as newer)
     try:
         columns = {r[1] for r in conn.execute("PRAGMA table_info(episodes)")}
     except sqlite3.DatabaseError:
         columns = set()
     if META_CHECKSUM in raw or {"checksum", "steps_checksum"} & columns:
-        raise _corrupt(path, "the session's metadata", f"it claims schema {claimed}, but the file "
-                       "holds schema 2 checksums")
+        raise _corrupt(path, "the session's metadata", f"it claims schema {claimed!r}, but the "
+                       "file holds schema 2 checksums")
 
 
 def _parse_meta(path: Path, raw: dict[str, str]) -> dict[str, Any]:
