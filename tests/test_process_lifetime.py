@@ -162,3 +162,70 @@ def test_ctrl_c_of_teach_names_the_episodes_kept_and_how_to_resume(tmp_path):
     assert last == (f"interrupted: {kept} episodes kept in {session}; resume with: "
                     f"soaprl teach cartpole --resume {session}"), err
     assert "Traceback" not in err
+
+
+def test_sigterm_of_train_is_handled_like_ctrl_c(tmp_path):
+    # kill PID (a job scheduler, systemd): to the parent alone, not the group.
+    proc = _start([*TRAIN, "--out", str(tmp_path / "r.db")], tmp_path)
+    kids: set[int] = set()
+    try:
+        kids = _wait_for_workers(proc, 2)
+        time.sleep(0.5)
+        kids |= _descendants(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 143, err
+        assert "Traceback" not in err and "leaked semaphore" not in err, err
+        assert lines[-1].startswith("interrupted: ") and "runs finished now are kept in" in lines[-1], err
+        assert sum(ln.startswith("interrupted") for ln in lines) == 1
+        deadline = time.time() + 5.0
+        while _alive(kids) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _alive(kids)
+        assert not list(tmp_path.glob("r.db-*")), "a -wal/-shm left beside the results"
+    finally:
+        proc.kill()
+        proc.wait()
+        _kill_left(kids)
+
+
+def test_sigterm_of_teach_keeps_the_episodes_and_exits_143(tmp_path):
+    session = tmp_path / "s.db"
+    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60",
+                   "--session", str(session)], tmp_path)
+    try:
+        seen = 0
+        deadline = time.time() + 120
+        while seen < 1 and time.time() < deadline:
+            seen += proc.stderr.readline().startswith("episode")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 143, err
+    last = [ln for ln in err.splitlines() if ln.strip()][-1]
+    kept = len(read_session(session).episodes)
+    assert kept >= 1 and last.startswith(f"interrupted: {kept} episodes kept in {session}"), err
+    assert not list(tmp_path.glob("s.db-*")), "a -wal/-shm left beside the session"
+
+
+@pytest.mark.parametrize("delay", [0.3, 1.5])
+def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
+    # Interrupted while the task is still being built: no session file, and the line says so.
+    session = tmp_path / "s.db"
+    proc = _start(["teach", "cartpole", "--max-episodes", "5", "--session", str(session)], tmp_path)
+    try:
+        time.sleep(delay)  # still importing, or building the task: before the session exists
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    last = [ln for ln in err.splitlines() if ln.strip()][-1]
+    assert last.startswith("interrupted: "), err
+    if not session.exists():
+        assert str(session) not in last, err
+    assert not list(tmp_path.glob("*-wal")) and not list(tmp_path.glob(".s.db*"))

@@ -1,5 +1,11 @@
 """`python -m soaprl` runs the command-line interface."""
 
-from soaprl.cli.main import main
+import sys
+
+try:
+    from soaprl.cli.main import main
+except KeyboardInterrupt:  # Ctrl-C while the interpreter is still importing: nothing started
+    print("interrupted: nothing was recorded yet", file=sys.stderr)
+    sys.exit(130)
 
 main()
