@@ -453,3 +453,69 @@ def test_unsafe_output(out_files: Files, capsys, monkeypatch, subject: str, bad:
     assert (now.st_ino, now.st_mode, now.st_rdev) == (device.st_ino, device.st_mode, device.st_rdev)
     beside = [p.name for p in Path(DEVICE).parent.iterdir() if p.name.startswith(("null.", ".null"))]
     assert not beside, f"files written beside the device: {beside}"
+
+
+# --- single defects found by trying inputs as a new user would (each by its message) ----------
+
+MOUNTAIN_CAR = str(Path(__file__).resolve().parents[1] / "examples" / "mountain_car" / "mountain_car.toml")
+
+
+@pytest.fixture(scope="module")
+def misc_files(out_files: Files) -> Files:
+    b = out_files.base
+    text = (b / "c.toml").read_text()
+    assert 'a = "soap"' in text
+    (b / "bad-claim.toml").write_text(text.replace('a = "soap"', 'a = "sooap"', 1))
+    (b / "other-task.toml").write_text(text.replace('task = "cartpole"', f'task = "{b / "evil.toml"}"'))
+    doc = json.loads((b / "r.json").read_text())
+    from soaprl.policy import LinearPolicy
+    from soaprl.task import get_task
+
+    spec = get_task("cartpole").policy_features()
+    import numpy as np
+
+    LinearPolicy(spec, np.zeros((2, spec.n_features))).save(b / "two-rows.json")
+    assert doc["kind"]
+    folder = b / "scen"
+    folder.mkdir()
+    task = Path(MOUNTAIN_CAR)
+    shutil.copy(task.parent / "controller.py", folder / "controller.py")
+    (folder / "mc.toml").write_text(task.read_text().replace('name = "mountain-car"', 'name = "mc-bad"')
+                                    .replace("goal_velocity = 0.02", "no_such_kwarg = 1"))
+    return out_files
+
+
+MISC: dict[str, tuple[Argv, str]] = {
+    "--env seed=-1": (lambda f: [*TEACH, "--session", f.new_db, "--env", "seed=-1"], "--env seed"),
+    "--env max_steps=0": (lambda f: ["teach", MOUNTAIN_CAR, "--session", f.new_db, "--env", "max_steps=0"],
+                          "--env max_steps"),
+    "reproduce TASK.toml": (lambda f: ["reproduce", MOUNTAIN_CAR, "--out", f.new_out], "ships no study"),
+    "train sb3-sac --method cem": (lambda f: [*TRAIN, "--engine", "sb3-sac", "--method", "cem", "--out",
+                                              f.new_db], "linear engine's policy search"),
+    "train --init-policy two rows": (lambda f: [*TRAIN, "--init-policy", f.two_rows_json, "--out", f.new_db],
+                                     "weight rows"),
+    "plot-reward --fixed nan": (lambda f: ["plot-reward", f.r_json, "--out", f.new_png, "--fixed",
+                                           "thetadot=nan"], "finite"),
+    "claim of an unknown curve": (lambda f: [*REPRODUCE, "--config", f.bad_claim_toml, "--out", f.new_out],
+                                  "names curve 'sooap'"),
+    "config naming another task file": (lambda f: [*REPRODUCE, "--config", f.other_task_toml, "--out",
+                                                   f.new_out], "is code"),
+    "scenario make_kwargs": (lambda f: ["teach", str(f.base / "scen" / "mc.toml"), "--session", f.new_db],
+                             "scenarios.steep-goal.make_kwargs"),
+    "teach --max-episodes huge": (lambda f: [*TEACH, "--session", f.new_db, "--max-episodes", str(10**12)],
+                                  "more than soaprl allows"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MISC))
+def test_misc_bad_input(misc_files: Files, capsys, monkeypatch, case: str) -> None:
+    monkeypatch.chdir(misc_files.base)
+    make, says = MISC[case]
+    before = _snapshot(misc_files.base)
+    code, err = run(make(misc_files), capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error: "), err
+    assert says in lines[0], err
+    after = _snapshot(misc_files.base)
+    assert sorted(after) == sorted(before), f"files added or removed: {set(after) ^ set(before)}"
+    assert not [k for k in before if before[k] != after[k]]

@@ -45,6 +45,7 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
         for path in config_files:
             if path.is_dir():
                 raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
+            _refuse_other_task_file(path, spec)
             cfg = load_config(path)
             if get_task(cfg.task).name != spec.name:
                 raise SoaprlError(f"{path}: the config is for task {cfg.task!r}, not {spec.name!r}")
@@ -59,6 +60,25 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
             raise SoaprlError(f"unknown figure {f!r} for {spec.name}; choose from {', '.join(known)}")
     names = list(dict.fromkeys(known[f] for f in chosen))  # one config may hold several figures
     return [builtin_config(n, spec.name) for n in names]
+
+
+def _refuse_other_task_file(path: Path, spec: Any) -> None:
+    """A config naming a task file other than the command's is refused before it is loaded:
+    a task file is code, run only when named on the command line."""
+    import tomllib
+
+    from soaprl.paths import same_file
+
+    try:
+        named = tomllib.loads(path.read_text(encoding="utf-8")).get("task")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return  # load_config says what is wrong with the file
+    if not isinstance(named, str) or not (named.endswith(".toml") or "/" in named):
+        return  # a registered task's name: installed code
+    if spec.source_hash is None or not same_file(named, spec.source):
+        raise SoaprlError(f"{path}: the config names the task file {named}; a task file is code, "
+                          "so soaprl runs only the one named on the command line: give it as "
+                          "TASK (soaprl reproduce TASK.toml --config ...)")
 
 
 def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | None, workers: int | None,
