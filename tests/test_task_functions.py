@@ -241,3 +241,14 @@ def test_a_controller_that_exits_does_not_end_the_command_with_success(tmp_path,
     with contextlib.suppress(SystemExit):
         code, err = _run(["teach", str(task), "--session", str(tmp_path / "s.db")], capsys)
     assert code == 2 and "controller: raised SystemExit" in err
+
+
+def test_nan_mid_episode_leaves_no_session_that_blocks_the_next(tmp_path, capsys):
+    # The state turns NaN in the middle of the first episode: no 0-episode session is left to
+    # refuse the same --session next time.
+    task = _task_file(tmp_path, "state", "raises")
+    (tmp_path / "ctl.py").write_text(MODULE.format(
+        signature="env, obs", body="return np.full(3, np.nan) if _n() > 10 else np.asarray(obs)"))
+    code, err = _run(["teach", str(task), "--session", str(tmp_path / "s.db")], capsys)
+    assert code == 2 and "not finite" in err, err
+    assert not list(tmp_path.glob("s.db*")) and not list(tmp_path.glob(".s.db*"))

@@ -301,15 +301,21 @@ def _lock_writer(path: Path) -> int:
     are independent of SQLite's POSIX locks, leave no file beside the session, and go away
     with the process (a kill -9 leaves no stale lock).
     """
+    import errno
     import fcntl
 
+    if path.is_symlink():
+        raise SoaprlError(f"{path}: is a symbolic link; soaprl never writes through one: give the "
+                          "session's real path")
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         raise SoaprlError(f"cannot open session file {path}: {exc.strerror}") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except OSError as exc:
+        if exc.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EACCES):
+            return fd  # a file system without flock (some network mounts): teach unlocked
         os.close(fd)
         raise SoaprlError(f"{path}: another process is teaching into this session now (it holds "
                           "the session's lock); wait for it to finish or stop it, then resume") from None
