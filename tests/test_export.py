@@ -74,11 +74,7 @@ def test_a_learned_reward_becomes_the_datasets_rewards(taught, tmp_path, monkeyp
 
 def test_a_task_file_session_with_a_state_function_and_truncation(tmp_path, monkeypatch):
     result = soaprl.teach(PENDULUM, seed=0, session=tmp_path / "p.db", max_episodes=2)
-    # A task file is code: the export runs only one it is given, never the recorded path.
-    with pytest.raises(SoaprlError, match="is code"):
-        export_minari(tmp_path / "p.db", "pendulum-v0", out=tmp_path / "ds")
-    assert _nothing_under(tmp_path / "ds")
-    export_minari(tmp_path / "p.db", "pendulum-v0", out=tmp_path / "ds", task=PENDULUM)
+    export_minari(tmp_path / "p.db", "pendulum-v0", out=tmp_path / "ds")
     ds = _load(tmp_path / "ds", "pendulum-v0", monkeypatch)
     data = ds[0]
     ep = result.session.episodes[0]

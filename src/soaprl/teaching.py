@@ -168,7 +168,7 @@ def teach(
         config = TeachConfig.from_dict(done.config["config"])
         if done.episodes and done.episodes[-1].green_light:
             if len(done.episodes) >= config.max_episodes:  # a used-up budget, not the teacher
-                raise SoaprlError(f"{session_path}: the session ended when it used its budget of "
+                raise SoaprlError(f"{session_path}: the session finished when it used its budget of "
                                   f"{config.max_episodes} episodes; to teach on, start a new session "
                                   f"from it with --init-policy {session_path}")
             raise SoaprlError(f"{session_path}: the session already finished (green light given)")
