@@ -89,12 +89,16 @@ def test_sac_run_curves_under_a_learned_reward_are_stored_and_reproducible(tmp_p
     assert stored.skipped == 2
 
 
-def test_ppo_with_several_envs_stops_at_the_episode_budget(tmp_path):
+def test_ppo_with_several_envs_stops_at_the_episode_budget(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3's default logger writes
     result = soaprl.train("cartpole", engine="sb3-ppo", episodes=5, eval_every=5, max_steps=20,
                           options={"n_envs": 3, "n_steps": 16, "batch_size": 16, "net_arch": [8]})
     run = result.runs[0]
     assert run.steps.shape == (5,) and list(run.eval_episodes) == [0, 5]
     assert result.config.to_dict()["search"]["n_envs"] == 3
+    assert not list(tmp_path.glob("SB3-*")), "an SB3 log folder left in the temp dir"
 
 
 def test_sb3_and_power_runs_in_one_store_and_one_figure(tmp_path):
