@@ -229,3 +229,28 @@ def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
     if not session.exists():
         assert str(session) not in last, err
     assert not list(tmp_path.glob("*-wal")) and not list(tmp_path.glob(".s.db*"))
+
+
+def test_sigterm_of_reproduce_is_handled_like_ctrl_c(tmp_path):
+    out = tmp_path / "out"
+    proc = _start(["reproduce", "cartpole", "--quick", "--workers", "2", "--out", str(out)], tmp_path)
+    kids: set[int] = set()
+    try:
+        kids = _wait_for_workers(proc, 2, timeout=180)
+        time.sleep(0.5)
+        kids |= _descendants(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert proc.returncode == 143, err
+        assert "Traceback" not in err and "leaked semaphore" not in err, err
+        assert lines[-1].startswith("interrupted: ") and "jobs finished now are kept in" in lines[-1], err
+        deadline = time.time() + 5.0
+        while _alive(kids) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not _alive(kids)
+        assert not list(out.glob("*-wal")) and not list(out.glob("*-shm"))
+    finally:
+        proc.kill()
+        proc.wait()
+        _kill_left(kids)

@@ -199,6 +199,10 @@ class ResultsStore:
         conn = getattr(self, "_conn", None)
         if conn is None:
             return
+        for stop, thread in getattr(self, "_beats", []):
+            stop.set()
+            thread.join(timeout=5.0)
+        self._beats = []
         try:
             conn.execute("DELETE FROM claims WHERE owner = ?", (self.owner,))
         except sqlite3.Error:
@@ -328,7 +332,11 @@ class ResultsStore:
             finally:
                 conn.close()
 
-        threading.Thread(target=beat, name="soaprl-claims", daemon=True).start()
+        thread = threading.Thread(target=beat, name="soaprl-claims", daemon=True)
+        thread.start()
+        # close() ends it first: the store's own connection must be the last one closed, or
+        # SQLite leaves the -wal/-shm files (an interrupted sweep).
+        self._beats = [*getattr(self, "_beats", []), (stop, thread)]
         return stop
 
     @_reported
