@@ -165,9 +165,12 @@ def test_a_task_name_with_control_characters_is_refused(bad):
                         success_return=-100.0)
 
 
-def test_train_refuses_a_method_its_engine_ignores():
+def test_train_refuses_a_method_its_engine_ignores_and_huge_sizes():
     with pytest.raises(SoaprlError, match="linear engine's policy search"):
         soaprl.train("cartpole", engine="sb3-sac", method="cem", episodes=2)
+    for size in ({"max_steps": 10**12}, {"episodes": 10**12}, {"runs": 10**12}, {"max_steps": 0}):
+        with pytest.raises(SoaprlError, match="max_steps|episodes|runs"):
+            soaprl.train("cartpole", **size)
 
 
 def test_a_policy_json_with_bad_bounds_is_refused(tmp_path):

@@ -303,9 +303,11 @@ def train_config(
     options: Mapping[str, Any] | None = None,
 ) -> TrainConfig:
     """The :class:`~soaprl.rl.training.TrainConfig` :func:`train` runs (arguments as there)."""
-    from soaprl.limits import MAX_EPISODES, check_int
+    from soaprl.limits import MAX_EPISODES, MAX_STEPS, check_int
 
     check_int(episodes, "episodes", high=MAX_EPISODES)
+    if max_steps is not None:
+        check_int(max_steps, "max_steps", high=MAX_STEPS)
     check_int(eval_every, "eval_every", high=MAX_EPISODES)
     check_int(seed, "seed", low=0, high=2**63 - 1)
     if engine != "linear" and method != "power":
