@@ -1,10 +1,15 @@
-"""Checks that a file can be written before any work is done for it.
+"""Checks that a file can be written before any work is done for it, and safe writes.
 
 A command that teaches for minutes and then cannot write its result has wasted those
 minutes; one that fails half-way leaves temporary files behind. These checks run first and
 say in one line what is wrong with the place: a directory where a file is meant, a name
 longer than the file system takes (counting the temporary and journal names written beside
 it), a parent that is a file, a folder that cannot be written, or a file that exists.
+
+:func:`check_output` is the one check every output option of every command goes through: it
+adds a symbolic link (never written through, nor replaced), a device or special file, and
+the command's own inputs (never overwritten, whatever ``--force``). :func:`atomic_write`
+writes through a temporary file renamed into place.
 """
 
 from __future__ import annotations
