@@ -302,8 +302,11 @@ def _lock_writer(path: Path) -> int:
     with the process (a kill -9 leaves no stale lock).
     """
     import errno
-    import fcntl
 
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system: no lock (the rest works the same)
+        fcntl = None  # type: ignore[assignment]
     if path.is_symlink():
         raise SoaprlError(f"{path}: is a symbolic link; soaprl never writes through one: give the "
                           "session's real path")
@@ -311,6 +314,8 @@ def _lock_writer(path: Path) -> int:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         raise SoaprlError(f"cannot open session file {path}: {exc.strerror}") from None
+    if fcntl is None:
+        return fd
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as exc:
