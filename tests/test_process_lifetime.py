@@ -211,11 +211,12 @@ def test_sigterm_of_teach_keeps_the_episodes_and_exits_143(tmp_path):
     assert not list(tmp_path.glob("s.db-*")), "a -wal/-shm left beside the session"
 
 
-@pytest.mark.parametrize("delay", [0.3, 1.5])
+@pytest.mark.parametrize("delay", [0.3, 0.8, 1.5])
 def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
     # Interrupted while the task is still being built: no session file, and the line says so.
     session = tmp_path / "s.db"
-    proc = _start(["teach", "cartpole", "--max-episodes", "5", "--session", str(session)], tmp_path)
+    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60", "--session",
+                   str(session)], tmp_path)
     try:
         time.sleep(delay)  # still importing, or building the task: before the session exists
         os.killpg(proc.pid, signal.SIGINT)

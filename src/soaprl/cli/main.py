@@ -64,23 +64,53 @@ def _plain_help(command: object) -> None:
             param.display_type_rich = plain  # type: ignore[method-assign]
 
 
+#: True when :func:`run` is the process's entry point (not a call from Python or a test).
+_OWN_PROCESS = False
+
+
 def _interrupted() -> None:
     """Ctrl-C: one line saying what is kept and how to go on, exit 130 (SIGTERM: 143)."""
     print(f"interrupted: {interrupt.note()}", file=sys.stderr)
-    sys.exit(interrupt.exit_code())
+    code = interrupt.exit_code()
+    if _OWN_PROCESS:
+        # CPython remembers a KeyboardInterrupt that ended any exec'd string (a dataclass
+        # being built while Ctrl-C came) and then ends the process by SIGINT (-2) whatever
+        # sys.exit says. The clean-up is done here (atexit: pools, semaphores) and the code
+        # given is the code the process ends with.
+        import atexit
+        import os
+
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        atexit._run_exitfuncs()
+        os._exit(code)
+    sys.exit(code)
+
+
+def run() -> None:
+    """The ``soaprl`` command's entry point: :func:`main` as the process itself."""
+    global _OWN_PROCESS
+    _OWN_PROCESS = True
+    main()
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C."""
-    _load_commands()
-    command = typer.main.get_command(app)
-    _plain_help(command)
+    interrupt.set_note(None)
+    interrupt.watch_ctrl_c()
+    try:  # Ctrl-C (or SIGTERM) while the commands still import: one line too
+        _load_commands()
+        command = typer.main.get_command(app)
+        _plain_help(command)
+    except KeyboardInterrupt:
+        _interrupted()
     args = sys.argv[1:] if argv is None else list(argv)
     if not args:
         # `soaprl` alone: the command list on stdout, as `soaprl --help` prints it.
         args = ["--help"]
-    interrupt.set_note(None)
-    interrupt.watch_ctrl_c()
     try:
         rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
     except SoaprlError as exc:
