@@ -502,6 +502,10 @@ MISC: dict[str, tuple[Argv, str]] = {
                                                    f.new_out], "is code"),
     "scenario make_kwargs": (lambda f: ["teach", str(f.base / "scen" / "mc.toml"), "--session", f.new_db],
                              "scenarios.steep-goal.make_kwargs"),
+    "teach --resume --criterion": (lambda f: ["teach", "cartpole", "--resume", f.s_db, "--criterion",
+                                              "steady"], "(the session has the default)"),
+    "teach --resume of a used budget": (lambda f: ["teach", "cartpole", "--resume", f.s_db],
+                                        "finished when it used its budget of 2 episodes"),
     "teach --max-episodes huge": (lambda f: [*TEACH, "--session", f.new_db, "--max-episodes", str(10**12)],
                                   "more than soaprl allows"),
 }
