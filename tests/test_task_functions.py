@@ -252,3 +252,17 @@ def test_nan_mid_episode_leaves_no_session_that_blocks_the_next(tmp_path, capsys
     code, err = _run(["teach", str(task), "--session", str(tmp_path / "s.db")], capsys)
     assert code == 2 and "not finite" in err, err
     assert not list(tmp_path.glob("s.db*")) and not list(tmp_path.glob(".s.db*"))
+
+
+@pytest.mark.parametrize("behaviour", ["raises", "wrong-type", "exits"])
+def test_a_state_function_failing_in_rl_rollouts_is_one_error_line(tmp_path, capsys, behaviour):
+    # The RL rollouts call ``state`` on their own path: right at load, wrong from then on.
+    task = _task_file(tmp_path, "state", behaviour)
+    wrong = {"raises": "raise RuntimeError('boom')", "wrong-type": "return 'state'",
+             "exits": "raise SystemExit(0)"}[behaviour]
+    (tmp_path / "ctl.py").write_text(MODULE.format(
+        signature="env, obs", body=f"if _n() > 3:\n        {wrong}\n    return np.asarray(obs)"))
+    code, err = _run(["train", str(task), "--runs", "1", "--episodes", "2", "--workers", "1", "--out",
+                      str(tmp_path / "r.db")], capsys)
+    errors = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+    assert code == 2 and len(errors) == 1 and "state" in errors[0] and "Traceback" not in err, err

@@ -595,7 +595,7 @@ def gym_task(
         failed = None if failure_fn is None else functools.partial(_verdict, failure_fn, "failure")
         # Guarded where they are kept: every caller (the teaching env, the RL rollouts) gets
         # one-line errors from them.
-        guarded_state = None if state_fn is None else functools.partial(_call, state_fn, "state")
+        guarded_state = None if state_fn is None else functools.partial(_state_answer, state_fn)
         guarded_hook = None if hook is None else functools.partial(_call, hook, "start_hook")
         binding = EnvBinding(low, high, int(first.shape[0]), guarded_state, guarded_hook, failed)
         if init_state is not None:
@@ -697,6 +697,11 @@ def _numbers(value: Any, key: str) -> np.ndarray:
     except (TypeError, ValueError, OverflowError) as exc:
         raise SoaprlError(f"{key}: returned {type(value).__name__}, not numbers "
                           f"({_one_line(exc)})") from None
+
+
+def _state_answer(fn: StateFn, env: gym.Env, obs: Any) -> np.ndarray:
+    """``state(env, obs)`` as numbers (the RL rollouts step it too: no string reaches them)."""
+    return _numbers(_call(fn, "state", env, obs), "state")
 
 
 def _verdict(fn: Callable[[Episode], Any], key: str, episode: Episode) -> bool:
