@@ -239,6 +239,10 @@ class TeachingSession:
             done = read_session(session_path)
             config = TeachConfig.from_dict(done.config["config"])
             if done.episodes and done.episodes[-1].green_light:
+                if len(done.episodes) >= config.max_episodes:  # a used-up budget, not the teacher
+                    raise SoaprlError(f"{session_path}: the session finished when it used its budget of "
+                                      f"{config.max_episodes} episodes; to teach on, start a new session "
+                                      f"from it with --init-policy {session_path}")
                 raise SoaprlError(f"{session_path}: the session already finished (green light given)")
             changed = {}
             if max_episodes is not None and max_episodes != config.max_episodes:
@@ -503,8 +507,10 @@ def teach(
             ep = session.commit(bool(teacher.green_light([*session.episodes, ep])))
             if on_episode is not None:
                 on_episode(ep, session.reward_w)  # the weights over phi (w_abs aside)
-    finally:
-        session.close()
+    except BaseException:
+        session.writer.close(discard_empty=True)  # a new session that recorded nothing is not left
+        raise
+    session.close()
     return session.finish(teacher, stopped)
 
 

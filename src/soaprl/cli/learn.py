@@ -37,7 +37,7 @@ def learn_reward(
     from soaprl.api import learn_reward as learn
     from soaprl.objectives.early_end import early_end_warning
     from soaprl.objectives.learners import get_learner
-    from soaprl.paths import check_new_file, temp_artifact_name
+    from soaprl.paths import check_output, temp_artifact_name
     from soaprl.store.sessions import read_session
     from soaprl.taskfile import task_for
 
@@ -46,7 +46,8 @@ def learn_reward(
     get_learner(method, chosen)  # an unknown method or option fails before any file is read
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
-    check_new_file(out, "reward file", longest=temp_artifact_name(out), overwrite=force)
+    check_output(out, "reward file", inputs=(*sessions, task_file), longest=temp_artifact_name(out),
+                 force=force)
     loaded = [read_session(path) for path in sessions]
     if not loaded:
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
@@ -130,7 +131,7 @@ def plot_reward(
     """Plot a reward's landscape over two state dimensions (surface and top view)."""
     from soaprl.objectives.landscape import resolve_dims, save_landscape
     from soaprl.objectives.reward import LinearReward
-    from soaprl.paths import check_new_file
+    from soaprl.paths import check_output
     from soaprl.task import get_task
 
     held = _parse_fixed(fixed)
@@ -146,9 +147,10 @@ def plot_reward(
     else:
         names = [d.strip() for d in dims.split(",") if d.strip()]
     resolve_dims(reward, names)  # bad --dims first, then the place to write
+    check_output(out, "figure", inputs=(reward_file,), force=True)  # as given: a link, a device
     if not out.suffix and not out.is_dir():
         out = out.with_name(out.name + ".png")  # what matplotlib writes for a bare name
-    check_new_file(out, "figure", overwrite=force)
+    check_output(out, "figure", inputs=(reward_file,), force=force)
     path = save_landscape(reward, names, out, fixed=held)
     emit(
         {"out": str(path), "dims": names, "fixed": held, "method": reward.method},
@@ -166,10 +168,13 @@ def _parse_fixed(text: str) -> dict[str, float]:
             continue
         name, sep, value = item.partition("=")
         try:
-            v = float(value)
+            v: float | None = float(value)
         except ValueError:
-            v = math.nan
-        if not sep or not name.strip() or not math.isfinite(v):
+            v = None
+        if not sep or not name.strip() or v is None:
             raise SoaprlError(f"--fixed takes name=value pairs, e.g. xdot=0.1; got {item!r}")
+        if not math.isfinite(v):
+            raise SoaprlError(f"--fixed {name.strip()}: the value must be a finite number, "
+                              f"got {value.strip()}")
         held[name.strip()] = v
     return held

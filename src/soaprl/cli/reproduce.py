@@ -36,17 +36,22 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
     from soaprl.task import get_task
 
     spec = get_task(task)
+    if spec.source_hash is not None and not config_files:
+        # get_task(spec.name) would look the file's name up among registered tasks.
+        raise SoaprlError(f"{task}: a task file ships no study of its own; give the experiment "
+                          "configs to run with --config X.toml")
     if config_files:
         configs = []
         for path in config_files:
             if path.is_dir():
                 raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
+            _refuse_other_task_file(path, spec)
             cfg = load_config(path)
             if get_task(cfg.task).name != spec.name:
                 raise SoaprlError(f"{path}: the config is for task {cfg.task!r}, not {spec.name!r}")
             configs.append(cfg)
         return configs
-    known = builtin_figures(spec, quick)
+    known = builtin_figures(spec, quick) if spec.source_hash is None else {}
     if not known:
         return []
     chosen = figures or list(known)
@@ -57,16 +62,47 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
     return [builtin_config(n, spec.name) for n in names]
 
 
+def _refuse_other_task_file(path: Path, spec: Any) -> None:
+    """A config naming a task file other than the command's is refused before it is loaded:
+    a task file is code, run only when named on the command line."""
+    import tomllib
+
+    from soaprl.paths import same_file
+
+    try:
+        named = tomllib.loads(path.read_text(encoding="utf-8")).get("task")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return  # load_config says what is wrong with the file
+    if not isinstance(named, str) or not (named.endswith(".toml") or "/" in named):
+        return  # a registered task's name: installed code
+    if spec.source_hash is None or not same_file(named, spec.source):
+        raise SoaprlError(f"{path}: the config names the task file {named}; a task file is code, "
+                          "so soaprl runs only the one named on the command line: give it as "
+                          "TASK (soaprl reproduce TASK.toml --config ...)")
+
+
 def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | None, workers: int | None,
                     progress: Any = None, recompute: bool = False, figures: list[str] | None = None,
-                    quick: bool = False) -> dict:
-    """Run the sweep of ``configs`` and write the report (the task's own, if it has one)."""
+                    quick: bool = False, mark: str | None = None) -> dict:
+    """Run the sweep of ``configs`` and write the report (the task's own, if it has one).
+
+    ``mark``: mark ``out`` as that command's own once the executor runs (not before: a bad
+    backend leaves no folder behind).
+    """
     from soaprl.executors import make_executor
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import run_sweep
     from soaprl.task import get_task
 
     executor = make_executor(backend, workers=workers, address=address)
+    if mark is not None:
+        from soaprl.cli.outdir import mark_folder
+
+        try:
+            mark_folder(out, mark)
+        except BaseException:
+            executor.close()
+            raise
     t0 = time.time()
     stats: dict = {}
     try:
@@ -104,9 +140,8 @@ def reproduce(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Re-run a task's study with simulated teachers; figures, report.md and numbers."""
-    from soaprl.cli.outdir import prune_stale_figures
+    from soaprl.cli.outdir import claim_folder, prune_stale_figures
     from soaprl.cli.progress import ConsoleProgress
-    from soaprl.paths import check_folder_writable
     from soaprl.task import get_task
 
     if workers is not None and workers < 1:
@@ -116,16 +151,18 @@ def reproduce(
     spec = get_task(task)
     configs = reproduce_configs(task, quick, figure, config)
     out = out or Path("runs") / "reproduce" / (Path(spec.name).stem + ("-quick" if quick else ""))
-    if out.exists() and not out.is_dir():
-        raise SoaprlError(f"{out}: exists and is not a directory")
+    from soaprl.paths import check_output_folder
+
+    check_output_folder(out, "the output folder")  # a file, link or device: refused first
     if not configs:
         raise SoaprlError(f"task {spec.name} has no built-in study; give --config X.toml")
-    check_folder_writable(out, "the output folder")
+    # Before any job: the folder is reproduce's own (or new), and nothing in it is a link.
+    claim_folder(out, "reproduce", inputs=config)
     progress = ConsoleProgress()
     interrupt.set_note(lambda: f"{progress.finished} jobs finished now are kept in {out}; resume with "
                                "the same command (stored jobs are skipped)")
     summary = reproduce_sweep(configs, out, backend, address, workers, progress, force,
-                              figures=figure, quick=quick)
+                              figures=figure, quick=quick, mark="reproduce")
     removed = prune_stale_figures(out)
     if removed:
         err_console.print(f"removed {len(removed)} figure images the report no longer shows")
