@@ -133,8 +133,6 @@ def teach(
     path = Path(session) if session is not None else default_session_path(spec.name, preset, seed)
     if not resume and path.exists():
         raise SoaprlError(f"{path} already exists; pass resume=True to continue it")
-    if max_episodes is not None and max_episodes < 1:
-        raise SoaprlError("max_episodes must be at least 1")
     coach = coach_config(spec, credit_assignment)
     options = dict(env_options or {})
     try:  # bad env options fail here, before a session file exists
@@ -176,7 +174,8 @@ def _check_teach_args(teacher: Any, seed: Any, max_episodes: Any, env_options: A
     from soaprl.teachers.base import PRESETS
 
     check_int(seed, "seed", low=0, high=2**63 - 1)
-    check_int(max_episodes, "max_episodes", high=MAX_EPISODES)
+    if max_episodes is not None:  # None: 100 for a new session, a resumed one keeps its budget
+        check_int(max_episodes, "max_episodes", high=MAX_EPISODES)
     if isinstance(teacher, str):
         if teacher not in (*PRESETS, "keyboard"):
             raise SoaprlError(f"unknown teacher {teacher!r}; choose from {', '.join(PRESETS)}, keyboard")
