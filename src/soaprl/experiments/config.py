@@ -110,6 +110,14 @@ class Claim:
     """Name of the check in :mod:`soaprl.experiments.claims`."""
     args: dict[str, Any] = field(default_factory=dict)
     """Arguments of the check."""
+    measure: str = "final"
+    """The measure the claim's words point to (:data:`soaprl.experiments.claims.MEASURES`):
+    ``final`` for an outcome, ``auc``/``auc100``/``auc250`` for progress or speed over the
+    run or its start, ``to_cap`` for episodes until the cap. Reports show every measure and
+    mark this one."""
+    paper: str = ""
+    """Identifier of the paper's own claim this checks: soaprl may split one sentence into
+    several checks (one per curve) that share it. Empty: a claim of its own."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +142,9 @@ class ExperimentConfig:
     """The paper's claims about this figure."""
     study: dict[str, Any] = field(default_factory=dict)
     """Options of the task's own analysis (:attr:`soaprl.task.Task.report`), if it has one."""
+    variant_of: str = ""
+    """The paper figure this experiment is a soaprl variant of (e.g. Fig. 2 from run 1's
+    start); its claims are then soaprl's added variants, counted apart from the paper's."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -229,6 +240,7 @@ def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConf
         name=str(top["name"]), task=str(top["task"]), figure=str(top["figure"]),
         title=str(top["title"]), teaching=teaching, rl=rl, curves=curves, claims=claims,
         study=dict(top.get("study", {})) if isinstance(top.get("study", {}), dict) else _bad_study(source),
+        variant_of=str(top.get("variant_of", "")),
     )
     validate(config, source)
     return config
@@ -264,11 +276,14 @@ def validate(config: ExperimentConfig, source: str) -> None:
         if names is not None and curve.scenario not in names:
             choices = ", ".join(names)
             raise SoaprlError(f"{source}: unknown scenario {curve.scenario!r}; choose from {choices}")
-    from soaprl.experiments.claims import CHECKS
+    from soaprl.experiments.claims import CHECKS, MEASURES
 
     for claim in config.claims:
         if claim.check not in CHECKS:
             raise SoaprlError(f"{source}: unknown claim check {claim.check!r}")
+        if claim.measure not in MEASURES:
+            raise SoaprlError(f"{source}: unknown claim measure {claim.measure!r}; choose from "
+                              f"{', '.join(MEASURES)}")
 
 
 def _check_criterion(config: ExperimentConfig, source: str) -> None:

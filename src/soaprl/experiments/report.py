@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.experiments.claims import evaluate_claim_on_curves
+from soaprl.experiments.claims import MEASURES, evaluate_claim_on_curves, measure_per_run
 from soaprl.experiments.figures import CurveData, plot_curves
 from soaprl.experiments.sweep import CurveResult, ExperimentResult
 from soaprl.rl.loop import evaluation_points
@@ -25,6 +25,10 @@ PAPER_CURVE_NOTE = (
     "mean policy without exploration, every k episodes) is what a policy learned with the reward "
     "does; the executed one also measures how well that mean survives the exploration noise."
 )
+
+
+#: The cart-pole's step cap: "reaches the cap" and "balanced 5000" mean this many steps.
+STEP_CAP = 5000.0
 
 
 def final_window(episodes: int) -> int:
@@ -62,6 +66,22 @@ def final_per_run_evaluated(c: CurveResult, eval_every: int) -> np.ndarray:
     return c.eval_steps[:, late].mean(axis=1)
 
 
+def measures_per_run(c: CurveResult, eval_every: int, runs: np.ndarray | None = None,
+                     ) -> dict[str, dict[str, np.ndarray]]:
+    """``{measure: {"executed": per-run values, "evaluated": per-run values}}`` of one curve.
+
+    ``runs`` (a boolean or index array) keeps a subset of the runs (one teacher's). The
+    final-window measure equals :func:`final_per_run` / :func:`final_per_run_evaluated`.
+    """
+    episodes = c.steps.shape[1]
+    window = final_window(episodes)
+    sel = slice(None) if runs is None else runs
+    curves = {"executed": (c.steps[sel], np.arange(1, episodes + 1, dtype=float)),
+              "evaluated": (c.eval_steps[sel], eval_x(c, eval_every))}
+    return {m: {kind: measure_per_run(v, x, m, episodes=episodes, window=window, cap=STEP_CAP)
+                for kind, (v, x) in curves.items()} for m in MEASURES}
+
+
 def final_performance(c: CurveResult) -> tuple[float, float]:
     """Mean and std over runs of each run's executed mean over the final window."""
     per_run = final_per_run(c)
@@ -92,26 +112,65 @@ def summarize(result: ExperimentResult) -> dict[str, Any]:
             "eval_final_mean": float(ev.mean()), "eval_final_std": float(ev.std()),
             "eval_pct_of_baseline": _pct(float(ev.mean()), base["evaluated"]),
             "runs": int(c.steps.shape[0]),
-            "eval_solved_runs": int(np.sum(c.eval_steps[:, -1] >= 5000)) if c.eval_steps.size else None,
+            "eval_solved_runs": int(np.sum(c.eval_steps[:, -1] >= STEP_CAP)) if c.eval_steps.size else None,
             # The first evaluation comes before any RL episode: with reuse it is the taught
             # policy itself in this scenario, which tells whether the scenario breaks it.
-            "start_solved_runs": int(np.sum(c.eval_steps[:, 0] >= 5000)) if c.eval_steps.size else None,
+            "start_solved_runs": int(np.sum(c.eval_steps[:, 0] >= STEP_CAP)) if c.eval_steps.size else None,
             "start_mean": float(c.eval_steps[:, 0].mean()) if c.eval_steps.size else None,
+            "measures": {m: {kind: float(v.mean()) for kind, v in by_kind.items()}
+                         for m, by_kind in measures_per_run(c, k).items()},
         })
-    claims = []
-    for claim in result.config.claims:
-        verdicts = evaluate_claim_on_curves(claim.check, claim.args, per_run)
-        claims.append({
-            "text": claim.text,
-            "reproduced": bool(verdicts["executed"][0]), "detail": verdicts["executed"][1],
-            "reproduced_evaluated": bool(verdicts["evaluated"][0]),
-            "detail_evaluated": verdicts["evaluated"][1],
-        })
+    claims = [_claim_verdicts(claim, result, k) for claim in result.config.claims]
+    by_teacher = _per_teacher(result, k)
     return {
         "name": result.config.name, "figure": result.config.figure, "title": result.config.title,
         "window": final_window(result.curves[0].steps.shape[1]), "eval_every": k,
-        "curves": curves, "claims": claims,
+        "curves": curves, "claims": claims, "per_teacher": by_teacher,
+        "variant_of": result.config.variant_of,
     }
+
+
+def _claim_verdicts(claim: Any, result: ExperimentResult, k: int,
+                    runs: np.ndarray | None = None) -> dict[str, Any]:
+    """One claim under every measure on both curves; the top-level verdict is the pointed one's."""
+    values = {name: measures_per_run(c, k, runs) for name, c in
+              ((curve_name(c), c) for c in result.curves)}
+    by_measure = {}
+    for m, spec in MEASURES.items():
+        per_kind = {kind: {name: v[m][kind] for name, v in values.items()}
+                    for kind in ("executed", "evaluated")}
+        verdicts = evaluate_claim_on_curves(claim.check, claim.args, per_kind, spec.lower_is_better)
+        by_measure[m] = {kind: {"reproduced": bool(ok), "detail": d} for kind, (ok, d) in verdicts.items()}
+    pointed = by_measure[claim.measure]
+    return {
+        "text": claim.text, "measure": claim.measure, "paper": claim.paper or claim.text,
+        "reproduced": pointed["executed"]["reproduced"], "detail": pointed["executed"]["detail"],
+        "reproduced_evaluated": pointed["evaluated"]["reproduced"],
+        "detail_evaluated": pointed["evaluated"]["detail"],
+        "measures": by_measure,
+    }
+
+
+def _per_teacher(result: ExperimentResult, k: int) -> dict[str, Any]:
+    """Per teacher seed: each curve's final performances and each claim's pointed verdicts.
+
+    The paper had one teacher; the pooled numbers average over several simulated ones, so the
+    breakdown shows whether a pooled verdict holds for each teacher alone.
+    """
+    out: dict[str, Any] = {}
+    seeds = sorted(set(result.curves[0].teacher_seeds)) if result.curves else []
+    for seed in seeds:
+        runs = np.array([s == seed for s in result.curves[0].teacher_seeds])
+        finals = {curve_name(c): {kind: float(v.mean()) for kind, v in
+                                  measures_per_run(c, k, runs)["final"].items()}
+                  for c in result.curves}
+        claims = [_claim_verdicts(claim, result, k, runs) for claim in result.config.claims]
+        out[str(seed)] = {
+            "runs": int(runs.sum()), "final": finals,
+            "claims": [{"reproduced": c["reproduced"], "reproduced_evaluated": c["reproduced_evaluated"]}
+                       for c in claims],
+        }
+    return out
 
 
 def figure_data(res: ExperimentResult) -> tuple[list[CurveData], list[CurveData]]:
@@ -153,8 +212,12 @@ def write_report(
         "run's mean over the evaluations in that window (+- std over runs). % is of the baseline "
         "reward's curve from scratch in the same figure, on the same kind of curve. A claim is "
         "checked on each curve and marked reproduced when the numbers meet the stated check; "
-        "\"outperforms\" also needs a one-sided Welch t-test over the runs' final performances "
-        "at p < 0.05.",
+        "\"outperforms\" also needs a one-sided Welch t-test over the runs' values at p < 0.05, "
+        "with no margin unless the paper states one. Each claim is checked under every measure: "
+        "the final window; the area under the curve (as a mean level) over the whole run, the first "
+        "100 and the first 250 episodes; and the episodes until the curve first reaches the "
+        f"{STEP_CAP:.0f}-step cap (fewer is better; a run that never does counts as episodes + 1). "
+        "Its verdict is the measure its words point to (marked).",
         "",
         PAPER_CURVE_NOTE,
         "",
@@ -167,7 +230,7 @@ def write_report(
         executed, evaluated = figure_data(res)
         smooth = max(1, res.config.rl.episodes // 50)
         plot_curves(executed, stem, title=f"Fig. {res.config.figure}: {res.config.title}", ylabel=ylabel,
-                    smooth=smooth, floor=0.0, ceiling=5000.0, evaluated=evaluated)
+                    smooth=smooth, evaluated=evaluated)
         lines += [f"## Fig. {res.config.figure}: {res.config.title}", "",
                   f"![Fig. {res.config.figure}]({stem.name}.png)", "",
                   "| curve | executed: final steps balanced | % of baseline | evaluated: final steps "
@@ -189,20 +252,15 @@ def write_report(
                       f"in {still} of {c['runs']} runs"
                       + (": **the taught policy still balances in this scenario**, so the reuse curves "
                          "start at the cap." if 2 * still > c["runs"] else ".")]
-        lines += ["", "Claims of the paper (section IV-A), on the executed / the evaluated curve:", ""]
-        for c in s["claims"]:
-            lines.append(f"- **{_mark(c['reproduced'])} / {_mark(c['reproduced_evaluated'])}**: "
-                         f"{c['text']} (executed: {c['detail']}; evaluated: {c['detail_evaluated']})")
-        lines.append("")
-    n_ok = sum(c["reproduced"] for s in summaries for c in s["claims"])
-    n_eval = sum(c["reproduced_evaluated"] for s in summaries for c in s["claims"])
-    n_all = sum(len(s["claims"]) for s in summaries)
-    lines.insert(2, f"**{n_ok} of {n_all} claims reproduced on the executed rollouts, {n_eval} of "
-                    f"{n_all} on the evaluated mean policy.**\n")
+        lines += ["", *claims_table(s), "", *teacher_table(s), ""]
+    counts = claim_counts(summaries)
+    n_ok, n_eval, n_all = counts["checks"]["executed"], counts["checks"]["evaluated"], counts["checks"]["all"]
+    lines.insert(2, headline(counts) + "\n")
     (out / "report.md").write_text("\n".join(lines))
     summary = {"kind": "soaprl-reproduction", "soaprl_version": __version__, "title": title,
                "seconds": seconds, "backend": backend, "jobs": stats or {},
                "claims_reproduced": n_ok, "claims_reproduced_evaluated": n_eval, "claims": n_all,
+               "claim_counts": counts,
                "figures": summaries, "configs": [r.config.to_dict() for r in results]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
     return summary
@@ -210,6 +268,108 @@ def write_report(
 
 def _mark(ok: bool) -> str:
     return "reproduced" if ok else "NOT reproduced"
+
+
+def _tick(ok: bool) -> str:
+    return "yes" if ok else "no"
+
+
+def claims_table(s: dict[str, Any]) -> list[str]:
+    """Every claim of one figure under every measure, executed / evaluated; the pointed one bold."""
+    lines = ["Claims of the paper (section IV), each under every measure as **executed / evaluated** "
+             "(yes = reproduced). The measure the claim's words point to is marked **[..]**; the "
+             "claim's verdict is that one." + (f" This figure is soaprl's variant of Fig. "
+                                                f"{s['variant_of']}: its claims are counted apart from "
+                                                "the paper's." if s.get("variant_of") else ""), "",
+             "| claim | " + " | ".join(m.label for m in MEASURES.values()) + " |",
+             "|---|" + "---|" * len(MEASURES)]
+    for c in s["claims"]:
+        cells = []
+        for m, v in c["measures"].items():
+            cell = f"{_tick(v['executed']['reproduced'])} / {_tick(v['evaluated']['reproduced'])}"
+            cells.append(f"**[{cell}]**" if m == c["measure"] else cell)
+        lines.append(f"| {c['text']} | " + " | ".join(cells) + " |")
+    lines += ["", "The numbers behind the marked verdicts:", ""]
+    for c in s["claims"]:
+        lines.append(f"- {c['text']} ({MEASURES[c['measure']].label}): executed: {c['detail']}; "
+                     f"evaluated: {c['detail_evaluated']}")
+    return lines
+
+
+def teacher_table(s: dict[str, Any]) -> list[str]:
+    """Final performances and the marked verdicts per teacher seed, beside the pooled ones."""
+    per = s.get("per_teacher") or {}
+    if len(per) < 2:
+        return []
+    seeds = list(per)
+    labels = {c["name"]: c["label"] for c in s["curves"]}
+    lines = ["Per teacher (the paper had one teacher; the pooled numbers above average over "
+             f"{len(seeds)}): final steps balanced, executed / evaluated, over each teacher's "
+             f"{per[seeds[0]]['runs']} runs.", "",
+             "| curve | pooled | " + " | ".join(f"teacher {t}" for t in seeds) + " |",
+             "|---|---|" + "---|" * len(seeds)]
+    for c in s["curves"]:
+        finals = [per[t]["final"][c["name"]] for t in seeds]
+        cells = [f"{f['executed']:.0f} / {f['evaluated']:.0f}" for f in finals]
+        lines.append(f"| {labels[c['name']]} | {c['final_mean']:.0f} / {c['eval_final_mean']:.0f} | "
+                     + " | ".join(cells) + " |")
+    lines += ["", "| claim (marked measure) | pooled | " + " | ".join(f"teacher {t}" for t in seeds)
+              + " |", "|---|---|" + "---|" * len(seeds)]
+    for i, c in enumerate(s["claims"]):
+        cells = [f"{_tick(per[t]['claims'][i]['reproduced'])} / "
+                 f"{_tick(per[t]['claims'][i]['reproduced_evaluated'])}" for t in seeds]
+        lines.append(f"| {c['text']} | {_tick(c['reproduced'])} / {_tick(c['reproduced_evaluated'])} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
+def claim_counts(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """How many claims hold: every check, per measure and curve, and the paper's own claims.
+
+    The paper's own claims are the distinct ``paper`` ids of the experiments that are not a
+    soaprl variant; one holds when every check sharing its id holds (on the marked measures).
+    """
+    kinds = ("executed", "evaluated")
+    checks = [c for s in summaries for c in s["claims"]]
+    out: dict[str, Any] = {
+        "checks": {"all": len(checks), "executed": sum(c["reproduced"] for c in checks),
+                   "evaluated": sum(c["reproduced_evaluated"] for c in checks)},
+        "per_measure": {m: {k: sum(c["measures"][m][k]["reproduced"] for c in checks) for k in kinds}
+                        for m in MEASURES},
+    }
+    paper: dict[str, list[dict[str, Any]]] = {}
+    for s in summaries:
+        if not s.get("variant_of"):
+            for c in s["claims"]:
+                paper.setdefault(f"{s['figure']}:{c['paper']}", []).append(c)
+    variants = [c for s in summaries if s.get("variant_of") for c in s["claims"]]
+    out["paper"] = {"distinct": len(paper),
+                    "checks": sum(len(v) for v in paper.values()),
+                    "executed": sum(all(c["reproduced"] for c in v) for v in paper.values()),
+                    "evaluated": sum(all(c["reproduced_evaluated"] for c in v) for v in paper.values()),
+                    "per_measure": {m: {k: sum(all(c["measures"][m][k]["reproduced"] for c in v)
+                                               for v in paper.values()) for k in kinds}
+                                    for m in MEASURES}}
+    out["variants"] = {"checks": len(variants),
+                       "executed": sum(c["reproduced"] for c in variants),
+                       "evaluated": sum(c["reproduced_evaluated"] for c in variants)}
+    return out
+
+
+def headline(counts: dict[str, Any]) -> str:
+    """The report's first line of numbers: the paper's claims, soaprl's variants, every measure."""
+    p, v, ch = counts["paper"], counts["variants"], counts["checks"]
+    text = (f"**The paper's {p['distinct']} distinct claims ({p['checks']} checks): {p['executed']} "
+            f"reproduced on the executed rollouts, {p['evaluated']} on the evaluated mean policy, each "
+            f"judged on the measure its words point to.**")
+    if v["checks"]:
+        text += (f" soaprl's added variants: {v['executed']} / {v['evaluated']} of {v['checks']} checks."
+                 )
+    text += (f" All {ch['all']} checks: {ch['executed']} executed, {ch['evaluated']} evaluated. "
+             "Under one measure for every claim (executed / evaluated, the paper's claims): "
+             + "; ".join(f"{MEASURES[m].label} {c['executed']} / {c['evaluated']}"
+                         for m, c in p["per_measure"].items()) + ".")
+    return text
 
 
 def _teaching_table(result: ExperimentResult) -> list[str]:
