@@ -89,7 +89,7 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
 def test_figure_6_alone_needs_no_rl(tmp_path):
     exp = replace(QUICK, teacher_seeds=(0,), max_episodes=(12, 12))
     s = reproduce_visual_servo(tmp_path, figures=["6"], experiment=exp, progress=None)
-    assert s["claims"] == 1 and s["analysis"]["curves"] == {}
+    assert s["claims"] == 2 and s["analysis"]["curves"] == {}
     assert (tmp_path / "fig6.png").is_file() and not (tmp_path / "fig7a.png").exists()
 
 
@@ -124,3 +124,42 @@ def test_results_file_is_reused_only_for_identical_payloads(tmp_path: Path):
     assert _numbers(a)["teaching"] == _numbers(b)["teaching"]
     curve = [s["analysis"]["curves"]["baseline"]["curve_mean"] for s in (a, b)]
     assert curve[0] != curve[1]
+
+
+def test_a_constant_reward_ranks_its_centre_at_the_50th_percentile():
+    from soaprl.tasks.visual_servo.experiment import center_rank, mid_rank_percentile
+
+    assert center_rank([0.0] * 25)["percentile"] == 50.0
+    assert center_rank([3.0] * 25)["percentile"] == 50.0
+    assert mid_rank_percentile(np.array([1.0, 2.0, 3.0, 4.0]), 4.0) == 87.5
+    # A reward peaked at the centre feature ranks it at the top.
+    w = np.zeros(25)
+    w[12] = 1.0
+    assert center_rank(w)["percentile"] > 99.0
+
+
+def test_valleys_are_found_where_the_reward_dips_and_nowhere_else():
+    from soaprl.tasks.visual_servo.experiment import valleys
+    w = np.zeros(25)
+    w[12] = 1.0  # high at the centre
+    # One dip at the grid point (0.5, -0.5): features are a 5 x 5 grid over [-1, 1].
+    grid = np.linspace(-1, 1, 5)
+    idx = int(np.argmin([(gx - 0.5) ** 2 + (gy + 0.5) ** 2 for gx in grid for gy in grid]))
+    w[idx] = -1.0
+    found = valleys(w, [(0.5, -0.5), (-0.5, 0.5)])
+    assert found[0]["valley"] and not found[1]["valley"]
+    assert not any(v["valley"] for v in valleys(np.zeros(25), [(0.5, -0.5)]))
+
+
+def test_the_dip_counts_only_beyond_the_baselines():
+    from soaprl.tasks.visual_servo.experiment import _dip_then_rise, early_dips
+
+    rng = np.random.default_rng(0)
+    x = np.arange(1, 31, dtype=float)
+    # Both dip by exploration (first episode unperturbed at -100, then -150), then rise to -50.
+    base = np.where(x == 1, -100.0, np.where(x < 10, -150.0, -50.0)) + rng.normal(0, 3, (8, 30))
+    same = np.where(x == 1, -100.0, np.where(x < 10, -150.0, -50.0)) + rng.normal(0, 3, (8, 30))
+    deep = np.where(x == 1, -100.0, np.where(x < 10, -300.0, -50.0)) + rng.normal(0, 3, (8, 30))
+    np.testing.assert_allclose(early_dips(deep, x, 1, 30).mean(), 200.0, atol=10)
+    assert not _dip_then_rise(same, base, x, 3, 5, 30)[0]
+    assert _dip_then_rise(deep, base, x, 3, 5, 30)[0]

@@ -183,8 +183,55 @@ def center_rank(weights: Sequence[float]) -> dict[str, float]:
     centre = float(spec(np.zeros(spec.state_size)) @ np.asarray(weights, dtype=np.float64))
     peak = int(values.argmax())
     return {"centre": centre, "max": float(values.max()), "min": float(values.min()),
-            "percentile": float(100.0 * np.mean(values <= centre)),
+            "percentile": mid_rank_percentile(values, centre),
             "peak_x": float(states[peak, 0]), "peak_y": float(states[peak, 1])}
+
+
+def mid_rank_percentile(values: np.ndarray, x: float) -> float:
+    """100 x (share of values below x + half the share equal to x): a constant reward gives 50.
+
+    Values within 1e-9 of the values' range (or of |x| when the range is 0) count as equal,
+    so round-off does not rank a flat reward.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    tol = 1e-9 * max(float(np.ptp(v)), abs(x), 1e-300)
+    below, equal = np.mean(v < x - tol), np.mean(np.abs(v - x) <= tol)
+    return float(100.0 * (below + 0.5 * equal))
+
+
+#: Fig. 6's valleys: the reward at a via point is compared with its mean on a ring this far
+#: around it (one RBF spacing of the 5 x 5 grid over [-1, 1]).
+VALLEY_RADIUS = 0.5
+
+
+def valleys(weights: Sequence[float], points: Sequence[tuple[float, float]]) -> list[dict[str, Any]]:
+    """Per image point: the reward there, its mean on a ring around it, the centre's; valley or not.
+
+    A valley (Fig. 6: "3 subtle valleys ... the three situations of the episode when the
+    moving object stops"): the reward at the point is below its mean on the ring of radius
+    :data:`VALLEY_RADIUS` around it (the ring's points inside the frame) and below the centre's.
+    """
+    from soaprl.tasks.visual_servo.task import visual_servo_reward_features
+
+    spec = visual_servo_reward_features()
+    w = np.asarray(weights, dtype=np.float64)
+
+    def at(xy: np.ndarray) -> np.ndarray:
+        states = np.zeros((xy.shape[0], spec.state_size))
+        states[:, :2] = xy
+        return spec.batch(states) @ w
+
+    centre = float(at(np.zeros((1, 2)))[0])
+    angles = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    out = []
+    for x, y in points:
+        ring = np.stack([x + VALLEY_RADIUS * np.cos(angles), y + VALLEY_RADIUS * np.sin(angles)], axis=1)
+        ring = ring[np.all(np.abs(ring) <= 1.0, axis=1)]
+        here = float(at(np.array([[x, y]]))[0])
+        around = float(at(ring).mean()) if ring.size else float("nan")
+        out.append({"x": float(x), "y": float(y), "reward": here, "ring_mean": around, "centre": centre,
+                    "valley": bool(here < around and here < centre)})
+    return out
 
 
 def reference_behaviours() -> dict[str, np.ndarray]:
@@ -359,6 +406,21 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         "detail": f"the centre is in the top 10% of the frame's rewards for {len(top)} of {len(seeds)} "
                   f"teacher seeds ({pcts}); Fig. 6 shows seed {fig6_seed}",
     })
+    # Fig. 6: "3 subtle valleys ... correspond to the three situations of the episode when the
+    # moving object stops", i.e. at the via points as the camera saw them while teaching.
+    vias = via_point_image_positions()
+    valley = {str(s): valleys(teaching[s]["reward_weights"]["soap"], vias) for s in seeds}
+    all_three = [s for s in seeds if all(v["valley"] for v in valley[str(s)])]
+    counts = ", ".join(f"seed {s}: {sum(v['valley'] for v in valley[str(s)])}/{len(vias)}" for s in seeds)
+    claims.append({
+        "figure": "6",
+        "text": "the SOAP reward has a valley at each of the via points where the object stops",
+        "reproduced": bool(fig6_seed in all_three and 2 * len(all_three) > len(seeds)),
+        "reproduced_evaluated": None,
+        "detail": f"below its mean on a ring of radius {VALLEY_RADIUS} and below the centre at every via "
+                  f"point for {len(all_three)} of {len(seeds)} teacher seeds (valleys per seed: {counts}); "
+                  f"Fig. 6 shows seed {fig6_seed}",
+    })
     fig7: dict[str, Any] = {}
     if runs:
         others = [n for n in curves if n != "soap"]
@@ -370,10 +432,13 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         soap_eval = np.array([r["eval_baseline_returns"] for r in runs["soap"]], dtype=float)
         x = np.asarray(runs["soap"][0]["eval_episodes"], dtype=float)
         k = max(1, min(5, steps // 10))
+        base_ex = np.array([r["baseline_returns"] for r in runs["baseline"]], dtype=float)
+        base_ev = np.array([r["eval_baseline_returns"] for r in runs["baseline"]], dtype=float)
         claims.append({
-            "figure": "7a", "text": "the SOAP curve first decreases, then improves",
-            **_on_both({"executed": _dip_then_rise(soap, np.arange(1, steps + 1), k, exp.window, steps),
-                        "evaluated": _dip_then_rise(soap_eval, x, 1, exp.window, steps)}),
+            "figure": "7a", "text": "the SOAP curve first decreases (more than the baseline's), then improves",
+            **_on_both({"executed": _dip_then_rise(soap, base_ex, np.arange(1, steps + 1), k, exp.window,
+                                                   steps),
+                        "evaluated": _dip_then_rise(soap_eval, base_ev, x, 1, exp.window, steps)}),
         })
         # Fig. 7b: the learned return follows the baseline return episode by episode
         # ("excepting the first episodes"): correlation over episodes after the first window.
@@ -395,7 +460,7 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         })
         # JSON has no NaN: a run whose returns never changed has no correlation.
         fig7 = {"soap_correlations": [c if np.isfinite(c) else None for c in cors], "shown_run": 0}
-    return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "claims": claims,
+    return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "soap_valleys": valley, "claims": claims,
             "fig7b": fig7, "finals": finals, "holding_still_return": hold, "reward_checks": reward_checks,
             "reirl_equals_reirlp": same}
 
@@ -407,25 +472,38 @@ def _on_both(verdicts: dict[str, tuple[bool, str]]) -> dict[str, Any]:
             "detail_evaluated": verdicts["evaluated"][1]}
 
 
-def _dip_then_rise(values: np.ndarray, x: np.ndarray, k: int, window: int,
-                   episodes: int) -> tuple[bool, str]:
-    """"First decreases, later improved with high rate", on one curve of (runs, points).
+def early_dips(values: np.ndarray, x: np.ndarray, k: int, episodes: int) -> np.ndarray:
+    """Per run: its first point minus the minimum of its k-point moving average in the first third.
 
-    The mean curve's early minimum (k-point moving average, points in the first third of the
-    run) lies below its start by more than the start's standard error over runs, and its mean
-    over the final ``window`` episodes lies above the start.
+    The start is the raw first point (not a moving average, which would begin at the dip it is
+    meant to find); positive: the run got worse before it got better.
     """
-    mean = values.mean(axis=0)
-    smooth = np.convolve(mean, np.ones(k) / k, mode="valid")
-    start = float(smooth[0])
-    sem = float(values[:, :k].mean(axis=1).std() / np.sqrt(values.shape[0]))
-    xs = x[k - 1:]
-    early = smooth[xs <= max(xs[0], episodes / 3)]
-    dip = float(early.min())
-    end = float(mean[x >= episodes - window].mean())
-    detail = (f"SOAP mean return: start {start:.0f} (+- {sem:.0f} s.e.), early minimum {dip:.0f} "
-              f"(episode {int(xs[int(early.argmin())])}), end {end:.0f}")
-    return bool(dip < start - sem and end > start), detail
+    v = np.asarray(values, dtype=float)
+    smooth = np.stack([np.convolve(r, np.ones(k) / k, mode="valid") for r in v])
+    xs = np.asarray(x, dtype=float)[k - 1:]
+    early = xs <= max(xs[0], episodes / 3)
+    return v[:, 0] - smooth[:, early].min(axis=1)
+
+
+def _dip_then_rise(values: np.ndarray, baseline: np.ndarray, x: np.ndarray, k: int, window: int,
+                   episodes: int) -> tuple[bool, str]:
+    """"First decreases, later improved with high rate", relative to the baseline's curve.
+
+    Exploration alone makes every curve dip below an unperturbed first episode, so the dip
+    must be SOAP's own: its runs' early dips (:func:`early_dips`) exceed the baseline runs'
+    (one-sided Welch, as "outperforms"), and its mean over the final ``window`` episodes lies
+    above its start.
+    """
+    from soaprl.experiments.claims import greater
+
+    dips = {"soap": early_dips(values, x, k, episodes), "baseline": early_dips(baseline, x, k, episodes)}
+    deeper, detail = greater(dips, "soap", "baseline")
+    start = float(values[:, 0].mean())
+    end = float(values.mean(axis=0)[x >= episodes - window].mean())
+    detail = (f"early dip below the first point ({k}-point moving average, first third): SOAP "
+              f"{dips['soap'].mean():.0f}, baseline {dips['baseline'].mean():.0f} ({detail}); SOAP start "
+              f"{start:.0f}, end {end:.0f}")
+    return bool(deeper and end > start), detail
 
 
 # --- figures and report -----------------------------------------------------------------------
