@@ -435,7 +435,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         base_ex = np.array([r["baseline_returns"] for r in runs["baseline"]], dtype=float)
         base_ev = np.array([r["eval_baseline_returns"] for r in runs["baseline"]], dtype=float)
         claims.append({
-            "figure": "7a", "text": "the SOAP curve first decreases (more than the baseline's), then improves",
+            "figure": "7a",
+            "text": "the SOAP curve first decreases (more than the baseline's), then improves",
             **_on_both({"executed": _dip_then_rise(soap, base_ex, np.arange(1, steps + 1), k, exp.window,
                                                    steps),
                         "evaluated": _dip_then_rise(soap_eval, base_ev, x, 1, exp.window, steps)}),
@@ -460,7 +461,8 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         })
         # JSON has no NaN: a run whose returns never changed has no correlation.
         fig7 = {"soap_correlations": [c if np.isfinite(c) else None for c in cors], "shown_run": 0}
-    return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "soap_valleys": valley, "claims": claims,
+    return {"curves": curves, "teaching": teach_rows, "soap_centre": centre, "soap_valleys": valley,
+            "claims": claims,
             "fig7b": fig7, "finals": finals, "holding_still_return": hold, "reward_checks": reward_checks,
             "reirl_equals_reirlp": same}
 
