@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 COLOURS = {"soap": "tab:blue", "reirl": "tab:red", "reirlp": "tab:green", "baseline": "tab:gray"}
+#: A marker per reward, so a curve lying exactly on another (every run at the cap) still shows.
+MARKERS = {"soap": "o", "reirl": "s", "reirlp": "^", "baseline": "D"}
 #: Panel titles of the two learning curves.
 EXECUTED_TITLE = "executed rollouts (with exploration)"
 EVALUATED_TITLE = "mean policy, evaluated without exploration"
@@ -47,7 +49,7 @@ def _draw(
     ax: plt.Axes, curves: Sequence[CurveData], smooth: int, floor: float | None,
     ceiling: float | None,
 ) -> None:
-    for c in curves:
+    for i, c in enumerate(curves):
         v = np.asarray(c.values, dtype=float)
         mean, std = v.mean(axis=0), v.std(axis=0)
         x = np.arange(1, mean.size + 1, dtype=float) if c.x is None else np.asarray(c.x, dtype=float)
@@ -57,8 +59,14 @@ def _draw(
             std = np.convolve(std, kernel, mode="valid")
             x = x[smooth - 1:]  # each average is plotted at the last episode it covers
         colour = COLOURS.get(c.reward, None)
+        # Markers at staggered points (curve i starts i/n of the way into the spacing): curves
+        # that coincide show every marker, not only the one drawn last.
+        every = max(1, x.size // 10)
+        start = (i * every) // max(1, len(curves))
         (line,) = ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label,
-                          lw=1.6)
+                          lw=1.6, marker=MARKERS.get(c.reward, "x"), ms=4,
+                          markevery=(min(start, x.size - 1), every),
+                          markerfacecolor="none" if c.reuse else colour)
         colour = line.get_color()  # a reward without a colour of its own: the band follows its line
         low = mean - std if floor is None else np.maximum(mean - std, floor)
         high = mean + std if ceiling is None else np.minimum(mean + std, ceiling)
@@ -73,10 +81,11 @@ def plot_curves(
 ) -> list[Path]:
     """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
 
-    ``curves`` are the executed rollouts (smoothed over ``smooth`` episodes). With
-    ``evaluated`` (the mean policy's evaluations, each with its ``x``) a second panel shows
-    those, unsmoothed: they are already k episodes apart. ``floor`` and ``ceiling`` clip the
-    band (steps balanced lie in [0, the step cap]).
+    ``curves`` are the executed rollouts (smoothed over ``smooth`` episodes, said in the panel
+    title). With ``evaluated`` (the mean policy's evaluations, each with its ``x``) a second
+    panel shows those, unsmoothed: they are already k episodes apart. Bands are mean +- one
+    std as measured; ``floor`` and ``ceiling`` (default: none) would clip them, which hides how
+    skewed runs at the step cap are, so reports leave them off.
     """
     if evaluated:
         fig, (left, right) = plt.subplots(1, 2, figsize=(11.0, 4.2), sharey=True)
@@ -87,12 +96,14 @@ def plot_curves(
     left.set_xlabel("episodes")
     left.set_ylabel(ylabel)
     left.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
+    note = (f"; mean +- std, moving average over {smooth} episodes" if smooth > 1
+            else "; mean +- std, not smoothed")
     if right is None:
-        left.set_title(title)
+        left.set_title(title + note.replace(";", "\n", 1), fontsize=9)
     else:
-        left.set_title(EXECUTED_TITLE, fontsize=9)
+        left.set_title(EXECUTED_TITLE + note.replace("; ", "\n", 1), fontsize=9)
         _draw(right, evaluated, 1, floor, ceiling)
-        right.set_title(EVALUATED_TITLE, fontsize=9)
+        right.set_title(EVALUATED_TITLE + "\nmean +- std, not smoothed", fontsize=9)
         right.set_xlabel("episodes done")
         fig.suptitle(title)
     fig.tight_layout()

@@ -576,10 +576,9 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
                                np.array([r["eval_baseline_returns"] for r in rows], dtype=float),
                                x=np.asarray(rows[0]["eval_episodes"], dtype=float))
                      for name, rows in runs.items()]
-        # Eq. 8 returns lie in [-100 sqrt(2) x 600, 0]: the +- std band is clipped to that range.
+        # Bands unclipped: mean +- std as measured (the figure says so).
         plot_curves(data, out / "fig7a", title="Fig. 7a: transfer to the locked arm (A3 + A6)",
-                    ylabel="return (eq. 8)", floor=-100.0 * np.sqrt(2.0) * 600, ceiling=0.0,
-                    evaluated=evaluated)
+                    ylabel="return (eq. 8)", evaluated=evaluated)
         plot_fig7b(runs["soap"][0], out / "fig7b")
 
 
