@@ -190,3 +190,38 @@ def test_diagnostics_go_into_the_reward_config() -> None:
     from soaprl.objectives.reward import LinearReward
 
     assert LinearReward.from_dict(reward.to_dict()).config["diagnostics"] == d
+
+
+def test_fixed_budget_runs_its_steps_and_ignores_convergence() -> None:
+    problem = random_problem(np.random.default_rng(7))
+    cfg = ReirlConfig(solver="fixed", fixed_step=0.05, fixed_iter=37)
+    theta, report = solve_dual(problem, cfg)
+    assert report["iterations"] == 37 and report["reason"] == "fixed budget"
+    # The same steps by hand: theta += step * (f_hat - E_P[f] - eps sign(theta)).
+    ref = np.zeros(problem.f_hat.size)
+    for _ in range(37):
+        ref = ref + 0.05 * problem.gradient(ref)
+    np.testing.assert_allclose(theta, ref)
+    with pytest.raises(SoaprlError, match="solver"):
+        ReirlConfig(solver="newton")
+    with pytest.raises(SoaprlError, match="fixed_step"):
+        ReirlConfig(fixed_step=0.0)
+
+
+def test_leave_one_session_out_scores_and_picks_one_eps_for_every_seed() -> None:
+    from soaprl.objectives.reirl import ReirlLearner, heldout_log_likelihood, select_eps_scale
+
+    spec = small_spec()
+    seeds = [[make_session(np.random.default_rng(10 * s + i), spec) for i in range(2)] for s in range(2)]
+    # A huge eps learns w = 0: every held-out episode equally likely, ln(1 / episodes).
+    zero = heldout_log_likelihood(seeds[0], spec, ReirlLearner(ReirlConfig(eps_scale=1e6)))
+    assert zero == pytest.approx(np.log(1.0 / len(seeds[0][0].episodes)))
+    picked = select_eps_scale(seeds, spec, ReirlConfig(), scales=(0.0, 0.1, 1e6))
+    assert picked["scales"] == [0.0, 0.1, 1e6] and len(picked["scores"][0]) == 2
+    # Episodes drift towards the true goal and the last is best: a learned reward explains
+    # the held-out expert better than the zero reward does.
+    assert picked["chosen"] != 1e6
+    totals = [sum(r) for r in picked["scores"]]
+    assert max(totals) > totals[2]
+    with pytest.raises(SoaprlError, match="two sessions"):
+        heldout_log_likelihood(seeds[0][:1], spec, ReirlLearner())

@@ -55,6 +55,19 @@ further steps would only sharpen P, not change which samples it rests on. In a d
 maximum P settles only at convergence, where the residual test fires first. The reward
 metrics are scale-free, so only theta's direction matters.
 
+Fixed budget (``solver = "fixed"``): as published REIRL code runs it (e.g. the
+RelativeEntropyIRL classes of public IRL code bases: learning_rate = 0.01, max_iter = 100),
+``fixed_iter`` plain subgradient steps theta += ``fixed_step`` x (f_hat - E_P[f] - eps sign(theta))
+from theta = 0, no stopping test. In a dual without maximum this stops early on the ray, so P
+has not collapsed yet; its weights are whatever that budget reaches.
+
+Choosing eps from the teaching data alone (:func:`heldout_log_likelihood`,
+:func:`select_eps_scale`): leave one session out, learn from the others, and score how likely
+the left-out session's expert is among that session's episodes under P(zeta) proportional to
+exp(R(zeta)) (the model REIRL fits). A zero reward scores ln(1 / episodes); a scale whose reward
+explains held-out experts better scores higher. One scale for every teacher seed: the best
+summed over seeds.
+
 Diagnostics (``config["diagnostics"]`` of the reward, printed by ``learn-reward`` and
 ``inspect``): whether the primal is feasible, decided by a linear program (the smallest t >= 0
 such that some mixture P of the samples has |E_P[f] - f_hat| <= eps + t; feasible iff t = 0),
@@ -99,6 +112,13 @@ class ReirlConfig:
     p_tol: float = 1e-6
     """Stop when an iteration changes P over the samples by less than this in total
     variation (0 = never): past that point, in a dual without maximum, only |theta| grows."""
+    solver: str = "proximal"
+    """``proximal``: the ascent with stopping tests above; ``fixed``: ``fixed_iter`` plain
+    subgradient steps of size ``fixed_step``, no stopping test (as published REIRL code runs)."""
+    fixed_step: float = 0.01
+    """Step size of the ``fixed`` solver."""
+    fixed_iter: int = 100
+    """Iterations of the ``fixed`` solver."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.delta < 1.0:
@@ -109,6 +129,10 @@ class ReirlConfig:
             raise SoaprlError("REIRL needs max_iter >= 1, tol > 0, step_tol >= 0")
         if not self.p_tol >= 0:
             raise SoaprlError(f"REIRL p_tol must be >= 0, got {self.p_tol}")
+        if self.solver not in ("proximal", "fixed"):
+            raise SoaprlError(f"REIRL solver must be 'proximal' or 'fixed', got {self.solver!r}")
+        if not self.fixed_step > 0 or self.fixed_iter < 1:
+            raise SoaprlError("REIRL needs fixed_step > 0 and fixed_iter >= 1")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -156,8 +180,45 @@ class ReirlProblem:
         return float(max(np.max(np.sum(centred * centred, axis=1)), 1e-300))
 
 
+def solve_fixed(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, dict[str, Any]]:
+    """``fixed_iter`` subgradient steps of ``fixed_step`` from 0, no stopping test; theta, a report."""
+    theta = np.zeros(problem.f_hat.shape[0])
+    _, g, p = problem.smooth(theta)
+    r0 = float(np.linalg.norm(problem.residual(theta, g)))
+    ess = [effective_sample_size(p)]
+    for _ in range(config.fixed_iter):
+        theta = theta + config.fixed_step * (g - problem.eps * np.sign(theta))
+        _, g, p = problem.smooth(theta)
+        ess.append(effective_sample_size(p))
+    return theta, _report(problem, theta, "fixed budget", config.fixed_iter, g, r0, config.fixed_step, ess)
+
+
+def _report(problem: ReirlProblem, theta: np.ndarray, reason: str, it: int, g: np.ndarray, r0: float,
+            step: float, ess: list[float]) -> dict[str, Any]:
+    scores = problem.samples @ theta
+    return {
+        "reason": reason,
+        "iterations": it,
+        "subgradient_norm": float(np.linalg.norm(problem.residual(theta, g))),
+        "initial_subgradient_norm": r0,
+        "dual_value": problem.value(theta),
+        "step": step,
+        "theta_norm": float(np.linalg.norm(theta)),
+        "nonzero": int(np.count_nonzero(theta)),
+        # How many samples P really rests on: 1 means it collapsed onto the best sample.
+        "effective_samples": ess[-1],
+        "expert_margin": float(problem.f_hat @ theta - scores.max()),
+        "ess_trace": thin_trace(ess),
+    }
+
+
 def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, dict[str, Any]]:
-    """Maximize the dual by proximal ascent (see the module docstring); theta and a report."""
+    """Maximize the dual by proximal ascent (see the module docstring); theta and a report.
+
+    With ``config.solver == "fixed"``: :func:`solve_fixed` instead.
+    """
+    if config.solver == "fixed":
+        return solve_fixed(problem, config)
     theta = np.zeros(problem.f_hat.shape[0])
     step = 1.0 / problem.lipschitz()
     _, g, p = problem.smooth(theta)
@@ -180,23 +241,7 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
             reason = "settled"
         elif moved <= config.step_tol * (1.0 + float(np.linalg.norm(theta))):
             reason = "stalled"
-    _, _, p = problem.smooth(theta)
-    scores = problem.samples @ theta
-    report = {
-        "reason": reason,
-        "iterations": it,
-        "subgradient_norm": norm,
-        "initial_subgradient_norm": r0,
-        "dual_value": problem.value(theta),
-        "step": step,
-        "theta_norm": float(np.linalg.norm(theta)),
-        "nonzero": int(np.count_nonzero(theta)),
-        # How many samples P really rests on: 1 means it collapsed onto the best sample.
-        "effective_samples": ess[-1],
-        "expert_margin": float(problem.f_hat @ theta - scores.max()),
-        "ess_trace": thin_trace(ess),
-    }
-    return theta, report
+    return theta, _report(problem, theta, reason, it, g, r0, step, ess)
 
 
 def effective_sample_size(p: np.ndarray) -> float:
@@ -360,3 +405,43 @@ class ReirlpLearner(ReirlLearner):
 
     name = "reirlp"
     use_preferences = True
+
+
+#: The eps scales a study sweeps (x the derived Hoeffding bound; one value for every seed).
+EPS_SCALES = (0.0, 0.03, 0.1, 0.25, 0.5, 1.0)
+
+
+def heldout_log_likelihood(sessions: Sequence[Session], spec: RBFSpec, learner: ReirlLearner) -> float:
+    """Mean over sessions of ln P(left-out expert) among its session's episodes (teaching data only).
+
+    Leave session i out, learn from the rest, and score P(zeta) proportional to exp(R(zeta))
+    over session i's episodes (its samples and its expert, R the learned return). A zero
+    reward scores ln(1 / episodes). Needs at least two sessions.
+    """
+    if len(sessions) < 2:
+        raise SoaprlError("leave-one-session-out needs at least two sessions")
+    scores = []
+    for i, held in enumerate(sessions):
+        reward = learner.learn([s for j, s in enumerate(sessions) if j != i], spec)
+        returns = np.array([reward.episode_return(ep.states) for ep in held.episodes])
+        scores.append(float(returns[-1] - logsumexp(returns)))
+    return float(np.mean(scores))
+
+
+def select_eps_scale(
+    sessions_by_seed: Sequence[Sequence[Session]], spec: RBFSpec, config: ReirlConfig,
+    use_preferences: bool = False, scales: Sequence[float] = EPS_SCALES,
+) -> dict[str, Any]:
+    """The eps scale the teaching data picks, one for every seed: the best summed held-out score.
+
+    Returns ``{"scales": [...], "scores": [[per seed] per scale], "chosen": scale}``; ties go to
+    the larger scale (the sparser reward).
+    """
+    from dataclasses import replace
+
+    cls = ReirlpLearner if use_preferences else ReirlLearner
+    table = [[heldout_log_likelihood(s, spec, cls(replace(config, eps_scale=float(k))))
+              for s in sessions_by_seed] for k in scales]
+    totals = [float(np.sum(row)) for row in table]
+    best = max(range(len(scales)), key=lambda i: (round(totals[i], 12), scales[i]))
+    return {"scales": [float(k) for k in scales], "scores": table, "chosen": float(scales[best])}
