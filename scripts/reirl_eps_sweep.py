@@ -38,6 +38,7 @@ from soaprl.objectives.reirl import (
     ReirlProblem,
     build_problem,
     effective_sample_size,
+    eps_horizon_and_experts,
     heldout_log_likelihood,
     primal_feasibility,
     solve_dual,
@@ -48,17 +49,18 @@ from soaprl.trajectory import Session
 
 
 def absorbing_problem(problem: ReirlProblem, sessions: list[Session], t_ref: int,
-                      horizon: int) -> ReirlProblem:
+                      horizon: int, config: ReirlConfig) -> ReirlProblem:
     """The problem with one more feature: each episode's padded count (horizon - T) / T_ref.
 
     The samples are every episode but each session's last, the experts the last ones, in the
-    order :func:`soaprl.objectives.reirl.build_problem` stacks them; eps of the new feature
-    is the Hoeffding bound's form for a per-step feature in [0, 1] (mean of the others' ratio).
+    order :func:`soaprl.objectives.reirl.build_problem` stacks them; eps of the new feature is
+    the same Hoeffding bound for a per-step feature in [0, 1], with the same scale.
     """
     pad = [[(horizon - ep.length) / t_ref for ep in s.episodes] for s in sessions]
     samples_pad = np.concatenate([np.asarray(p[:-1]) for p in pad])
     expert_pad = float(np.mean([p[-1] for p in pad]))
-    eps_pad = float(problem.eps.max()) if problem.eps.size else 0.0
+    h, n = eps_horizon_and_experts(sessions)
+    eps_pad = config.eps_scale * h * float(np.sqrt(-np.log(1.0 - config.delta) / (2.0 * n))) / t_ref
     return ReirlProblem(np.column_stack([problem.samples, samples_pad]), problem.log_q,
                         np.append(problem.f_hat, expert_pad), np.append(problem.eps, eps_pad))
 
@@ -76,15 +78,22 @@ def one_seed(sessions: list[Session], spec: Any, config: ReirlConfig,
     for name, prefs in (("reirl", False), ("reirlp", True)):
         problem, t_ref = build_problem(sessions, spec, config, prefs)
         if absorbing:
-            problem = absorbing_problem(problem, sessions, t_ref, absorbing)
+            problem = absorbing_problem(problem, sessions, t_ref, absorbing, config)
         theta, report = solve_dual(problem, config)
         thetas[name] = theta
-        p = np.exp(problem.log_q + problem.samples @ theta)
+        _, _, p = problem.smooth(theta)
+        hull = primal_feasibility(problem)
         out[name] = {"nonzero": int(np.count_nonzero(theta)), "theta_norm": float(np.linalg.norm(theta)),
-                     "ess": effective_sample_size(p / p.sum()), "n_samples": int(problem.samples.shape[0]),
+                     "ess": effective_sample_size(p), "n_samples": int(problem.samples.shape[0]),
                      "iterations": report["iterations"], "stop": report["reason"],
-                     "feasible": primal_feasibility(problem)["primal_feasible"],
+                     "feasible": hull["primal_feasible"], "hull_gap": hull["hull_gap"],
                      "eps_mean": float(problem.eps.mean())}
+        if absorbing:
+            # The padded count of the closest sample against the expert's (0 when it ran to H)
+            # and eps: the hull reaches the expert in that feature only if it is within eps.
+            out[name]["absorbing"] = {"expert": float(problem.f_hat[-1]),
+                                      "closest_sample": float(problem.samples[:, -1].min()),
+                                      "eps": float(problem.eps[-1])}
     out["cosine"] = _cos(thetas["reirl"], thetas["reirlp"])
     return out
 
@@ -130,7 +139,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {label} | {args.dirs[i].name.split('-seed')[-1][:1]} | {a['eps_mean']:.3g} | "
                   f"{a['nonzero']}, {a['theta_norm']:.3g}, {a['ess']:.2f}/{a['n_samples']} | "
                   f"{b['nonzero']}, {b['theta_norm']:.3g}, {b['ess']:.2f}/{b['n_samples']} | {cos} | "
-                  f"{a['feasible']}/{b['feasible']} | {held_s} |")
+                  f"{a['feasible']}/{b['feasible']} ({a['hull_gap']:.3g}) | {held_s} |")
+            if "absorbing" in a and i == 0 and label.endswith(" 1"):
+                print(f"<!-- absorbing feature, seed 0: {a['absorbing']} -->")
         rows[label] = per
     chosen = {}
     if not args.no_heldout and not args.absorbing:
