@@ -36,6 +36,8 @@ nav:
 # The reproductions' raw files.
 exclude_docs: |
   results/*/teaching/
+  results/reirl-eps/
+  results/plateau/
 
 validation:
   omitted_files: warn

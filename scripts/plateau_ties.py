@@ -35,6 +35,8 @@ def count_ties(config: TrainConfig, run: int) -> dict[str, Any]:
     c = {"better": 0, "tie": 0, "rejected": 0, "capped_all_capped": 0, "capped_admitted": 0,
          "capped_rejected": 0, "capped_rollouts": 0}
     capped_memory: dict[int, bool] = {}
+    deficits: list[float] = []
+    lo, hi = np.inf, -np.inf
     for episode in range(config.episodes):
         theta = search.mean.copy() if config.start_rolled_out and episode == 0 else search.ask(rng)
         out = rollout.run(theta)
@@ -43,6 +45,7 @@ def count_ties(config: TrainConfig, run: int) -> dict[str, Any]:
         full = len(memory) >= power.config.n_best
         capped = out.steps >= cap
         c["capped_rollouts"] += int(capped)
+        lo, hi = min(lo, out.ret), max(hi, out.ret)
         if full:
             worst = memory[0][0]
             kind = "better" if out.ret > worst else "tie" if out.ret == worst else "rejected"
@@ -51,9 +54,12 @@ def count_ties(config: TrainConfig, run: int) -> dict[str, Any]:
             if capped and all_capped:
                 c["capped_all_capped"] += 1
                 c["capped_admitted" if kind != "rejected" else "capped_rejected"] += 1
+                if kind == "rejected" and hi > lo:
+                    # How far below the worst kept, relative to the run's return range so far.
+                    deficits.append(float((worst - out.ret) / (hi - lo)))
         capped_memory[power._count] = capped
         search.tell(theta, out.ret, out.terminated)
-    return c
+    return {**c, "deficits": deficits}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,17 +82,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scenario {args.scenario}, {args.runs} runs x {args.episodes} episodes, PoWER from scratch; "
           "counts over tells with a full memory")
     print("| reward | strictly better | exact tie | rejected | capped rollouts | capped, memory all capped: "
-          "admitted / rejected |")
-    print("|---|---|---|---|---|---|")
+          "admitted / rejected | rejected capped: deficit / return range, median (90th pct) |")
+    print("|---|---|---|---|---|---|---|")
     for name, reward in rewards.items():
         cfg = TrainConfig(task="cartpole", scenario=args.scenario, reward=reward, reward_name=name,
                           method="power", episodes=args.episodes, eval_every=args.episodes, seed=0)
-        total: dict[str, int] = {}
+        total: dict[str, Any] = {}
         for run in range(args.runs):
             for k, v in count_ties(cfg, run).items():
-                total[k] = total.get(k, 0) + v
+                total[k] = total.get(k, 0 if k != "deficits" else []) + v
         print(f"| {name} | {total['better']} | {total['tie']} | {total['rejected']} | "
-              f"{total['capped_rollouts']} | {total['capped_admitted']} / {total['capped_rejected']} |")
+              f"{total['capped_rollouts']} | {total['capped_admitted']} / {total['capped_rejected']} | "
+              + (f"{np.median(d):.2g} ({np.percentile(d, 90):.2g})" if (d := total["deficits"]) else "-")
+              + " |")
     return 0
 
 
