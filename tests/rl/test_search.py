@@ -255,3 +255,45 @@ def test_cem_with_every_return_tied_refits_to_the_first_samples() -> None:
             cem.tell(theta, 100.0)
         np.testing.assert_allclose(cem.mean, np.mean(batch[:3], axis=0))
         assert not np.allclose(cem.mean, before)
+
+
+def test_cap_ties_treat_every_capped_rollout_alike() -> None:
+    from soaprl.rl.search import Power, PowerConfig
+
+    cfg = PowerConfig(n_best=3, cap_ties=True)
+    plain = PowerConfig(n_best=3)
+    searches = {"cap": Power(np.zeros(2), cfg), "plain": Power(np.zeros(2), plain)}
+    # One failure, then three capped rollouts with high learned returns fill the memory.
+    for s in searches.values():
+        s.tell(np.array([9.0, 9.0]), -5.0, terminated=True)
+        for k, ret in enumerate((10.0, 11.0, 12.0)):
+            s.tell(np.array([float(k), 0.0]), ret, terminated=False)
+        # A capped rollout with a lower learned return: the plain rule drops it, cap_ties
+        # replaces the oldest kept rollout (the one with return 10) with it.
+        s.tell(np.array([0.0, 7.0]), 3.0, terminated=False)
+    kept = {name: sorted(m[0] for m in s._memory) for name, s in searches.items()}
+    assert kept["plain"] == [10.0, 11.0, 12.0]
+    assert kept["cap"] == [3.0, 11.0, 12.0]
+    # A failed rollout is judged on its return as before.
+    searches["cap"].tell(np.array([0.0, 0.0]), 1.0, terminated=True)
+    assert sorted(m[0] for m in searches["cap"]._memory) == [3.0, 11.0, 12.0]
+
+
+def test_cap_ties_change_nothing_without_a_failure_or_for_equal_capped_returns() -> None:
+    from soaprl.rl.search import Power, PowerConfig
+
+    rng = np.random.default_rng(0)
+    # Fixed-duration episodes (never terminated, returns all different), and a baseline's
+    # runs (failures below the cap, every rollout at the cap returning exactly 5000).
+    fixed = [(float(rng.normal()), False) for _ in range(40)]
+    capped = [(float(n), True) for n in rng.integers(10, 4000, 8)]
+    capped += [(5000.0, False) if rng.random() < 0.7 else (float(rng.integers(10, 4000)), True)
+               for _ in range(60)]
+    for tells in (fixed, capped):
+        a = Power(np.zeros(3), PowerConfig(n_best=4))
+        b = Power(np.zeros(3), PowerConfig(n_best=4, cap_ties=True))
+        for ret, term in tells:
+            theta = rng.normal(size=3)
+            a.tell(theta, ret, term)
+            b.tell(theta, ret, term)
+            np.testing.assert_array_equal(a.mean, b.mean)

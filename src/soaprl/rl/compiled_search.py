@@ -49,6 +49,8 @@ def config_row(method: str, options: dict[str, Any], patience: int, tol: float) 
     row[PATIENCE] = patience
     row[TOL] = tol
     if method == "power":
+        if options.get("cap_ties"):
+            raise SoaprlError("PoWER's cap_ties has no compiled mirror yet; run without the lane batch")
         row[METHOD] = POWER
         row[SIGMA0] = options["sigma"]
         row[SIGMA_MIN] = options["sigma_min"]

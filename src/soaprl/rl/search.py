@@ -92,6 +92,13 @@ class PowerConfig:
     """Return transform to non-negative weights: ``exp`` or ``shift``."""
     beta: float = 3.0
     """Sharpness of the ``exp`` transform."""
+    cap_ties: bool = False
+    """Ties judged on the step cap, for every reward alike (issue 18): once the run has seen
+    a failed rollout and every kept rollout ran to the cap, a rollout that also ran to the
+    cap replaces the oldest kept one, whatever its return. The baseline's capped returns tie
+    exactly, so this is what the plain rule already does for it; a learned reward gives capped
+    rollouts different returns and, without this, its mean freezes among them. No compiled
+    mirror yet: the lane-batched path refuses it."""
 
     def __post_init__(self) -> None:
         if not (self.sigma > 0 and self.sigma_min > 0 and 0 < self.sigma_decay <= 1):
@@ -132,18 +139,33 @@ class Power(_GaussianSearch):
         # The index also keeps the heap from ever comparing arrays.
         self._memory: list[tuple[float, int, np.ndarray]] = []
         self._count = 0
+        # cap_ties: arrival index -> ran to the cap (not terminated); a failure seen yet.
+        self._capped: dict[int, bool] = {}
+        self._failed = False
 
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
         """Keep the rollout if it ranks among the best, then re-average and adapt sigma."""
         cfg = self.config
         item = (float(ret), self._count, np.asarray(theta, dtype=np.float64))
         self._count += 1
+        if cfg.cap_ties:
+            self._capped[item[1]] = not terminated
+            self._failed = self._failed or bool(terminated)
         if len(self._memory) < cfg.n_best:
             heapq.heappush(self._memory, item)
+        elif cfg.cap_ties and self._failed and not terminated and all(
+                self._capped[m[1]] for m in self._memory):
+            # Every kept rollout and this one ran to the cap: a tie on the task's own terms;
+            # the oldest goes, as among the baseline's equal capped returns.
+            oldest = min(range(len(self._memory)), key=lambda i: self._memory[i][1])
+            self._memory[oldest] = item
+            heapq.heapify(self._memory)
         elif item[0] >= self._memory[0][0]:
             # >=, not >: a tie with the worst kept must get in, or capped returns freeze
             # the mean (see the class docstring).
             heapq.heapreplace(self._memory, item)
+        if cfg.cap_ties:
+            self._capped = {m[1]: self._capped[m[1]] for m in self._memory}
         returns = np.array([m[0] for m in self._memory])
         thetas = np.stack([m[2] for m in self._memory])
         u = return_weights(returns, cfg.transform, cfg.beta)
