@@ -21,7 +21,8 @@ from tests.rl.helpers import lqr_theta
 
 #: Engine version -> fingerprint of :func:`reference_outputs`.
 FINGERPRINTS = {
-    2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",
+    2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",  # without the capped case
+    3: "81f80831df598a5133d73258ce0479ac1b54294ec4b36cb1c221824df051921d",
 }
 
 
@@ -46,6 +47,13 @@ def reference_outputs() -> dict[str, list[float]]:
         out[f"cartpole-{name}-returns"] = _round(run.returns)
         out[f"cartpole-{name}-theta"] = _round(run.final_theta[:16])
         out[f"cartpole-{name}-lqr"] = _round(make_rollout(config).run(lqr_theta()).ret)
+    # A learned reward from a policy that mostly reaches the cap (300 steps): PoWER's memory
+    # fills with capped rollouts, where the tie rule decides (engine 3).
+    capped = TrainConfig(reward=reward.to_dict(), reward_name="learned", episodes=80, eval_every=20,
+                         max_steps=300, seed=3, init_theta=tuple(lqr_theta()), search={"sigma": 1.0})
+    run = run_training(capped, 0)
+    out["cartpole-learned-capped-steps"] = _round(run.steps)
+    out["cartpole-learned-capped-theta"] = _round(run.final_theta[:16])
     vs = TrainConfig(task="visual-servo", scenario="locked-arm", episodes=12, eval_every=6, seed=1)
     run = run_training(vs, 0)
     out["visual-servo-env-returns"] = _round(run.env_returns)

@@ -10,5 +10,7 @@ policy search, a teaching run) to this number: changing the numbers without bump
 """
 
 #: History: 1 = soaprl 0.1.0; 2 = PoWER's memory admits ties (capped returns no longer freeze
-#: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)).
-ENGINE_VERSION = 2
+#: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)); 3 = PoWER's
+#: ties judged on the step cap for every reward (``PowerConfig.cap_ties``: a learned reward's
+#: capped rollouts tie as the baseline's do; the baseline's numbers are unchanged).
+ENGINE_VERSION = 3

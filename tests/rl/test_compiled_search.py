@@ -45,6 +45,24 @@ def test_power_with_ties_capped_returns_and_restarts(transform: str) -> None:
         np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("cap_ties", [False, True])
+def test_power_ties_on_the_cap_for_a_learned_reward(cap_ties: bool) -> None:
+    rng = np.random.default_rng(3)
+    # A learned reward: failures with low returns, then capped rollouts whose returns all
+    # differ (no exact tie), a restart in the middle, then capped and failed mixed.
+    returns = np.concatenate([rng.random(20), 10.0 + rng.random(60), rng.random(10), 10.0 + rng.random(60)])
+    failed = np.concatenate([np.ones(20, bool), np.zeros(60, bool), np.ones(10, bool), rng.random(60) < 0.3])
+    means = _drive("power", {"n_best": 4, "cap_ties": cap_ties}, returns, failed,
+                   RestartConfig(patience=15, tol=0.5))
+    for a, b, sa, sb in means:
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-12)
+    if cap_ties:
+        plain = _drive("power", {"n_best": 4, "cap_ties": False}, returns, failed,
+                       RestartConfig(patience=15, tol=0.5))
+        assert not np.allclose(means[-1][0], plain[-1][0])  # the rule does change a learned reward's run
+
+
 def test_cem_is_bit_identical_including_ties_and_restarts() -> None:
     rng = np.random.default_rng(3)
     returns = np.concatenate([rng.integers(0, 3, 80).astype(float), np.full(200, 7.0)])

@@ -32,13 +32,13 @@ from numba import njit
 from soaprl.errors import SoaprlError
 
 #: Per-run scalars in ``st``.
-ST_FIELDS = ("best", "worst", "best_failed", "restarts", "arrivals", "kept", "hist_len")
-BEST, WORST, BEST_FAILED, RESTARTS, ARRIVALS, KEPT, HIST_LEN = range(len(ST_FIELDS))
+ST_FIELDS = ("best", "worst", "best_failed", "restarts", "arrivals", "kept", "hist_len", "seen_failure")
+BEST, WORST, BEST_FAILED, RESTARTS, ARRIVALS, KEPT, HIST_LEN, SEEN_FAILURE = range(len(ST_FIELDS))
 #: Per-run settings in ``cfg``.
 CFG_FIELDS = ("method", "sigma0", "sigma_min", "sigma_decay", "adapt", "n_best", "transform",
-              "beta", "population", "n_elite", "smoothing", "patience", "tol")
+              "beta", "population", "n_elite", "smoothing", "patience", "tol", "cap_ties")
 (METHOD, SIGMA0, SIGMA_MIN, SIGMA_DECAY, ADAPT, N_BEST, TRANSFORM, BETA, POPULATION, N_ELITE,
- SMOOTHING, PATIENCE, TOL) = range(len(CFG_FIELDS))
+ SMOOTHING, PATIENCE, TOL, CAP_TIES) = range(len(CFG_FIELDS))
 POWER = 0.0
 CEM = 1.0
 
@@ -49,9 +49,8 @@ def config_row(method: str, options: dict[str, Any], patience: int, tol: float) 
     row[PATIENCE] = patience
     row[TOL] = tol
     if method == "power":
-        if options.get("cap_ties"):
-            raise SoaprlError("PoWER's cap_ties has no compiled mirror yet; run without the lane batch")
         row[METHOD] = POWER
+        row[CAP_TIES] = 1.0 if options.get("cap_ties") else 0.0
         row[SIGMA0] = options["sigma"]
         row[SIGMA_MIN] = options["sigma_min"]
         row[SIGMA_DECAY] = options["sigma_decay"]
@@ -93,6 +92,7 @@ def start(r, cfg, theta0, mean, sigma, st, hist):  # noqa: ANN001
     st[r, ARRIVALS] = 0.0
     st[r, KEPT] = 0.0
     st[r, HIST_LEN] = 0.0
+    st[r, SEEN_FAILURE] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,17 +103,33 @@ def ask(r, mean, sigma, noise, out):  # noqa: ANN001
 
 
 @njit(cache=True, error_model="numpy")
-def _power_tell(r, theta, ret, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival, st, u):  # noqa: ANN001
+def _power_tell(r, theta, ret, terminated, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival, st,  # noqa: ANN001
+                u):
     n = mean.shape[1]
     n_best = int(cfg[r, N_BEST])
     arrival = st[r, ARRIVALS]
     st[r, ARRIVALS] = arrival + 1.0
     kept = int(st[r, KEPT])
     slot = -1
+    # cap_ties (Power's docstring): an entry that ran to the cap is stored with arrival + 0.5
+    # (arrivals are distinct integers, so their order, which the rules compare, is unchanged).
+    cap_ties = cfg[r, CAP_TIES] > 0.0
+    if cap_ties and terminated:
+        st[r, SEEN_FAILURE] = 1.0
+    all_capped = cap_ties and st[r, SEEN_FAILURE] > 0.0 and not terminated and kept >= n_best
+    if all_capped:
+        for i in range(kept):
+            if mem_arrival[r, i] == math.floor(mem_arrival[r, i]):
+                all_capped = False
     if kept < n_best:
         slot = kept
         kept += 1
         st[r, KEPT] = kept
+    elif all_capped:
+        slot = 0
+        for i in range(1, kept):
+            if mem_arrival[r, i] < mem_arrival[r, slot]:
+                slot = i
     else:
         # The worst kept and, among tied worst, the oldest (the heap root of Power).
         worst = 0
@@ -126,7 +142,7 @@ def _power_tell(r, theta, ret, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival
             slot = worst
     if slot >= 0:
         mem_ret[r, slot] = ret
-        mem_arrival[r, slot] = arrival
+        mem_arrival[r, slot] = arrival + (0.5 if cap_ties and not terminated else 0.0)
         for k in range(n):
             mem_theta[r, slot, k] = theta[k]
     # return_weights, then u / u.sum()
@@ -220,7 +236,7 @@ def tell(r, theta, ret, terminated, cfg, theta0, mean, sigma, mem_theta, mem_ret
     Returns True when the run restarted.
     """
     if cfg[r, METHOD] == POWER:
-        _power_tell(r, theta, ret, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival, st, work)
+        _power_tell(r, theta, ret, terminated, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival, st, work)
     else:
         order = np.empty(work.shape[0], dtype=np.int64)
         _cem_tell(r, theta, ret, cfg, mean, sigma, mem_theta, mem_ret, mem_arrival, st, order)

@@ -92,13 +92,14 @@ class PowerConfig:
     """Return transform to non-negative weights: ``exp`` or ``shift``."""
     beta: float = 3.0
     """Sharpness of the ``exp`` transform."""
-    cap_ties: bool = False
-    """Ties judged on the step cap, for every reward alike (issue 18): once the run has seen
-    a failed rollout and every kept rollout ran to the cap, a rollout that also ran to the
-    cap replaces the oldest kept one, whatever its return. The baseline's capped returns tie
-    exactly, so this is what the plain rule already does for it; a learned reward gives capped
-    rollouts different returns and, without this, its mean freezes among them. No compiled
-    mirror yet: the lane-batched path refuses it."""
+    cap_ties: bool = True
+    """Ties judged on the step cap, for every reward alike (issue 18; engine 3): once the run
+    has seen a failed (terminated) rollout and every kept rollout ran to the cap, a rollout
+    that also ran to the cap replaces the oldest kept one, whatever its return. The baseline's
+    capped returns tie exactly, so this is what the plain rule already does for it (its numbers
+    are unchanged); a learned reward gives capped rollouts different returns and, under the
+    plain rule (False), its mean freezes among them (docs/claims.md). Tasks whose episodes
+    never fail (fixed duration) are unchanged."""
 
     def __post_init__(self) -> None:
         if not (self.sigma > 0 and self.sigma_min > 0 and 0 < self.sigma_decay <= 1):
@@ -121,7 +122,10 @@ class Power(_GaussianSearch):
     - ``ret > W`` or ``ret == W`` (exact float equality): the rollout replaces the kept entry
       with return W, and among several entries with return W the one with the smallest
       arrival index (the oldest);
-    - ``ret < W``: the rollout is discarded.
+    - ``ret < W``: the rollout is discarded;
+    - except with ``cap_ties`` (:class:`PowerConfig`): once any told rollout was terminated,
+      a rollout that was not (it ran to the cap) replaces the kept entry with the smallest
+      arrival index when every kept entry also ran to the cap, whatever the returns.
 
     Then u = :func:`return_weights` of the kept returns, normalized to sum 1, and the mean is
     sum_i u_i theta_i over the kept entries (in any order: it is a sum). Admitting ties is
