@@ -260,8 +260,8 @@ def test_cem_with_every_return_tied_refits_to_the_first_samples() -> None:
 def test_cap_ties_treat_every_capped_rollout_alike() -> None:
     from soaprl.rl.search import Power, PowerConfig
 
-    cfg = PowerConfig(n_best=3, cap_ties=True)
-    plain = PowerConfig(n_best=3)
+    cfg = PowerConfig(n_best=3)  # cap_ties is the default (engine 3)
+    plain = PowerConfig(n_best=3, cap_ties=False)
     searches = {"cap": Power(np.zeros(2), cfg), "plain": Power(np.zeros(2), plain)}
     # One failure, then three capped rollouts with high learned returns fill the memory.
     for s in searches.values():
@@ -290,7 +290,7 @@ def test_cap_ties_change_nothing_without_a_failure_or_for_equal_capped_returns()
     capped += [(5000.0, False) if rng.random() < 0.7 else (float(rng.integers(10, 4000)), True)
                for _ in range(60)]
     for tells in (fixed, capped):
-        a = Power(np.zeros(3), PowerConfig(n_best=4))
+        a = Power(np.zeros(3), PowerConfig(n_best=4, cap_ties=False))
         b = Power(np.zeros(3), PowerConfig(n_best=4, cap_ties=True))
         for ret, term in tells:
             theta = rng.normal(size=3)
