@@ -79,10 +79,15 @@ class VisualServoExperiment:
         return asdict(self)
 
 
+#: REIRL's and REIRLp's eps, x the derived Hoeffding bound, one value for every seed: the scale
+#: leave-one-session-out picks from the full study's taught sessions (docs/claims.md: at the
+#: bound itself both learn w = 0 on every seed).
+SELECTED_LEARNERS: dict[str, Any] = {"reirl": {"eps_scale": 0.03}, "reirlp": {"eps_scale": 0.03}}
 #: The full and quick settings (the built-in configs configs/visual-servo-paper[-quick].toml hold
 #: the same; tests check they agree).
-FULL = VisualServoExperiment()
-QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5)
+FULL = VisualServoExperiment(learners=SELECTED_LEARNERS)
+QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5,
+                              learners=SELECTED_LEARNERS)
 
 
 # --- jobs: the generic teaching and training jobs, and their results as the analysis reads them ---
