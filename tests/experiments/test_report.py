@@ -208,3 +208,20 @@ def test_variants_are_counted_apart_from_the_papers_claims() -> None:
     assert c["paper"] == {**c["paper"], "distinct": 2, "checks": 3, "executed": 1}
     assert c["variants"] == {"checks": 2, "executed": 2, "evaluated": 2}
     assert c["checks"]["all"] == 5
+
+
+def test_the_teaching_table_says_when_reirl_equals_reirlp(tmp_path) -> None:
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.tasks.cartpole.features import cartpole_reward_features
+
+    spec = cartpole_reward_features()
+    w = np.random.default_rng(0).normal(size=spec.n_features)
+    for name, v in (("reirl", w), ("reirlp", 2.0 * w)):
+        LinearReward(spec, v, "cartpole", method=name).save(tmp_path / f"reward-{name}.json")
+    res = _result()
+    teaching = {0: {**res.teaching[0], "dir": str(tmp_path),
+                    "rewards": {"reirl": "reward-reirl.json", "reirlp": "reward-reirlp.json"}}}
+    res = ExperimentResult(config=res.config, curves=res.curves, teaching=teaching)
+    write_report([res], tmp_path / "out", title="T", seconds=1.0, backend="local")
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "11 it. | - | 1.00000 |" in report and "**REIRL = REIRLp on every seed**" in report

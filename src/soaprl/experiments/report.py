@@ -376,16 +376,43 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
     lines = ["## Teaching stage", "",
              "REIRL / REIRLp: is the primal feasible (experts within epsilon of the samples' hull; "
              "docs/objectives.md), and the effective sample size of the sample weights at the end of "
-             "the ascent (1 = collapsed onto one sample) after how many iterations.", "",
-             "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 | REIRL | REIRLp |",
-             "|---|---|---|---|---|---|"]
+             "the ascent (1 = collapsed onto one sample) after how many iterations; the cosine between "
+             "REIRL's and REIRLp's weights (1: the preference prior changed nothing).", "",
+             "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 | REIRL | REIRLp | cosine |",
+             "|---|---|---|---|---|---|---|"]
+    cosines = []
     for seed, t in sorted(result.teaching.items()):
         eps = t["episodes"]
         solved = "yes" if all(t["solved"]) else "no"
         diag = t.get("reward_diagnostics") or {}
         cells = [_diagnostics_cell(diag.get(name)) for name in ("reirl", "reirlp")]
-        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} |")
+        cos = _reirl_cosine(t)
+        cosines.append(cos)
+        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} | "
+                     f"{'-' if cos is None else f'{cos:.5f}'} |")
+    if cosines and all(c is not None and c >= 0.99 for c in cosines):
+        lines += ["", "**REIRL = REIRLp on every seed** (cosine >= 0.99). From the data above: the primal "
+                  "is infeasible, so the ascent has no maximum and the sample weights collapse onto the "
+                  "sample closest to the experts (ESS -> 1); REIRLp's reference distribution Q then "
+                  "multiplies one weight and drops out of the gradient. The experts are the only "
+                  "episodes at the step cap; no eps up to the bound, nor an absorbing end, brings them "
+                  "into the samples' hull (docs/claims.md, scripts/reirl_eps_sweep.py)."]
     return [*lines, ""]
+
+
+def _reirl_cosine(teaching: dict[str, Any]) -> float | None:
+    """Cosine between the REIRL and REIRLp rewards of a teaching stage (None: not on disk / zero)."""
+    from soaprl.objectives.reward import LinearReward
+
+    files = teaching.get("rewards") or {}
+    if "dir" not in teaching or "reirl" not in files or "reirlp" not in files:
+        return None
+    try:
+        a, b = (LinearReward.load(Path(teaching["dir"]) / files[n]).effective_w for n in ("reirl", "reirlp"))
+    except (OSError, SoaprlError):
+        return None
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    return float(a @ b / (na * nb)) if na > 0 and nb > 0 else None
 
 
 def _diagnostics_cell(d: Any) -> str:
