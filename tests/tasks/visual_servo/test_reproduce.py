@@ -54,11 +54,12 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     for name in ("report.md", "summary.json", "fig6.png", "fig6.svg", "fig7a.png", "fig7a.svg",
                  "fig7b.png", "fig7b.svg"):
         assert (tmp_path / "one" / name).is_file(), name
-    assert one["claims"] == 4 and 0 <= one["claims_reproduced"] <= 4 and one["seconds"] > 0
+    # Fig. 6: centre and valleys; Fig. 7a: highest return, dip; Fig. 7b: tracking.
+    assert one["claims"] == 5 and 0 <= one["claims_reproduced"] <= 5 and one["seconds"] > 0
     report = (tmp_path / "one" / "report.md").read_text()
-    assert f"**{one['claims_reproduced']} of 4 claims reproduced on the executed episodes" in report
+    assert f"**{one['claims_reproduced']} of 5 claims reproduced on the executed episodes" in report
     claim_lines = [ln for ln in report.splitlines() if ln.startswith("- **") and "reproduced" in ln[:40]]
-    assert len(claim_lines) == 4 and "| SOAP |" in report
+    assert len(claim_lines) == 5 and "| SOAP |" in report
     # Fig. 7a's claims are checked on both curves; Fig. 6 (the reward) and 7b (executed episodes
     # scored by both rewards, as the paper describes it) on one.
     both = {c["text"]: c["reproduced_evaluated"] for c in one["analysis"]["claims"]}
