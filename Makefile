@@ -6,7 +6,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.venv/numba-cache
 
-.PHONY: setup demo test bench lint docs clean
+.PHONY: setup demo test bench lint docs clean rerun
 
 setup: $(STAMP)
 
@@ -34,6 +34,29 @@ lint: setup
 # The documentation site, into site/; --strict: a broken link or reference fails the build.
 docs: setup
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict -d site
+
+# Issue 18's full re-runs on the current engine, and everything the docs quote from them, into
+# runs/rerun (about 20-40 min on 2 idle cores): both studies, the fixed-budget REIRL variant, the
+# REIRL eps sweeps and transfer, the plateau counts, and the claims of 0.1.0, 0.2.0 and now.
+RERUN := runs/rerun
+rerun: setup
+	mkdir -p $(RERUN)
+	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole
+	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole-reirl-fixed \
+	  --config src/soaprl/tasks/cartpole/configs/reirl/cartpole-fig2-reirl-fixed.toml
+	$(PY) -m soaprl reproduce visual-servo --out $(RERUN)/visual-servo
+	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/cartpole/teaching/cartpole-noisy-seed* > $(RERUN)/reirl-eps-cartpole.md
+	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/cartpole/teaching/cartpole-noisy-seed* --absorbing 5000 \
+	  > $(RERUN)/reirl-eps-cartpole-absorbing.md
+	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/visual-servo/teaching/* > $(RERUN)/reirl-eps-visual-servo.md
+	$(PY) scripts/reirl_transfer.py $(RERUN)/visual-servo/teaching/* --task-config visual-servo-paper \
+	  > $(RERUN)/reirl-transfer-visual-servo.md
+	$(PY) scripts/plateau_ties.py $$(ls -d $(RERUN)/cartpole/teaching/cartpole-noisy-seed0-* | head -1) \
+	  > $(RERUN)/plateau-ties.md
+	git show 637536f:docs/results/cartpole/summary.json > $(RERUN)/cartpole-0.1.0.json
+	git show 8a11aa8:docs/results/cartpole/summary.json > $(RERUN)/cartpole-0.2.0.json
+	$(PY) scripts/claims_table.py 0.1.0=$(RERUN)/cartpole-0.1.0.json 0.2.0=$(RERUN)/cartpole-0.2.0.json \
+	  new=$(RERUN)/cartpole/summary.json > $(RERUN)/claims-table-cartpole.md
 
 clean:
 	rm -rf .venv runs site dist
