@@ -63,8 +63,10 @@ def _draw(
         # that coincide show every marker, not only the one drawn last.
         every = max(1, x.size // 10)
         start = (i * every) // max(1, len(curves))
+        # Earlier curves drawn wider, so a later one drawn on top leaves their edges visible.
+        width = 2.8 - 1.6 * i / max(1, len(curves) - 1)
         (line,) = ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label,
-                          lw=1.6, marker=MARKERS.get(c.reward, "x"), ms=4,
+                          lw=width, marker=MARKERS.get(c.reward, "x"), ms=4,
                           markevery=(min(start, x.size - 1), every),
                           markerfacecolor="none" if c.reuse else colour)
         colour = line.get_color()  # a reward without a colour of its own: the band follows its line

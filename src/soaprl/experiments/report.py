@@ -305,7 +305,8 @@ def teacher_table(s: dict[str, Any]) -> list[str]:
     labels = {c["name"]: c["label"] for c in s["curves"]}
     lines = ["Per teacher (the paper had one teacher; the pooled numbers above average over "
              f"{len(seeds)}): final steps balanced, executed / evaluated, over each teacher's "
-             f"{per[seeds[0]]['runs']} runs.", "",
+             f"{per[seeds[0]]['runs']} runs. The baseline has no teacher: its runs are split the same "
+             "way (the same RL run indices), which shows how much a subset of that size varies.", "",
              "| curve | pooled | " + " | ".join(f"teacher {t}" for t in seeds) + " |",
              "|---|---|" + "---|" * len(seeds)]
     for c in s["curves"]:
@@ -391,12 +392,16 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
         lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} | "
                      f"{'-' if cos is None else f'{cos:.5f}'} |")
     if cosines and all(c is not None and c >= 0.99 for c in cosines):
-        lines += ["", "**REIRL = REIRLp on every seed** (cosine >= 0.99). From the data above: the primal "
-                  "is infeasible, so the ascent has no maximum and the sample weights collapse onto the "
-                  "sample closest to the experts (ESS -> 1); REIRLp's reference distribution Q then "
-                  "multiplies one weight and drops out of the gradient. The experts are the only "
-                  "episodes at the step cap; no eps up to the bound, nor an absorbing end, brings them "
-                  "into the samples' hull (docs/claims.md, scripts/reirl_eps_sweep.py)."]
+        diags = [(t.get("reward_diagnostics") or {}).get("reirl") or {} for t in result.teaching.values()]
+        collapsed = all(d.get("primal_feasible") is False and d.get("effective_samples", 99) < 1.5
+                        for d in diags)
+        lines += ["", "**REIRL = REIRLp on every seed** (cosine >= 0.99)." + (
+            " From the data above: the primal is infeasible, so the ascent has no maximum and the "
+            "sample weights collapse onto the sample closest to the experts (ESS -> 1); REIRLp's "
+            "reference distribution Q then multiplies one weight and drops out of the gradient. On "
+            "the cart-pole the experts are the only episodes at the step cap: no eps up to the "
+            "bound, nor an absorbing end, brings them into the samples' hull (docs/claims.md, "
+            "scripts/reirl_eps_sweep.py)." if collapsed else " See docs/claims.md.")]
     return [*lines, ""]
 
 
