@@ -321,7 +321,7 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     ``eval_episodes``). Tables and the Fig. 7a claims are made on each; Fig. 7b is about
     executed episodes by the paper's own description, and Fig. 6 about the reward alone.
     """
-    from soaprl.experiments.claims import evaluate_claim_on_curves
+    from soaprl.experiments.claims import evaluate_claim_on_curves, measure_per_run
 
     steps = runs[next(iter(runs))][0]["episodes"] if runs else exp.episodes
     per_step = 100.0 * 600  # eq. 8 scale x steps: return -> mean tracking error
@@ -431,8 +431,24 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
         others = [n for n in curves if n != "soap"]
         verdicts = evaluate_claim_on_curves("greater_all", {"a": ["soap"], "b": others},
                                             {"executed": per_run, "evaluated": per_run_eval})
-        claims.append({"figure": "7a", **_on_both(verdicts),
-                       "text": "SOAP obtains the highest average return (eq. 8), higher than the baseline's"})
+        # The same claim on the area under the curve (the conclusion's "better convergence"),
+        # shown beside the final window the words "obtains the highest return" point to.
+        auc = {"executed": {}, "evaluated": {}}
+        for name, rows in runs.items():
+            base = np.array([r["baseline_returns"] for r in rows], dtype=float)
+            evals = np.array([r["eval_baseline_returns"] for r in rows], dtype=float)
+            xe = np.asarray(rows[0]["eval_episodes"], dtype=float)
+            kw = {"episodes": steps, "window": exp.window, "cap": np.inf}
+            auc["executed"][name] = measure_per_run(base, np.arange(1, steps + 1, dtype=float), "auc", **kw)
+            auc["evaluated"][name] = measure_per_run(evals, xe, "auc", **kw)
+        on_auc = evaluate_claim_on_curves("greater_all", {"a": ["soap"], "b": others}, auc)
+        mark = {True: "holds", False: "fails"}
+        claims.append({"figure": "7a", **_on_both(verdicts), "measure": "final",
+                       "text": "SOAP obtains the highest average return (eq. 8), higher than the baseline's",
+                       "auc": {k: {"reproduced": bool(v[0]), "detail": v[1]} for k, v in on_auc.items()}})
+        claims[-1]["detail"] += (f" [final window; on the AUC of the whole run: executed "
+                                 f"{mark[bool(on_auc['executed'][0])]}, evaluated "
+                                 f"{mark[bool(on_auc['evaluated'][0])]}]")
         soap = np.array([r["baseline_returns"] for r in runs["soap"]], dtype=float)
         soap_eval = np.array([r["eval_baseline_returns"] for r in runs["soap"]], dtype=float)
         x = np.asarray(runs["soap"][0]["eval_episodes"], dtype=float)
