@@ -25,6 +25,7 @@ nav:
       - reproducing.md
       - Cart-pole report: results/cartpole/report.md
       - Visual-servo report: results/visual-servo/report.md
+      - Claims, measures, fair baselines: claims.md
   - RL engines: rl.md
   - Robustness study: robustness.md
   - Learned rewards: objectives.md
@@ -37,6 +38,8 @@ nav:
 # The reproductions' raw files.
 exclude_docs: |
   results/*/teaching/
+  results/reirl-eps/
+  results/plateau/
 
 validation:
   omitted_files: warn

@@ -21,9 +21,11 @@ from tests.rl.helpers import lqr_theta
 
 #: Engine version -> fingerprint of :func:`reference_outputs`.
 FINGERPRINTS = {
-    # 2 is the hash of these outputs without the cartpole-reuse-* entries (added with 3).
+    # 2 and 3 are the hashes of these outputs without the entries their successors added
+    # (3: cartpole-reuse-*, the reuse protocol; 4: cartpole-learned-capped-*, ties at the cap).
     2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",
     3: "9e47ef8b4474334e156adc78c53e68028abf89cf2a5c0dca346cc686a1f68dbb",
+    4: "TBD",
 }
 
 
@@ -56,6 +58,13 @@ def reference_outputs() -> dict[str, list[float]]:
     out["cartpole-reuse-steps"] = _round(run.steps)
     out["cartpole-reuse-eval-steps"] = _round(run.eval_steps)
     out["cartpole-reuse-theta"] = _round(run.final_theta[:16])
+    # A learned reward from a policy that mostly reaches the cap (300 steps): PoWER's memory
+    # fills with capped rollouts, where the tie rule decides (engine 4).
+    capped = TrainConfig(reward=reward.to_dict(), reward_name="learned", episodes=80, eval_every=20,
+                         max_steps=300, seed=3, init_theta=tuple(lqr_theta()), search={"sigma": 1.0})
+    run = run_training(capped, 0)
+    out["cartpole-learned-capped-steps"] = _round(run.steps)
+    out["cartpole-learned-capped-theta"] = _round(run.final_theta[:16])
     vs = TrainConfig(task="visual-servo", scenario="locked-arm", episodes=12, eval_every=6, seed=1)
     run = run_training(vs, 0)
     out["visual-servo-env-returns"] = _round(run.env_returns)

@@ -13,5 +13,7 @@ policy search, a teaching run) to this number: changing the numbers without bump
 #: the mean), RL runs of every task seeded by SeedSequence(seed, spawn_key=(run,)); 3 = the reuse
 #: protocol: RL from a taught policy rolls it out first (its rollout enters the search's memory)
 #: and explores with :data:`soaprl.rl.training.REUSE_EXPLORATION` (0.3) of the scratch sigma
-#: (runs from scratch and teaching are unchanged).
-ENGINE_VERSION = 3
+#: (runs from scratch and teaching are unchanged); 4 = PoWER's ties judged on the step cap for
+#: every reward (``PowerConfig.cap_ties``: a learned reward's capped rollouts tie as the
+#: baseline's do; the baseline's numbers are unchanged).
+ENGINE_VERSION = 4
