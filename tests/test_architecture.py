@@ -75,14 +75,17 @@ def _is_task_package(module: str) -> bool:
 
 
 def test_the_core_imports_no_task_package(graph):
+    # One exception: the package face reads soaprl.tasks' table of gymnasium ids (strings),
+    # and that module imports no task package (checked below).
     bad = sorted(
         f"{m} -> {dep}"
         for m, deps in graph.items()
         if not _is_task_package(m)
         for dep in deps
-        if _is_task_package(dep)
+        if _is_task_package(dep) and (m, dep) != ("soaprl", "soaprl.tasks")
     )
     assert not bad, "core modules import task packages:\n" + "\n".join(bad)
+    assert not graph["soaprl.tasks"], graph["soaprl.tasks"]
 
 
 def test_the_library_does_not_import_the_cli(graph):

@@ -19,11 +19,17 @@ versions.
 
 Names are imported on first use, so ``import soaprl`` (and every ``soaprl`` command) stays
 fast; :class:`LearnedRewardVecEnv` needs the ``sb3`` extra.
+
+``import soaprl`` registers the built-in gymnasium ids (``soaprl/ContinuousCartPole-v0``,
+``soaprl/VisualServo-v0``) by name, without importing any task code: at once when gymnasium
+is already imported, else the moment it is (importing gymnasium here would make this import
+ten times slower).
 """
 
 from __future__ import annotations
 
 import importlib
+import sys
 from typing import TYPE_CHECKING, Any
 
 from soaprl._version import __version__
@@ -73,6 +79,43 @@ __all__ = [
     "__version__", "get_task", "gym_task", "learn_reward", "read_session", "register_task",
     "task_names", "teach", "train",
 ]
+
+
+class _RegisterOnGymnasiumImport:
+    """A one-shot import hook: once gymnasium's own module has run, register our env ids."""
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> Any:
+        """Hand back gymnasium's own spec, with a loader that registers after executing it."""
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        import importlib.util
+
+        spec = importlib.util.find_spec(name)  # the real finders' answer (this hook is gone)
+        loader = getattr(spec, "loader", None)
+        if loader is None or not hasattr(loader, "exec_module"):
+            return spec
+        run = loader.exec_module
+
+        def exec_module(module: Any) -> None:
+            run(module)
+            _register_gym_envs()
+
+        loader.exec_module = exec_module
+        return spec
+
+
+def _register_gym_envs() -> None:
+    # The built-in tasks' table of ids: strings only, no task code (test_architecture).
+    from soaprl.tasks import register_envs
+
+    register_envs()
+
+
+if "gymnasium" in sys.modules:
+    _register_gym_envs()
+elif not any(isinstance(f, _RegisterOnGymnasiumImport) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterOnGymnasiumImport())
 
 
 def __getattr__(name: str) -> Any:

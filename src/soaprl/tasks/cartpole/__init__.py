@@ -49,15 +49,3 @@ def _train_batch(pairs):  # noqa: ANN001, ANN202
     from soaprl.tasks.cartpole.batch import run_training_pairs
 
     return run_training_pairs(pairs)
-
-
-def register_envs() -> None:
-    """Register ``soaprl/ContinuousCartPole-v0`` with gymnasium (idempotent)."""
-    import gymnasium as gym
-
-    if "soaprl/ContinuousCartPole-v0" not in gym.registry:
-        gym.register(id="soaprl/ContinuousCartPole-v0",
-                     entry_point="soaprl.tasks.cartpole.env:ContinuousCartPoleEnv")
-
-
-register_envs()

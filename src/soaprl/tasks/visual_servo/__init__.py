@@ -63,14 +63,3 @@ def _report(results, out, **options):  # noqa: ANN001, ANN003, ANN202
     from soaprl.tasks.visual_servo.experiment import write_study_report
 
     return write_study_report(results, out, **options)
-
-
-def register_envs() -> None:
-    """Register ``soaprl/VisualServo-v0`` with gymnasium (idempotent)."""
-    import gymnasium as gym
-
-    if "soaprl/VisualServo-v0" not in gym.registry:
-        gym.register(id="soaprl/VisualServo-v0", entry_point="soaprl.tasks.visual_servo.env:VisualServoEnv")
-
-
-register_envs()
