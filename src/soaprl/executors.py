@@ -116,6 +116,8 @@ class Executor(Protocol):
     """Runs jobs and yields (index, result) as each finishes, in any order."""
 
     name: str
+    remote: bool
+    """Whether its workers may be other hosts (then jobs carry the files they read)."""
 
     def run(self, fn: JobFn, payloads: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Run ``fn`` on every payload."""
@@ -128,6 +130,7 @@ class LocalExecutor:
     """A process pool on this machine (default: one worker per core)."""
 
     name = "local"
+    remote = False
 
     def __init__(self, workers: int | None = None) -> None:
         if workers is not None and workers < 1:
@@ -180,9 +183,15 @@ class LocalExecutor:
 
 
 class RayExecutor:
-    """Ray tasks on a cluster at ``address`` or on a local Ray started here."""
+    """Ray tasks on a cluster at ``address`` or on a local Ray started here.
+
+    A task whose worker or host dies (a raylet killed, a machine lost) is run again
+    elsewhere up to :data:`RAY_TASK_RETRIES` times; a job that still fails ends the run with
+    a one-line :class:`SoaprlError`, and the jobs finished before are kept.
+    """
 
     name = "ray"
+    remote = True
 
     def __init__(self, address: str | None = None, workers: int | None = None) -> None:
         try:
@@ -212,18 +221,44 @@ class RayExecutor:
     def run(self, fn: JobFn, payloads: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """Submit every payload as a Ray task and yield results as they arrive."""
         ray = self._ray
-        remote = ray.remote(num_cpus=1)(fn)
+        # retry_exceptions stays off: a job's own error is deterministic, a retry would repeat it.
+        remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
         refs = {remote.remote(p): i for i, p in enumerate(payloads)}
-        while refs:
-            done, _ = ray.wait(list(refs), num_returns=1)
-            for ref in done:
-                yield refs.pop(ref), ray.get(ref)
+        try:
+            while refs:
+                done, _ = ray.wait(list(refs), num_returns=1)
+                for ref in done:
+                    i = refs.pop(ref)
+                    yield i, _ray_result(ray, ref, i)
+        finally:
+            for ref in refs:  # interrupted: do not leave the cluster busy with our jobs
+                ray.cancel(ref, force=True)
 
     def close(self) -> None:
         """Shut down a Ray this executor started."""
         if self._started:
             self._ray.shutdown()
             self._started = False
+
+
+#: How many times Ray runs a task again after its worker process or host died.
+RAY_TASK_RETRIES = 3
+
+
+def _ray_result(ray: Any, ref: Any, index: int) -> Any:
+    """``ray.get(ref)``; a job's own exception re-raised as itself, a lost worker as one line."""
+    from ray import exceptions as rex
+
+    try:
+        return ray.get(ref)
+    except rex.RayTaskError as exc:
+        raise exc.as_instanceof_cause() from None
+    except rex.RayError as exc:  # WorkerCrashedError, NodeDiedError, ObjectLostError, ...
+        text = str(exc).strip().splitlines()
+        raise SoaprlError(
+            f"job {index} was lost on the Ray cluster after {RAY_TASK_RETRIES} retries "
+            f"({type(exc).__name__}: {text[0] if text else ''}); the jobs finished before are kept: "
+            "run the same command again to finish") from None
 
 
 def _check_answers(address: str, timeout: float = 3.0) -> None:

@@ -63,6 +63,13 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     return job_function(job["payload"]["kind"])(job)
 
 
+def run_packed_job(packed: dict[str, Any]) -> dict[str, Any]:
+    """:func:`run_job` on another host: a job :func:`soaprl.experiments.travel.pack` packed."""
+    from soaprl.experiments.travel import run_packed
+
+    return run_packed(packed, run_job)
+
+
 class Progress(Protocol):
     """What a runner reports: a stage starts, a job finishes, the stage ends."""
 
@@ -90,8 +97,9 @@ class JobRunner:
         self.executor = executor
         self.progress = progress
         self.recompute = recompute
-        self.stats = {"ran": 0, "skipped": 0, "job_seconds": 0.0}
-        """Jobs run, jobs found done (or wanted twice), and the seconds the run ones took."""
+        self.stats: dict[str, Any] = {"ran": 0, "skipped": 0, "job_seconds": 0.0}
+        """Jobs run, jobs found done (or wanted twice), and the seconds the run ones took;
+        with a cluster also ``hosts``: the jobs each host ran."""
 
     def run(self, jobs: list[dict[str, Any]], what: str) -> None:
         """Run every job whose key the store lacks; each is committed as it finishes."""
@@ -133,7 +141,8 @@ class JobRunner:
         self.stats["ran"] += len(batch)
         beat = self.store.keep_claims_alive()
         try:
-            for job, result, seconds in execute_jobs(self.executor, batch):
+            hosts = self.stats.setdefault("hosts", {}) if getattr(self.executor, "remote", False) else None
+            for job, result, seconds in execute_jobs(self.executor, batch, hosts):
                 self.stats["job_seconds"] += seconds
                 self.store.put(job["key"], job["payload"]["kind"], job["payload"], result, seconds,
                                replace=replace)
@@ -144,8 +153,13 @@ class JobRunner:
             self.store.release([j["key"] for j in batch])
 
 
-def execute_jobs(executor: Executor, jobs: list[dict[str, Any]]) -> Iterator[tuple[dict, dict, float]]:
+def execute_jobs(executor: Executor, jobs: list[dict[str, Any]],
+                 hosts: dict[str, int] | None = None) -> Iterator[tuple[dict, dict, float]]:
     """Run ``jobs`` through ``executor``; yield (job, result, seconds) as each finishes.
+
+    With an executor whose workers may be other hosts (``executor.remote``), every job
+    travels with the files it reads (:mod:`soaprl.experiments.travel`); ``hosts``, if given,
+    then counts the jobs each host ran.
 
     Train jobs of tasks with a batch path are sent :data:`BATCH_SIZE` at a time (one call
     computes them all), the rest one by one: every caller, with or without a results store,
@@ -154,7 +168,19 @@ def execute_jobs(executor: Executor, jobs: list[dict[str, Any]]) -> Iterator[tup
     start = time.time()
     groups = _calls(jobs)
     calls = [call for call, _ in groups]
-    for i, out in executor.run(run_job, calls):
+    # An executor whose workers may be other hosts gets jobs that carry their files.
+    remote = getattr(executor, "remote", False)
+    if remote:
+        from soaprl.experiments.travel import pack, unpack
+
+        replies = executor.run(run_packed_job, [pack(call) for call in calls])
+    else:
+        replies = executor.run(run_job, calls)
+    for i, out in replies:
+        if remote:
+            if hosts is not None:
+                hosts[out["node"]] = hosts.get(out["node"], 0) + len(groups[i][1])
+            out = unpack(out, calls[i])
         members = groups[i][1]
         batched = calls[i]["payload"]["kind"] == "train-batch"
         results = out["results"] if batched else [out]
