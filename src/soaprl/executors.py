@@ -210,6 +210,8 @@ class RayExecutor:
                 _check_answers(address)
                 kwargs["address"] = address
             else:
+                # "local": a Ray of its own, never a cluster that `ray start` left on this host.
+                kwargs["address"] = "local"
                 kwargs["num_cpus"] = workers or os.cpu_count() or 1
             try:
                 ray.init(**kwargs)

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -174,6 +175,24 @@ TaskLike = str | Path | Task
 
 _FACTORIES: dict[str, TaskFactory] = {}
 _CACHE: dict[str, Task] = {}
+#: Task files a job from another host brought along: the path its payload names -> the copy
+#: here (set by :func:`task_file_copies` while the job runs).
+_COPIES: dict[str, Path] = {}
+
+
+@contextmanager
+def task_file_copies(copies: Mapping[str, Path]) -> Iterator[None]:
+    """While inside, :func:`get_task` of a path in ``copies`` loads the copy instead.
+
+    A job run on another host names its task file by the driver's path (which is in its key
+    and in what it records); the bytes came with the job (:mod:`soaprl.experiments.travel`).
+    """
+    _COPIES.update({str(k): Path(v) for k, v in copies.items()})
+    try:
+        yield
+    finally:
+        for k in copies:
+            _COPIES.pop(str(k), None)
 _ENTRY_POINTS_LOADED = False
 
 
@@ -228,7 +247,7 @@ def get_task(task: TaskLike) -> Task:
         # Looked up by name, like the learners' registry: soaprl.taskfile builds Tasks, so a
         # direct import here would be an import cycle.
         module, _, attr = TASK_FILE_LOADER.partition(":")
-        return getattr(importlib.import_module(module), attr)(Path(text))
+        return getattr(importlib.import_module(module), attr)(_COPIES.get(text, Path(text)))
     _load_entry_points()
     if text not in _FACTORIES:
         raise SoaprlError(f"unknown task {text!r}; choose from {', '.join(_FACTORIES)} "

@@ -4,10 +4,11 @@ A worker host of a Ray cluster has soaprl installed but not the driver's files. 
 job leaves, :func:`pack` copies into it the bytes of every task file its payload names (any
 ``"task"`` value that is a task-file path) with the Python modules beside that file (every
 ``*.py`` of its folder and every package folder the file refers to: what a task file may
-import). On the worker, :func:`run_packed` writes them into a private temporary directory,
+import). On the worker, :func:`run_packed` writes them into a folder named by their hashes,
 refuses any file whose SHA-256 differs from the one recorded when packing, points the
-payload at the copies and runs the job there. A job that writes files (``files["out"]``, a
-teaching stage) writes them in that directory; they come back as bytes with their hashes,
+job's task-file paths at the copies (:func:`soaprl.task.task_file_copies`) and runs it
+there. A job that writes files (``files["out"]``, a teaching stage) writes them in a
+private temporary directory; they come back as bytes with their hashes,
 and :func:`unpack` moves them into place on the driver. The payload's key is computed before
 packing and does not change, and the job reads the same bytes, so a job's numbers are the
 same on every host.
@@ -16,6 +17,7 @@ same on every host.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import tempfile
@@ -25,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+from soaprl.task import task_file_copies
 
 #: Format of a packed job (``travel`` key); a worker refuses a newer one.
 TRAVEL_FORMAT = 1
@@ -116,22 +119,15 @@ def _materialize(manifest: dict[str, Any], into: Path, what: str) -> None:
 
 def pack(call: dict[str, Any]) -> dict[str, Any]:
     """A job (``{"payload", "files"}``) with the bytes of every task file it names."""
-    tasks = sorted(_task_paths(call["payload"], set()))
+    # A path that is no file here (say, recorded in a reward learned elsewhere) stays as it
+    # is: the job reports it on the worker exactly as it would here.
+    tasks = sorted(p for p in _task_paths(call["payload"], set()) if Path(p).is_file())
     return {
         "travel": TRAVEL_FORMAT,
         "call": call,
         "tasks": {path: {"name": Path(path).name, "files": _manifest(task_bundle(path))}
                   for path in tasks},
     }
-
-
-def _repoint(node: Any, where: dict[str, str]) -> Any:
-    if isinstance(node, dict):
-        return {k: (where[v] if k == "task" and isinstance(v, str) and v in where else _repoint(v, where))
-                for k, v in node.items()}
-    if isinstance(node, list):
-        return [_repoint(v, where) for v in node]
-    return node
 
 
 def run_packed(packed: dict[str, Any], fn: Callable[[dict[str, Any]], Any]) -> dict[str, Any]:
@@ -146,21 +142,44 @@ def run_packed(packed: dict[str, Any], fn: Callable[[dict[str, Any]], Any]) -> d
     call = packed["call"]
     with tempfile.TemporaryDirectory(prefix="soaprl-job-") as tmp:
         work = Path(tmp)
-        where = {}
-        for k, (path, task) in enumerate(packed["tasks"].items()):
-            folder = work / f"task{k}"
-            _materialize(task["files"], folder, f"task file {path}")
-            where[path] = str(folder / task["name"])
+        where: dict[str, Path] = {}
+        for path, task in packed["tasks"].items():
+            where[path] = _task_copy(task["files"], f"task file {path}") / task["name"]
         files = dict(call.get("files", {}))
         out = files.get("out")
         if out is not None:
             files["out"] = str(work / "out" / Path(out).name)
-        result = fn({**call, "payload": _repoint(call["payload"], where), "files": files})
+        # The payload keeps the driver's paths (they are in its key and in what it records);
+        # get_task loads the copies for them.
+        with task_file_copies(where):
+            result = fn({**call, "files": files})
         made: dict[str, bytes] = {}
         if out is not None and Path(files["out"]).is_dir():
             made = {p.relative_to(files["out"]).as_posix(): p.read_bytes()
                     for p in sorted(Path(files["out"]).rglob("*")) if p.is_file()}
         return {"result": result, "files": _manifest(made), "node": _node_address()}
+
+
+def _task_copy(manifest: dict[str, Any], what: str) -> Path:
+    """The folder holding a task's files on this host, written once per content.
+
+    Named by the hash of all its files, so the jobs of one sweep share one copy (and the task
+    is loaded once per worker process); checked against the manifest at every use.
+    """
+    digest = _sha256(json.dumps({k: v["sha256"] for k, v in sorted(manifest.items())}).encode())
+    folder = Path(tempfile.gettempdir()) / "soaprl-task-copies" / digest[:20]
+    if not folder.is_dir():
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+        _materialize(manifest, work, what)
+        try:
+            os.rename(work, folder)
+        except OSError:  # another job of this host wrote it first
+            shutil.rmtree(work, ignore_errors=True)
+    for name, entry in manifest.items():
+        if _sha256((folder / name).read_bytes()) != entry["sha256"]:
+            raise SoaprlError(f"{what}: the copy of {name} in {folder} was changed; remove that folder")
+    return folder
 
 
 def unpack(reply: dict[str, Any], call: dict[str, Any]) -> Any:
