@@ -24,6 +24,7 @@ nav:
       - reproducing.md
       - Cart-pole report: results/cartpole/report.md
       - Visual-servo report: results/visual-servo/report.md
+  - Running on a cluster: cluster.md
   - RL engines: rl.md
   - Learned rewards: objectives.md
   - Visual servoing: visual_servo.md

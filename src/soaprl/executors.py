@@ -228,13 +228,24 @@ class RayExecutor:
         refs = {remote.remote(p): i for i, p in enumerate(payloads)}
         try:
             while refs:
-                done, _ = ray.wait(list(refs), num_returns=1)
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=RAY_IDLE_CHECK_S)
+                if not done:
+                    self._check_some_node_can_run(len(refs))
                 for ref in done:
                     i = refs.pop(ref)
                     yield i, _ray_result(ray, ref, i)
         finally:
             for ref in refs:  # interrupted: do not leave the cluster busy with our jobs
                 ray.cancel(ref, force=True)
+
+    def _check_some_node_can_run(self, waiting: int) -> None:
+        """Nothing finished for a while: fail if no live node has a CPU (Ray would wait forever)."""
+        cpus = self._ray.cluster_resources().get("CPU", 0)
+        if cpus <= 0:
+            raise SoaprlError(
+                f"{waiting} jobs wait for a CPU, and no live node of the Ray cluster has one (its "
+                "worker hosts are gone); the jobs finished before are kept: start a worker host "
+                "(ray start --address=...) and run the same command again")
 
     def close(self) -> None:
         """Shut down a Ray this executor started."""
@@ -245,6 +256,8 @@ class RayExecutor:
 
 #: How many times Ray runs a task again after its worker process or host died.
 RAY_TASK_RETRIES = 3
+#: Seconds without a finished job after which the Ray executor checks that a live node has a CPU.
+RAY_IDLE_CHECK_S = 30.0
 
 
 def _ray_result(ray: Any, ref: Any, index: int) -> Any:

@@ -1,0 +1,71 @@
+"""Jobs that travel to another host: they carry their task files, checked by hash on arrival."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from soaprl.errors import SoaprlError
+from soaprl.experiments.jobs import teaching_payload
+from soaprl.experiments.runner import run_job
+from soaprl.experiments.travel import pack, run_packed, unpack
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _teaching_call(tmp_path: Path) -> tuple[dict, Path]:
+    project = tmp_path / "project"
+    project.mkdir()
+    for name in ("pendulum.toml", "controller.py"):
+        shutil.copy(ROOT / "examples" / "pendulum" / name, project / name)
+    task = str(project / "pendulum.toml")
+    payload = teaching_payload(task, "noisy", [{"seed": 0, "max_episodes": 4}])
+    return {"payload": payload, "files": {"out": str(tmp_path / "out" / "stage")}}, project
+
+
+def test_a_packed_job_runs_where_its_files_are_not_and_brings_its_output_home(tmp_path, monkeypatch):
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "worker-tmp"))
+    (tmp_path / "worker-tmp").mkdir()
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+    call, project = _teaching_call(tmp_path)
+    packed = pack(call)
+    (tmp_path / "here").mkdir()
+    assert sorted(packed["tasks"][call["payload"]["task"]]["files"]) == ["controller.py", "pendulum.toml"]
+    # The driver's files are gone before the job runs: it must read only what it carried.
+    shutil.rmtree(project)
+    reply = run_packed(packed, run_job)
+    assert not Path(call["files"]["out"]).exists()  # written in the worker's temp dir only
+    result = unpack(reply, call)
+    out = Path(call["files"]["out"])
+    assert sorted(p.name for p in out.iterdir()) == ["reward-reirl.json", "reward-reirlp.json",
+                                                     "reward-soap.json", "run1.db"]
+    assert result["episodes"] == [4]
+    # The same job run here, with its files, gives the same numbers and the same rewards.
+    call_here, _ = _teaching_call(tmp_path / "here")
+    assert call_here["payload"]["task_hash"] == call["payload"]["task_hash"]
+    here = run_job(call_here)
+    for key in ("episodes", "policy_returns", "session_hashes"):
+        assert here[key] == result[key]
+
+
+def test_a_file_changed_on_the_way_is_refused(tmp_path):
+    call, _ = _teaching_call(tmp_path)
+    packed = pack(call)
+    entry = packed["tasks"][call["payload"]["task"]]["files"]["controller.py"]
+    entry["data"] = entry["data"].replace(b"def ", b"def  ", 1)
+    with pytest.raises(SoaprlError, match="controller.py arrived with SHA-256"):
+        run_packed(packed, run_job)
+
+
+def test_a_file_name_leaving_its_folder_is_refused(tmp_path):
+    call, _ = _teaching_call(tmp_path)
+    packed = pack(call)
+    files = packed["tasks"][call["payload"]["task"]]["files"]
+    files["../../evil.py"] = files.pop("controller.py")
+    with pytest.raises(SoaprlError, match="leaves its folder"):
+        run_packed(packed, run_job)
+    assert not (tmp_path / "evil.py").exists()
