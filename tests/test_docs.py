@@ -84,3 +84,24 @@ def test_the_site_builds_with_strict(tmp_path):
                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "site" / "api" / "index.html").is_file()
+    # mkdocstrings renders Markdown: a Sphinx role would show raw (scripts/fix_xrefs.py).
+    raw = [f"{page.relative_to(tmp_path)}: {m.group(0)}" for page in (tmp_path / "site").rglob("*.html")
+           for m in _xrefs().ROLE.finditer(page.read_text(errors="replace"))]
+    assert not raw, raw[:10]
+
+
+def _xrefs():
+    spec = importlib.util.spec_from_file_location("fix_xrefs", ROOT / "scripts" / "fix_xrefs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_no_sphinx_role_is_left_in_the_sources():
+    # One convention: [`Name`][soaprl.path] where the site renders the name, `Name` elsewhere.
+    role = _xrefs().ROLE
+    left = [f"{path.relative_to(ROOT)}:{i}: {m.group(0)}"
+            for path in sorted((ROOT / "src").rglob("*.py"))
+            for i, line in enumerate(path.read_text().splitlines(), start=1)
+            for m in role.finditer(line)]
+    assert not left, "run python scripts/fix_xrefs.py:\n" + "\n".join(left[:20])
