@@ -1,12 +1,13 @@
-"""A Ray cluster of two hosts: the head here, a worker host in its own network and mount namespace.
+"""A Ray cluster of several hosts: the head here, two worker hosts in network and mount namespaces.
 
-The worker host is a Linux network namespace with its own address on a private /30 used only
-between this test's two namespaces (a veth pair), and its own mount namespace where an empty
-folder covers the temp directory, so none of the driver's files (the task file, its
-controller module, the experiment config) exist at the driver's paths there. soaprl itself
-is installed on both, as on a real cluster. A sweep over a task file on that cluster must
-give the local pool's numbers; the worker host's raylet is killed with SIGKILL mid-sweep and
-the sweep must still finish with every run computed exactly once.
+Each worker host is a Linux network namespace with its own address on a private /24 used
+only between this test's namespaces (veth pairs on a bridge), and its own mount namespace
+where an empty folder covers the temp directory, so none of the driver's files (the task
+file, its controller module, the experiment config) exist at the driver's paths there.
+soaprl itself is installed on all, as on a real cluster. A sweep over a task file runs there;
+one worker host's raylet is killed with SIGKILL while it runs a job (the sweep goes on on
+the other), then the other's (no node has a CPU: the sweep stops and says so); a rerun runs
+only the missing runs, and the numbers equal the local pool's, every run stored once.
 """
 
 from __future__ import annotations
@@ -108,15 +109,24 @@ def _kill(pids: list[int]) -> None:
             pass
 
 
-class TwoHosts:
-    """The head in this namespace, one worker host in namespace ``ns`` at ``worker_ip``."""
+class Cluster:
+    """The head in this namespace, worker hosts in namespaces of their own.
 
-    def __init__(self, tmp: Path) -> None:
+    The head's address is on a bridge of this namespace; each worker host is a network
+    namespace joined to it by a veth pair, with its own address on the same private /24 (used
+    only between this test's namespaces), and a mount namespace of its own where an empty
+    folder covers the temp directory. The head runs no jobs (``--num-cpus=0``): the worker
+    hosts do.
+    """
+
+    def __init__(self, tmp: Path, workers: int) -> None:
         tag = os.getpid() % 10000
-        self.ns = f"soaprl-w{tag}"
-        self.veth = (f"sqh{tag}", f"sqw{tag}")
-        net = 10 + os.getpid() % 240
-        self.head_ip, self.worker_ip = f"10.251.{net}.1", f"10.251.{net}.2"
+        self.bridge = f"sqbr{tag}"
+        self.names = [f"soaprl-w{tag}-{k}" for k in range(workers)]
+        self.veths = [(f"sqh{tag}x{k}", f"sqw{tag}x{k}") for k in range(workers)]
+        net = f"10.251.{10 + os.getpid() % 240}"
+        self.head_ip = f"{net}.1"
+        self.worker_ips = [f"{net}.{2 + k}" for k in range(workers)]
         with socket.socket() as s:
             s.bind(("", 0))
             self.port = s.getsockname()[1]
@@ -131,44 +141,51 @@ class TwoHosts:
                     # Notice a dead host in about a second, not the default 15 s.
                     "RAY_health_check_period_ms": "500", "RAY_health_check_timeout_ms": "1000",
                     "RAY_health_check_failure_threshold": "2"}
+        self.ray = str(RAY if RAY.is_file() else shutil.which("ray"))
 
     def start(self) -> None:
-        a, b = self.veth
-        _sh("ip", "netns", "add", self.ns)
-        _sh("ip", "link", "add", a, "type", "veth", "peer", "name", b)
-        _sh("ip", "link", "set", b, "netns", self.ns)
-        _sh("ip", "addr", "add", f"{self.head_ip}/30", "dev", a)
-        _sh("ip", "link", "set", a, "up")
-        for cmd in (["ip", "addr", "add", f"{self.worker_ip}/30", "dev", b], ["ip", "link", "set", b, "up"],
-                    ["ip", "link", "set", "lo", "up"]):
-            _sh("ip", "netns", "exec", self.ns, *cmd)
-        ray = str(RAY if RAY.is_file() else shutil.which("ray"))
-        common = ["--num-cpus=1", "--disable-usage-stats", "--block"]
-        self._spawn([ray, "start", "--head", f"--node-ip-address={self.head_ip}", f"--port={self.port}",
-                     f"--temp-dir={self.ray_tmp}", "--include-dashboard=false", *common],
+        _sh("ip", "link", "add", self.bridge, "type", "bridge")
+        _sh("ip", "addr", "add", f"{self.head_ip}/24", "dev", self.bridge)
+        _sh("ip", "link", "set", self.bridge, "up")
+        common = ["--disable-usage-stats", "--block"]
+        self._spawn([self.ray, "start", "--head", f"--node-ip-address={self.head_ip}", f"--port={self.port}",
+                     f"--temp-dir={self.ray_tmp}", "--include-dashboard=false", "--num-cpus=0", *common],
                     self.tmp / "head.log")
         self._wait_for_nodes(1)
-        # The worker host: its own network namespace, and its own mount namespace where an
-        # empty folder covers the temp directory (and with it every file this test wrote).
-        empty = self.tmp / "worker-root"
+        for k in range(len(self.names)):
+            self._start_worker(k, common)
+        self._wait_for_nodes(1 + len(self.names))
+
+    def _start_worker(self, k: int, common: list[str]) -> None:
+        ns, (a, b), ip = self.names[k], self.veths[k], self.worker_ips[k]
+        _sh("ip", "netns", "add", ns)
+        _sh("ip", "link", "add", a, "type", "veth", "peer", "name", b)
+        _sh("ip", "link", "set", b, "netns", ns)
+        _sh("ip", "link", "set", a, "master", self.bridge)
+        _sh("ip", "link", "set", a, "up")
+        for cmd in (["ip", "addr", "add", f"{ip}/24", "dev", b], ["ip", "link", "set", b, "up"],
+                    ["ip", "link", "set", "lo", "up"]):
+            _sh("ip", "netns", "exec", ns, *cmd)
+        # Its own file system view: an empty folder over the temp directory (and with it
+        # every file this test wrote); soaprl and Python are installed there as here.
+        empty = self.tmp / f"worker{k}-root"
         empty.mkdir()
         hidden = [tempfile.gettempdir()]
         if not str(self.tmp).startswith(tempfile.gettempdir()):
             hidden.append(str(self.tmp.parents[len(self.tmp.parents) - 2]))
         mounts = " && ".join(f"mount --bind {empty} {h}" for h in hidden)
-        inner = (f"{mounts} && cd {tempfile.gettempdir()} && exec {ray} start --address={self.address} "
-                 f"--node-ip-address={self.worker_ip} --resources='{{\"worker_host\": 1}}' "
+        inner = (f"{mounts} && cd {tempfile.gettempdir()} && exec {self.ray} start --address={self.address} "
+                 f"--node-ip-address={ip} --num-cpus=1 --resources='{{\"worker{k}\": 1}}' "
                  + " ".join(common))
-        self._spawn(["ip", "netns", "exec", self.ns, "unshare", "-m", "--propagation", "private",
-                     "sh", "-c", inner], self.tmp / "worker.log")
-        self._wait_for_nodes(2)
+        self._spawn(["ip", "netns", "exec", ns, "unshare", "-m", "--propagation", "private",
+                     "sh", "-c", inner], self.tmp / f"worker{k}.log")
 
     def _spawn(self, cmd: list[str], log: Path) -> None:
         with open(log, "wb") as out:
             self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=self.env,
                                                cwd=self.tmp, start_new_session=True))
 
-    def _wait_for_nodes(self, n: int, timeout: float = 60) -> None:
+    def _wait_for_nodes(self, n: int, timeout: float = 90) -> None:
         probe = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
                  "print(sum(1 for x in ray.nodes() if x['Alive']))")
         deadline = time.time() + timeout
@@ -184,9 +201,10 @@ class TwoHosts:
             time.sleep(1)
         raise RuntimeError(f"the cluster did not reach {n} nodes in {timeout} s")
 
-    def worker_processes(self) -> dict[int, str]:
-        """The worker host's processes (that namespace's only): pid -> name."""
-        pids = subprocess.run(["ip", "netns", "pids", self.ns], capture_output=True, text=True).stdout.split()
+    def processes(self, k: int) -> dict[int, str]:
+        """Worker host ``k``'s processes (that namespace's only): pid -> name."""
+        pids = subprocess.run(["ip", "netns", "pids", self.names[k]], capture_output=True,
+                              text=True).stdout.split()
         out = {}
         for pid in pids:
             try:
@@ -195,21 +213,21 @@ class TwoHosts:
                 continue
         return out
 
-    def worker_raylet(self) -> int:
-        """The pid of the worker host's raylet."""
-        for pid, name in self.worker_processes().items():
+    def raylet(self, k: int) -> int:
+        """The pid of worker host ``k``'s raylet."""
+        for pid, name in self.processes(k).items():
             if name == "raylet":
                 return pid
-        raise RuntimeError("no raylet in the worker namespace")
+        raise RuntimeError(f"no raylet in {self.names[k]}")
 
-    def worker_busy(self) -> bool:
-        """Whether a Ray worker process of the worker host is running a job now (its title)."""
-        return any(name.startswith("ray::run_packed") for name in self.worker_processes().values())
+    def busy(self, k: int) -> bool:
+        """Whether a Ray worker process of host ``k`` is running a job now (its process title)."""
+        return any(name.startswith("ray::run_packed") for name in self.processes(k).values())
 
     def stop(self) -> None:
-        """End every process this cluster started (by pid), then remove the namespace."""
-        pids = subprocess.run(["ip", "netns", "pids", self.ns], capture_output=True, text=True).stdout.split()
-        _kill([int(p) for p in pids])
+        """End every process this cluster started (by pid), then remove its links and namespaces."""
+        for k in range(len(self.names)):
+            _kill(list(self.processes(k)))
         for p in self.procs:
             _kill([*_descendants(p.pid), p.pid])
         for p in self.procs:
@@ -217,14 +235,16 @@ class TwoHosts:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 pass
-        subprocess.run(["ip", "link", "del", self.veth[0]], capture_output=True)
-        subprocess.run(["ip", "netns", "del", self.ns], capture_output=True)
+        for (a, _), ns in zip(self.veths, self.names, strict=True):
+            subprocess.run(["ip", "link", "del", a], capture_output=True)
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        subprocess.run(["ip", "link", "del", self.bridge], capture_output=True)
         shutil.rmtree(self.ray_tmp, ignore_errors=True)
 
 
 @pytest.fixture
 def cluster(tmp_path):
-    hosts = TwoHosts(tmp_path)
+    hosts = Cluster(tmp_path, workers=2)
     try:
         hosts.start()
         yield hosts
@@ -248,9 +268,12 @@ def _train_rows(db: Path) -> int:
         return 0
 
 
-def test_a_sweep_on_two_hosts_survives_the_worker_host_and_equals_the_local_pool(cluster, tmp_path):
+def test_a_sweep_on_worker_hosts_survives_one_stops_without_any_and_equals_the_local_pool(
+        cluster, tmp_path, monkeypatch):
     import ray
 
+    from soaprl import executors
+    from soaprl.errors import SoaprlError
     from soaprl.executors import LocalExecutor, make_executor
     from soaprl.experiments.config import load_config
     from soaprl.experiments.sweep import run_sweep
@@ -265,54 +288,53 @@ def test_a_sweep_on_two_hosts_survives_the_worker_host_and_equals_the_local_pool
     cfg = load_config(project / "sweep.toml")
     local = _numbers(run_sweep([cfg], tmp_path / "local", LocalExecutor(1)))
 
+    monkeypatch.setattr(executors, "RAY_IDLE_CHECK_S", 2.0)
     executor = make_executor("ray", address=cluster.address)
 
-    @ray.remote(num_cpus=0, resources={"worker_host": 1})
+    @ray.remote(num_cpus=0)
     def look() -> tuple[str, bool, bool]:
         return ray.util.get_node_ip_address(), os.path.exists(task), os.path.exists(tmp_path)
 
-    assert ray.get(look.remote(), timeout=60) == (cluster.worker_ip, False, False)
+    seen = ray.get([look.options(resources={f"worker{k}": 1}).remote() for k in range(2)], timeout=60)
+    assert seen == [(ip, False, False) for ip in cluster.worker_ips]
 
     out = tmp_path / "cluster"
-    killed: list[int] = []
+    db = out / "results.db"
+    killed: list[tuple[int, bool, int]] = []
 
-    def kill_the_worker_host() -> None:
-        # Once the first RL runs are in, while the worker host computes another.
-        deadline = time.time() + 120
-        while time.time() < deadline and not (_train_rows(out / "results.db") >= 2 and cluster.worker_busy()):
-            time.sleep(0.02)
-        raylet = cluster.worker_raylet()
-        busy = cluster.worker_busy()
-        os.kill(raylet, signal.SIGKILL)
-        killed.append((raylet, busy, _train_rows(out / "results.db")))
+    def kill_worker_hosts() -> None:
+        # Host 0 once the first RL runs are in, while it runs a job; host 1 a few runs later.
+        for k, rows in ((0, 2), (1, 5)):
+            deadline = time.time() + 120
+            while time.time() < deadline and not (_train_rows(db) >= rows and cluster.busy(k)):
+                time.sleep(0.02)
+            raylet, busy = cluster.raylet(k), cluster.busy(k)
+            os.kill(raylet, signal.SIGKILL)
+            killed.append((k, busy, _train_rows(db)))
 
-    killer = threading.Thread(target=kill_the_worker_host, daemon=True)
+    killer = threading.Thread(target=kill_worker_hosts, daemon=True)
     killer.start()
     stats: dict = {}
     try:
-        results = run_sweep([cfg], out, executor, stats=stats)
+        # After host 0 dies the sweep goes on on host 1; after host 1, no node has a CPU.
+        with pytest.raises(SoaprlError, match="jobs wait for a CPU, and no live node of the Ray cluster"):
+            run_sweep([cfg], out, executor, stats=stats)
     finally:
         executor.close()
     killer.join(timeout=5)
-    assert killed, "the worker host's raylet was never killed"
-    (_, busy, rows_then), = killed
-    assert busy and rows_then < 10, "the kill should land while the worker host runs a job, mid-sweep"
-    jobs = 2 + 2 * 5
-    assert stats["ran"] == jobs and stats["skipped"] == 0
-    # Both hosts ran jobs (the worker host before it died), the head the rest.
-    assert set(stats["hosts"]) == {cluster.head_ip, cluster.worker_ip}, stats["hosts"]
-    assert sum(stats["hosts"].values()) == jobs
-    for a, b in zip(local, _numbers(results), strict=True):
+    assert [(k, busy) for k, busy, _ in killed] == [(0, True), (1, True)], killed
+    assert killed[1][2] >= 5 > killed[0][2], "host 1 should have finished runs after host 0 died"
+    done = _train_rows(db)
+    assert 5 <= done < 10
+    # The teaching stages ran on the worker hosts (the head has no CPU); their files came home.
+    stages = sorted((out / "teaching").iterdir())
+    assert len(stages) == 2 and all((s / "reward-soap.json").is_file() for s in stages)
+    # A rerun (here on the local pool) runs only what is missing and gives the same numbers.
+    again: dict = {}
+    rerun = _numbers(run_sweep([cfg], out, LocalExecutor(1), stats=again))
+    assert again["ran"] == 10 - done and again["skipped"] == 2 + done
+    for a, b in zip(local, rerun, strict=True):
         np.testing.assert_array_equal(a, b)
-    # Each run once in the results store, and the teaching stages' files came home.
     with sqlite3.connect(out / "results.db") as conn:
         rows = dict(conn.execute("SELECT kind, COUNT(*) FROM jobs GROUP BY kind").fetchall())
     assert rows == {"teach": 2, "train": 10}
-    for stage in results[0].teaching.values():
-        assert (Path(stage["dir"]) / "reward-soap.json").is_file()
-    # A rerun (here on the local pool) finds everything done and computes nothing.
-    again: dict = {}
-    rerun = _numbers(run_sweep([cfg], out, LocalExecutor(1), stats=again))
-    assert again["ran"] == 0 and again["skipped"] == jobs
-    for a, b in zip(local, rerun, strict=True):
-        np.testing.assert_array_equal(a, b)
