@@ -15,6 +15,17 @@ from soaprl.experiments.travel import pack, run_packed, unpack
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.fixture(autouse=True)
+def worker_tmp(tmp_path, monkeypatch):
+    """The "worker host's" temp directory: inside this test's folder."""
+    import tempfile
+
+    folder = tmp_path / "worker-tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    return folder
+
+
 def _teaching_call(tmp_path: Path) -> tuple[dict, Path]:
     project = tmp_path / "project"
     project.mkdir()
@@ -25,12 +36,7 @@ def _teaching_call(tmp_path: Path) -> tuple[dict, Path]:
     return {"payload": payload, "files": {"out": str(tmp_path / "out" / "stage")}}, project
 
 
-def test_a_packed_job_runs_where_its_files_are_not_and_brings_its_output_home(tmp_path, monkeypatch):
-    monkeypatch.setenv("TMPDIR", str(tmp_path / "worker-tmp"))
-    (tmp_path / "worker-tmp").mkdir()
-    import tempfile
-
-    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+def test_a_packed_job_runs_where_its_files_are_not_and_brings_its_output_home(tmp_path, worker_tmp):
     call, project = _teaching_call(tmp_path)
     packed = pack(call)
     (tmp_path / "here").mkdir()
@@ -52,13 +58,14 @@ def test_a_packed_job_runs_where_its_files_are_not_and_brings_its_output_home(tm
         assert here[key] == result[key]
 
 
-def test_a_file_changed_on_the_way_is_refused(tmp_path):
+def test_a_file_changed_on_the_way_is_refused(tmp_path, worker_tmp):
     call, _ = _teaching_call(tmp_path)
     packed = pack(call)
     entry = packed["tasks"][call["payload"]["task"]]["files"]["controller.py"]
     entry["data"] = entry["data"].replace(b"def ", b"def  ", 1)
     with pytest.raises(SoaprlError, match="controller.py arrived with SHA-256"):
         run_packed(packed, run_job)
+    assert not list((worker_tmp / "soaprl-task-copies").iterdir())  # nothing half-written kept
 
 
 def test_a_file_name_leaving_its_folder_is_refused(tmp_path):

@@ -171,11 +171,14 @@ def _task_copy(manifest: dict[str, Any], what: str) -> Path:
     if not folder.is_dir():
         folder.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-        _materialize(manifest, work, what)
         try:
+            _materialize(manifest, work, what)
             os.rename(work, folder)
         except OSError:  # another job of this host wrote it first
             shutil.rmtree(work, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(work, ignore_errors=True)
+            raise
     for name, entry in manifest.items():
         if _sha256((folder / name).read_bytes()) != entry["sha256"]:
             raise SoaprlError(f"{what}: the copy of {name} in {folder} was changed; remove that folder")
