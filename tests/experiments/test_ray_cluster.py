@@ -137,6 +137,7 @@ class Cluster:
         # records its address there (ray_current_cluster), where a later ray.init() elsewhere
         # on this machine would otherwise find it. Short: ray's socket paths must fit 107 bytes.
         self.ray_tmp = Path(tempfile.mkdtemp(prefix="soaprl-ray-"))
+        self.worker_tmps: list[Path] = []
         self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "TMPDIR": str(self.ray_tmp),
                     # Notice a dead host in about a second, not the default 15 s.
                     "RAY_health_check_period_ms": "500", "RAY_health_check_timeout_ms": "1000",
@@ -151,7 +152,7 @@ class Cluster:
         self._spawn([self.ray, "start", "--head", f"--node-ip-address={self.head_ip}", f"--port={self.port}",
                      f"--temp-dir={self.ray_tmp}", "--include-dashboard=false", "--num-cpus=0", *common],
                     self.tmp / "head.log")
-        self._wait_for_nodes(1)
+        self._wait_for_port()
         for k in range(len(self.names)):
             self._start_worker(k, common)
         self._wait_for_nodes(1 + len(self.names))
@@ -166,24 +167,36 @@ class Cluster:
         for cmd in (["ip", "addr", "add", f"{ip}/24", "dev", b], ["ip", "link", "set", b, "up"],
                     ["ip", "link", "set", "lo", "up"]):
             _sh("ip", "netns", "exec", ns, *cmd)
-        # Its own file system view: an empty folder over the temp directory (and with it
-        # every file this test wrote); soaprl and Python are installed there as here.
-        empty = self.tmp / f"worker{k}-root"
+        # Its own file system view: empty folders over this test session's temp folders (every
+        # file the tests wrote, the driver's task file among them) and the head's Ray folder;
+        # its own temp and working directory. soaprl and Python are installed there as here.
+        empty = self.tmp / f"worker{k}-empty"  # itself hidden by the last mount, after its use
         empty.mkdir()
-        hidden = [tempfile.gettempdir()]
-        if not str(self.tmp).startswith(tempfile.gettempdir()):
-            hidden.append(str(self.tmp.parents[len(self.tmp.parents) - 2]))
-        mounts = " && ".join(f"mount --bind {empty} {h}" for h in hidden)
-        inner = (f"{mounts} && cd {tempfile.gettempdir()} && exec {self.ray} start --address={self.address} "
+        own = Path(tempfile.mkdtemp(prefix=f"soaprl-w{k}-"))
+        self.worker_tmps.append(own)
+        mounts = " && ".join(f"mount --bind {empty} {h}" for h in (self.ray_tmp, self.tmp.parent))
+        inner = (f"{mounts} && cd {own} && exec {self.ray} start --address={self.address} "
                  f"--node-ip-address={ip} --num-cpus=1 --resources='{{\"worker{k}\": 1}}' "
                  + " ".join(common))
         self._spawn(["ip", "netns", "exec", ns, "unshare", "-m", "--propagation", "private",
-                     "sh", "-c", inner], self.tmp / f"worker{k}.log")
+                     "sh", "-c", inner], self.tmp / f"worker{k}.log", {"TMPDIR": str(own)})
 
-    def _spawn(self, cmd: list[str], log: Path) -> None:
+    def _spawn(self, cmd: list[str], log: Path, env: dict[str, str] | None = None) -> None:
         with open(log, "wb") as out:
-            self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=self.env,
-                                               cwd=self.tmp, start_new_session=True))
+            self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                               env={**self.env, **(env or {})}, cwd=self.tmp,
+                                               start_new_session=True))
+
+    def _wait_for_port(self, timeout: float = 60) -> None:
+        """Until the head's GCS accepts connections (cheaper than asking Ray)."""
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            try:
+                socket.create_connection((self.head_ip, self.port), timeout=1).close()
+                return
+            except OSError:
+                time.sleep(0.2)
+        raise RuntimeError(f"the head did not listen on {self.address} in {timeout} s")
 
     def _wait_for_nodes(self, n: int, timeout: float = 90) -> None:
         probe = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
@@ -239,7 +252,8 @@ class Cluster:
             subprocess.run(["ip", "link", "del", a], capture_output=True)
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         subprocess.run(["ip", "link", "del", self.bridge], capture_output=True)
-        shutil.rmtree(self.ray_tmp, ignore_errors=True)
+        for folder in (self.ray_tmp, *self.worker_tmps):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture
