@@ -83,8 +83,6 @@ def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | 
         summary = write_report(results, out, title=title, seconds=seconds, backend=backend, stats=stats)
     summary["out"] = str(out)
     summary["report"] = str(out / "report.md")
-    if "hosts" in stats:  # a Ray cluster: the jobs each host ran now
-        summary["hosts"] = dict(stats["hosts"])
     return summary
 
 
