@@ -226,11 +226,12 @@ class RayExecutor:
         # retry_exceptions stays off: a job's own error is deterministic, a retry would repeat it.
         remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
         refs = {remote.remote(p): i for i, p in enumerate(payloads)}
+        cpus = [float(ray.cluster_resources().get("CPU", 0))]
         try:
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1, timeout=RAY_IDLE_CHECK_S)
                 if not done:
-                    self._check_some_node_can_run(len(refs))
+                    self._check_some_node_can_run(len(refs), cpus)
                 for ref in done:
                     i = refs.pop(ref)
                     yield i, _ray_result(ray, ref, i)
@@ -238,10 +239,13 @@ class RayExecutor:
             for ref in refs:  # interrupted: do not leave the cluster busy with our jobs
                 ray.cancel(ref, force=True)
 
-    def _check_some_node_can_run(self, waiting: int) -> None:
-        """Nothing finished for a while: fail if no live node has a CPU (Ray would wait forever)."""
-        cpus = self._ray.cluster_resources().get("CPU", 0)
-        if cpus <= 0:
+    def _check_some_node_can_run(self, waiting: int, cpu_history: list[float]) -> None:
+        """Nothing finished for a while: fail if the cluster lost every CPU it had (Ray would
+        wait forever). Two checks in a row, so a worker host that restarts is waited for; a
+        cluster that never had a CPU (an autoscaler yet to start its workers) is waited for."""
+        cpus = float(self._ray.cluster_resources().get("CPU", 0))
+        cpu_history.append(cpus)
+        if max(cpu_history) > 0 and cpu_history[-2:] == [0.0, 0.0]:
             raise SoaprlError(
                 f"{waiting} jobs wait for a CPU, and no live node of the Ray cluster has one (its "
                 "worker hosts are gone); the jobs finished before are kept: start a worker host "
