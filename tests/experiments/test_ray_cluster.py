@@ -12,6 +12,7 @@ only the missing runs, and the numbers equal the local pool's, every run stored 
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import signal
@@ -32,7 +33,7 @@ RAY = Path(sys.executable).with_name("ray")
 
 
 def _missing() -> str | None:
-    """What this machine lacks to run the two-host cluster, or None."""
+    """What this machine lacks to run the cluster, or None."""
     if not sys.platform.startswith("linux"):
         return "Linux network namespaces"
     if os.geteuid() != 0:
@@ -40,31 +41,24 @@ def _missing() -> str | None:
     for tool in ("ip", "unshare", "mount"):
         if shutil.which(tool) is None:
             return f"the {tool!r} command"
-    try:
-        import ray  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("ray") is None:
         return "ray (pip install 'soaprl[ray]')"
     if not RAY.is_file() and shutil.which("ray") is None:
         return "the ray command next to the Python interpreter"
-    probe = f"soaprl-probe-{os.getpid()}"
-    made = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
-    if made.returncode != 0:
-        return f"permission to create network namespaces ({made.stderr.strip()})"
-    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
     return None
 
 
 MISSING = _missing()
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(MISSING is not None, reason=f"the two-host Ray cluster needs {MISSING}"),
+    pytest.mark.skipif(MISSING is not None, reason=f"the Ray cluster test needs {MISSING}"),
 ]
 
 SWEEP = """
-name = "pendulum-two-hosts"
+name = "pendulum-cluster"
 task = "{task}"
 figure = "c"
-title = "a sweep over a task file on two hosts"
+title = "a sweep over a task file on worker hosts"
 [teaching]
 seeds = [0, 1]
 max_episodes = [4]
@@ -258,6 +252,12 @@ class Cluster:
 
 @pytest.fixture
 def cluster(tmp_path):
+    probe = f"soaprl-probe-{os.getpid()}"
+    made = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+    if made.returncode != 0:
+        pytest.skip(f"the Ray cluster test needs permission to create network namespaces "
+                    f"({made.stderr.strip()})")
+    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
     hosts = Cluster(tmp_path, workers=2)
     try:
         hosts.start()
