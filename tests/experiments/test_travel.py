@@ -76,3 +76,37 @@ def test_a_file_name_leaving_its_folder_is_refused(tmp_path):
     with pytest.raises(SoaprlError, match="leaves its folder"):
         run_packed(packed, run_job)
     assert not (tmp_path / "evil.py").exists()
+
+
+class _RemoteHere:
+    """An executor that says its workers may be other hosts, and runs jobs in this process."""
+
+    name = "remote-here"
+    remote = True
+
+    def run(self, fn, payloads):  # noqa: ANN001, ANN201
+        for i, p in enumerate(payloads):
+            yield i, fn(p)
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_sweep_through_a_remote_executor_packs_every_job_and_counts_hosts(tmp_path):
+    import numpy as np
+
+    from soaprl.executors import LocalExecutor
+    from soaprl.experiments.config import parse_config
+    from soaprl.experiments.sweep import run_sweep
+
+    _, project = _teaching_call(tmp_path)
+    cfg = parse_config({"name": "tiny", "task": str(project / "pendulum.toml"), "figure": "t", "title": "t",
+                        "teaching": {"seeds": [0], "max_episodes": [4]},
+                        "rl": {"runs": 2, "episodes": 4, "eval_every": 2},
+                        "curves": [{"reward": "soap"}]})
+    stats: dict = {}
+    remote = run_sweep([cfg], tmp_path / "remote", _RemoteHere(), stats=stats)
+    local = run_sweep([cfg], tmp_path / "local", LocalExecutor(1))
+    assert list(stats["hosts"].values()) == [3]  # one host ran 1 teaching stage + 2 RL runs
+    np.testing.assert_array_equal(remote[0].curves[0].returns, local[0].curves[0].returns)
+    assert (Path(remote[0].teaching[0]["dir"]) / "run1.db").is_file()
