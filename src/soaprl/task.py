@@ -175,6 +175,7 @@ TaskLike = str | Path | Task
 
 _FACTORIES: dict[str, TaskFactory] = {}
 _CACHE: dict[str, Task] = {}
+_ENTRY_POINTS_LOADED = False
 #: Task files a job from another host brought along: the path its payload names -> the copy
 #: here (set by :func:`task_file_copies` while the job runs).
 _COPIES: dict[str, Path] = {}
@@ -193,7 +194,6 @@ def task_file_copies(copies: Mapping[str, Path]) -> Iterator[None]:
     finally:
         for k in copies:
             _COPIES.pop(str(k), None)
-_ENTRY_POINTS_LOADED = False
 
 
 def register_task(name: str, factory: TaskFactory, *, replace: bool = False) -> None:
