@@ -105,3 +105,20 @@ def test_no_sphinx_role_is_left_in_the_sources():
             for i, line in enumerate(path.read_text().splitlines(), start=1)
             for m in role.finditer(line)]
     assert not left, "run python scripts/fix_xrefs.py:\n" + "\n".join(left[:20])
+
+
+def test_fix_xrefs_links_rendered_names_only_and_is_idempotent():
+    import griffe
+
+    xrefs = _xrefs()
+    package = griffe.load("soaprl", search_paths=[str(ROOT / "src")], resolve_aliases=False)
+    rendered = xrefs.rendered_paths(package)
+    source = ('"""Calls :func:`teach`, makes a :class:`~soaprl.task.Task`, talks to a\n'
+              ':class:`~soaprl.teachers.base.Teacher` and reads :mod:`soaprl.experiments.travel`."""\n'
+              "x = 1  # see :func:`teach`\n")
+    once, n = xrefs.convert(source, "soaprl.api", package, rendered)
+    assert n == 5
+    assert once == ('"""Calls [`teach`][soaprl.api.teach], makes a [`Task`][soaprl.task.Task], talks to a\n'
+                    '`Teacher` and reads `soaprl.experiments.travel`."""\n'
+                    "x = 1  # see `teach`\n")
+    assert xrefs.convert(once, "soaprl.api", package, rendered) == (once, 0)
