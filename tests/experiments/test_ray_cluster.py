@@ -275,8 +275,10 @@ def _numbers(results) -> list[np.ndarray]:
 
 
 def _train_rows(db: Path) -> int:
+    if not db.exists():
+        return 0
     try:
-        with sqlite3.connect(db, timeout=5) as conn:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
             return conn.execute("SELECT COUNT(*) FROM jobs WHERE kind = 'train'").fetchone()[0]
     except sqlite3.Error:
         return 0
