@@ -84,9 +84,11 @@ def test_the_site_builds_with_strict(tmp_path):
                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "site" / "api" / "index.html").is_file()
-    # mkdocstrings renders Markdown: a Sphinx role would show raw (scripts/fix_xrefs.py).
+    # mkdocstrings renders Markdown: a Sphinx role would show raw, as ":func:<code>x</code>"
+    # (scripts/fix_xrefs.py converts them).
+    role = re.compile(r":(?:py:)?(?:func|class|mod|meth|attr|data|exc|obj|const):(?:`|<code>)[^<`]*")
     raw = [f"{page.relative_to(tmp_path)}: {m.group(0)}" for page in (tmp_path / "site").rglob("*.html")
-           for m in _xrefs().ROLE.finditer(page.read_text(errors="replace"))]
+           for m in role.finditer(page.read_text(errors="replace"))]
     assert not raw, raw[:10]
 
 
