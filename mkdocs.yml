@@ -26,6 +26,7 @@ nav:
       - Cart-pole report: results/cartpole/report.md
       - Visual-servo report: results/visual-servo/report.md
       - Claims, measures, fair baselines: claims.md
+  - Running on a cluster: cluster.md
   - RL engines: rl.md
   - Robustness study: robustness.md
   - Learned rewards: objectives.md

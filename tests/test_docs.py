@@ -84,3 +84,43 @@ def test_the_site_builds_with_strict(tmp_path):
                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "site" / "api" / "index.html").is_file()
+    # mkdocstrings renders Markdown: a Sphinx role would show raw, as ":func:<code>x</code>"
+    # (scripts/fix_xrefs.py converts them).
+    role = re.compile(r":(?:py:)?(?:func|class|mod|meth|attr|data|exc|obj|const):(?:`|<code>)[^<`]*")
+    raw = [f"{page.relative_to(tmp_path)}: {m.group(0)}" for page in (tmp_path / "site").rglob("*.html")
+           for m in role.finditer(page.read_text(errors="replace"))]
+    assert not raw, raw[:10]
+
+
+def _xrefs():
+    spec = importlib.util.spec_from_file_location("fix_xrefs", ROOT / "scripts" / "fix_xrefs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_no_sphinx_role_is_left_in_the_sources():
+    # One convention: [`Name`][soaprl.path] where the site renders the name, `Name` elsewhere.
+    role = _xrefs().ROLE
+    left = [f"{path.relative_to(ROOT)}:{i}: {m.group(0)}"
+            for path in sorted((ROOT / "src").rglob("*.py"))
+            for i, line in enumerate(path.read_text().splitlines(), start=1)
+            for m in role.finditer(line)]
+    assert not left, "run python scripts/fix_xrefs.py:\n" + "\n".join(left[:20])
+
+
+def test_fix_xrefs_links_rendered_names_only_and_is_idempotent():
+    import griffe
+
+    xrefs = _xrefs()
+    package = griffe.load("soaprl", search_paths=[str(ROOT / "src")], resolve_aliases=False)
+    rendered = xrefs.rendered_paths(package)
+    source = ('"""Calls :func:`teach`, makes a :class:`~soaprl.task.Task`, talks to a\n'
+              ':class:`~soaprl.teachers.base.Teacher` and reads :mod:`soaprl.experiments.travel`."""\n'
+              "x = 1  # see :func:`teach`\n")
+    once, n = xrefs.convert(source, "soaprl.api", package, rendered)
+    assert n == 5
+    assert once == ('"""Calls [`teach`][soaprl.api.teach], makes a [`Task`][soaprl.task.Task], talks to a\n'
+                    '`Teacher` and reads `soaprl.experiments.travel`."""\n'
+                    "x = 1  # see `teach`\n")
+    assert xrefs.convert(once, "soaprl.api", package, rendered) == (once, 0)
