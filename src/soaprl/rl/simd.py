@@ -47,10 +47,45 @@ from numba import njit, types
 from numba.core.datamodel import models, register_default
 from numba.core.extending import intrinsic, overload
 
-#: Lanes per vector. A constant, not a setting: numba's cache does not notice a change of a
-#: global its kernels read, so changing it means clearing the cache (16 measured no faster
-#: than 8 on this machine).
-WIDTH = 8
+#: The width kernels are written for unless the start-up check chose another one.
+DEFAULT_WIDTH = 8
+#: Widths the start-up check may choose (8 doubles = 512 bits; 4 = one AVX2 register).
+WIDTHS = (4, 8, 16)
+
+
+def _width_from_env() -> int:
+    raw = os.environ.get("SOAPRL_SIMD_WIDTH", "").strip()
+    if not raw:
+        from soaprl.rl.simd_target import chosen_width
+
+        return chosen_width(DEFAULT_WIDTH)
+    if not raw.isdigit() or int(raw) not in WIDTHS:
+        from soaprl.errors import SoaprlError
+
+        raise SoaprlError(f"SOAPRL_SIMD_WIDTH={raw!r}: choose one of {', '.join(map(str, WIDTHS))}")
+    return int(raw)
+
+
+#: Lanes per vector, fixed for the process when this module is imported (``SOAPRL_SIMD_WIDTH``,
+#: else the start-up check's cached choice, else :data:`DEFAULT_WIDTH`). numba's cache does
+#: not notice a change of a global its kernels read (commit e523c91), so kernels compiled for
+#: another width are cached in their own directory (:func:`_separate_cache`).
+WIDTH = _width_from_env()
+
+
+def _separate_cache() -> None:
+    # Every numba function decorated after this point (the lane kernels import this module
+    # first) caches under a directory of its own width; width-independent ones that land there
+    # too only cost one extra compilation.
+    if WIDTH == DEFAULT_WIDTH:
+        return
+    from numba.core import config
+
+    base = config.CACHE_DIR or os.path.join(os.path.expanduser("~"), ".cache", "soaprl", "numba")
+    config.CACHE_DIR = os.path.join(base, f"simd-w{WIDTH}")
+
+
+_separate_cache()
 
 _F64 = ir.DoubleType()
 _I64 = ir.IntType(64)

@@ -43,11 +43,13 @@ from soaprl.tasks.cartpole.lanes import (
     LANES,
     idle_lane,
     lanes_support,
+    linear_mode,
     load_lane,
     new_buffers,
     new_scratch,
     patch_and_commit,
     run_steps,
+    shared_reward,
 )
 
 __all__ = ["NOISE_BLOCK", "run_training_batch", "run_training_pairs"]
@@ -116,9 +118,8 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
     g, a, b, spn = new_scratch(centers.shape[1])
     n_runs = s0.shape[0]
     L = lane_run.shape[0]
-    any_linear = False
-    for r in range(n_runs):
-        any_linear = any_linear or linear[r]
+    WS = np.zeros(w.shape[1])
+    shared = shared_reward(w, linear, WS)
     while True:
         # Give every lane without an episode one: its run's next job, or the next run.
         active = 0
@@ -148,8 +149,8 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
                 active += 1
         if active == 0:
             return 0
-        code, _ = run_steps(S, SN, P, TH, W, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs, dims,
-                            any_linear)
+        code, _ = run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs,
+                            dims, linear_mode(LIN, ACT, shared))
         if code == 1 and not patch_and_commit(S, SN, P, THR, WR, INC, FL, RET, T, MAXT, LIN, ACT, EV, dims,
                                               centers, counts, iw, steps, g, a, b, spn):
             continue
@@ -298,8 +299,11 @@ def run_training_pairs(pairs, *, engine: str | None = None) -> list[RunResult]: 
         # Lanes share one policy grid, and learned-reward runs go apart from baseline ones: a
         # batch with any learned reward computes w . f on every lane (3.2x vs 2.0x the
         # single-episode kernel, measured). The scalar engine runs one config at a time.
+        # A learned reward's runs go together, apart from other rewards', so the batch's
+        # lanes share one weight vector (lanes.linear_mode 2: 1.15x, measured).
         if use == "lanes":
-            key: tuple = ("lanes", (rollout.policy_spec, rollout._kind))
+            reward = rollout._w.tobytes() if rollout._kind == 1 else b""
+            key: tuple = ("lanes", (rollout.policy_spec, rollout._kind, reward))
         else:
             key = ("scalar", config.config_hash())
         groups.setdefault(key, []).append(j)

@@ -79,10 +79,13 @@ def _exact_lane_step(ln, S, P, THR, WR, LIN, dims, centers, counts, inv_widths, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lane_step(S, SN, P, TH, W, AB, C, INC, FL, LIN, ACT, c0, iw, hs, qs, dims, any_linear):  # noqa: ANN001
+def _lane_step(S, SN, P, TH, W, WS, AB, C, INC, FL, LIN, ACT, c0, iw, hs, qs, dims, any_linear):  # noqa: ANN001
     # Advance all lanes one step: new state into SN, return increments into INC, failure
     # (1.0/0.0) into FL. Returns the mask of active lanes outside the polynomials' ranges,
-    # which the caller recomputes exactly.
+    # which the caller recomputes exactly. any_linear: 0 no lane has a learned reward, 1 the
+    # lanes' own weights W, 2 one reward WS shared by all lanes (a scalar broadcast instead of
+    # a vector load per weight: the weight stream is what bounds the step; same products, in
+    # the same order, so the same bits as 1).
     bad = no_lanes()
     norm = splat(1.0)
     for i in range(4):
@@ -117,24 +120,42 @@ def _lane_step(S, SN, P, TH, W, AB, C, INC, FL, LIN, ACT, c0, iw, hs, qs, dims, 
     tt = splat(0.0)
     wt = splat(0.0)
     for p in range(0, 16, 4):
+        if any_linear == 0:
+            # Policy only: four rows at a time, so each b_q is loaded once per four rows.
+            r0 = p * 16
+            c_0 = splat(0.0)
+            c_1 = splat(0.0)
+            c_2 = splat(0.0)
+            c_3 = splat(0.0)
+            for q in range(16):
+                bq = load(AB, (16 + q) * L)
+                c_0 = c_0 + load(TH, (r0 + q) * L) * bq
+                c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
+                c_2 = c_2 + load(TH, (r0 + 32 + q) * L) * bq
+                c_3 = c_3 + load(TH, (r0 + 48 + q) * L) * bq
+            tt = tt + (load(AB, p * L) * c_0 + load(AB, (p + 1) * L) * c_1 + load(AB, (p + 2) * L) * c_2
+                       + load(AB, (p + 3) * L) * c_3)
+            continue
         for pair in range(2):
             r0 = (p + 2 * pair) * 16
             c_0 = splat(0.0)
             c_1 = splat(0.0)
             d_0 = splat(0.0)
             d_1 = splat(0.0)
-            if any_linear:
+            if any_linear == 2:
+                for q in range(16):
+                    bq = load(AB, (16 + q) * L)
+                    c_0 = c_0 + load(TH, (r0 + q) * L) * bq
+                    c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
+                    d_0 = d_0 + WS[r0 + q] * bq
+                    d_1 = d_1 + WS[r0 + 16 + q] * bq
+            else:
                 for q in range(16):
                     bq = load(AB, (16 + q) * L)
                     c_0 = c_0 + load(TH, (r0 + q) * L) * bq
                     c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
                     d_0 = d_0 + load(W, (r0 + q) * L) * bq
                     d_1 = d_1 + load(W, (r0 + 16 + q) * L) * bq
-            else:
-                for q in range(16):
-                    bq = load(AB, (16 + q) * L)
-                    c_0 = c_0 + load(TH, (r0 + q) * L) * bq
-                    c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
             store(C, (16 + 4 * pair) * L, c_0)
             store(C, (17 + 4 * pair) * L, c_1)
             store(C, (18 + 4 * pair) * L, d_0)
@@ -257,21 +278,55 @@ def _commit(S, SN, INC, FL, RET, T, MAXT, ACT, EV):  # noqa: ANN001
     return any_lane(done)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def linear_mode(LIN, ACT, shared):  # noqa: ANN001
+    """The reward pass the active lanes need: 0 none learned, 1 per-lane weights, 2 shared.
+
+    Re-evaluated whenever lanes are refilled, so a batch whose learned-reward episodes have
+    all ended stops paying for their weight stream. ``shared``: every learned reward of the
+    batch is the one in ``WS``.
+    """
+    for ln in range(L):
+        if ACT[ln] > 0.0 and LIN[ln] > 0.0:
+            return 2 if shared else 1
+    return 0
+
+
 @njit(cache=True, error_model="numpy")
-def run_steps(S, SN, P, TH, W, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs, dims,
+def shared_reward(ws, linear, WS):  # noqa: ANN001
+    """True (and WS = that row) when every row of ``ws`` with ``linear`` set is the same."""
+    first = -1
+    for e in range(ws.shape[0]):
+        if not linear[e]:
+            continue
+        if first < 0:
+            first = e
+            continue
+        for k in range(ws.shape[1]):
+            if ws[e, k] != ws[first, k]:
+                return False
+    if first >= 0:
+        for k in range(WS.shape[0]):
+            WS[k] = ws[first, k]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs, dims,
               any_linear):  # noqa: ANN001
     """Step all lanes until an episode ends (code 0) or a lane needs the exact path (1).
 
     Returns (code, lockstep steps taken). On 0 the step is committed and ``EV`` marks the
     lanes that ended. On 1 nothing is committed: ``SN``, ``INC`` and ``FL`` hold the vector
-    step and ``EV`` marks the lanes to recompute with :func:`patch_and_commit`. The loop holds
+    step and ``EV`` marks the lanes to recompute with :func:`patch_and_commit`. ``any_linear``:
+    see :func:`linear_mode` (``WS`` the shared reward of mode 2). The loop holds
     no call at all: a call in it, even on a branch never taken, slowed every step by 30%
     (measured), so everything rare happens in the caller.
     """
     n = 0
     while True:
         n += 1
-        bad = _lane_step(S, SN, P, TH, W, AB, C, INC, FL, LIN, ACT, c0, iw, hs, qs, dims, any_linear)
+        bad = _lane_step(S, SN, P, TH, W, WS, AB, C, INC, FL, LIN, ACT, c0, iw, hs, qs, dims, any_linear)
         if any_lane(bad):
             store(EV, 0, select(bad, 1.0, 0.0))
             return 1, n
@@ -312,7 +367,8 @@ def lane_episodes(starts, params, thetas, ws, linear, max_steps, c0, hs, qs, dim
                   inv_widths, steps, out_steps, out_ret, out_failed):  # noqa: ANN001
     """Run the queue of episodes e = 0 .. E-1 on the lanes, refilling lanes as episodes end.
 
-    Episode e starts at ``starts[e]`` with parameters ``params[e]`` (CartPoleParams layout),
+    Learned-reward episodes are queued first (results do not depend on the order). Episode
+    e starts at ``starts[e]`` with parameters ``params[e]`` (CartPoleParams layout),
     policy ``thetas[e]``, reward ``ws[e]`` if ``linear[e]`` (else +1 per step) and cap
     ``max_steps[e]``; its steps, return and failure flag go to the ``out_*`` arrays.
     Returns the lane-steps spent, busy and idle (steps / spent is the lanes' utilisation).
@@ -320,23 +376,26 @@ def lane_episodes(starts, params, thetas, ws, linear, max_steps, c0, hs, qs, dim
     n_ep = starts.shape[0]
     S, SN, P, TH, W, THR, WR, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV = new_buffers()
     g, a, b, spn = new_scratch(centers.shape[1])
-    any_linear = False
-    for e in range(n_ep):
-        any_linear = any_linear or linear[e]
+    WS = np.zeros(_N)
+    shared = shared_reward(ws, linear, WS)
+    # Learned-reward episodes first: lanes then run the reward pass only while any is left.
+    order = np.argsort(~linear, kind="mergesort")
     episode = np.full(L, -1, dtype=np.int64)
     nxt = 0
     active = 0
     for ln in range(L):
         if nxt < n_ep:
-            load_lane(ln, starts[nxt], params[nxt], thetas[nxt], ws[nxt], linear[nxt], max_steps[nxt],
+            e = order[nxt]
+            load_lane(ln, starts[e], params[e], thetas[e], ws[e], linear[e], max_steps[e],
                       S, P, TH, W, THR, WR, RET, T, MAXT, LIN, ACT)
-            episode[ln] = nxt
+            episode[ln] = e
             nxt += 1
             active += 1
     spent = 0
+    mode = linear_mode(LIN, ACT, shared)
     while active > 0:
-        code, n = run_steps(S, SN, P, TH, W, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, inv_widths,
-                            hs, qs, dims, any_linear)
+        code, n = run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, inv_widths,
+                            hs, qs, dims, mode)
         spent += n * L
         if code == 1 and not patch_and_commit(S, SN, P, THR, WR, INC, FL, RET, T, MAXT, LIN, ACT, EV, dims,
                                               centers, counts, inv_widths, steps, g, a, b, spn):
@@ -349,12 +408,14 @@ def lane_episodes(starts, params, thetas, ws, linear, max_steps, c0, hs, qs, dim
             out_ret[e] = RET[ln]
             out_failed[e] = FL[ln] > 0.0
             if nxt < n_ep:
-                load_lane(ln, starts[nxt], params[nxt], thetas[nxt], ws[nxt], linear[nxt], max_steps[nxt],
+                e = order[nxt]
+                load_lane(ln, starts[e], params[e], thetas[e], ws[e], linear[e], max_steps[e],
                           S, P, TH, W, THR, WR, RET, T, MAXT, LIN, ACT)
-                episode[ln] = nxt
+                episode[ln] = e
                 nxt += 1
             else:
                 idle_lane(ln, S, P, TH, W, THR, WR, RET, T, MAXT, LIN, ACT)
                 episode[ln] = -1
                 active -= 1
+        mode = linear_mode(LIN, ACT, shared)
     return spent

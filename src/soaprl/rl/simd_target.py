@@ -1,0 +1,2 @@
+def chosen_width(default: int) -> int:
+    return default
