@@ -286,7 +286,7 @@ def test_no_arguments_lists_the_commands_and_version(capsys) -> None:
         main(["--version"])
     from soaprl._version import __version__
 
-    assert capsys.readouterr().out.strip() == f"soaprl {__version__}"
+    assert capsys.readouterr().out.splitlines()[0] == f"soaprl {__version__}"  # then the SIMD target line
 
 
 def test_file_modes_follow_the_umask(files: Files, capsys, tmp_path) -> None:

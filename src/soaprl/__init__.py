@@ -27,6 +27,9 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from soaprl._version import __version__
+from soaprl.rl.simd_target import apply_cached as _apply_simd_target
+
+_apply_simd_target()  # before numba loads: the lanes' target measured on this CPU (rl/simd_target.py)
 
 if TYPE_CHECKING:
     from soaprl.api import TrainResult, learn_reward, teach, train

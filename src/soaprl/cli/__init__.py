@@ -28,6 +28,9 @@ def _print_version(value: bool) -> None:
         from soaprl._version import __version__
 
         typer.echo(f"soaprl {__version__}")
+        from soaprl.rl.simd_target import describe
+
+        typer.echo(describe())
         raise typer.Exit()
 
 

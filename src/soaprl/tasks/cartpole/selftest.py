@@ -92,6 +92,28 @@ def _selftest() -> tuple[bool, float, float]:
     return agree(lanes, single), timed(lambda: run_lanes(wl)), timed(lambda: run_single(wl))
 
 
+def measure(episodes: int = 200, repeat: int = 3) -> tuple[bool, float, float]:
+    """(agree, CPU seconds of the lanes, of the single-episode kernel) on a mixed workload.
+
+    What :mod:`soaprl.rl.simd_target` compares the candidate vector targets by (best of
+    ``repeat`` calls each, after a first call that compiles): 200 episodes of up to 5000
+    steps, about 0.6 M steps, so a call takes tens of milliseconds, not a few.
+    """
+    wl = workload(episodes, max_steps=5000)
+    ok = agree(run_lanes(wl), run_single(wl))
+    return ok, timed(lambda: run_lanes(wl), repeat), timed(lambda: run_single(wl), repeat)
+
+
 def lanes_choice() -> Choice:
-    """Whether this process runs cart-pole episodes on lanes (checked once, see module doc)."""
+    """Whether this process runs cart-pole episodes on lanes (checked once, see module doc).
+
+    The first use on a CPU also measures the candidate vector targets
+    (:func:`soaprl.rl.simd_target.ensure_measured`) unless ``SOAPRL_SIMD=0``.
+    """
+    import os
+
+    from soaprl.rl import simd, simd_target
+
+    if os.environ.get("SOAPRL_SIMD", "").strip() != "0" and "cartpole lanes" not in simd._CHOICES:
+        simd_target.ensure_measured(simd.WIDTH)
     return choose("cartpole lanes", _selftest)
