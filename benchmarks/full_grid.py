@@ -1,18 +1,37 @@
-"""Wall time of the paper-scale cart-pole grid: all five figures, teaching stage included.
+"""Wall time of the cart-pole studies: the paper grid measured, the coming ones projected, where time goes.
 
     python benchmarks/full_grid.py                 # the whole grid (50 runs x 1000 episodes per curve)
-    python benchmarks/full_grid.py --fraction 0.2  # 10 runs per curve, time scaled up by 5
+    python benchmarks/full_grid.py --fraction 0.2  # 10 runs per curve, the RL stage scaled up by 5
 
-Every curve's runs are independent, so the grid's cost is proportional to its number of runs;
-``--fraction`` runs that share of each curve's runs and reports the measured time and the
-projection to the whole grid. The goal is 5 minutes, the limit 15, on this 2-core machine.
+1. The paper grid (every built-in cart-pole figure, teaching stage included) runs with
+   ``--fraction`` of each curve's runs; the teaching stage runs whole (it does not scale with
+   runs), the RL stage's wall time is scaled by 1 / fraction. Every curve's runs are
+   independent, so the RL stage's cost is proportional to its number of runs.
+2. The budget of each study, projected from what the grid measured: its job counts times the
+   measured CPU seconds per run of the same kind of curve (learned reward or baseline; from
+   scratch or from the taught policy), over the grid's measured parallel efficiency. The
+   studies of issues 17 and 18 are being built in parallel, so their job counts are this
+   script's assumptions, printed with the figures and set by options: the absorbing-end
+   variant beside every learned-reward curve (and a second teaching stage), a fifth learner
+   (Bradley-Terry) beside every SOAP curve in both variants, REIRL's epsilon sweep (5 more
+   values beside the derived one, plus the fixed-iteration variant), and the robustness study
+   (teacher variants x teacher seeds x 5 learners x 2 ends x 2 starts; the cart-pole only:
+   the examples run on the generic gymnasium path, see benchmarks/lanes_throughput.py).
+3. Where the RL stage's time goes, measured on one core in this process: the lanes' episode
+   kernel split into env physics, grid features, and policy / reward weight products
+   (:func:`soaprl.tasks.cartpole.lanes.component_seconds`), the search updates (compiled
+   PoWER ask/tell plus lane refills and noise draws: runs of 1-step episodes), and the rest
+   (Python: job dispatch, results store, process start-up and cache loading, imports).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import sqlite3
 import tempfile
 import time
+from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,29 +39,178 @@ from soaprl.cli.reproduce import reproduce_configs
 from soaprl.executors import LocalExecutor
 from soaprl.experiments.sweep import run_sweep
 
+LEARNED = ("soap", "reirl", "reirlp")
+
+
+class _Phases:
+    """A sweep progress that records each stage's wall time."""
+
+    def __init__(self) -> None:
+        self.walls: dict[str, float] = {}
+        self._t = 0.0
+        self._what = ""
+
+    def start(self, what: str, total: int, done_before: int) -> None:  # noqa: D102
+        self._what, self._t = what, time.perf_counter()
+
+    def advance(self) -> None:  # noqa: D102
+        pass
+
+    def end(self) -> None:  # noqa: D102
+        self.walls[self._what] = self.walls.get(self._what, 0.0) + time.perf_counter() - self._t
+
+
+def _jobs(db: Path) -> list[dict]:
+    conn = sqlite3.connect(db)
+    try:
+        rows = conn.execute("SELECT kind, payload, result, seconds FROM jobs").fetchall()
+    finally:
+        conn.close()
+    out = []
+    for kind, payload, result, seconds in rows:
+        p, r = json.loads(payload), json.loads(result)
+        row = {"kind": kind, "seconds": float(seconds)}
+        if kind == "train":
+            c = p["config"]
+            row.update(reward=c["reward_name"], reuse=c.get("init_theta") is not None,
+                       episodes=int(c["episodes"]),
+                       steps=int(sum(r["steps"]) + sum(r["eval_steps"])),
+                       evals=len(r["eval_steps"]))
+        out.append(row)
+    return out
+
+
+def _rates() -> dict[str, float]:
+    """Single-core figures of the parts of an RL run (see the module doc, item 3)."""
+    from soaprl.rl.simd import WIDTH
+    from soaprl.rl.training import TrainConfig
+    from soaprl.tasks.cartpole.batch import run_training_batch
+    from soaprl.tasks.cartpole.lanes import component_seconds
+    from soaprl.tasks.cartpole.selftest import run_lanes, workload
+
+    out: dict[str, float] = {}
+    for kind, linear in (("learned", True), ("baseline", False)):
+        wl = workload(200, seed=0, max_steps=5000)
+        wl["linear"][:] = linear
+        steps = int(run_lanes(wl)[0].sum())
+        t = time.thread_time()
+        for _ in range(3):
+            run_lanes(wl)
+        out[f"lanes_{kind}_steps_per_s"] = 3 * steps / (time.thread_time() - t)
+    parts = component_seconds(200_000)
+    lane_steps = 200_000 * WIDTH
+    out.update({f"{k}_s_per_step": v / lane_steps for k, v in parts.items()})
+    cfg = TrainConfig(episodes=300, eval_every=10, max_steps=1)
+    run_training_batch(cfg, range(2))
+    t = time.thread_time()
+    res = run_training_batch(cfg, range(16))
+    episodes = sum(len(r.steps) + len(r.eval_steps) for r in res)
+    out["search_s_per_episode"] = (time.thread_time() - t) / episodes
+    return out
+
 
 def main() -> None:
-    """Run the grid (or a fraction of it) and print the times."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    """Run the grid (or a fraction of it), print its times, the study budget and the shares."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fraction", type=float, default=1.0)
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None, help="keep the results here")
+    parser.add_argument("--eps-values", type=int, default=6,
+                        help="REIRL epsilon sweep: values (incl. the derived one)")
+    parser.add_argument("--robust-teachers", type=int, default=10,
+                        help="robustness study: teacher variants (4 mistake rates + 6 B-Pref presets)")
+    parser.add_argument("--robust-seeds", type=int, default=20, help="robustness study: teacher seeds each")
+    parser.add_argument("--robust-runs", type=int, default=1, help="robustness study: RL runs per session")
+    parser.add_argument("--robust-episodes", type=int, default=1000, help="robustness study: RL episodes")
     args = parser.parse_args()
     configs = reproduce_configs("cartpole", False, [], [])
-    runs = max(1, round(configs[0].rl.runs * args.fraction))
+    full_runs = configs[0].rl.runs
+    runs = max(1, round(full_runs * args.fraction))
+    scale = full_runs / runs
     configs = [replace(c, rl=replace(c.rl, runs=runs)) for c in configs]
-    n_runs = sum(len(c.curves) * c.rl.runs for c in configs)
     executor = LocalExecutor(args.workers)
+    phases = _Phases()
+    stats: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         t0 = time.perf_counter()
-        run_sweep(configs, out, executor)
+        run_sweep(configs, out, executor, progress=phases, stats=stats)
         seconds = time.perf_counter() - t0
-    scale = configs[0].rl.runs and (50 / runs)
-    print(f"grid: {len(configs)} figures, {n_runs} RL runs x {configs[0].rl.episodes} episodes "
-          f"({runs} runs per curve), {executor.workers} workers")
-    print(f"wall time: {seconds:.1f} s; projected for 50 runs per curve: {seconds * scale / 60:.1f} min "
-          f"(at most 10 min wanted; 2 min the lanes' design goal on AVX-512)")
+        jobs = _jobs(out / "results.db")
+    teach_wall = phases.walls.get("teaching", 0.0)
+    rl_wall = phases.walls.get("RL runs", seconds - teach_wall)
+    other_wall = seconds - teach_wall - rl_wall
+    train = [j for j in jobs if j["kind"] == "train"]
+    teach = [j for j in jobs if j["kind"] != "train"]
+    n_curves = sum(len(c.curves) for c in configs)
+    print(f"grid: {len(configs)} figures, {n_curves} curves x {runs} runs x {configs[0].rl.episodes} "
+          f"episodes ({len(train)} distinct RL runs, {len(teach)} teaching jobs), {executor.workers} workers")
+    grid_wall = teach_wall + other_wall + rl_wall * scale
+    print(f"wall time: {seconds:.1f} s (teaching {teach_wall:.1f} s, RL {rl_wall:.1f} s); projected for "
+          f"{full_runs} runs per curve: {grid_wall / 60:.1f} min")
+
+    # 2. Budget: CPU seconds per run by curve kind, parallel efficiency of the RL stage.
+    per: dict[tuple[str, bool], list[dict]] = defaultdict(list)
+    for j in train:
+        per[("learned" if j["reward"] in LEARNED else "baseline", j["reuse"])].append(j)
+    cost = {k: sum(j["seconds"] for j in v) / len(v) for k, v in per.items()}
+    by_reward: dict[str, int] = defaultdict(int)
+    for j in train:
+        by_reward[j["reward"]] += 1
+    rl_cpu = sum(j["seconds"] for j in train)
+    teach_cpu = sum(j["seconds"] for j in teach)
+    eff_rl = rl_cpu / rl_wall if rl_wall > 0 else 1.0
+    eff_teach = teach_cpu / teach_wall if teach_wall > 0 else 1.0
+    learned_runs = {k: v for k, v in per.items() if k[0] == "learned"}
+    soap_share = by_reward["soap"] / max(1, sum(by_reward[r] for r in LEARNED))
+    reirl_share = by_reward["reirl"] / max(1, sum(by_reward[r] for r in LEARNED))
+    learned_cpu = sum(cost[k] * len(v) for k, v in learned_runs.items()) * scale  # full grid
+    study_cpu = {  # (RL CPU s, teaching CPU s) at full scale
+        "paper grid (measured)": (rl_cpu * scale, teach_cpu),
+        "absorbing-end variant of every learned-reward curve (+ its teaching stage)":
+            (learned_cpu, teach_cpu),
+        "Bradley-Terry learner, beside SOAP, both ends": (2 * soap_share * learned_cpu, 0.0),
+        f"REIRL epsilon sweep ({args.eps_values - 1} more values + fixed-iteration variant)":
+            (args.eps_values * reirl_share * learned_cpu, 0.0),
+    }
+    sessions = args.robust_teachers * args.robust_seeds
+    robust_runs = sessions * 5 * 2 * 2 * args.robust_runs
+    c_robust = (cost.get(("learned", False), 0.0) + cost.get(("learned", True), 0.0)) / 2
+    c_robust *= args.robust_episodes / configs[0].rl.episodes
+    teach_per_job = teach_cpu / max(1, len(teach))
+    study_cpu[f"robustness study, cart-pole ({sessions} sessions, {robust_runs} RL runs x "
+              f"{args.robust_episodes} episodes)"] = (robust_runs * c_robust, sessions * teach_per_job)
+    print(f"budget on this machine ({executor.workers} workers; RL stage {eff_rl:.2f} cores busy, teaching "
+          f"{eff_teach:.2f}), CPU seconds per run: "
+          + ", ".join(f"{k[0]}{' from the taught policy' if k[1] else ''} {v:.2f} s"
+                      for k, v in sorted(cost.items())))
+    total = 0.0
+    for name, (rl_s, teach_s) in study_cpu.items():
+        wall = rl_s / eff_rl + teach_s / eff_teach
+        total += wall
+        print(f"   {name:96s} {wall / 60:6.1f} min")
+    print(f"   {'all of them':96s} {total / 60:6.1f} min")
+
+    # 3. Shares of the RL stage's CPU time.
+    rates = _rates()
+    learned_steps = sum(j["steps"] for j in train if j["reward"] in LEARNED)
+    base_steps = sum(j["steps"] for j in train if j["reward"] not in LEARNED)
+    episodes = sum(j["episodes"] + j["evals"] for j in train)
+    kernel = (learned_steps / rates["lanes_learned_steps_per_s"]
+              + base_steps / rates["lanes_baseline_steps_per_s"])
+    parts = {k[: -len("_s_per_step")]: v for k, v in rates.items() if k.endswith("_s_per_step")}
+    split = sum(parts.values())
+    search = episodes * rates["search_s_per_episode"]
+    shares = {f"episode kernel: {k}": kernel * v / split for k, v in parts.items()}
+    shares["search updates (compiled ask/tell, lane refills, noise draws)"] = search
+    rest = max(0.0, rl_cpu - kernel - search)
+    shares["Python and the rest (dispatch, results store, start-up, cache loads)"] = rest
+    print(f"where the RL stage's {rl_cpu:.0f} CPU s went ({learned_steps + base_steps:,} steps, {episodes:,} "
+          f"episodes; lanes {rates['lanes_learned_steps_per_s'] / 1e6:.1f} M steps/s learned, "
+          f"{rates['lanes_baseline_steps_per_s'] / 1e6:.1f} M baseline, one core):")
+    for name, s in shares.items():
+        print(f"   {name:72s} {100 * s / rl_cpu:5.1f}%")
+    print(f"teaching stage: {teach_cpu:.0f} CPU s over {len(teach)} jobs ({teach_wall:.0f} s wall)")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Lane-batched cart-pole vs the single-episode kernel, and multiplexed PoWER vs per-run, side by side.
 
-    OMP_NUM_THREADS=1 python benchmarks/lanes_throughput.py [--quick] [--skip-avx2]
+    OMP_NUM_THREADS=1 python benchmarks/lanes_throughput.py [--quick] [--skip-candidates]
 
 Prints, each measured side by side in this one run (CPU time of the measuring thread, so
 other jobs on a shared machine slow the wall clock but not the ratios; medians of repeats):
@@ -15,8 +15,14 @@ other jobs on a shared machine slow the wall clock but not the ratios; medians o
    SOAP reward (teacher seed 0, docs/results) on the nominal scenario, per-run path
    (``run_training``) vs :func:`~soaprl.tasks.cartpole.batch.run_training_batch`, steps/s
    over exploration and evaluation episodes, and how many runs have identical curves.
-4. The AVX2-only target: item 1 (mixed) again in a subprocess with NUMBA_CPU_NAME=haswell,
-   and the scalar engine (the fallback) end to end.
+4. Every candidate vector target of the start-up check (:mod:`soaprl.rl.simd_target`: numba's
+   host and haswell targets x 4 and 8 lanes), item 1 again in a subprocess built for each,
+   the start-up check's choice marked; and the scalar engine (the fallback) end to end.
+5. The generic gymnasium path: bare ``env.step`` of Pendulum-v1, GymRollout on the Pendulum
+   task file (learned reward), gymnasium's vector envs stepped in lockstep where the installed
+   gymnasium has one (``make_vec`` with ``vectorization_mode="vector_entry_point"``: only
+   CartPole-v1, whose actions are discrete, so no soaprl task can use it) and the "sync" loop
+   of envs every other env gets.
 """
 
 from __future__ import annotations
@@ -148,18 +154,19 @@ def scalar_engine(runs: int, episodes: int) -> dict[str, float]:
     return {"per_run": steps / t_p, "scalar_engine": steps / t_b, "ratio": t_p / t_b}
 
 
-def avx2_subprocess(repeats: int) -> dict:
-    """Section 4a: section 1 (mixed) on numba's haswell target (AVX2, no AVX-512)."""
+def candidate_subprocess(cpu_name: str, width: int, repeats: int) -> dict:
+    """Section 4a: section 1 in a subprocess built for one candidate target."""
     code = (
         f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
         "import lanes_throughput as b\n"
         f"r = b.kernel_ratios({repeats})\n"
-        "from soaprl.tasks.cartpole.selftest import lanes_choice\n"
-        "print('RESULT ' + json.dumps({'mixed': r['mixed'], 'learned': r['learned'], "
-        "'choice': str(lanes_choice())}))\n"
+        "print('RESULT ' + json.dumps(r))\n"
     )
-    env = {**os.environ, "NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": ""}
-    env.pop("NUMBA_CPU_FEATURES")
+    env = {**os.environ, "SOAPRL_SIMD_WIDTH": str(width), "SOAPRL_SIMD_TUNE": "0"}
+    env.pop("NUMBA_CPU_FEATURES", None)
+    env.pop("NUMBA_CPU_NAME", None)
+    if cpu_name != "host":
+        env["NUMBA_CPU_NAME"] = cpu_name
     t = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=3000)
     line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
@@ -168,21 +175,83 @@ def avx2_subprocess(repeats: int) -> dict:
     return {**json.loads(line[0][7:]), "subprocess_seconds": time.perf_counter() - t}
 
 
+VEP = "vector_entry_point"
+
+
+def generic_path(steps: int, repeats: int) -> dict[str, float]:
+    """Section 5: env-steps/s of bare env.step, GymRollout, and vector envs (best of repeats)."""
+    import gymnasium as gym
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import gym_rollout_throughput as g
+
+    from soaprl.task import get_task
+
+    rollout = g.with_reward(get_task(g.TASK_FILE))
+    g.rollout_steps_per_second(rollout, 2 * rollout.max_steps)
+
+    def vec_steps(env_id: str, n: int, mode: str) -> float:
+        env = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode)
+        env.reset(seed=0)
+        acts = [env.action_space.sample() for _ in range(64)]
+        k = max(1, steps // n)
+        t0 = time.perf_counter()
+        for i in range(k):
+            env.step(acts[i % 64])  # autoreset: sub-envs restart as they end
+        dt = time.perf_counter() - t0
+        env.close()
+        return k * n / dt
+
+    def bare(env_id: str) -> float:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        acts = [env.action_space.sample() for _ in range(64)]
+        t0 = time.perf_counter()
+        for i in range(steps):
+            _, _, term, trunc, _ = env.step(acts[i % 64])
+            if term or trunc:
+                env.reset()
+        dt = time.perf_counter() - t0
+        env.close()
+        return steps / dt
+
+    cases = {
+        "pendulum bare env.step": lambda: bare("Pendulum-v1"),
+        "pendulum GymRollout (task file, learned reward)": lambda: g.rollout_steps_per_second(rollout, steps),
+        "pendulum make_vec sync x8": lambda: vec_steps("Pendulum-v1", 8, "sync"),
+        "cartpole-v1 bare env.step": lambda: bare("CartPole-v1"),
+        "cartpole-v1 make_vec vector_entry_point x8": lambda: vec_steps("CartPole-v1", 8, VEP),
+        "cartpole-v1 make_vec vector_entry_point x64": lambda: vec_steps("CartPole-v1", 64, VEP),
+    }
+    best = dict.fromkeys(cases, 0.0)
+    for _ in range(repeats):  # interleaved, best of each
+        for name, fn in cases.items():
+            best[name] = max(best[name], fn())
+    vec = [k for k, s in gym.registry.items() if s.vector_entry_point]
+    return {**best, "envs_with_vector_entry_point": vec}
+
+
 def main() -> int:
     """Run the sections; print the numbers; exit 1 if lanes or batch disagree."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, 8 x 300 PoWER")
-    parser.add_argument("--skip-avx2", action="store_true", help="skip the haswell subprocess")
+    parser.add_argument("--skip-candidates", action="store_true",
+                        help="skip the subprocesses of the candidate targets")
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args()
     reps = 3 if args.quick else 5
     runs, episodes = (8, 300) if args.quick else (16, 1000)
     import llvmlite.binding as llvm
 
+    from soaprl.rl import simd_target
     from soaprl.rl.simd import WIDTH
+    from soaprl.tasks.cartpole.selftest import lanes_choice
 
-    print(f"CPU {llvm.get_host_cpu_name()} (numba target {os.environ.get('NUMBA_CPU_NAME', 'host')}), "
-          f"{WIDTH} lanes per vector")
+    lanes_choice()  # the start-up check (measures the candidates once per CPU model)
+    model = simd_target._cpu_model()
+    target = os.environ.get("NUMBA_CPU_NAME", "host")
+    print(f"CPU {model} ({llvm.get_host_cpu_name()}; numba target {target}), {WIDTH} lanes per vector")
+    print(f"start-up check: {simd_target.describe()}")
     res: dict = {"kernel": kernel_ratios(reps)}
     print(f"1. kernel, one core (CPU time; median of {reps} interleaved repeats)")
     for kind, r in res["kernel"].items():
@@ -206,16 +275,30 @@ def main() -> int:
     print(f"4b. fallback engine (compiled search, per-run kernel): "
           f"{r['scalar_engine'] / 1e6:.2f} M steps/s vs per-run {r['per_run'] / 1e6:.2f} M steps/s "
           f"({r['ratio']:.2f}x)")
-    if not args.skip_avx2:
-        res["avx2"] = avx2_subprocess(reps)
-        r = res["avx2"]
-        if "error" in r:
-            print("4a. haswell subprocess failed:", r["error"])
-        else:
-            print(f"4a. NUMBA_CPU_NAME=haswell: mixed ratio {r['mixed']['ratio']:.2f}x (lanes "
-                  f"{r['mixed']['lanes'] / 1e6:.2f} M steps/s), learned {r['learned']['ratio']:.2f}x, agree "
-                  f"{r['mixed']['agree'] and r['learned']['agree']}; start-up choice: {r['choice']} "
-                  f"({r['subprocess_seconds']:.0f} s incl. compiling for that target)")
+    if not args.skip_candidates:
+        chosen = simd_target.cached_choice()
+        pick = (chosen["cpu_name"], int(chosen["width"])) if chosen else ("host", WIDTH)
+        print("4a. every candidate target, section 1 in a subprocess built for it (CPU time):")
+        res["candidates"] = {}
+        for cand in simd_target.candidates():
+            r = candidate_subprocess(*cand, reps)
+            res["candidates"][f"{cand[0]} x{cand[1]}"] = r
+            mark = "  <- the start-up check's choice" if cand == pick else ""
+            if "error" in r:
+                print(f"   {cand[0]:8s} x{cand[1]:<2d}: failed: {r['error'][-300:]}")
+                continue
+            kinds = ("learned", "baseline", "mixed")
+            print(f"   {cand[0]:8s} x{cand[1]:<2d}: " + ", ".join(
+                f"{k} {r[k]['lanes'] / 1e6:5.2f} M ({r[k]['ratio']:.2f}x)" for k in kinds)
+                + f"; agree {all(r[k]['agree'] for k in kinds)}{mark}")
+    res["generic"] = generic_path(4000 if args.quick else 20000, reps)
+    r = res["generic"]
+    print("5. generic gymnasium path, env-steps/s (wall, best of repeats):")
+    for name, v in r.items():
+        if isinstance(v, float):
+            print(f"   {name:48s} {v:10.0f}")
+    print("   envs with a vector_entry_point in this gymnasium: "
+          + ", ".join(r["envs_with_vector_entry_point"]))
     if args.json:
         args.json.write_text(json.dumps(res, indent=1, default=str))
     ok = all(r["agree"] for r in res["kernel"].values())
