@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import sqlite3
 import tempfile
 import time
@@ -42,22 +44,31 @@ from soaprl.experiments.sweep import run_sweep
 LEARNED = ("soap", "reirl", "reirlp")
 
 
+def _cpu() -> float:
+    # CPU seconds of this process and of its finished children (the executor's workers are
+    # joined when a batch of jobs ends, so their time is counted once they are gone).
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 class _Phases:
-    """A sweep progress that records each stage's wall time."""
+    """A sweep progress that records each stage's wall time and CPU time."""
 
     def __init__(self) -> None:
-        self.walls: dict[str, float] = {}
-        self._t = 0.0
+        self.walls: dict[str, float] = defaultdict(float)
+        self.cpus: dict[str, float] = defaultdict(float)
+        self._t = self._c = 0.0
         self._what = ""
 
     def start(self, what: str, total: int, done_before: int) -> None:  # noqa: D102
-        self._what, self._t = what, time.perf_counter()
+        self._what, self._t, self._c = what, time.perf_counter(), _cpu()
 
     def advance(self) -> None:  # noqa: D102
         pass
 
     def end(self) -> None:  # noqa: D102
-        self.walls[self._what] = self.walls.get(self._what, 0.0) + time.perf_counter() - self._t
+        self.walls[self._what] += time.perf_counter() - self._t
+        self.cpus[self._what] += _cpu() - self._c
 
 
 def _jobs(db: Path) -> list[dict]:
@@ -137,40 +148,48 @@ def main() -> None:
         run_sweep(configs, out, executor, progress=phases, stats=stats)
         seconds = time.perf_counter() - t0
         jobs = _jobs(out / "results.db")
-    teach_wall = phases.walls.get("teaching", 0.0)
-    rl_wall = phases.walls.get("RL runs", seconds - teach_wall)
-    other_wall = seconds - teach_wall - rl_wall
+    load = os.getloadavg()[0]
+    teach_wall, rl_wall = phases.walls["teaching"], phases.walls["RL runs"]
+    teach_cpu, rl_cpu = phases.cpus["teaching"], phases.cpus["RL runs"]
     train = [j for j in jobs if j["kind"] == "train"]
     teach = [j for j in jobs if j["kind"] != "train"]
+    workers = executor.workers
     n_curves = sum(len(c.curves) for c in configs)
     print(f"grid: {len(configs)} figures, {n_curves} curves x {runs} runs x {configs[0].rl.episodes} "
-          f"episodes ({len(train)} distinct RL runs, {len(teach)} teaching jobs), {executor.workers} workers")
-    grid_wall = teach_wall + other_wall + rl_wall * scale
-    print(f"wall time: {seconds:.1f} s (teaching {teach_wall:.1f} s, RL {rl_wall:.1f} s); projected for "
-          f"{full_runs} runs per curve: {grid_wall / 60:.1f} min")
+          f"episodes ({len(train)} distinct RL runs, {len(teach)} teaching jobs), {workers} workers")
+    print(f"measured: wall {seconds:.1f} s at load {load:.1f} (teaching {teach_wall:.1f} s, RL "
+          f"{rl_wall:.1f} s); CPU teaching {teach_cpu:.1f} s, RL {rl_cpu:.1f} s")
+    longest_teach = max((j["seconds"] for j in teach), default=0.0) * (teach_cpu / max(1e-9, sum(
+        j["seconds"] for j in teach)))
 
-    # 2. Budget: CPU seconds per run by curve kind, parallel efficiency of the RL stage.
+    def idle_wall(rl_s: float, teach_s: float) -> float:
+        # On idle cores: CPU spread evenly over the workers (a teaching stage no shorter than
+        # its longest job).
+        return rl_s / workers + max(teach_s / workers, longest_teach if teach_s else 0.0)
+
+    grid_wall = teach_wall + (seconds - teach_wall - rl_wall) + rl_wall * scale
+    print(f"projected for {full_runs} runs per curve: {grid_wall / 60:.1f} min wall at this load; "
+          f"{idle_wall(rl_cpu * scale, teach_cpu) / 60:.1f} min on {workers} idle cores (CPU / {workers})")
+
+    # 2. Budget: CPU seconds per run by curve kind (job seconds are wall clock: rescaled so
+    # they add up to the RL stage's measured CPU).
+    to_cpu = rl_cpu / max(1e-9, sum(j["seconds"] for j in train))
     per: dict[tuple[str, bool], list[dict]] = defaultdict(list)
     for j in train:
         per[("learned" if j["reward"] in LEARNED else "baseline", j["reuse"])].append(j)
-    cost = {k: sum(j["seconds"] for j in v) / len(v) for k, v in per.items()}
+    cost = {k: to_cpu * sum(j["seconds"] for j in v) / len(v) for k, v in per.items()}
     by_reward: dict[str, int] = defaultdict(int)
     for j in train:
         by_reward[j["reward"]] += 1
-    rl_cpu = sum(j["seconds"] for j in train)
-    teach_cpu = sum(j["seconds"] for j in teach)
-    eff_rl = rl_cpu / rl_wall if rl_wall > 0 else 1.0
-    eff_teach = teach_cpu / teach_wall if teach_wall > 0 else 1.0
-    learned_runs = {k: v for k, v in per.items() if k[0] == "learned"}
-    soap_share = by_reward["soap"] / max(1, sum(by_reward[r] for r in LEARNED))
-    reirl_share = by_reward["reirl"] / max(1, sum(by_reward[r] for r in LEARNED))
-    learned_cpu = sum(cost[k] * len(v) for k, v in learned_runs.items()) * scale  # full grid
+    n_learned = max(1, sum(by_reward[r] for r in LEARNED))
+    soap_share, reirl_share = by_reward["soap"] / n_learned, by_reward["reirl"] / n_learned
+    learned_cpu = sum(cost[k] * len(v) for k, v in per.items() if k[0] == "learned") * scale  # full grid
     study_cpu = {  # (RL CPU s, teaching CPU s) at full scale
         "paper grid (measured)": (rl_cpu * scale, teach_cpu),
-        "absorbing-end variant of every learned-reward curve (+ its teaching stage)":
+        "absorbing-end variant of every learned-reward curve (+ a second teaching stage)":
             (learned_cpu, teach_cpu),
-        "Bradley-Terry learner, beside SOAP, both ends": (2 * soap_share * learned_cpu, 0.0),
-        f"REIRL epsilon sweep ({args.eps_values - 1} more values + fixed-iteration variant)":
+        "Bradley-Terry learner beside every SOAP curve, both ends": (2 * soap_share * learned_cpu, 0.0),
+        f"REIRL epsilon sweep ({args.eps_values - 1} more values) + fixed-iteration REIRL":
             (args.eps_values * reirl_share * learned_cpu, 0.0),
     }
     sessions = args.robust_teachers * args.robust_seeds
@@ -178,18 +197,19 @@ def main() -> None:
     c_robust = (cost.get(("learned", False), 0.0) + cost.get(("learned", True), 0.0)) / 2
     c_robust *= args.robust_episodes / configs[0].rl.episodes
     teach_per_job = teach_cpu / max(1, len(teach))
-    study_cpu[f"robustness study, cart-pole ({sessions} sessions, {robust_runs} RL runs x "
+    study_cpu[f"robustness study, cart-pole ({sessions} sessions, {robust_runs} runs x "
               f"{args.robust_episodes} episodes)"] = (robust_runs * c_robust, sessions * teach_per_job)
-    print(f"budget on this machine ({executor.workers} workers; RL stage {eff_rl:.2f} cores busy, teaching "
-          f"{eff_teach:.2f}), CPU seconds per run: "
-          + ", ".join(f"{k[0]}{' from the taught policy' if k[1] else ''} {v:.2f} s"
-                      for k, v in sorted(cost.items())))
-    total = 0.0
+    print("CPU seconds per run: " + ", ".join(f"{k[0]}{' from the taught policy' if k[1] else ''} {v:.2f} s"
+                                              for k, v in sorted(cost.items()))
+          + f"; per teaching job {teach_per_job:.1f} s")
+    print(f"budget (full scale; CPU min, and wall min on {workers} idle cores):")
+    tot_cpu = tot_wall = 0.0
     for name, (rl_s, teach_s) in study_cpu.items():
-        wall = rl_s / eff_rl + teach_s / eff_teach
-        total += wall
-        print(f"   {name:96s} {wall / 60:6.1f} min")
-    print(f"   {'all of them':96s} {total / 60:6.1f} min")
+        wall = idle_wall(rl_s, teach_s)
+        tot_cpu += rl_s + teach_s
+        tot_wall += wall
+        print(f"   {name:88s} {(rl_s + teach_s) / 60:6.1f} {wall / 60:6.1f}")
+    print(f"   {'all of them':88s} {tot_cpu / 60:6.1f} {tot_wall / 60:6.1f}")
 
     # 3. Shares of the RL stage's CPU time.
     rates = _rates()
@@ -210,7 +230,6 @@ def main() -> None:
           f"{rates['lanes_baseline_steps_per_s'] / 1e6:.1f} M baseline, one core):")
     for name, s in shares.items():
         print(f"   {name:72s} {100 * s / rl_cpu:5.1f}%")
-    print(f"teaching stage: {teach_cpu:.0f} CPU s over {len(teach)} jobs ({teach_wall:.0f} s wall)")
 
 
 if __name__ == "__main__":

@@ -16,20 +16,22 @@ Rounding: every operation is a plain IEEE operation (no fast-math flags) and mul
 fused only where a kernel calls :func:`fma` explicitly, so a lane computes exactly what the
 same scalar code computes, on any CPU; LLVM may not reorder anything.
 
-Width. :data:`WIDTH` lanes per vector (8 doubles, 512 bits). On an AVX2 CPU LLVM splits each
-operation into two 256-bit halves, which also gives two independent dependency chains per
-operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning of
-numba's Xeon targets (which the issue's prototype had to lift with ``NUMBA_CPU_FEATURES``)
+Width. :data:`WIDTH` lanes per vector (8 doubles = 512 bits by default; 4 or 16 by
+``SOAPRL_SIMD_WIDTH`` or the start-up check's cached choice). On an AVX2 CPU LLVM splits an
+8-wide operation into two 256-bit halves, which also gives two independent dependency chains
+per operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning
+of numba's Xeon targets (which the issue's prototype had to lift with ``NUMBA_CPU_FEATURES``)
 steers only LLVM's auto-vectorizers, not explicit vector types: compiled for
 ``NUMBA_CPU_NAME=icelake-server`` with its default features, these operations are zmm
-instructions (checked; this machine cannot run them). Nothing here requires AVX-512 or even
-AVX2 (``NUMBA_CPU_NAME=haswell`` and ``generic`` work; without AVX the vectors become SSE
-pairs).
+instructions (checked). Nothing here requires AVX-512 or even AVX2 (``NUMBA_CPU_NAME=haswell``
+and ``generic`` work; without AVX the vectors become SSE pairs).
 
-Start-up check. :func:`choose` runs a kernel's self-test once per process: the vectorized
-path must agree with the scalar one and be faster, else the scalar path is used and one
-warning line says why. ``SOAPRL_SIMD=0`` forces the scalar path, ``SOAPRL_SIMD=1`` skips
-the timing (not the agreement test).
+Start-up checks. Which numba target and width the lanes are built for is measured once per
+CPU model by :mod:`soaprl.rl.simd_target` (candidates in subprocesses, the choice cached and
+applied at ``import soaprl``). Within a process, :func:`choose` runs a kernel's self-test
+once: the vectorized path must agree with the scalar one and be faster, else the scalar path
+is used and one warning line says why. ``SOAPRL_SIMD=0`` forces the scalar path,
+``SOAPRL_SIMD=1`` skips the timing (not the agreement test).
 """
 
 from __future__ import annotations

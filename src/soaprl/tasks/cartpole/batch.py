@@ -299,11 +299,12 @@ def run_training_pairs(pairs, *, engine: str | None = None) -> list[RunResult]: 
         # Lanes share one policy grid, and learned-reward runs go apart from baseline ones: a
         # batch with any learned reward computes w . f on every lane (3.2x vs 2.0x the
         # single-episode kernel, measured). The scalar engine runs one config at a time.
-        # A learned reward's runs go together, apart from other rewards', so the batch's
-        # lanes share one weight vector (lanes.linear_mode 2: 1.15x, measured).
+        # Rewards are not split further: a batch whose learned-reward runs all share one
+        # reward runs its reward pass on a shared weight vector (lanes.linear_mode 2), but
+        # splitting a sweep's batch by reward (its runs cycle through the teacher seeds'
+        # rewards) left groups of one or two runs on eight lanes (measured: far slower).
         if use == "lanes":
-            reward = rollout._w.tobytes() if rollout._kind == 1 else b""
-            key: tuple = ("lanes", (rollout.policy_spec, rollout._kind, reward))
+            key: tuple = ("lanes", (rollout.policy_spec, rollout._kind))
         else:
             key = ("scalar", config.config_hash())
         groups.setdefault(key, []).append(j)
