@@ -21,7 +21,8 @@
    kernel split into env physics, grid features, and policy / reward weight products
    (:func:`soaprl.tasks.cartpole.lanes.component_seconds`), the search updates (compiled
    PoWER ask/tell plus lane refills and noise draws: runs of 1-step episodes), and the rest
-   (Python: job dispatch, results store, process start-up and cache loading, imports).
+   (the workers' start-up: imports, numba cache loads, start-up checks, measured in a fresh
+   process and counted once, not scaled with the runs; Python: job dispatch, results store).
 """
 
 from __future__ import annotations
@@ -31,11 +32,15 @@ import json
 import os
 import resource
 import sqlite3
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from soaprl.cli.reproduce import reproduce_configs
 from soaprl.executors import LocalExecutor
@@ -103,12 +108,14 @@ def _rates() -> dict[str, float]:
     for kind, linear in (("learned", True), ("baseline", False)):
         wl = workload(200, seed=0, max_steps=5000)
         wl["linear"][:] = linear
+        # A sweep's batch holds the rewards of several teacher seeds: per-lane reward weights.
+        wl["ws"] = np.random.default_rng(1).normal(size=wl["ws"].shape)
         steps = int(run_lanes(wl)[0].sum())
         t = time.thread_time()
         for _ in range(3):
             run_lanes(wl)
         out[f"lanes_{kind}_steps_per_s"] = 3 * steps / (time.thread_time() - t)
-    parts = component_seconds(200_000)
+    parts = component_seconds(200_000, mode=1)
     lane_steps = 200_000 * WIDTH
     out.update({f"{k}_s_per_step": v / lane_steps for k, v in parts.items()})
     cfg = TrainConfig(episodes=300, eval_every=10, max_steps=1)
@@ -117,6 +124,14 @@ def _rates() -> dict[str, float]:
     res = run_training_batch(cfg, range(16))
     episodes = sum(len(r.steps) + len(r.eval_steps) for r in res)
     out["search_s_per_episode"] = (time.thread_time() - t) / episodes
+    # A worker's start: spawn, imports, numba's cache loads, the start-up checks, a first batch.
+    code = ("from soaprl.rl.training import TrainConfig\n"
+            "from soaprl.tasks.cartpole.batch import run_training_pairs\n"
+            "run_training_pairs([(TrainConfig(episodes=3, eval_every=1), 0)])\n")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-c", code], check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out["worker_start_s"] = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     return out
 
 
@@ -167,13 +182,18 @@ def main() -> None:
         # its longest job).
         return rl_s / workers + max(teach_s / workers, longest_teach if teach_s else 0.0)
 
+    # The workers' start-up does not grow with the runs: only the rest of the RL stage is scaled.
+    rates = _rates()
+    start_cpu = min(rl_cpu, workers * rates["worker_start_s"])
+    rl_full = start_cpu + (rl_cpu - start_cpu) * scale
     grid_wall = teach_wall + (seconds - teach_wall - rl_wall) + rl_wall * scale
     print(f"projected for {full_runs} runs per curve: {grid_wall / 60:.1f} min wall at this load; "
-          f"{idle_wall(rl_cpu * scale, teach_cpu) / 60:.1f} min on {workers} idle cores (CPU / {workers})")
+          f"{idle_wall(rl_full, teach_cpu) / 60:.1f} min on {workers} idle cores (CPU / {workers}; the "
+          f"workers' start-up, {rates['worker_start_s']:.1f} s CPU each, counted once)")
 
     # 2. Budget: CPU seconds per run by curve kind (job seconds are wall clock: rescaled so
     # they add up to the RL stage's measured CPU).
-    to_cpu = rl_cpu / max(1e-9, sum(j["seconds"] for j in train))
+    to_cpu = (rl_cpu - start_cpu) / max(1e-9, sum(j["seconds"] for j in train))
     per: dict[tuple[str, bool], list[dict]] = defaultdict(list)
     for j in train:
         per[("learned" if j["reward"] in LEARNED else "baseline", j["reuse"])].append(j)
@@ -185,7 +205,7 @@ def main() -> None:
     soap_share, reirl_share = by_reward["soap"] / n_learned, by_reward["reirl"] / n_learned
     learned_cpu = sum(cost[k] * len(v) for k, v in per.items() if k[0] == "learned") * scale  # full grid
     study_cpu = {  # (RL CPU s, teaching CPU s) at full scale
-        "paper grid (measured)": (rl_cpu * scale, teach_cpu),
+        "paper grid (measured)": (rl_full, teach_cpu),
         "absorbing-end variant of every learned-reward curve (+ a second teaching stage)":
             (learned_cpu, teach_cpu),
         "Bradley-Terry learner beside every SOAP curve, both ends": (2 * soap_share * learned_cpu, 0.0),
@@ -211,8 +231,7 @@ def main() -> None:
         print(f"   {name:88s} {(rl_s + teach_s) / 60:6.1f} {wall / 60:6.1f}")
     print(f"   {'all of them':88s} {tot_cpu / 60:6.1f} {tot_wall / 60:6.1f}")
 
-    # 3. Shares of the RL stage's CPU time.
-    rates = _rates()
+    # 3. Shares of the RL stage's CPU time (as measured, at this fraction).
     learned_steps = sum(j["steps"] for j in train if j["reward"] in LEARNED)
     base_steps = sum(j["steps"] for j in train if j["reward"] not in LEARNED)
     episodes = sum(j["episodes"] + j["evals"] for j in train)
@@ -223,8 +242,9 @@ def main() -> None:
     search = episodes * rates["search_s_per_episode"]
     shares = {f"episode kernel: {k}": kernel * v / split for k, v in parts.items()}
     shares["search updates (compiled ask/tell, lane refills, noise draws)"] = search
-    rest = max(0.0, rl_cpu - kernel - search)
-    shares["Python and the rest (dispatch, results store, start-up, cache loads)"] = rest
+    shares[f"worker start-up ({workers} x: imports, numba cache loads, start-up checks)"] = start_cpu
+    rest = max(0.0, rl_cpu - kernel - search - start_cpu)
+    shares["Python and the rest (job dispatch, results store, per-batch set-up)"] = rest
     print(f"where the RL stage's {rl_cpu:.0f} CPU s went ({learned_steps + base_steps:,} steps, {episodes:,} "
           f"episodes; lanes {rates['lanes_learned_steps_per_s'] / 1e6:.1f} M steps/s learned, "
           f"{rates['lanes_baseline_steps_per_s'] / 1e6:.1f} M baseline, one core):")

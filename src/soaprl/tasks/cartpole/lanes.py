@@ -458,11 +458,11 @@ def _time_features(n, S, C, AB, c0, iw, hs, qs, dims):  # noqa: ANN001
 
 
 @njit(cache=True, error_model="numpy")
-def _time_products(n, TH, W, WS, AB, C):  # noqa: ANN001
+def _time_products(n, TH, W, WS, AB, C, mode):  # noqa: ANN001
     acc = splat(0.0)
     for _ in range(n):
         store(AB, 16 * L, load(AB, 16 * L) + acc * 0.0)
-        tt, wt = _products(TH, W, WS, AB, C, 2)
+        tt, wt = _products(TH, W, WS, AB, C, mode)
         acc = tt + wt
     return lane(acc, 0)
 
@@ -479,12 +479,13 @@ def _time_physics(n, S, SN, P, FL, S0):  # noqa: ANN001
     return SN[0]
 
 
-def component_seconds(n: int = 200_000) -> dict[str, float]:
+def component_seconds(n: int = 200_000, mode: int = 1) -> dict[str, float]:
     """CPU seconds of n lockstep steps of each part of the lane step, on its own (one core).
 
     ``physics`` (cartpole_step), ``features`` (the grid's rows and outer products), ``weights``
-    (theta . f and a shared learned reward's w . f). Each part's steps wait on each other as
-    in the kernel, so the three add up to about the kernel's own time per step.
+    (theta . f and, for ``mode`` 1 or 2, a learned reward's w . f: per-lane or shared weights,
+    see :func:`linear_mode`). Each part's steps wait on each other as in the kernel, so the
+    three add up to about the kernel's own time per step.
     """
     import time
 
@@ -493,6 +494,7 @@ def component_seconds(n: int = 200_000) -> dict[str, float]:
     S[:] = rng.uniform(-0.05, 0.05, S.shape[0])
     S0 = S.copy()
     TH[:] = rng.normal(size=TH.shape[0])
+    W[:] = rng.normal(size=W.shape[0])
     WS = rng.normal(size=_N)
     AB[:] = rng.uniform(0.0, 1.0, AB.shape[0])
     from soaprl.rl.rollout import kernel_grid
@@ -507,7 +509,7 @@ def component_seconds(n: int = 200_000) -> dict[str, float]:
     hs, qs = np.ascontiguousarray(steps[:, 0]), np.ascontiguousarray(steps[:, 1])
     calls = {
         "features": lambda k: _time_features(k, S, C, AB, c0, iw, hs, qs, dims),
-        "weights": lambda k: _time_products(k, TH, W, WS, AB, C),
+        "weights": lambda k: _time_products(k, TH, W, WS, AB, C, mode),
         "physics": lambda k: _time_physics(k, S, SN, P, FL, S0),
     }
     out = {}
