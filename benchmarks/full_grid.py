@@ -149,6 +149,9 @@ def main() -> None:
     parser.add_argument("--robust-runs", type=int, default=1, help="robustness study: RL runs per session")
     parser.add_argument("--robust-episodes", type=int, default=1000, help="robustness study: RL episodes")
     args = parser.parse_args()
+    from soaprl.tasks.cartpole.selftest import lanes_choice
+
+    lanes_choice()  # the vector target's start-up check (measured once per CPU) before the clock
     configs = reproduce_configs("cartpole", False, [], [])
     full_runs = configs[0].rl.runs
     runs = max(1, round(full_runs * args.fraction))

@@ -20,11 +20,12 @@ vectorize differently for another target, so results of processes before and aft
 choice would differ in the last bits for nothing).
 
 The choice is cached in a small JSON (:func:`cache_path`), keyed by the CPU model, numba's
-and soaprl's versions, and applied when ``soaprl`` is imported, before numba is: it sets
-``NUMBA_CPU_NAME`` and ``SOAPRL_SIMD_WIDTH`` unless they are set already (then they win,
-and nothing is measured). The measurement runs on the first use of the lanes in a process
-(:func:`ensure_measured`, ~1 min once per CPU model and version with numba's cache cold),
-says in one line what it chose and why, and applies from the next process on.
+and soaprl's versions and a hash of the kernels' sources, and applied when ``soaprl`` is
+imported, before numba is: it sets ``NUMBA_CPU_NAME`` and ``SOAPRL_SIMD_WIDTH`` unless they
+are set already (then they win, and nothing is measured). The measurement runs on the first
+use of the lanes in a process (:func:`ensure_measured`: about 35 s with numba's cache warm,
+1.5 min cold, once per key), says in one line what it chose and why, and applies from the
+next process on.
 ``SOAPRL_SIMD_TUNE=0`` skips it (the lanes are then only checked against the scalar kernel,
 as before). ``soaprl --version`` prints the cached line (:func:`describe`).
 
@@ -76,14 +77,32 @@ def _host() -> tuple[str, set[str]]:
     return llvm.get_host_cpu_name(), features
 
 
+#: The sources whose code the candidates' figures depend on (their hash is part of the key,
+#: so a changed kernel is measured again even before a version bump).
+_KERNEL_SOURCES = ("rl/simd.py", "rl/lane_math.py", "tasks/cartpole/lanes.py", "tasks/cartpole/kernels.py")
+
+
+def _kernel_hash() -> str:
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for rel in _KERNEL_SOURCES:
+        with contextlib.suppress(OSError):
+            digest.update((root / rel).read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def cpu_key() -> str:
-    """What a choice is valid for: CPU model and numba's name for it, numba and soaprl versions."""
+    """What a choice is valid for: CPU model and numba's name for it, numba and soaprl versions,
+    and a hash of the kernels' sources."""
     from importlib.metadata import version
 
     from soaprl._version import __version__
 
     host, _ = _host()
-    return f"{_cpu_model()} | {host} | numba {version('numba')} | soaprl {__version__}"
+    return (f"{_cpu_model()} | {host} | numba {version('numba')} | soaprl {__version__} | "
+            f"kernels {_kernel_hash()}")
 
 
 def _read() -> dict:
