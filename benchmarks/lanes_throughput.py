@@ -11,10 +11,12 @@ other jobs on a shared machine slow the wall clock but not the ratios; medians o
    ``cartpole_episode_4x4``, with a learned reward on the policy grid, with the baseline
    reward, and half/half; agreement (steps, failure flags, returns to 1e-9) checked.
 2. Two processes at once (wall clock): lanes vs the single-episode kernel, steps/s summed.
-3. PoWER end to end: R runs x E episodes (16 x 1000; --quick 8 x 300) of the baseline and of a
-   SOAP reward (teacher seed 0, docs/results) on the nominal scenario, per-run path
-   (``run_training``) vs :func:`~soaprl.tasks.cartpole.batch.run_training_batch`, steps/s
-   over exploration and evaluation episodes, and how many runs have identical curves.
+3. PoWER end to end: R runs x E episodes (16 x 1000, then 48 x 1000 = a sweep's batch;
+   --quick 8 and 24 x 300) of the baseline and of a SOAP reward (teacher seed 0, docs/results)
+   on the nominal scenario, per-run path (``run_training``) vs
+   :func:`~soaprl.tasks.cartpole.batch.run_training_batch`, steps/s over exploration and
+   evaluation episodes, how busy the lanes were (runs are sequential: with few runs per lane
+   the last ones leave lanes idle), and how many runs have identical curves.
 4. Every candidate vector target of the start-up check (:mod:`soaprl.rl.simd_target`: numba's
    host and haswell targets x 4 and 8 lanes), item 1 again in a subprocess built for each,
    the start-up check's choice marked; and the scalar engine (the fallback) end to end.
@@ -136,8 +138,22 @@ def power_end_to_end(runs: int, episodes: int) -> dict[str, dict[str, float]]:
         first = [int(np.argmax(g.steps != w.steps)) for g, w in zip(got, want, strict=True)
                  if not np.array_equal(g.steps, w.steps)]
         out[name] = {"steps": steps, "per_run": steps / t_p, "batch": steps / t_b, "ratio": t_p / t_b,
-                     "identical_runs": same, "runs": runs, "first_differing_episode": first}
+                     "identical_runs": same, "runs": runs, "first_differing_episode": first,
+                     "utilisation": _utilisation([int(w.steps.sum() + w.eval_steps.sum()) for w in want])}
     return out
+
+
+def _utilisation(run_steps: list[int]) -> float:
+    # The lanes' busy share when each run stays in its lane to the end and a free lane takes
+    # the next run in order (the batch path's rule): runs are sequential, so the last ones
+    # leave lanes idle. An estimate from the runs' step counts.
+    from soaprl.tasks.cartpole.lanes import LANES
+
+    lanes = [0] * LANES
+    for steps in run_steps:
+        i = min(range(LANES), key=lanes.__getitem__)
+        lanes[i] += steps
+    return sum(run_steps) / (LANES * max(lanes))
 
 
 def scalar_engine(runs: int, episodes: int) -> dict[str, float]:
@@ -263,13 +279,15 @@ def main() -> int:
     r = res["two_processes"]
     print(f"2. two processes (wall): single-episode {r['single'] / 1e6:.2f} M steps/s, lanes "
           f"{r['lanes'] / 1e6:.2f} M steps/s, ratio {r['ratio']:.2f}x")
-    res["power"] = power_end_to_end(runs, episodes)
-    print(f"3. PoWER end to end, {runs} runs x {episodes} episodes, eval every 10 (CPU time)")
-    for name, r in res["power"].items():
-        print(f"   {name:8s}: per-run {r['per_run'] / 1e6:.2f} M steps/s, "
-              f"multiplexed {r['batch'] / 1e6:.2f} M steps/s, ratio {r['ratio']:.2f}x; "
-              f"identical curves {r['identical_runs']}/{r['runs']} "
-              f"(first differing episodes {r['first_differing_episode']})")
+    res["power"] = {}
+    for n in (runs, 3 * runs):  # 16 runs, and 48: a sweep's batch (experiments.runner.BATCH_SIZE)
+        res["power"][n] = power_end_to_end(n, episodes)
+        print(f"3. PoWER end to end, {n} runs x {episodes} episodes, eval every 10 (CPU time)")
+        for name, r in res["power"][n].items():
+            print(f"   {name:8s}: per-run {r['per_run'] / 1e6:.2f} M steps/s, "
+                  f"multiplexed {r['batch'] / 1e6:.2f} M steps/s, ratio {r['ratio']:.2f}x; lanes busy "
+                  f"{r['utilisation']:.2f} (est.); identical curves {r['identical_runs']}/{r['runs']} "
+                  f"(first differing episodes {r['first_differing_episode']})")
     res["scalar_engine"] = scalar_engine(max(2, runs // 4), episodes)
     r = res["scalar_engine"]
     print(f"4b. fallback engine (compiled search, per-run kernel): "
