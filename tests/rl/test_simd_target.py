@@ -35,7 +35,7 @@ def test_decide_with_nothing_usable() -> None:
 
 def test_measured_once_cached_and_applied(tmp_path, monkeypatch, capsys) -> None:  # noqa: ANN001
     monkeypatch.setenv("SOAPRL_SIMD_CACHE", str(tmp_path / "simd.json"))
-    for name in ("NUMBA_CPU_NAME", "SOAPRL_SIMD_WIDTH", "SOAPRL_SIMD_TUNE"):
+    for name in ("NUMBA_CPU_NAME", "SOAPRL_SIMD_WIDTH", "SOAPRL_SIMD_TUNE", st._FROM_CACHE):
         monkeypatch.setenv(name, "")  # recorded, so what apply_cached sets is undone after the test
         monkeypatch.delenv(name)
     monkeypatch.setattr(st, "_applied", {})
@@ -61,7 +61,9 @@ def test_measured_once_cached_and_applied(tmp_path, monkeypatch, capsys) -> None
     assert os.environ["NUMBA_CPU_NAME"] == "haswell" and os.environ["SOAPRL_SIMD_WIDTH"] == "4"
     assert st.describe() == line  # applied by the cache, not "set by the environment"
     monkeypatch.setattr(st, "_applied", {})
-    assert st.describe().startswith("SIMD target set by the environment")
+    assert st.describe() == line  # a child process: told by the inherited SOAPRL_SIMD_FROM_CACHE
+    monkeypatch.delenv(st._FROM_CACHE)
+    assert st.describe().startswith("SIMD target set by the environment")  # the user's own
 
 
 def test_a_broken_cache_means_the_defaults(tmp_path, monkeypatch) -> None:  # noqa: ANN001

@@ -19,17 +19,18 @@ fastest agreeing candidate wins; a target other than ``host`` only if it beats t
 vectorize differently for another target, so results of processes before and after the
 choice would differ in the last bits for nothing).
 
-The choice is cached in a small JSON (:func:`cache_path`), keyed by the CPU model, numba's
-and soaprl's versions and a hash of the kernels' sources, and applied when ``soaprl`` is
-imported, before numba is: it sets ``NUMBA_CPU_NAME`` and ``SOAPRL_SIMD_WIDTH`` unless they
-are set already (then they win, and nothing is measured). The measurement runs on the first
-use of the lanes in a process (:func:`ensure_measured`: about 35 s with numba's cache warm,
-1.5 min cold, once per key), says in one line what it chose and why, and applies from the
-next process on.
-``SOAPRL_SIMD_TUNE=0`` skips it (the lanes are then only checked against the scalar kernel,
-as before). ``soaprl --version`` prints the cached line (:func:`describe`).
+The choice is cached in a small JSON (:func:`cache_path`), keyed by the CPU model and its
+feature flags, numba's and soaprl's versions and a hash of the kernels' sources, and applied
+when ``soaprl`` is imported, before numba is: it sets ``NUMBA_CPU_NAME`` and
+``SOAPRL_SIMD_WIDTH`` unless they are set already (then they win, and nothing is measured).
+The measurement runs on the first use of the lanes in a process (:func:`ensure_measured`:
+about 35 s with numba's cache warm, 1.5 min cold, once per key), says in one line what it
+chose and why, and applies from the next process on. ``SOAPRL_SIMD_TUNE=0`` skips it (the
+lanes are then only checked against the scalar kernel, as before). ``soaprl --version``
+prints the cached line (:func:`describe`).
 
-This module imports neither numba nor numpy, so that ``import soaprl`` stays cheap.
+Reading the cache imports neither numba, numpy nor (on Linux) llvmlite, so that ``import soaprl``
+stays cheap; only measuring asks LLVM about the CPU.
 """
 
 from __future__ import annotations
@@ -49,6 +50,13 @@ CANDIDATE_WIDTHS = (4, 8)
 _FIXED = ("NUMBA_CPU_NAME", "SOAPRL_SIMD_WIDTH")
 
 _applied: dict[str, str] = {}
+#: Names of the variables apply_cached set, for child processes that inherit them.
+_FROM_CACHE = "SOAPRL_SIMD_FROM_CACHE"
+
+
+def _set_by_user(name: str) -> bool:
+    inherited = os.environ.get(_FROM_CACHE, "").split(",")
+    return bool(os.environ.get(name)) and name not in _applied and name not in inherited
 
 
 def cache_path() -> Path:
@@ -60,14 +68,30 @@ def cache_path() -> Path:
     return Path(base) / "soaprl" / "simd-target.json"
 
 
-def _cpu_model() -> str:
+def _cpuinfo(field: str) -> str | None:
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith(field):
                 return line.split(":", 1)[1].strip()
+    return None
+
+
+def _cpu_model() -> str:
     import platform
 
-    return platform.processor() or platform.machine()
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
+
+
+def _cpu_id() -> str:
+    # The model and a hash of its feature flags: from /proc/cpuinfo where there is one (cheap,
+    # so ``import soaprl`` does not load LLVM), else numba's name and features for the CPU.
+    import hashlib
+
+    flags = _cpuinfo("flags")
+    if flags is None:
+        host, features = _host()
+        flags = host + " " + " ".join(sorted(features))
+    return f"{_cpu_model()} | flags {hashlib.sha256(flags.encode()).hexdigest()[:12]}"
 
 
 def _host() -> tuple[str, set[str]]:
@@ -94,15 +118,13 @@ def _kernel_hash() -> str:
 
 
 def cpu_key() -> str:
-    """What a choice is valid for: CPU model and numba's name for it, numba and soaprl versions,
+    """What a choice is valid for: CPU model and its feature flags, numba and soaprl versions,
     and a hash of the kernels' sources."""
     from importlib.metadata import version
 
     from soaprl._version import __version__
 
-    host, _ = _host()
-    return (f"{_cpu_model()} | {host} | numba {version('numba')} | soaprl {__version__} | "
-            f"kernels {_kernel_hash()}")
+    return f"{_cpu_id()} | numba {version('numba')} | soaprl {__version__} | kernels {_kernel_hash()}"
 
 
 def _read() -> dict:
@@ -130,7 +152,7 @@ def apply_cached() -> None:
     only means the defaults.
     """
     if any(os.environ.get(name) for name in _FIXED) or _numba_loaded():
-        return
+        return  # set by the user, or inherited from a parent that applied the cache already
     try:
         entry = cached_choice()
     except Exception:  # noqa: BLE001 (a missing llvmlite, an odd /proc: keep the defaults)
@@ -142,6 +164,8 @@ def apply_cached() -> None:
         _applied["NUMBA_CPU_NAME"] = str(entry["cpu_name"])
     os.environ["SOAPRL_SIMD_WIDTH"] = str(int(entry["width"]))
     _applied["SOAPRL_SIMD_WIDTH"] = str(int(entry["width"]))
+    # Child processes (executor workers) inherit the variables: tell them they came from here.
+    os.environ[_FROM_CACHE] = ",".join(sorted(_applied))
 
 
 def _numba_loaded() -> bool:
@@ -170,6 +194,7 @@ def measure_candidate(cpu_name: str, width: int, timeout: float = 900.0) -> dict
     env = {**os.environ, "SOAPRL_SIMD_WIDTH": str(width), "SOAPRL_SIMD_TUNE": "0",
            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     env.pop("NUMBA_CPU_NAME", None)
+    env.pop(_FROM_CACHE, None)
     if cpu_name != "host":
         env["NUMBA_CPU_NAME"] = cpu_name
     code = "from soaprl.rl.simd_target import _measure_main; _measure_main()"
@@ -260,7 +285,7 @@ def ensure_measured(current_width: int) -> str | None:
     """
     if os.environ.get("SOAPRL_SIMD_TUNE", "").strip() == "0":
         return None
-    if any(os.environ.get(name) and name not in _applied for name in _FIXED):
+    if any(_set_by_user(name) for name in _FIXED):
         return None
     if cached_choice() is not None:
         return None
@@ -294,7 +319,7 @@ def ensure_measured(current_width: int) -> str | None:
 
 def describe() -> str:
     """One line: this process's target and width and, if measured, the cached choice's reason."""
-    fixed = [f"{name}={os.environ[name]}" for name in _FIXED if os.environ.get(name) and name not in _applied]
+    fixed = [f"{name}={os.environ[name]}" for name in _FIXED if _set_by_user(name)]
     if fixed:
         return f"SIMD target set by the environment ({', '.join(fixed)})"
     try:
