@@ -16,20 +16,22 @@ Rounding: every operation is a plain IEEE operation (no fast-math flags) and mul
 fused only where a kernel calls :func:`fma` explicitly, so a lane computes exactly what the
 same scalar code computes, on any CPU; LLVM may not reorder anything.
 
-Width. :data:`WIDTH` lanes per vector (8 doubles, 512 bits). On an AVX2 CPU LLVM splits each
-operation into two 256-bit halves, which also gives two independent dependency chains per
-operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning of
-numba's Xeon targets (which the issue's prototype had to lift with ``NUMBA_CPU_FEATURES``)
+Width. :data:`WIDTH` lanes per vector (8 doubles = 512 bits by default; 4 or 16 by
+``SOAPRL_SIMD_WIDTH`` or the start-up check's cached choice). On an AVX2 CPU LLVM splits an
+8-wide operation into two 256-bit halves, which also gives two independent dependency chains
+per operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning
+of numba's Xeon targets (which the issue's prototype had to lift with ``NUMBA_CPU_FEATURES``)
 steers only LLVM's auto-vectorizers, not explicit vector types: compiled for
 ``NUMBA_CPU_NAME=icelake-server`` with its default features, these operations are zmm
-instructions (checked; this machine cannot run them). Nothing here requires AVX-512 or even
-AVX2 (``NUMBA_CPU_NAME=haswell`` and ``generic`` work; without AVX the vectors become SSE
-pairs).
+instructions (checked). Nothing here requires AVX-512 or even AVX2 (``NUMBA_CPU_NAME=haswell``
+and ``generic`` work; without AVX the vectors become SSE pairs).
 
-Start-up check. :func:`choose` runs a kernel's self-test once per process: the vectorized
-path must agree with the scalar one and be faster, else the scalar path is used and one
-warning line says why. ``SOAPRL_SIMD=0`` forces the scalar path, ``SOAPRL_SIMD=1`` skips
-the timing (not the agreement test).
+Start-up checks. Which numba target and width the lanes are built for is measured once per
+CPU model by :mod:`soaprl.rl.simd_target` (candidates in subprocesses, the choice cached and
+applied at ``import soaprl``). Within a process, :func:`choose` runs a kernel's self-test
+once: the vectorized path must agree with the scalar one and be faster, else the scalar path
+is used and one warning line says why. ``SOAPRL_SIMD=0`` forces the scalar path,
+``SOAPRL_SIMD=1`` skips the timing (not the agreement test).
 """
 
 from __future__ import annotations
@@ -47,10 +49,45 @@ from numba import njit, types
 from numba.core.datamodel import models, register_default
 from numba.core.extending import intrinsic, overload
 
-#: Lanes per vector. A constant, not a setting: numba's cache does not notice a change of a
-#: global its kernels read, so changing it means clearing the cache (16 measured no faster
-#: than 8 on this machine).
-WIDTH = 8
+#: The width kernels are written for unless the start-up check chose another one.
+DEFAULT_WIDTH = 8
+#: Widths the start-up check may choose (8 doubles = 512 bits; 4 = one AVX2 register).
+WIDTHS = (4, 8, 16)
+
+
+def _width_from_env() -> int:
+    raw = os.environ.get("SOAPRL_SIMD_WIDTH", "").strip()
+    if not raw:
+        from soaprl.rl.simd_target import chosen_width
+
+        return chosen_width(DEFAULT_WIDTH)
+    if not raw.isdigit() or int(raw) not in WIDTHS:
+        from soaprl.errors import SoaprlError
+
+        raise SoaprlError(f"SOAPRL_SIMD_WIDTH={raw!r}: choose one of {', '.join(map(str, WIDTHS))}")
+    return int(raw)
+
+
+#: Lanes per vector, fixed for the process when this module is imported (``SOAPRL_SIMD_WIDTH``,
+#: else the start-up check's cached choice, else :data:`DEFAULT_WIDTH`). numba's cache does
+#: not notice a change of a global its kernels read (commit e523c91), so kernels compiled for
+#: another width are cached in their own directory (:func:`_separate_cache`).
+WIDTH = _width_from_env()
+
+
+def _separate_cache() -> None:
+    # Every numba function decorated after this point (the lane kernels import this module
+    # first) caches under a directory of its own width; width-independent ones that land there
+    # too only cost one extra compilation.
+    if WIDTH == DEFAULT_WIDTH:
+        return
+    from numba.core import config
+
+    base = config.CACHE_DIR or os.path.join(os.path.expanduser("~"), ".cache", "soaprl", "numba")
+    config.CACHE_DIR = os.path.join(base, f"simd-w{WIDTH}")
+
+
+_separate_cache()
 
 _F64 = ir.DoubleType()
 _I64 = ir.IntType(64)

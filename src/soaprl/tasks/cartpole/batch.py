@@ -43,11 +43,13 @@ from soaprl.tasks.cartpole.lanes import (
     LANES,
     idle_lane,
     lanes_support,
+    linear_mode,
     load_lane,
     new_buffers,
     new_scratch,
     patch_and_commit,
     run_steps,
+    shared_reward,
 )
 
 __all__ = ["NOISE_BLOCK", "run_training_batch", "run_training_pairs"]
@@ -119,9 +121,8 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
     g, a, b, spn = new_scratch(centers.shape[1])
     n_runs = s0.shape[0]
     L = lane_run.shape[0]
-    any_linear = False
-    for r in range(n_runs):
-        any_linear = any_linear or linear[r]
+    WS = np.zeros(w.shape[1])
+    shared = shared_reward(w, linear, WS)
     while True:
         # Give every lane without an episode one: its run's next job, or the next run.
         active = 0
@@ -151,8 +152,8 @@ def _multiplex_lanes(lane_run, lane_job, next_run, prog, s0, params, w, linear, 
                 active += 1
         if active == 0:
             return 0
-        code, _ = run_steps(S, SN, P, TH, W, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs, dims,
-                            any_linear)
+        code, _ = run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c0, iw, hs, qs,
+                            dims, linear_mode(LIN, ACT, shared))
         if code == 1 and not patch_and_commit(S, SN, P, THR, WR, INC, FL, RET, T, MAXT, LIN, ACT, EV, dims,
                                               centers, counts, iw, steps, g, a, b, spn):
             continue
@@ -301,6 +302,10 @@ def run_training_pairs(pairs, *, engine: str | None = None) -> list[RunResult]: 
         # Lanes share one policy grid, and learned-reward runs go apart from baseline ones: a
         # batch with any learned reward computes w . f on every lane (3.2x vs 2.0x the
         # single-episode kernel, measured). The scalar engine runs one config at a time.
+        # Rewards are not split further: a batch whose learned-reward runs all share one
+        # reward runs its reward pass on a shared weight vector (lanes.linear_mode 2), but
+        # splitting a sweep's batch by reward (its runs cycle through the teacher seeds'
+        # rewards) left groups of one or two runs on eight lanes (measured: far slower).
         if use == "lanes":
             key: tuple = ("lanes", (rollout.policy_spec, rollout._kind))
         else:
