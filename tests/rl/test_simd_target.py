@@ -66,6 +66,18 @@ def test_measured_once_cached_and_applied(tmp_path, monkeypatch, capsys) -> None
     assert st.describe().startswith("SIMD target set by the environment")  # the user's own
 
 
+def test_an_unwritable_cache_means_the_defaults(tmp_path, monkeypatch, capsys) -> None:  # noqa: ANN001
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("SOAPRL_SIMD_CACHE", str(blocker / "sub" / "simd.json"))  # under a file
+    for name in ("NUMBA_CPU_NAME", "SOAPRL_SIMD_WIDTH", "SOAPRL_SIMD_TUNE", st._FROM_CACHE):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(st, "_applied", {})
+    monkeypatch.setattr(st, "measure_candidate", lambda *c: pytest.fail("measured without a cache"))
+    assert st.ensure_measured(8) is None
+    assert "cannot write" in capsys.readouterr().err
+
+
 def test_a_broken_cache_means_the_defaults(tmp_path, monkeypatch) -> None:  # noqa: ANN001
     path = tmp_path / "simd.json"
     path.write_text("{not json")

@@ -290,8 +290,13 @@ def ensure_measured(current_width: int) -> str | None:
     if cached_choice() is not None:
         return None
     path = cache_path()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_suffix(".lock"), "w") as lock:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_suffix(".lock"), "w")  # noqa: SIM115 (closed by the with below)
+    except OSError as exc:  # a read-only home: keep the defaults, say so once
+        print(f"soaprl: SIMD target not measured: cannot write {path}: {exc.strerror}", file=sys.stderr)
+        return None
+    with lock:
         with contextlib.suppress(ImportError, OSError):
             import fcntl
 
