@@ -12,8 +12,9 @@ What a lane computes is the scalar kernel's step, with three differences in the 
 exp, sin and cos are the polynomials of :mod:`soaprl.rl.lane_math` (within 1 ulp of libm);
 the first Gaussian of each dimension is divided out of the normalized grid row (it cancels
 in f = outer(rows) / product(row sums)), so a row costs one exp instead of two; and the
-sums follow the general kernel's order (strict IEEE, no fused multiply-adds), not the 4x4
-kernel's reassociated one. A lane whose state leaves the polynomials' ranges (a grid row
+sums follow the general kernel's order (strict IEEE, no fused multiply-adds in the policy's;
+the learned reward's are fused, which moves returns only), not the 4x4 kernel's reassociated
+one. A lane whose state leaves the polynomials' ranges (a grid row
 more than 20 widths from its first center, where the exact kernel may take its far-outside
 fallback, or |theta| > 0.78, or NaN) is recomputed for that step by the exact scalar code of
 :func:`~soaprl.tasks.cartpole.kernels.cartpole_episode` (libm, the grid's own fallback), so
@@ -24,6 +25,12 @@ Supported: the cart-pole policy grid (4 dims x 4 evenly spaced centers, normaliz
 baseline reward or a linear reward on the same grid; :func:`lanes_support` says whether a
 rollout qualifies. Layout: each per-lane quantity is a row of L consecutive float64 in a
 flat array (state row j at ``S[j * L : (j + 1) * L]``, weight k at ``TH[k * L : ...]``).
+
+Where the time goes (one core of the Zen 3 EPYC, :func:`component_seconds`): per 8-lane
+step, features 0.13 us, policy and reward products 0.21 us with a shared reward (0.28 us with
+per-lane reward weights), physics 0.04 us. The products are bound by reading the weights:
+a lane's 256 policy weights (and its reward's) are read every step, so a reward shared by
+every lane is broadcast from 2 KB instead (:func:`linear_mode`).
 """
 
 from __future__ import annotations
