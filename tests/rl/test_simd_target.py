@@ -23,7 +23,8 @@ def test_decide_keeps_the_fastest_agreeing_candidate() -> None:
 
 def test_decide_wants_a_margin_before_leaving_the_host_target() -> None:
     near = {("host", 8): _fig(0.300), ("haswell", 8): _fig(0.290)}
-    assert st.decide(near)[0] == ("host", 8)
+    best, why = st.decide(near)
+    assert best == ("host", 8) and why.startswith("host target kept: haswell x8 faster by less than 5%")
     far = {("host", 8): _fig(0.300), ("haswell", 8): _fig(0.200)}
     assert st.decide(far)[0] == ("haswell", 8)
 

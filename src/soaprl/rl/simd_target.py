@@ -270,8 +270,8 @@ def decide(figures: dict[tuple[str, int], dict]) -> tuple[tuple[str, int] | None
     if best[0] != "host" and host:
         best_host = max(host, key=speed)
         if speed(best) < MARGIN * speed(best_host):
-            why = (f"{_label(*best)} within {MARGIN - 1:.0%} of it, so the host target "
-                   "(the single-episode kernel's bits unchanged)")
+            why = (f"host target kept: {_label(*best)} faster by less than {MARGIN - 1:.0%} "
+                   "(a target of its own could change the single-episode kernel's last bits)")
             best = best_host
     return best, f"{why}; lanes / scalar kernel: {others}"
 
