@@ -23,7 +23,8 @@ def test_decide_keeps_the_fastest_agreeing_candidate() -> None:
 
 def test_decide_wants_a_margin_before_leaving_the_host_target() -> None:
     near = {("host", 8): _fig(0.300), ("haswell", 8): _fig(0.290)}
-    assert st.decide(near)[0] == ("host", 8)
+    best, why = st.decide(near)
+    assert best == ("host", 8) and why.startswith("host target kept: haswell x8 faster by less than 5%")
     far = {("host", 8): _fig(0.300), ("haswell", 8): _fig(0.200)}
     assert st.decide(far)[0] == ("haswell", 8)
 
@@ -64,6 +65,18 @@ def test_measured_once_cached_and_applied(tmp_path, monkeypatch, capsys) -> None
     assert st.describe() == line  # a child process: told by the inherited SOAPRL_SIMD_FROM_CACHE
     monkeypatch.delenv(st._FROM_CACHE)
     assert st.describe().startswith("SIMD target set by the environment")  # the user's own
+
+
+def test_an_unwritable_cache_means_the_defaults(tmp_path, monkeypatch, capsys) -> None:  # noqa: ANN001
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("SOAPRL_SIMD_CACHE", str(blocker / "sub" / "simd.json"))  # under a file
+    for name in ("NUMBA_CPU_NAME", "SOAPRL_SIMD_WIDTH", "SOAPRL_SIMD_TUNE", st._FROM_CACHE):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(st, "_applied", {})
+    monkeypatch.setattr(st, "measure_candidate", lambda *c: pytest.fail("measured without a cache"))
+    assert st.ensure_measured(8) is None
+    assert "cannot write" in capsys.readouterr().err
 
 
 def test_a_broken_cache_means_the_defaults(tmp_path, monkeypatch) -> None:  # noqa: ANN001

@@ -270,8 +270,8 @@ def decide(figures: dict[tuple[str, int], dict]) -> tuple[tuple[str, int] | None
     if best[0] != "host" and host:
         best_host = max(host, key=speed)
         if speed(best) < MARGIN * speed(best_host):
-            why = (f"{_label(*best)} within {MARGIN - 1:.0%} of it, so the host target "
-                   "(the single-episode kernel's bits unchanged)")
+            why = (f"host target kept: {_label(*best)} faster by less than {MARGIN - 1:.0%} "
+                   "(a target of its own could change the single-episode kernel's last bits)")
             best = best_host
     return best, f"{why}; lanes / scalar kernel: {others}"
 
@@ -290,8 +290,13 @@ def ensure_measured(current_width: int) -> str | None:
     if cached_choice() is not None:
         return None
     path = cache_path()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_suffix(".lock"), "w") as lock:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_suffix(".lock"), "w")  # noqa: SIM115 (closed by the with below)
+    except OSError as exc:  # a read-only home: keep the defaults, say so once
+        print(f"soaprl: SIMD target not measured: cannot write {path}: {exc.strerror}", file=sys.stderr)
+        return None
+    with lock:
         with contextlib.suppress(ImportError, OSError):
             import fcntl
 
