@@ -25,7 +25,7 @@ FINGERPRINTS = {
     # (3: cartpole-reuse-*, the reuse protocol; 4: cartpole-learned-capped-*, ties at the cap).
     2: "9be22c5231cc50edd43eedca44689402d83446d4bda3d50614bd2d8db545d207",
     3: "9e47ef8b4474334e156adc78c53e68028abf89cf2a5c0dca346cc686a1f68dbb",
-    4: "TBD",
+    4: "3648b9590c0d8fbb21fcd72a428d3da72d95596c748b2a4b55a2c5947b4d4597",
 }
 
 

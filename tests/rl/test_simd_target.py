@@ -9,6 +9,9 @@ import pytest
 
 from soaprl.rl import simd_target as st
 
+#: The cart-pole lanes' self-test, as the task names it to the core.
+SELFTEST = "soaprl.tasks.cartpole.selftest:measure"
+
 
 def _fig(t_lanes: float, t_scalar: float = 1.0, agree: bool = True) -> dict:
     return {"agree": agree, "t_lanes": t_lanes, "t_scalar": t_scalar}
@@ -42,18 +45,19 @@ def test_measured_once_cached_and_applied(tmp_path, monkeypatch, capsys) -> None
     monkeypatch.setattr(st, "_applied", {})
     calls = []
 
-    def fake(cpu_name: str, width: int) -> dict:
+    def fake(cpu_name: str, width: int, selftest: str) -> dict:
+        assert selftest == SELFTEST
         calls.append((cpu_name, width))
         return _fig(0.1 if (cpu_name, width) == ("haswell", 4) else 0.3)
 
     monkeypatch.setattr(st, "measure_candidate", fake)
     monkeypatch.setattr(st, "candidates", lambda: [("host", 8), ("haswell", 4)])
     assert "not measured" in st.describe()
-    line = st.ensure_measured(8)
+    line = st.ensure_measured(8, SELFTEST)
     assert line is not None and line.startswith("SIMD target haswell x4: fastest agreeing candidate")
     assert "next process" in capsys.readouterr().err
     assert sorted(calls) == [("haswell", 4), ("haswell", 4), ("host", 8), ("host", 8)]  # two rounds
-    assert st.ensure_measured(8) is None and len(calls) == 4  # cached: not measured again
+    assert st.ensure_measured(8, SELFTEST) is None and len(calls) == 4  # cached: not measured again
     data = json.loads((tmp_path / "simd.json").read_text())
     assert data["choices"][st.cpu_key()]["width"] == 4
     assert st.describe() == line and st.chosen_width(8) == 4
@@ -75,7 +79,7 @@ def test_an_unwritable_cache_means_the_defaults(tmp_path, monkeypatch, capsys) -
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr(st, "_applied", {})
     monkeypatch.setattr(st, "measure_candidate", lambda *c: pytest.fail("measured without a cache"))
-    assert st.ensure_measured(8) is None
+    assert st.ensure_measured(8, SELFTEST) is None
     assert "cannot write" in capsys.readouterr().err
 
 
@@ -87,7 +91,7 @@ def test_a_broken_cache_means_the_defaults(tmp_path, monkeypatch) -> None:  # no
 
 
 def test_one_candidate_measured_in_a_subprocess() -> None:
-    got = st.measure_candidate("host", 8)
+    got = st.measure_candidate("host", 8, SELFTEST)
     assert "error" not in got, got
     assert got["agree"] and got["t_lanes"] > 0 and got["t_scalar"] > 0
 

@@ -189,15 +189,19 @@ def candidates() -> list[tuple[str, int]]:
     return [(name, width) for name in names for width in CANDIDATE_WIDTHS]
 
 
-def measure_candidate(cpu_name: str, width: int, timeout: float = 900.0) -> dict:
-    """Run the lanes' self-test in a subprocess built for one candidate; its figures or an error."""
+def measure_candidate(cpu_name: str, width: int, selftest: str, timeout: float = 900.0) -> dict:
+    """Run the lanes' self-test ``selftest`` (``"module:function"``, returning (agree, t_lanes,
+    t_scalar)) in a subprocess built for one candidate; its figures or an error.
+
+    The self-test is named, not imported here: the core knows no task; the task whose lanes
+    these are passes its own (the cart-pole's ``soaprl.tasks.cartpole.selftest:measure``)."""
     env = {**os.environ, "SOAPRL_SIMD_WIDTH": str(width), "SOAPRL_SIMD_TUNE": "0",
            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     env.pop("NUMBA_CPU_NAME", None)
     env.pop(_FROM_CACHE, None)
     if cpu_name != "host":
         env["NUMBA_CPU_NAME"] = cpu_name
-    code = "from soaprl.rl.simd_target import _measure_main; _measure_main()"
+    code = f"from soaprl.rl.simd_target import _measure_main; _measure_main({selftest!r})"
     try:
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                               timeout=timeout)
@@ -210,13 +214,14 @@ def measure_candidate(cpu_name: str, width: int, timeout: float = 900.0) -> dict
     return json.loads(lines[-1][len("SIMD-MEASURE "):])
 
 
-def _measure_all(cands: list[tuple[str, int]], rounds: int = 2) -> dict[tuple[str, int], dict]:
+def _measure_all(cands: list[tuple[str, int]], selftest: str, rounds: int = 2
+                 ) -> dict[tuple[str, int], dict]:
     # Candidates in order, then in reverse order, the best time of each kept: a drift of the
     # machine's load (other jobs) then cannot favour the candidates measured first.
     runs: dict[tuple[str, int], list[dict]] = {c: [] for c in cands}
     for k in range(rounds):
         for c in cands if k % 2 == 0 else cands[::-1]:
-            runs[c].append(measure_candidate(*c))
+            runs[c].append(measure_candidate(*c, selftest))
     figures = {}
     for c, got in runs.items():
         errors = [f for f in got if "error" in f]
@@ -226,11 +231,12 @@ def _measure_all(cands: list[tuple[str, int]], rounds: int = 2) -> dict[tuple[st
     return figures
 
 
-def _measure_main() -> None:
+def _measure_main(selftest: str) -> None:
     # The subprocess's side of measure_candidate.
-    from soaprl.tasks.cartpole.selftest import measure
+    import importlib
 
-    ok, t_vec, t_scalar = measure()
+    module, _, name = selftest.partition(":")
+    ok, t_vec, t_scalar = getattr(importlib.import_module(module), name)()
     print("SIMD-MEASURE " + json.dumps({"agree": ok, "t_lanes": t_vec, "t_scalar": t_scalar}), flush=True)
 
 
@@ -276,7 +282,7 @@ def decide(figures: dict[tuple[str, int], dict]) -> tuple[tuple[str, int] | None
     return best, f"{why}; lanes / scalar kernel: {others}"
 
 
-def ensure_measured(current_width: int) -> str | None:
+def ensure_measured(current_width: int, selftest: str) -> str | None:
     """Measure the candidates once for this CPU if nothing is cached; return the line said.
 
     Returns None when nothing was measured (cached already, fixed by the environment, or
@@ -303,7 +309,7 @@ def ensure_measured(current_width: int) -> str | None:
             fcntl.flock(lock, fcntl.LOCK_EX)
         if cached_choice() is not None:
             return None
-        figures = _measure_all(candidates())
+        figures = _measure_all(candidates(), selftest)
         best, reason = decide(figures)
         cpu_name, width = best if best is not None else ("host", current_width)
         head = (f"SIMD target {_label(cpu_name, width)}" if best is not None

@@ -115,5 +115,5 @@ def lanes_choice() -> Choice:
     from soaprl.rl import simd, simd_target
 
     if os.environ.get("SOAPRL_SIMD", "").strip() != "0" and "cartpole lanes" not in simd._CHOICES:
-        simd_target.ensure_measured(simd.WIDTH)
+        simd_target.ensure_measured(simd.WIDTH, f"{__name__}:measure")
     return choose("cartpole lanes", _selftest)
