@@ -23,7 +23,7 @@ demo: setup
 	$(PY) -m soaprl demo --out runs/demo
 
 test: setup
-	$(PY) -m pytest -q -rs --durations=15 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q -rfEs --durations=15 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # Chromium, chromium-driver and PostgreSQL for the study-server tests (apt; only what is missing).
 ci-services:

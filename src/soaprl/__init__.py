@@ -8,17 +8,21 @@ The public API, in the order of the method::
     reward = soaprl.learn_reward(["run1.db"], method="reirl")     # or taught.reward (SOAP)
     result = soaprl.train("cartpole", reward=reward, scenario="heavy-pole", runs=5, episodes=300)
 
-Functions: :func:`teach`, :func:`learn_reward`, :func:`train`, :func:`read_session`;
-tasks: :class:`Task`, :class:`Scenario`, :func:`register_task`, :func:`get_task`,
-:func:`task_names`, :func:`gym_task`; artifacts: :class:`LinearReward`,
-:class:`LinearPolicy`, :class:`Session`, :class:`Episode`, :class:`TeachResult`,
-:class:`TrainResult`, :class:`RunResult`; RL libraries: the gymnasium wrapper
-:class:`LearnedReward` and its stable-baselines3 VecEnv twin :class:`LearnedRewardVecEnv`;
-errors: :class:`SoaprlError`. Everything else is internal and may change between minor
-versions.
+Functions: [`teach`][soaprl.api.teach], [`learn_reward`][soaprl.api.learn_reward],
+[`train`][soaprl.api.train], [`read_session`][soaprl.store.sessions.read_session]; tasks:
+[`Task`][soaprl.task.Task], [`Scenario`][soaprl.task.Scenario], [`register_task`][soaprl.task.register_task],
+[`get_task`][soaprl.task.get_task],
+[`task_names`][soaprl.task.task_names], [`gym_task`][soaprl.gym_task.gym_task]; artifacts:
+[`LinearReward`][soaprl.objectives.reward.LinearReward], [`LinearPolicy`][soaprl.policy.LinearPolicy],
+[`Session`][soaprl.trajectory.Session], [`Episode`][soaprl.trajectory.Episode],
+[`TeachResult`][soaprl.teaching.TeachResult], [`TrainResult`][soaprl.api.TrainResult],
+[`RunResult`][soaprl.rl.training.RunResult]; RL libraries: the gymnasium wrapper
+[`LearnedReward`][soaprl.wrappers.LearnedReward] and its stable-baselines3 VecEnv twin
+[`LearnedRewardVecEnv`][soaprl.vec_wrappers.LearnedRewardVecEnv]; errors:
+[`SoaprlError`][soaprl.errors.SoaprlError]. Everything else is internal and may change between minor versions.
 
 Names are imported on first use, so ``import soaprl`` (and every ``soaprl`` command) stays
-fast; :class:`LearnedRewardVecEnv` needs the ``sb3`` extra.
+fast; [`LearnedRewardVecEnv`][soaprl.vec_wrappers.LearnedRewardVecEnv] needs the ``sb3`` extra.
 
 ``import soaprl`` registers the built-in gymnasium ids (``soaprl/ContinuousCartPole-v0``,
 ``soaprl/VisualServo-v0``) by name, without importing any task code: at once when gymnasium

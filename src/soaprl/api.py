@@ -2,10 +2,10 @@
 
 These are what ``import soaprl`` exposes (``soaprl.teach``, ``soaprl.learn_reward``,
 ``soaprl.train``, ``soaprl.read_session``) and what the command line is a thin layer over.
-They take a task by registered name, task-file path or :class:`~soaprl.task.Task`, and
-files or objects interchangeably (a reward as a :class:`~soaprl.objectives.reward.LinearReward`
-or its JSON file, a session as a :class:`~soaprl.trajectory.Session` or its SQLite file).
-Bad input raises a one-line :class:`~soaprl.errors.SoaprlError` before anything is written.
+They take a task by registered name, task-file path or [`Task`][soaprl.task.Task], and
+files or objects interchangeably (a reward as a [`LinearReward`][soaprl.objectives.reward.LinearReward]
+or its JSON file, a session as a [`Session`][soaprl.trajectory.Session] or its SQLite file).
+Bad input raises a one-line [`SoaprlError`][soaprl.errors.SoaprlError] before anything is written.
 
 Everything else in the package is internal: its names may change between minor versions.
 """
@@ -36,9 +36,10 @@ __all__ = ["TrainResult", "learn_reward", "policy_weights", "teach", "train", "t
 SessionLike = Session | TeachResult | str | Path
 """A session: read from its file, or one already in memory."""
 RewardLike = LinearReward | str | Path
-"""A reward: a :class:`LinearReward` or its JSON file."""
+"""A reward: a [`LinearReward`][soaprl.objectives.reward.LinearReward] or its JSON file."""
 PolicyLike = LinearPolicy | Session | TeachResult | str | Path
-"""A taught policy: a :class:`LinearPolicy`, its JSON file, or a session (its final policy)."""
+"""A taught policy: a [`LinearPolicy`][soaprl.policy.LinearPolicy], its JSON file, or a session (its final
+policy)."""
 
 
 def _task_ref(task: TaskLike) -> tuple[Task, str]:
@@ -57,7 +58,8 @@ def _task_ref(task: TaskLike) -> tuple[Task, str]:
 
 
 def default_session_path(task: str, teacher: str, seed: int) -> Path:
-    """``runs/sessions/<task>-<teacher>-seed<N>-<time>.db``, where :func:`teach` records by default."""
+    """``runs/sessions/<task>-<teacher>-seed<N>-<time>.db``, where [`teach`][soaprl.api.teach] records by
+    default."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path("runs") / "sessions" / f"{task}-{teacher}-seed{seed}-{stamp}.db"
 
@@ -93,14 +95,14 @@ def teach(
     """Teach ``task`` with corrections (COACH) and learn its SOAP reward (Algorithm 3).
 
     Episodes run until the teacher's green light or ``max_episodes``; each finished episode
-    is committed to the session file ``session`` (default: :func:`default_session_path`)
+    is committed to the session file ``session`` (default: `default_session_path`)
     before the next starts, so ``resume=True`` continues it after a crash or an Esc.
 
     Args:
-        task: A registered task name, a task file (``*.toml``) or a :class:`~soaprl.task.Task`.
+        task: A registered task name, a task file (``*.toml``) or a [`Task`][soaprl.task.Task].
         teacher: A simulated teacher preset (``oracle``, ``noisy``, ``human-like``, ...),
             ``keyboard`` (a person at a pygame window), or any
-            :class:`~soaprl.teachers.base.Teacher`.
+            `Teacher`.
         seed: Seed of the simulated teacher's noise.
         session: The session file to write (or, with ``resume``, to continue).
         max_episodes: Stop after this many episodes even without the green light (default
@@ -115,12 +117,12 @@ def teach(
         soap_alpha: SOAP's step size alpha (eq. 5).
         on_episode: Called with each finished episode and the SOAP weights after it.
         speed: Playback speed of the keyboard teacher's window (1 = real time).
-        keys: The keyboard teacher's keymap (a :class:`~soaprl.teachers.keys.KeyMap` or a
+        keys: The keyboard teacher's keymap (a `KeyMap` or a
             TOML file; None: ``$SOAPRL_KEYS``, else ``~/.config/soaprl/keys.toml``).
         extra_meta: JSON-ready entries added to a new session's metadata (e.g. a study's).
 
     Returns:
-        The :class:`~soaprl.teaching.TeachResult`: the session as recorded, the SOAP reward,
+        The [`TeachResult`][soaprl.teaching.TeachResult]: the session as recorded, the SOAP reward,
         the taught policy and whether the teacher was satisfied.
     """
     from soaprl.teaching import teach as run_teach
@@ -225,14 +227,14 @@ def learn_reward(
     """Learn a linear reward from taught sessions (in teaching order).
 
     Args:
-        sessions: One session or several (files, :class:`~soaprl.trajectory.Session` or
-            :class:`~soaprl.teaching.TeachResult` objects), all of one task.
+        sessions: One session or several (files, [`Session`][soaprl.trajectory.Session] or
+            [`TeachResult`][soaprl.teaching.TeachResult] objects), all of one task.
         method: ``soap``, ``reirl``, ``reirlp``, ``perceptron`` or ``bt`` (Bradley-Terry).
         options: The learner's settings (fields of its config dataclass).
         task: The task, where the sessions' recorded task file moved (default: the recorded one).
 
     Returns:
-        The :class:`~soaprl.objectives.reward.LinearReward` over the task's reward features;
+        The [`LinearReward`][soaprl.objectives.reward.LinearReward] over the task's reward features;
         ``reward.save(path)`` writes it as JSON.
     """
     from soaprl.objectives.learners import check_sessions, get_learner
@@ -319,7 +321,7 @@ def train_config(
     max_steps: int | None = None,
     options: Mapping[str, Any] | None = None,
 ) -> TrainConfig:
-    """The :class:`~soaprl.rl.training.TrainConfig` :func:`train` runs (arguments as there)."""
+    """The `TrainConfig` [`train`][soaprl.api.train] runs (arguments as there)."""
     from soaprl.limits import MAX_EPISODES, MAX_STEPS, check_int
 
     check_int(episodes, "episodes", high=MAX_EPISODES)
@@ -353,12 +355,12 @@ def train_config(
 
 @dataclass(frozen=True)
 class TrainResult:
-    """What :func:`train` produced: the config and every run's two learning curves."""
+    """What [`train`][soaprl.api.train] produced: the config and every run's two learning curves."""
 
     config: TrainConfig
-    """The training config (its :meth:`~soaprl.rl.training.TrainConfig.config_hash` keys the runs)."""
+    """The training config (its `config_hash` keys the runs)."""
     runs: tuple[RunResult, ...]
-    """One :class:`~soaprl.rl.training.RunResult` per run, in run order."""
+    """One [`RunResult`][soaprl.rl.training.RunResult] per run, in run order."""
     skipped: int = 0
     """Runs read back from the results store instead of computed."""
 
@@ -393,7 +395,7 @@ def train(
     episodes from the scenario's start.
 
     Args:
-        task: A registered task name, a task file or a :class:`~soaprl.task.Task`.
+        task: A registered task name, a task file or a [`Task`][soaprl.task.Task].
         reward: A learned reward (object or JSON file); None or ``"baseline"``: the env's reward.
         scenario: One of the task's transfer scenarios (default: its first).
         runs: Independent runs (seeds).
@@ -413,7 +415,7 @@ def train(
         recompute: Recompute runs stored by another engine version instead of refusing.
 
     Returns:
-        A :class:`TrainResult` with every run's curves.
+        A [`TrainResult`][soaprl.api.TrainResult] with every run's curves.
     """
     from soaprl.experiments.jobs import train_runs
     from soaprl.limits import MAX_RUNS, check_int

@@ -21,7 +21,7 @@ from soaprl.policy import LinearPolicy
 #: Reaction delays of people correcting a robot, seconds (credit-assignment window).
 CREDIT_WINDOW_S = (0.1, 0.3)
 #: Steps a correction may arrive after the frame it was given on (a browser's network lag)
-#: and still be credited to what the person saw (:meth:`Coach.step`'s ``lag``).
+#: and still be credited to what the person saw (`Coach.step`'s ``lag``).
 MAX_LAG_STEPS = 250
 
 
@@ -39,7 +39,7 @@ class CoachConfig:
     """Added to |H| so the policy still learns while H is still near zero."""
     credit_delays: tuple[int, ...] = ()
     """Delays (steps back) whose features share the credit of a correction; (0,) = off;
-    empty = automatic (see :meth:`resolved`): 0.1-0.3 s back for a teacher who reacts late
+    empty = automatic (see `resolved`): 0.1-0.3 s back for a teacher who reacts late
     (a person, ``human-like``), off for a simulated teacher without delay."""
     credit_weights: tuple[float, ...] = ()
     """Weights of ``credit_delays`` (normalized to sum 1); empty = uniform."""
@@ -74,7 +74,7 @@ class CoachConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> CoachConfig:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of `to_dict`."""
         return cls(
             **{
                 **data,

@@ -24,7 +24,7 @@ THREAD_PINS = (
 
 
 def pin_threads() -> dict[str, str | None]:
-    """Set every :data:`THREAD_PINS` variable to 1; returns the old values for restoring.
+    """Set every `THREAD_PINS` variable to 1; returns the old values for restoring.
 
     Multi-threaded BLAS on small matrices was 5x slower here, and many single-threaded
     workers are what fills the cores.
@@ -36,7 +36,7 @@ def pin_threads() -> dict[str, str | None]:
 
 
 def restore_threads(old: dict[str, str | None]) -> None:
-    """Undo :func:`pin_threads`."""
+    """Undo `pin_threads`."""
     for name, value in old.items():
         if value is None:
             os.environ.pop(name, None)
@@ -179,15 +179,15 @@ class LocalExecutor:
             restore_threads(old)
 
     def close(self) -> None:
-        """Nothing to release (the pool lives only inside :meth:`run`)."""
+        """Nothing to release (the pool lives only inside `run`)."""
 
 
 class RayExecutor:
     """Ray tasks on a cluster at ``address`` or on a local Ray started here.
 
     A task whose worker or host dies (a raylet killed, a machine lost) is run again
-    elsewhere up to :data:`RAY_TASK_RETRIES` times; a job that still fails ends the run with
-    a one-line :class:`SoaprlError`, and the jobs finished before are kept.
+    elsewhere up to `RAY_TASK_RETRIES` times; a job that still fails ends the run with
+    a one-line [`SoaprlError`][soaprl.errors.SoaprlError], and the jobs finished before are kept.
     """
 
     name = "ray"

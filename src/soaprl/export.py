@@ -1,6 +1,6 @@
 """Taught episodes as a Minari dataset, for the offline-RL and imitation ecosystem.
 
-:func:`export_minari` writes one Minari episode per taught episode of a finished session:
+`export_minari` writes one Minari episode per taught episode of a finished session:
 
 - ``observations`` (T + 1 rows: the T states acted in, then the state the episode ended in),
   ``actions`` (the T executed actions, in the task env's action units), ``rewards`` (the
@@ -156,7 +156,7 @@ def export_minari(
     """Write the finished ``session`` as the Minari dataset ``dataset_id``; its folder.
 
     Args:
-        session: A session file (or a :class:`~soaprl.trajectory.Session`), with the green light.
+        session: A session file (or a [`Session`][soaprl.trajectory.Session]), with the green light.
         dataset_id: Minari's ``[NAMESPACE/]NAME-vN``; an existing dataset is never replaced.
         reward: A learned reward of the session's task: its r(s_t) become the dataset's rewards
             (the env's stay in ``infos["env_reward"]``).

@@ -3,13 +3,13 @@
 A tensor-product grid's feature k is a product of 1-D Gaussians, one per dimension, so the
 grid needs sum(n_d) exponentials per state instead of prod(n_d); its normalizing sum is the
 product of the 1-D sums, so normalizing each 1-D factor normalizes the product. The kernel
-:func:`rbf_into` does that; :func:`rbf_reference` is the plain definition tests compare to.
+`rbf_into` does that; `rbf_reference` is the plain definition tests compare to.
 Feature order is row-major: the last dimension varies fastest.
 
 A dimension can be **periodic** (an angle): its Gaussians measure the wrapped distance to
 the nearest image of each center, d - P round(d / P) with P the period, so a state just
 below +pi and one just above -pi get the same features. Periodic grids go through
-:func:`rbf_periodic_into`; a spec without periodic dimensions keeps :func:`rbf_into`, its
+`rbf_periodic_into`; a spec without periodic dimensions keeps `rbf_into`, its
 numbers and its JSON exactly as before (``periods`` is written only when a dimension wraps).
 """
 
@@ -196,7 +196,7 @@ class RBFSpec:
         return cached
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description (round-trips through :meth:`from_dict`)."""
+        """JSON-ready description (round-trips through `from_dict`)."""
         out: dict[str, Any] = {
             "kind": SPEC_KIND,
             "dims": list(self.dims),
@@ -212,7 +212,7 @@ class RBFSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RBFSpec:
-        """Inverse of :meth:`to_dict`; a malformed dict raises :class:`SoaprlError`."""
+        """Inverse of `to_dict`; a malformed dict raises [`SoaprlError`][soaprl.errors.SoaprlError]."""
         try:
             if data.get("kind", SPEC_KIND) != SPEC_KIND:
                 raise SoaprlError(f"unknown feature spec kind {data.get('kind')!r}")
@@ -234,7 +234,7 @@ class RBFSpec:
 
     @classmethod
     def from_json(cls, text: str) -> RBFSpec:
-        """Parse a spec written by :meth:`to_json`."""
+        """Parse a spec written by `to_json`."""
         return cls.from_dict(json.loads(text))
 
     def same_as(self, other: RBFSpec) -> bool:
@@ -287,17 +287,17 @@ def rbf_into(state, dims, centers, counts, widths, normalized, out):  # noqa: AN
 
 @njit(cache=True)
 def rbf_batch_into(states, dims, centers, counts, widths, normalized, out):  # noqa: ANN001
-    """:func:`rbf_into` for every row of ``states``."""
+    """`rbf_into` for every row of ``states``."""
     for r in range(states.shape[0]):
         rbf_into(states[r], dims, centers, counts, widths, normalized, out[r])
 
 
 @njit(cache=True)
 def rbf_periodic_into(state, dims, centers, counts, widths, periods, normalized, out):  # noqa: ANN001
-    """:func:`rbf_into` where dimension i wraps with period ``periods[i]`` (0: it does not).
+    """`rbf_into` where dimension i wraps with period ``periods[i]`` (0: it does not).
 
     The distance to a center of a wrapping dimension is to its nearest image,
-    d - P round(d / P); non-wrapping dimensions are computed as in :func:`rbf_into`.
+    d - P round(d / P); non-wrapping dimensions are computed as in `rbf_into`.
     """
     n_dims = dims.shape[0]
     n_max = centers.shape[1]
@@ -334,7 +334,7 @@ def rbf_periodic_into(state, dims, centers, counts, widths, periods, normalized,
 
 @njit(cache=True)
 def rbf_periodic_batch_into(states, dims, centers, counts, widths, periods, normalized, out):  # noqa: ANN001
-    """:func:`rbf_periodic_into` for every row of ``states``."""
+    """`rbf_periodic_into` for every row of ``states``."""
     for r in range(states.shape[0]):
         rbf_periodic_into(states[r], dims, centers, counts, widths, periods, normalized, out[r])
 

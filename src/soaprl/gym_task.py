@@ -1,7 +1,7 @@
-"""A :class:`~soaprl.task.Task` over any gymnasium env with a continuous Box action space.
+"""A [`Task`][soaprl.task.Task] over any gymnasium env with a continuous Box action space.
 
-:func:`gym_task` builds the task from keyword arguments; a TOML task file
-(:mod:`soaprl.taskfile`) is parsed into exactly these arguments, so a task written in Python
+[`gym_task`][soaprl.gym_task.gym_task] builds the task from keyword arguments; a TOML task file
+(`soaprl.taskfile`) is parsed into exactly these arguments, so a task written in Python
 and one written in a file are the same thing::
 
     from soaprl import gym_task, register_task
@@ -14,7 +14,7 @@ and one written in a file are the same thing::
         success_return=-200.0,
     ))
 
-What soaprl does with the env (:class:`GymTaskEnv`, the env every soaprl part steps):
+What soaprl does with the env (`GymTaskEnv`, the env every soaprl part steps):
 
 - **actions**: the policy acts in [-1, 1] per dimension; ``a_env = mid + half * a`` maps it onto
   the Box bounds. The reference controller answers in the env's units and is mapped back
@@ -28,7 +28,7 @@ What soaprl does with the env (:class:`GymTaskEnv`, the env every soaprl part st
 - **step cap** ``max_steps`` and **dt** default to the env's (``env.spec.max_episode_steps``,
   ``env.unwrapped.dt``).
 
-Bad arguments raise a one-line :class:`~soaprl.errors.SoaprlError` naming the argument (the
+Bad arguments raise a one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming the argument (the
 task file's key of the same name). The env is built once here to check the spaces, the
 state and the controller, so mistakes show before anything is recorded.
 """
@@ -66,7 +66,7 @@ StartHook = Callable[[gym.Env, np.ndarray], np.ndarray]
 Controller = Callable[[np.ndarray], np.ndarray]
 """``controller(state) -> action`` in the env's units: the simulated teacher's reference."""
 
-#: Env options (of :attr:`Task.make_env`, scenarios and ``--env``) that soaprl itself reads;
+#: Env options (of `Task.make_env`, scenarios and ``--env``) that soaprl itself reads;
 #: every other option is a keyword argument of ``gymnasium.make`` (or of the env factory).
 RESERVED_OPTIONS = ("init_state", "seed", "max_steps", "render_mode")
 DIRECTIONS = ("left", "right", "up", "down")
@@ -183,7 +183,7 @@ class EnvBinding:
         return np.clip((a - self.mid) / self.half, -1.0, 1.0)
 
     def state_of(self, env: gym.Env, obs: Any) -> np.ndarray:
-        """The state for an observation, as a float64 vector of :attr:`state_size`."""
+        """The state for an observation, as a float64 vector of `state_size`."""
         raw = obs if self.state is None else self.state(env, obs)
         what = "state" if self.state is not None else "the env's observation"
         state = _numbers(raw, what)
@@ -265,7 +265,7 @@ def _state_space(obs_space: gym.Space, binding: EnvBinding) -> gym.spaces.Box:
 
 def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
               names: Sequence[str] = ()) -> RBFSpec:
-    """An RBF grid from an :class:`RBFSpec` or a table of :data:`FEATURE_KEYS`."""
+    """An RBF grid from an `RBFSpec` or a table of `FEATURE_KEYS`."""
     if isinstance(value, RBFSpec):
         spec = value
     else:
@@ -531,7 +531,7 @@ def gym_task(
     """A task over the gymnasium env ``env`` (a registered id, ``"module:factory"`` or a callable).
 
     Every ``module:function`` string is resolved (against ``folder`` first, see
-    :func:`resolve`); docs/tasks.md describes each argument under its task-file key.
+    `resolve`); docs/tasks.md describes each argument under its task-file key.
     ``success`` (Episode -> bool) or ``success_return`` (the env return that counts as done)
     is the simulated teacher's green light; ``failure`` (Episode -> bool, default: the env
     terminated the episode) marks RL rollouts that failed, for restarts; ``preference``
@@ -780,11 +780,12 @@ def _score(fn: Callable[[Episode], Any], key: str, episode: Episode) -> float:
 
 
 class _CallableModule(types.ModuleType):
-    """This module, callable as :func:`gym_task`.
+    """This module, callable as [`gym_task`][soaprl.gym_task.gym_task].
 
     ``soaprl.gym_task`` is the documented function, but importing this module (as loading a
     task file does) makes Python set the package's attribute of that name to the module. A
-    module that calls :func:`gym_task` keeps ``soaprl.gym_task(...)`` working either way.
+    module that calls [`gym_task`][soaprl.gym_task.gym_task] keeps ``soaprl.gym_task(...)`` working either
+    way.
     """
 
     def __call__(self, *args: Any, **kwargs: Any) -> Task:

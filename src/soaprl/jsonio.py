@@ -31,7 +31,7 @@ def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, An
 
 
 def read_artifact(path: str | Path, kind: str, max_version: int) -> dict[str, Any]:
-    """Read a file written by :func:`write_artifact`, checking its kind and version."""
+    """Read a file written by `write_artifact`, checking its kind and version."""
     path = Path(path)
     if path.is_dir():
         raise SoaprlError(f"{path}: is a directory, not a {kind} file")

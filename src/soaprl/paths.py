@@ -6,9 +6,9 @@ say in one line what is wrong with the place: a directory where a file is meant,
 longer than the file system takes (counting the temporary and journal names written beside
 it), a parent that is a file, a folder that cannot be written, or a file that exists.
 
-:func:`check_output` is the one check every output option of every command goes through: it
+`check_output` is the one check every output option of every command goes through: it
 adds a symbolic link (never written through, nor replaced), a device or special file, and
-the command's own inputs (never overwritten, whatever ``--force``). :func:`atomic_write`
+the command's own inputs (never overwritten, whatever ``--force``). `atomic_write`
 writes through a temporary file renamed into place.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from soaprl.errors import SoaprlError
 
-#: What :func:`tempfile.mkstemp` adds to a prefix and suffix (eight random characters).
+#: What `tempfile.mkstemp` adds to a prefix and suffix (eight random characters).
 MKSTEMP_RANDOM = 8
 
 
@@ -90,7 +90,7 @@ def check_new_file(path: Path, what: str, *, longest: str | None = None, overwri
 
 
 def temp_artifact_name(path: Path) -> str:
-    """The longest temporary name :func:`soaprl.jsonio.write_artifact` writes beside ``path``."""
+    """The longest temporary name `soaprl.jsonio.write_artifact` writes beside ``path``."""
     return f".{path.name}.{'x' * MKSTEMP_RANDOM}.tmp"
 
 
@@ -113,7 +113,7 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
     replaced), the file of one of the command's own ``inputs`` (the same inode, whatever its
     name: even ``force`` does not make an input its own output), an existing file unless
     ``force`` (or ``exist_ok``, for a file the command continues, like a results store), and
-    everything :func:`check_new_file` refuses.
+    everything `check_new_file` refuses.
     """
     path = Path(path)
     if path.is_symlink():
@@ -137,7 +137,7 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
 
 
 def check_output_folder(folder: Path, what: str) -> None:
-    """:func:`check_folder_writable`, and no symbolic link or special file as the folder."""
+    """`check_folder_writable`, and no symbolic link or special file as the folder."""
     folder = Path(folder)
     if folder.is_symlink():
         raise SoaprlError(f"{folder}: is a symbolic link (to {os.readlink(folder)}); give "
@@ -152,7 +152,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     """Write ``path`` by ``write(tmp)`` into a temporary file beside it, then rename.
 
     The rename replaces a regular file only (a link or device there is refused, see
-    :func:`check_output`); readers never see a half-written file, and no temporary file is
+    `check_output`); readers never see a half-written file, and no temporary file is
     left when writing fails. The file gets 0666 less the umask, as ``open()`` would give.
     """
     import tempfile

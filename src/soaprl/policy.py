@@ -76,7 +76,7 @@ class LinearPolicy:
 
     @classmethod
     def from_dict(cls, body: dict) -> LinearPolicy:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of [`to_dict`][soaprl.policy.LinearPolicy.to_dict]."""
         try:
             return cls(
                 RBFSpec.from_dict(body["spec"]),
@@ -95,5 +95,5 @@ class LinearPolicy:
 
     @classmethod
     def load(cls, path: str | Path) -> LinearPolicy:
-        """Read a policy written by :meth:`save`."""
+        """Read a policy written by [`save`][soaprl.policy.LinearPolicy.save]."""
         return cls.from_dict(read_artifact(path, POLICY_KIND, POLICY_FORMAT))

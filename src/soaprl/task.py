@@ -1,19 +1,19 @@
 """Tasks: what teaching, reward learning and RL need to know about one environment.
 
-A :class:`Task` bundles an env factory, the policy's and the reward's features, the simulated
+A [`Task`][soaprl.task.Task] bundles an env factory, the policy's and the reward's features, the simulated
 teacher, the success test, the transfer scenarios and, optionally, a compiled rollout, an
 engineered reference reward and a keyboard view. Commands and library calls take a task
 name, a task file path or a ``Task`` object; nothing in the core knows a particular task.
 
-Tasks are found through one registry. :func:`register_task` adds a factory under a name; an
-installed package can do the same through the entry-point group ``soaprl.tasks`` (the
+Tasks are found through one registry. [`register_task`][soaprl.task.register_task] adds a factory under a
+name; an installed package can do the same through the entry-point group ``soaprl.tasks`` (the
 built-in ``cartpole`` and ``visual-servo`` tasks are registered exactly that way, in
 soaprl's own ``pyproject.toml``)::
 
     [project.entry-points."soaprl.tasks"]
     my-robot = "my_package.soaprl_task:make_task"
 
-A factory is a no-argument callable returning a :class:`Task`; it is called on first use.
+A factory is a no-argument callable returning a [`Task`][soaprl.task.Task]; it is called on first use.
 """
 
 from __future__ import annotations
@@ -55,7 +55,8 @@ class Scenario:
     description: str
     """One line for listings and reports."""
     env_options: Mapping[str, Any] = field(default_factory=dict)
-    """Options of :attr:`Task.make_env` (and of the task's rollout) for this scenario."""
+    """Options of [`Task.make_env`][soaprl.task.Task.make_env] (and of the task's rollout) for this
+    scenario."""
     reuse: bool = True
     """Whether a taught policy can start RL here (False when the action space changes)."""
 
@@ -85,7 +86,7 @@ class ReferenceReward:
 
 
 RolloutFactory = Callable[..., "Rollout"]
-"""``make_rollout(env_options, reward=None, max_steps=None) -> Rollout`` (see :mod:`soaprl.rl.rollout`)."""
+"""``make_rollout(env_options, reward=None, max_steps=None) -> Rollout`` (see `soaprl.rl.rollout`)."""
 
 
 @dataclass(frozen=True)
@@ -127,13 +128,13 @@ class Task:
     report: Callable[..., dict[str, Any]] | None = None
     """The task's own analysis of its studies: ``report(results, out, *, seconds, backend,
     figures, stats, quick) -> summary`` writes figures, report.md and summary.json from the
-    sweep's results (None: the generic report of :mod:`soaprl.experiments.report`)."""
+    sweep's results (None: the generic report of `soaprl.experiments.report`)."""
     max_steps: int | None = None
     """Step cap of an episode (None: the env's own)."""
     search_defaults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     """Policy-search settings tuned for this task, by method (``power``, ``cem``)."""
     roll_out_start: bool = False
-    """RL's first episode rolls out the start policy unperturbed (see :mod:`soaprl.rl.loop`)."""
+    """RL's first episode rolls out the start policy unperturbed (see `soaprl.rl.loop`)."""
     train_batch: Callable[..., list[Any]] | None = None
     """Many runs at once: ``train_batch(pairs) -> list[RunResult]`` for ``pairs`` of
     (TrainConfig, run index) of this task (any scenarios, rewards, budgets), equal to
@@ -144,7 +145,7 @@ class Task:
     source_hash: str | None = None
     """SHA-256 of the task file, so sessions and rewards of an edited task are refused."""
     absorbing: bool = False
-    """Learned rewards get an absorbing end of episode (:mod:`soaprl.objectives.absorbing`):
+    """Learned rewards get an absorbing end of episode (`soaprl.objectives.absorbing`):
     an early-ended episode is padded to ``max_steps`` with an absorbing state of its own
     learned weight. False is the paper's reward (the built-in tasks' default)."""
     soap_update: str = "paper"
@@ -188,16 +189,16 @@ _FACTORIES: dict[str, TaskFactory] = {}
 _CACHE: dict[str, Task] = {}
 _ENTRY_POINTS_LOADED = False
 #: Task files a job from another host brought along: the path its payload names -> the copy
-#: here (set by :func:`task_file_copies` while the job runs).
+#: here (set by `task_file_copies` while the job runs).
 _COPIES: dict[str, Path] = {}
 
 
 @contextmanager
 def task_file_copies(copies: Mapping[str, Path]) -> Iterator[None]:
-    """While inside, :func:`get_task` of a path in ``copies`` loads the copy instead.
+    """While inside, [`get_task`][soaprl.task.get_task] of a path in ``copies`` loads the copy instead.
 
     A job run on another host names its task file by the driver's path (which is in its key
-    and in what it records); the bytes came with the job (:mod:`soaprl.experiments.travel`).
+    and in what it records); the bytes came with the job (`soaprl.experiments.travel`).
     """
     _COPIES.update({str(k): Path(v) for k, v in copies.items()})
     try:
@@ -244,7 +245,8 @@ def _lazy(ep: Any) -> TaskFactory:
 
 
 def task_names() -> tuple[str, ...]:
-    """Names of the registered tasks (built-in, entry points, and :func:`register_task`)."""
+    """Names of the registered tasks (built-in, entry points, and
+    [`register_task`][soaprl.task.register_task])."""
     _load_entry_points()
     return tuple(_FACTORIES)
 

@@ -1,6 +1,7 @@
 """TOML task files: any gymnasium env as a soaprl task, declared in one file.
 
-A task file holds exactly the keyword arguments of :func:`soaprl.gym_task.gym_task` (every
+A task file holds exactly the keyword arguments of [`soaprl.gym_task.gym_task`][soaprl.gym_task.gym_task]
+(every
 key is documented in docs/tasks.md)::
 
     name = "pendulum"
@@ -16,8 +17,8 @@ key is documented in docs/tasks.md)::
     periodic = [true, false]
 
 Loading is strict: an unknown or missing key, a value of the wrong type, an env that cannot
-be made or a controller that cannot be called is a one-line :class:`SoaprlError` naming the
-file and the key. The task's :attr:`~soaprl.task.Task.source_hash` is the SHA-256 of the
+be made or a controller that cannot be called is a one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming
+the file and the key. The task's [`source_hash`][soaprl.task.Task.source_hash] is the SHA-256 of the
 file's bytes; sessions, rewards and results record it, and a task file edited since is refused.
 """
 
@@ -72,7 +73,7 @@ _CACHE: dict[tuple[str, str], Task] = {}
 
 
 def load_task_file(path: str | Path) -> Task:
-    """The :class:`Task` a task file declares (cached per file content)."""
+    """The [`Task`][soaprl.task.Task] a task file declares (cached per file content)."""
     import hashlib
     import stat
 

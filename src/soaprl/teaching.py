@@ -64,7 +64,7 @@ class TeachConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TeachConfig:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of `to_dict`."""
         return cls(**{**data, "coach": CoachConfig.from_dict(data.get("coach", {}))})
 
 
@@ -90,11 +90,11 @@ EpisodeCallback = Callable[[Episode, np.ndarray], None]
 class EpisodeRun:
     """One COACH episode (Algorithm 2) step by step: act, take a correction, update online.
 
-    :meth:`begin` resets the env and shows the first state; each :meth:`step` takes the
+    `begin` resets the env and shows the first state; each `step` takes the
     correction h for the state on show (whoever gave it: a simulated teacher, keys in a
     window or in a browser), updates the policy and steps the env, until it returns True;
-    :meth:`episode` is the finished episode. :func:`run_episode` and
-    :class:`TeachingSession` both run episodes through it.
+    `episode` is the finished episode. `run_episode` and
+    `TeachingSession` both run episodes through it.
     """
 
     def __init__(self, env: Any, policy: LinearPolicy, coach: Coach | None, index: int) -> None:
@@ -132,7 +132,7 @@ class EpisodeRun:
         """Apply correction ``h`` (None: none) to the step on show, then step; True at the end.
 
         ``lag``: the correction was given on the frame of ``lag`` steps ago (see
-        :meth:`soaprl.coach.Coach.step`); it is recorded at this step, where it acted.
+        `soaprl.coach.Coach.step`); it is recorded at this step, where it acted.
         """
         if self.done:
             raise SoaprlError(f"episode {self.index} is over; begin the next one")
@@ -207,16 +207,16 @@ def _session_meta(
 class TeachingSession:
     """Algorithm 3 step by step: the one teaching loop, whoever drives it.
 
-    The blocking :func:`teach` drives it with a :class:`~soaprl.teachers.base.Teacher` (a
+    The blocking `teach` drives it with a `Teacher` (a
     simulated one or the pygame window); the study server drives it from a browser's keys.
-    Per episode: :meth:`begin_episode`, :meth:`step` with each step's correction until it
-    returns True, :meth:`episode` (the finished episode, to judge), :meth:`end_episode` with
-    the preference (the SOAP update), :meth:`commit` with the green light (one transaction in
-    the session file). :meth:`abandon` drops an episode in progress (Esc, a dropped
-    connection); :meth:`finish` closes the file and returns the :class:`TeachResult`.
+    Per episode: `begin_episode`, `step` with each step's correction until it
+    returns True, `episode` (the finished episode, to judge), `end_episode` with
+    the preference (the SOAP update), `commit` with the green light (one transaction in
+    the session file). `abandon` drops an episode in progress (Esc, a dropped
+    connection); `finish` closes the file and returns the [`TeachResult`][soaprl.teaching.TeachResult].
 
     ``simulated``: the config's preset teaches (its noise decides COACH's credit assignment;
-    :meth:`simulated_teacher` builds it); False: a person, who reacts late.
+    `simulated_teacher` builds it); False: a person, who reacts late.
     """
 
     def __init__(
@@ -354,7 +354,7 @@ class TeachingSession:
         return self.run.begin()
 
     def step(self, h: np.ndarray | None = None, lag: int = 0) -> bool:
-        """One step of the running episode under correction ``h`` (see :meth:`EpisodeRun.step`)."""
+        """One step of the running episode under correction ``h`` (see `EpisodeRun.step`)."""
         if self.run is None:
             raise SoaprlError("no episode is running; begin_episode first")
         return self.run.step(h, lag)
@@ -408,7 +408,7 @@ class TeachingSession:
 
     def abandon(self) -> None:
         """Drop the episode in progress (its COACH updates stay in the live policy until
-        :meth:`finish`, which returns the policy as saved)."""
+        `finish`, which returns the policy as saved)."""
         self.run, self._judged = None, None
 
     def finish(self, teacher: Teacher | None = None, stopped: TeachingStopped | None = None
@@ -475,7 +475,7 @@ def teach(
     with the session's own config except ``max_episodes`` when given (the new budget is
     recorded in the session's meta, under ``resumes``); ``extra_meta`` adds entries to a new
     session's metadata. The loop is a
-    :class:`TeachingSession` driven by the teacher.
+    `TeachingSession` driven by the teacher.
     """
     # A teacher that watches the env it teaches (the keyboard window drawing the live frame)
     # brings that env; everyone else gets one made by the session.

@@ -1,10 +1,11 @@
 """`LearnedRewardVecEnv`: the learned reward for a batch of stable-baselines3 envs at once.
 
-The vectorized twin of :class:`soaprl.wrappers.LearnedReward` (same convention: the reward
-of step t is r(s_t) = w . phi(s_t) on the state the action was taken in, the env's own
+The vectorized twin of [`soaprl.wrappers.LearnedReward`][soaprl.wrappers.LearnedReward] (same convention: the
+reward of step t is r(s_t) = w . phi(s_t) on the state the action was taken in, the env's own
 reward kept in ``info["baseline_reward"]``). Each ``step_wait`` evaluates the features of
-all envs' states in one batched call (:meth:`soaprl.objectives.reward.LinearReward.batch`)
-instead of one call per env.
+all envs' states in one batched call
+([`soaprl.objectives.reward.LinearReward.batch`][soaprl.objectives.reward.LinearReward.batch]) instead of one
+call per env.
 
 Needs stable-baselines3 (``pip install 'soaprl[sb3]'``): this module imports it.
 """

@@ -21,8 +21,9 @@ from soaprl.objectives.reward import LinearReward
 
 
 def check_reward_env(env: Any, reward: Any, what: str, env_type: type, task_of: Any = None) -> None:
-    """Refuse, in one line, what is not an env of ``env_type`` and a :class:`LinearReward`
-    of the env's task (a soaprl env knows its task: ``soaprl_task``)."""
+    """Refuse, in one line, what is not an env of ``env_type`` and a
+    [`LinearReward`][soaprl.objectives.reward.LinearReward] of the env's task (a soaprl env knows its task:
+    ``soaprl_task``)."""
     if not isinstance(env, env_type):
         raise SoaprlError(f"{what}: expected a {env_type.__name__}, got {type(env).__name__}")
     if not isinstance(reward, LinearReward):

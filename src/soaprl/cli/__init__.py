@@ -1,7 +1,7 @@
-"""The `soaprl` command-line app; each module here adds its commands to :data:`app`.
+"""The `soaprl` command-line app; each module here adds its commands to `app`.
 
-Conventions every command follows: bad input raises :class:`soaprl.errors.SoaprlError`
-(turned into one line on stderr and exit code 2 by :func:`soaprl.cli.main`); progress goes to
+Conventions every command follows: bad input raises [`soaprl.errors.SoaprlError`][soaprl.errors.SoaprlError]
+(turned into one line on stderr and exit code 2 by `soaprl.cli.main`); progress goes to
 stderr; ``--json`` prints exactly one JSON object on stdout and nothing else there.
 """
 

@@ -1,7 +1,7 @@
 """What a command has kept so far, for the one line printed when Ctrl-C stops it.
 
-A long command (teach, train, reproduce, demo) registers a note with :func:`set_note`; when
-the user presses Ctrl-C, :func:`soaprl.cli.main.main` prints ``interrupted: <note>`` and exits
+A long command (teach, train, reproduce, demo) registers a note with `set_note`; when
+the user presses Ctrl-C, `soaprl.cli.main.main` prints ``interrupted: <note>`` and exits
 130 (143 after a SIGTERM, handled the same way). The note is a callable so it reports the
 count at the moment of the interruption.
 """
@@ -51,7 +51,7 @@ def exit_code() -> int:
 
 
 def received() -> bool:
-    """Whether Ctrl-C was pressed since :func:`watch_ctrl_c`."""
+    """Whether Ctrl-C was pressed since `watch_ctrl_c`."""
     return _received
 
 

@@ -65,7 +65,7 @@ def _plain_help(command: object) -> None:
             param.display_type_rich = plain  # type: ignore[method-assign]
 
 
-#: True when :func:`run` is the process's entry point (not a call from Python or a test).
+#: True when `run` is the process's entry point (not a call from Python or a test).
 _OWN_PROCESS = False
 
 
@@ -92,7 +92,7 @@ def _interrupted() -> None:
 
 
 def run() -> None:
-    """The ``soaprl`` command's entry point: :func:`main` as the process itself."""
+    """The ``soaprl`` command's entry point: `main` as the process itself."""
     global _OWN_PROCESS
     _OWN_PROCESS = True
     main()

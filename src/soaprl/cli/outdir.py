@@ -1,14 +1,14 @@
 """A ``reproduce`` folder: reproduce's own, and no figure left that the report no longer shows.
 
 Reproduce writes report.md, summary.json, figures and its results store into its folder.
-It does so only into a folder it made (marked by :data:`FOLDER_MARKER`, or the figures
+It does so only into a folder it made (marked by `FOLDER_MARKER`, or the figures
 manifest of earlier versions) or an empty one, and never where an entry is a symbolic link:
 a user's own report.md there is not overwritten, nor a file outside written through a link
-(:func:`claim_folder`).
+(`claim_folder`).
 
 ``reproduce --figure 2`` into a folder of an earlier full run rewrites report.md with one
 figure; the other figures' images would stay beside it and look current. A manifest
-(:data:`MANIFEST`) lists the images reproduce wrote there; after a run, those the new report
+(`MANIFEST`) lists the images reproduce wrote there; after a run, those the new report
 does not link are removed. Images the manifest does not list (put there by someone else)
 are never touched.
 """
@@ -81,7 +81,7 @@ def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] 
     file as the folder, a non-empty folder of someone else's (its report.md would be
     overwritten), any symbolic link or special file inside (a write would go through it), and
     a folder holding one of the command's inputs (its configs). Nothing is written here:
-    :func:`mark_folder` marks it once the work starts.
+    `mark_folder` marks it once the work starts.
     """
     import stat
 

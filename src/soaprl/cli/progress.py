@@ -1,8 +1,8 @@
 """Progress on stderr for long work: a live bar on a terminal, plain lines otherwise.
 
-Implements :class:`soaprl.experiments.runner.Progress`. With stderr redirected to a file a
+Implements `soaprl.experiments.runner.Progress`. With stderr redirected to a file a
 bar would print nothing until the end, so lines are written instead: one when a stage
-starts, then at most one every :data:`LINE_EVERY_S` seconds, and one when it ends.
+starts, then at most one every `LINE_EVERY_S` seconds, and one when it ends.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ LINE_EVERY_S = 5.0
 
 
 class ConsoleProgress:
-    """A :class:`~soaprl.experiments.runner.Progress` that prints to the CLI's stderr console."""
+    """A `Progress` that prints to the CLI's stderr console."""
 
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled

@@ -2,7 +2,7 @@
 
 A task reproduces from TOML experiment configs (its built-in ones, or ``--config``) through
 the generic sweep, then writes the generic report or a report of its own
-(:attr:`soaprl.task.Task.report`) when its analysis needs more than curves.
+([`soaprl.task.Task.report`][soaprl.task.Task.report]) when its analysis needs more than curves.
 """
 
 from __future__ import annotations

@@ -202,7 +202,7 @@ def _given(ctx: typer.Context, name: str) -> bool:
 
 def _check_resume(ctx: typer.Context, resume: Path, task, session: Path | None,  # noqa: ANN001
                   values: dict) -> None:
-    """Refuse options that contradict the resumed session (see :mod:`soaprl.cli.resume`)."""
+    """Refuse options that contradict the resumed session (see `soaprl.cli.resume`)."""
     from soaprl.cli.resume import check_resume
     from soaprl.store.sessions import read_meta
 

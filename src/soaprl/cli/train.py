@@ -32,7 +32,7 @@ def build_config(
     eval_every: int,
     engine: str = "linear",
 ) -> Any:
-    """Validate the options into a :class:`~soaprl.rl.training.TrainConfig` (one-line errors)."""
+    """Validate the options into a `TrainConfig` (one-line errors)."""
     from soaprl.api import train_config
 
     return train_config(task, reward=None if reward == "baseline" else Path(reward),

@@ -4,14 +4,14 @@ Each check takes each curve's performance by curve name (``soap``, ``reirlp-reus
 ``baseline`` ...) and returns whether the claim holds and the numbers that decided it. A
 performance is either the per-run values (an array) or a single number. With per-run
 values, "a outperforms b" also needs the difference to be significant: a one-sided Welch
-t-test at :data:`ALPHA`, so that two curves within noise of each other do not count as one
+t-test at `ALPHA`, so that two curves within noise of each other do not count as one
 beating the other. No margin is added unless the paper states one.
 
 Every RL run has two learning curves, the executed exploration rollouts and the mean policy
-evaluated without exploration; :func:`evaluate_claim_on_curves` checks a claim on each, so a
+evaluated without exploration; `evaluate_claim_on_curves` checks a claim on each, so a
 verdict that holds on one and not the other is visible.
 
-**Measures** (:data:`MEASURES`, per run by :func:`measure_per_run`): what "performance" a
+**Measures** (`MEASURES`, per run by `measure_per_run`): what "performance" a
 claim compares. ``final``: the mean over the final window (the last 100 episodes);
 ``auc``, ``auc100``, ``auc250``: the area under the curve over the whole run or over the
 first 100 / 250 episodes, divided by its length (a mean level, in the curve's units);
@@ -175,7 +175,7 @@ def evaluate_claim(check: str, args: dict[str, Any], finals: Finals,
                    lower: bool = False) -> tuple[bool, str]:
     """Run the named check; a claim about a missing curve is reported as not reproduced.
 
-    ``lower``: the values are of a measure where fewer is better (:class:`Measure`).
+    ``lower``: the values are of a measure where fewer is better (`Measure`).
     """
     try:
         return CHECKS[check](finals, **args, lower=lower)

@@ -1,9 +1,9 @@
 """Compare whatever a results store holds: engines, rewards and searches side by side.
 
 ``soaprl train`` stores every run (of any engine: PoWER, CEM, SB3's SAC or PPO) as a train
-job whose payload is the whole :class:`~soaprl.rl.training.TrainConfig`. :func:`stored_curves`
+job whose payload is the whole `TrainConfig`. `stored_curves`
 groups a store's runs into curves (one per task, scenario, engine or search, reward and
-budget) and :func:`plot_stored_runs` draws them with the reproduction's figure code: the
+budget) and `plot_stored_runs` draws them with the reproduction's figure code: the
 executed episodes on the left, the policy evaluated without exploration on the right, both
 as the env's own return.
 """

@@ -39,7 +39,7 @@ class TeachingStage:
     cart-pole's ``steps`` or ``steady``); None: the teacher's default."""
 
     def teach_options(self) -> dict[str, Any]:
-        """The :class:`~soaprl.teaching.TeachConfig` options of every run beyond seed, budget and
+        """The `TeachConfig` options of every run beyond seed, budget and
         env (empty by default, so the teaching jobs' keys stay those of the default teacher)."""
         return {} if self.criterion is None else {"criterion": self.criterion}
 
@@ -77,7 +77,7 @@ class RLStage:
     else the task's default)."""
     reuse_exploration: float | None = None
     """Reuse curves: initial exploration relative to scratch (None: the default,
-    :data:`soaprl.rl.training.REUSE_EXPLORATION`)."""
+    `soaprl.rl.training.REUSE_EXPLORATION`)."""
     rollout_options: dict[str, Any] = field(default_factory=dict)
     """Keyword options of the task's rollout (e.g. the arm's ``policy`` parameterization)."""
 
@@ -111,11 +111,11 @@ class Claim:
     text: str
     """The claim as the paper words it."""
     check: str
-    """Name of the check in :mod:`soaprl.experiments.claims`."""
+    """Name of the check in `soaprl.experiments.claims`."""
     args: dict[str, Any] = field(default_factory=dict)
     """Arguments of the check."""
     measure: str = "final"
-    """The measure the claim's words point to (:data:`soaprl.experiments.claims.MEASURES`):
+    """The measure the claim's words point to (`soaprl.experiments.claims.MEASURES`):
     ``final`` for an outcome, ``auc``/``auc100``/``auc250`` for progress or speed over the
     run or its start, ``to_cap`` for episodes until the cap. Reports show every measure and
     mark this one."""
@@ -145,7 +145,8 @@ class ExperimentConfig:
     claims: tuple[Claim, ...] = ()
     """The paper's claims about this figure."""
     study: dict[str, Any] = field(default_factory=dict)
-    """Options of the task's own analysis (:attr:`soaprl.task.Task.report`), if it has one."""
+    """Options of the task's own analysis ([`soaprl.task.Task.report`][soaprl.task.Task.report]), if it has
+    one."""
     variant_of: str = ""
     """The paper figure this experiment is a soaprl variant of (e.g. Fig. 2 from run 1's
     start); its claims are then soaprl's added variants, counted apart from the paper's."""
@@ -223,7 +224,7 @@ def _bad_study(source: str) -> dict[str, Any]:
 
 
 def parse_config(data: dict[str, Any], source: str = "config") -> ExperimentConfig:
-    """Validate a parsed TOML document into an :class:`ExperimentConfig`."""
+    """Validate a parsed TOML document into an `ExperimentConfig`."""
     from soaprl.task import get_task
 
     top = _strict(ExperimentConfig, {k: v for k, v in data.items()}, source)
@@ -347,7 +348,7 @@ def load_config(path: str | Path) -> ExperimentConfig:
 
 
 def builtin_config_names(task: str) -> tuple[str, ...]:
-    """Names of the experiment configs a task ships (its :attr:`~soaprl.task.Task.configs`)."""
+    """Names of the experiment configs a task ships (its [`configs`][soaprl.task.Task.configs])."""
     from soaprl.task import get_task
 
     root = get_task(task).configs

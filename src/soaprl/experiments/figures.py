@@ -1,8 +1,8 @@
 """Learning-curve figures in the paper's style: mean +- 1 std per curve, dashed for reuse.
 
-Every RL run has two learning curves (:func:`soaprl.rl.loop.run_policy_search`): the executed
+Every RL run has two learning curves (`soaprl.rl.loop.run_policy_search`): the executed
 exploration rollouts, one value per episode, and the mean policy evaluated without exploration
-every k episodes. :func:`plot_curves` draws the first alone, or both side by side when the
+every k episodes. `plot_curves` draws the first alone, or both side by side when the
 evaluated curves are given: two panels with a shared y axis, so the gap between what the
 search executes and what its mean policy does is read off directly.
 """

@@ -117,12 +117,12 @@ def _mkdir(path: Path) -> Path:
 
 
 def train_payload(config: Any, run: int) -> dict[str, Any]:
-    """The payload of one RL run: the whole :class:`~soaprl.rl.training.TrainConfig` and its index."""
+    """The payload of one RL run: the whole `TrainConfig` and its index."""
     return {"kind": "train", "config": config.to_dict(), "run": int(run)}
 
 
 def run_train(job: dict[str, Any]) -> dict[str, Any]:
-    """One RL run: :func:`soaprl.rl.training.run_training`; JSON-ready curves."""
+    """One RL run: `soaprl.rl.training.run_training`; JSON-ready curves."""
     from soaprl.rl.training import TrainConfig, run_training
 
     p = job["payload"]
@@ -167,7 +167,7 @@ def train_runs(
 
     With ``out`` the runs go through the results store there: finished runs are read back,
     concurrent callers claim runs so none is computed twice. Without it they are computed
-    and returned only. Either way every run is :func:`run_train` on the same payload.
+    and returned only. Either way every run is `run_train` on the same payload.
     """
     from soaprl.executors import LocalExecutor, cap_workers
     from soaprl.experiments.runner import JobRunner, execute_jobs

@@ -71,7 +71,7 @@ def measures_per_run(c: CurveResult, eval_every: int, runs: np.ndarray | None = 
     """``{measure: {"executed": per-run values, "evaluated": per-run values}}`` of one curve.
 
     ``runs`` (a boolean or index array) keeps a subset of the runs (one teacher's). The
-    final-window measure equals :func:`final_per_run` / :func:`final_per_run_evaluated`.
+    final-window measure equals `final_per_run` / `final_per_run_evaluated`.
     """
     episodes = c.steps.shape[1]
     window = final_window(episodes)
@@ -174,7 +174,7 @@ def _per_teacher(result: ExperimentResult, k: int) -> dict[str, Any]:
 
 
 def figure_data(res: ExperimentResult) -> tuple[list[CurveData], list[CurveData]]:
-    """The executed and the evaluated curves of one experiment, for :func:`plot_curves`."""
+    """The executed and the evaluated curves of one experiment, for `plot_curves`."""
     executed = [CurveData(curve_name(c), c.curve.label, c.curve.reward, c.curve.reuse, c.steps)
                 for c in res.curves]
     evaluated = [CurveData(curve_name(c), c.curve.label, c.curve.reward, c.curve.reuse, c.eval_steps,

@@ -1,21 +1,21 @@
 """The robustness study: how often a learned reward, used by RL, still does the task under a noisy teacher.
 
 For each task, teacher condition (preference-mistake rates and the B-Pref presets of
-:mod:`soaprl.teachers.base`) and teacher seed, a session is taught; a reward is learned from
-it by every learner (:func:`soaprl.objectives.learners.learner_names`), with and without the
+`soaprl.teachers.base`) and teacher seed, a session is taught; a reward is learned from
+it by every learner (`soaprl.objectives.learners.learner_names`), with and without the
 absorbing end of episode; RL runs under that reward from scratch and from the taught policy;
 the final mean policy is rolled out once on the teaching env and judged by the task's own
-success test (:attr:`soaprl.task.Task.solved`, the simulated teacher's green light). The
+success test ([`soaprl.task.Task.solved`][soaprl.task.Task.solved], the simulated teacher's green light). The
 result is the share of sessions whose RL result does the task, per task x learner x absorbing
 x start x condition.
 
-Four stages of jobs, all through :class:`~soaprl.experiments.runner.JobRunner` and one results
+Four stages of jobs, all through `JobRunner` and one results
 store (so an interrupted study resumes, and finished jobs are never recomputed):
 
-1. ``teach`` (the core teaching job, :func:`soaprl.experiments.jobs.run_teaching`);
-2. :func:`run_learn`: one reward per (stage, learner, absorbing);
+1. ``teach`` (the core teaching job, `soaprl.experiments.jobs.run_teaching`);
+2. `run_learn`: one reward per (stage, learner, absorbing);
 3. ``train`` (the core RL job; the cart-pole's go through its lane-batched path);
-4. :func:`run_verdict`: the final policies of one stage rolled out and judged.
+4. `run_verdict`: the final policies of one stage rolled out and judged.
 
 Absorbing end: the setting is forwarded to a learner as its ``absorbing`` option when the
 learner's config has that field; a learner without it has no absorbing variant, and its
@@ -41,7 +41,7 @@ from soaprl.experiments.runner import JobRunner, Progress
 from soaprl.store.results import ResultsStore, job_key
 from soaprl.teachers.base import BPREF_PRESETS, PRESETS
 
-#: Study file format (the JSON :func:`run_study` writes).
+#: Study file format (the JSON `run_study` writes).
 FORMAT = 1
 #: The teacher conditions: the plain mistake rates, then B-Pref's presets.
 CONDITIONS = ("mistake-0", "mistake-5", "mistake-10", "mistake-20", *BPREF_PRESETS)
@@ -61,7 +61,7 @@ class StudyConfig:
     """The chained teaching runs of one session (``max_episodes``, optional ``env_options``);
     the teacher seed fills each run's ``seed``."""
     conditions: tuple[str, ...] = CONDITIONS
-    """Teacher presets (:data:`soaprl.teachers.base.PRESETS` names)."""
+    """Teacher presets (`soaprl.teachers.base.PRESETS` names)."""
     seeds: int = 20
     """Teacher seeds 0 .. seeds - 1 per condition."""
     learners: tuple[str, ...] | None = None

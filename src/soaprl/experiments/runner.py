@@ -2,11 +2,11 @@
 
 A job is ``{"key", "payload", "files"}``: the payload decides its numbers and so its key,
 ``files`` says where to read and write. The payload's ``kind`` names the function that runs
-it: ``teach`` and ``train`` (:mod:`soaprl.experiments.jobs`), or a ``module:function`` a task
-package provides; workers import that function by name, so one :func:`run_job` serves every
+it: ``teach`` and ``train`` (`soaprl.experiments.jobs`), or a ``module:function`` a task
+package provides; workers import that function by name, so one `run_job` serves every
 task and the core names no task.
 
-Progress goes to a :class:`Progress` callback; the library prints nothing itself.
+Progress goes to a `Progress` callback; the library prints nothing itself.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ BATCH_SIZE = 48
 
 
 def batch_size() -> int:
-    """:data:`BATCH_SIZE`, or the whole number in ``SOAPRL_BATCH_SIZE``."""
+    """`BATCH_SIZE`, or the whole number in ``SOAPRL_BATCH_SIZE``."""
     text = os.environ.get("SOAPRL_BATCH_SIZE")
     if text is None:
         return BATCH_SIZE
@@ -64,7 +64,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_packed_job(packed: dict[str, Any]) -> dict[str, Any]:
-    """:func:`run_job` on another host: a job :func:`soaprl.experiments.travel.pack` packed."""
+    """`run_job` on another host: a job `soaprl.experiments.travel.pack` packed."""
     from soaprl.experiments.travel import run_packed
 
     return run_packed(packed, run_job)
@@ -158,10 +158,10 @@ def execute_jobs(executor: Executor, jobs: list[dict[str, Any]],
     """Run ``jobs`` through ``executor``; yield (job, result, seconds) as each finishes.
 
     With an executor whose workers may be other hosts (``executor.remote``), every job
-    travels with the files it reads (:mod:`soaprl.experiments.travel`); ``hosts``, if given,
+    travels with the files it reads (`soaprl.experiments.travel`); ``hosts``, if given,
     then counts the jobs each host ran.
 
-    Train jobs of tasks with a batch path are sent :data:`BATCH_SIZE` at a time (one call
+    Train jobs of tasks with a batch path are sent `BATCH_SIZE` at a time (one call
     computes them all), the rest one by one: every caller, with or without a results store,
     gets the same numbers for the same job.
     """
@@ -199,7 +199,7 @@ def _batchable(job: dict[str, Any]) -> bool:
 
 
 def _calls(jobs: list[dict[str, Any]]) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
-    """Executor calls for ``jobs``: batchable train jobs :data:`BATCH_SIZE` at a time, the rest
+    """Executor calls for ``jobs``: batchable train jobs `BATCH_SIZE` at a time, the rest
     one by one; each call with the jobs it computes."""
     single = [j for j in jobs if not _batchable(j)]
     many = [j for j in jobs if _batchable(j)]

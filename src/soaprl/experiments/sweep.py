@@ -1,6 +1,6 @@
 """The sweep runner: teaching stages first, then every RL run, skipping what is already done.
 
-Jobs go through an :class:`~soaprl.executors.Executor`; each finished job is
+Jobs go through an `Executor`; each finished job is
 committed to the results file at once, so a killed sweep loses only the jobs in flight.
 The curves' runs are spread evenly over the teacher seeds (run j uses seed j mod n), and run
 j of every curve uses RL run index j (common random numbers across rewards).
@@ -70,7 +70,7 @@ def teaching_jobs(cfg: ExperimentConfig, out: Path) -> dict[int, dict[str, Any]]
 
 
 def curve_config(cfg: ExperimentConfig, curve: Curve, teaching: dict[str, Any]) -> Any:
-    """The :class:`~soaprl.rl.training.TrainConfig` of a curve's runs on one teacher seed."""
+    """The `TrainConfig` of a curve's runs on one teacher seed."""
     from soaprl.objectives.reward import LinearReward
     from soaprl.rl.training import TrainConfig
     from soaprl.store.sessions import read_session

@@ -1,15 +1,15 @@
 """Jobs that run on another host: what a job reads by path travels with it, checked by SHA-256.
 
 A worker host of a Ray cluster has soaprl installed but not the driver's files. So before a
-job leaves, :func:`pack` copies into it the bytes of every task file its payload names (any
+job leaves, `pack` copies into it the bytes of every task file its payload names (any
 ``"task"`` value that is a task-file path) with the Python modules beside that file (every
 ``*.py`` of its folder and every package folder the file refers to: what a task file may
-import). On the worker, :func:`run_packed` writes them into a folder named by their hashes,
+import). On the worker, `run_packed` writes them into a folder named by their hashes,
 refuses any file whose SHA-256 differs from the one recorded when packing, points the
-job's task-file paths at the copies (:func:`soaprl.task.task_file_copies`) and runs it
+job's task-file paths at the copies (`soaprl.task.task_file_copies`) and runs it
 there. A job that writes files (``files["out"]``, a teaching stage) writes them in a
 private temporary directory; they come back as bytes with their hashes,
-and :func:`unpack` moves them into place on the driver. The payload's key is computed before
+and `unpack` moves them into place on the driver. The payload's key is computed before
 packing and does not change, and the job reads the same bytes, so a job's numbers are the
 same on every host.
 """
@@ -131,7 +131,7 @@ def pack(call: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_packed(packed: dict[str, Any], fn: Callable[[dict[str, Any]], Any]) -> dict[str, Any]:
-    """Run a :func:`pack`-ed job with ``fn`` in a private directory; its result and output files.
+    """Run a `pack`-ed job with ``fn`` in a private directory; its result and output files.
 
     Returns ``{"result", "files", "node"}``: ``files`` are the bytes (with hashes) written
     under the job's ``files["out"]``, ``node`` the host's address (where it ran).
@@ -186,7 +186,7 @@ def _task_copy(manifest: dict[str, Any], what: str) -> Path:
 
 
 def unpack(reply: dict[str, Any], call: dict[str, Any]) -> Any:
-    """The result of a job run by :func:`run_packed`, its output files moved into place here.
+    """The result of a job run by `run_packed`, its output files moved into place here.
 
     The files are written to a private folder beside ``files["out"]`` and renamed into place,
     as a teaching stage does, so a folder is never half there; one already there (the same

@@ -1,4 +1,4 @@
-"""The absorbing end of episode, one notion for every learner (see :mod:`soaprl.objectives.reward`).
+"""The absorbing end of episode, one notion for every learner (see `soaprl.objectives.reward`).
 
 An episode of t_end steps under a step cap H is padded with H - t_end steps in an absorbing
 state that has its own feature. Its feature sum is then
@@ -7,8 +7,9 @@ state that has its own feature. Its feature sum is then
 
 the last entry being the absorbing feature's count, weighted by ``w_abs`` like any other.
 SOAP (online and batch), the preference perceptron, REIRL/REIRLp and Bradley-Terry all build
-their feature sums with :func:`episode_phi`; :meth:`LinearReward.step_weights` turns the
-learned (w, w_abs) back into the per-step weights and return offset the RL engines use.
+their feature sums with `episode_phi`;
+[`LinearReward.step_weights`][soaprl.objectives.reward.LinearReward.step_weights] turns the learned (w, w_abs)
+back into the per-step weights and return offset the RL engines use.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def resolve_horizon(sessions: Sequence[Session], spec: RBFSpec, setting: bool | 
 
 
 def split_weights(w: np.ndarray, horizon: int | None) -> tuple[np.ndarray, float | None]:
-    """(w over the features, w_abs) of a learned vector over :func:`episode_phi`'s entries."""
+    """(w over the features, w_abs) of a learned vector over `episode_phi`'s entries."""
     w = np.asarray(w, dtype=np.float64)
     if horizon is None:
         return w, None

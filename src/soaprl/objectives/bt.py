@@ -7,7 +7,7 @@ with ``green_light``, the approved final episode preferred to every earlier one)
 
 and w maximizes the log-likelihood minus an L2 prior (l2 / 2) |w|^2 (L-BFGS, the loss is
 smooth and strictly convex). f are the length-normalized feature counts the perceptron and
-REIRL use (:func:`~soaprl.objectives.learners.trajectory_features`, with the absorbing count
+REIRL use (`trajectory_features`, with the absorbing count
 when the task has an absorbing end); the per-step reward is (w / T_ref) . phi(s). Unlike
 SOAP's summed steps, a comparison's pull on w saturates once w ranks it right, so one
 mistaken comparison costs at most a bounded likelihood term.

@@ -22,7 +22,7 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
     """Method, provenance, weight statistics, and EPIC distance to the task's baseline.
 
     The EPIC distance is over the task's documented state distribution (see
-    :mod:`soaprl.objectives.metrics`), drawn with a fixed seed; it is None, with the reason
+    `soaprl.objectives.metrics`), drawn with a fixed seed; it is None, with the reason
     in ``epic_note``, when the task has no baseline or the reward is constant there.
     """
     path = Path(path)

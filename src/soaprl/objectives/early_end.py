@@ -8,9 +8,9 @@ only on a task whose episodes can end early (some taught episode terminated) and
 taught behaviour goes on (a session's last, taught episode did not end early): on a task
 where the episode ends at the goal (mountain car), ending early is what was taught.
 
-:func:`early_end_check` measures it when a reward is learned (the numbers go into the reward's
+`early_end_check` measures it when a reward is learned (the numbers go into the reward's
 ``config["early_end"]``, so ``inspect`` and ``train`` can say it from the file alone);
-:func:`early_end_warning` is the one line ``teach``, ``learn-reward``, ``inspect`` and ``train``
+`early_end_warning` is the one line ``teach``, ``learn-reward``, ``inspect`` and ``train``
 print.
 """
 

@@ -1,9 +1,9 @@
 """The seam every objective learner plugs into, the registry by name, shared input checks.
 
-A learner turns recorded teaching sessions into a :class:`LinearReward`. All of them see
-the same validated input (:func:`check_sessions`) and, except SOAP (which must reproduce the
+A learner turns recorded teaching sessions into a [`LinearReward`][soaprl.objectives.reward.LinearReward]. All
+of them see the same validated input (`check_sessions`) and, except SOAP (which must reproduce the
 online weights exactly), the same length-normalized feature counts
-(:func:`trajectory_features`).
+(`trajectory_features`).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def get_learner(name: str, config: Any = None) -> ObjectiveLearner:
 
 
 class _Identified:
-    """A learner whose rewards carry the sessions' task-file hash (see :func:`task_hash_of`)."""
+    """A learner whose rewards carry the sessions' task-file hash (see `task_hash_of`)."""
 
     def __init__(self, learner: ObjectiveLearner) -> None:
         self.learner = learner
@@ -174,7 +174,7 @@ def trajectory_features(sessions: Sequence[Session], spec: RBFSpec,
     reaches thousands; dividing every episode by the same T_ref keeps the exponents of
     exp(theta . f) of order |theta| while keeping the differences in length that tell a
     long balance from an early fall (a per-episode mean would erase them). With an absorbing
-    ``horizon`` H (:mod:`soaprl.objectives.absorbing`) each f gains the absorbing count as a
+    ``horizon`` H (`soaprl.objectives.absorbing`) each f gains the absorbing count as a
     last entry and T_ref is H (every padded episode lasts H steps).
     """
     from soaprl.objectives.absorbing import episode_phi

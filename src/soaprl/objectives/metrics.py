@@ -14,7 +14,7 @@ A state reward r(s) is read as R(s, s') = r(s), the reward of the state the step
 in. Its canonical form is then gamma (r(s') - E r(S)), so for two state rewards EPIC is the
 Pearson distance of r_a and r_b over the next states of D, whatever gamma > 0 is; the code
 uses that closed form for state rewards and the Monte Carlo expectations above for
-transition rewards (:class:`TransitionReward`, e.g. a shaped reward).
+transition rewards (`TransitionReward`, e.g. a shaped reward).
 
 The engineered cart-pole reward is +1 per step while the pole is up. As a state reward it
 is the indicator of the non-failed box (|x| <= 2.4, |theta| <= 12 deg); on recorded episodes
@@ -134,7 +134,7 @@ def epic_distance(
     """EPIC distance in [0, 1] over transitions (states[i], next_states[i]).
 
     ``terminal`` marks states where an episode has ended: a reward with an absorbing end pays
-    its absorbing weight there (:func:`as_state_reward`).
+    its absorbing weight there (`as_state_reward`).
 
     Without ``next_states`` the transitions pair each state with the next row of
     ``states`` (independent pairs when the rows are independent draws); without
@@ -184,7 +184,7 @@ def rank_correlation(returns_a: np.ndarray, returns_b: np.ndarray) -> float:
 
 
 def baseline_for(task: str) -> ReferenceReward:
-    """The engineered reward of ``task`` (from its :class:`~soaprl.task.Task`), or a one-line error."""
+    """The engineered reward of ``task`` (from its [`Task`][soaprl.task.Task]), or a one-line error."""
     from soaprl.task import get_task
 
     ref = get_task(task).reference_reward

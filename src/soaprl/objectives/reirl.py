@@ -16,7 +16,7 @@ preferences of eqs. 6-7 (p_0 = 0), ranked within each session and normalized ove
 samples pooled, so that all-zero preferences give exactly REIRL.
 
 Features are the length-normalized counts f = Phi / T_ref (see
-:func:`soaprl.objectives.learners.trajectory_features`); the reward per step is then
+`soaprl.objectives.learners.trajectory_features`); the reward per step is then
 (theta / T_ref) . phi(s), stored as w = theta, scale = 1 / T_ref.
 
 eps_i (Hoeffding, per trajectory, as Boularias et al. 2011 derive it): an expert's raw
@@ -61,8 +61,8 @@ RelativeEntropyIRL classes of public IRL code bases: learning_rate = 0.01, max_i
 from theta = 0, no stopping test. In a dual without maximum this stops early on the ray, so P
 has not collapsed yet; its weights are whatever that budget reaches.
 
-Choosing eps from the teaching data alone (:func:`heldout_log_likelihood`,
-:func:`select_eps_scale`): leave one session out, learn from the others, and score how likely
+Choosing eps from the teaching data alone (`heldout_log_likelihood`,
+`select_eps_scale`): leave one session out, learn from the others, and score how likely
 the left-out session's expert is among that session's episodes under P(zeta) proportional to
 exp(R(zeta)) (the model REIRL fits). A zero reward scores ln(1 / episodes); a scale whose reward
 explains held-out experts better scores higher. One scale for every teacher seed: the best
@@ -218,7 +218,7 @@ def _report(problem: ReirlProblem, theta: np.ndarray, reason: str, it: int, g: n
 def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, dict[str, Any]]:
     """Maximize the dual by proximal ascent (see the module docstring); theta and a report.
 
-    With ``config.solver == "fixed"``: :func:`solve_fixed` instead.
+    With ``config.solver == "fixed"``: `solve_fixed` instead.
     """
     if config.solver == "fixed":
         return solve_fixed(problem, config)

@@ -6,8 +6,9 @@ steps then spends its remaining H - t_end steps in an absorbing state with its o
 paid w_abs each; its return is sum_t w . phi(s_t) + (H - t_end) w_abs. Over normalized features
 (each phi(s) sums to 1) this equals sum_t (w - w_abs) . phi(s_t) + H w_abs, so every RL
 kernel runs unchanged on the shifted per-step weights and the constant is added where a
-return is reported: :meth:`LinearReward.step_weights` is the one place that gives both.
-Format 2 records the absorbing weight; format-1 files (no absorbing end) still read.
+return is reported: [`LinearReward.step_weights`][soaprl.objectives.reward.LinearReward.step_weights] is the
+one place that gives both. Format 2 records the absorbing weight; format-1 files (no absorbing end) still
+read.
 """
 
 from __future__ import annotations
@@ -107,8 +108,10 @@ class LinearReward:
     def step_reward(self, states: np.ndarray) -> np.ndarray:
         """Per-step reward RL is run on: (w - w_abs) . phi(s) with an absorbing end, else r(s).
 
-        Its episode sum plus the constant of :meth:`step_weights` is :meth:`episode_return`;
-        under discounting it is the absorbing state's reward shifted to 0 (a constant apart).
+        Its episode sum plus the constant of
+        [`step_weights`][soaprl.objectives.reward.LinearReward.step_weights] is
+        [`episode_return`][soaprl.objectives.reward.LinearReward.episode_return]; under discounting it is the
+        absorbing state's reward shifted to 0 (a constant apart).
         """
         return self.spec.batch(states) @ self.step_weights()[0]
 
@@ -163,7 +166,8 @@ class LinearReward:
 
     @classmethod
     def from_dict(cls, body: dict[str, Any]) -> LinearReward:
-        """Inverse of :meth:`to_dict`; a malformed body raises a one-line SoaprlError."""
+        """Inverse of [`to_dict`][soaprl.objectives.reward.LinearReward.to_dict]; a malformed body raises a
+        one-line SoaprlError."""
         w = body.get("w")
         # Numbers only: np.asarray would read null as one NaN weight and "1.0" as 1.0.
         if not isinstance(w, list) or not all(

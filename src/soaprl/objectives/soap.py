@@ -1,6 +1,6 @@
 """SOAP's reward update (eq. 5), shared by the online teaching loop and the batch learner.
 
-Online (Algorithm 3, line 6) and batch use the very same :func:`soap_update` on the very
+Online (Algorithm 3, line 6) and batch use the very same `soap_update` on the very
 same feature sums ``spec.summed(episode.states)``, so the batch result equals the weights
 the session recorded bit for bit, not merely to round-off.
 
@@ -91,7 +91,7 @@ def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray, *,
 
     Mirrors the online loop: w is unchanged after zeta_0, then updated after every later
     episode with its preference (p = 0 leaves it unchanged); ``horizon`` appends the
-    absorbing count to every Phi (:func:`~soaprl.objectives.absorbing.episode_phi`);
+    absorbing count to every Phi (`episode_phi`);
     ``green_light`` adds the approved final episode's comparisons to its weights.
     """
     w = np.array(w_start, dtype=np.float64)
@@ -116,11 +116,11 @@ class SoapConfig:
     """
 
     update: str | None = None
-    """``paper`` (eq. 5) or ``bounded`` (see :data:`SOAP_UPDATES`)."""
+    """``paper`` (eq. 5) or ``bounded`` (see `SOAP_UPDATES`)."""
     green_light: bool | None = None
     """Add the green light's comparisons (the approved final episode preferred to each earlier one)."""
     absorbing: bool | None = None
-    """Absorbing end of episode (:mod:`soaprl.objectives.absorbing`)."""
+    """Absorbing end of episode (`soaprl.objectives.absorbing`)."""
 
     def __post_init__(self) -> None:
         if self.update is not None:

@@ -1,16 +1,16 @@
 """PoWER, CEM and restarts as numba functions over arrays, for many runs in one compiled loop.
 
-These mirror :class:`soaprl.rl.search.Power`, :class:`~soaprl.rl.search.CEM` and
-:class:`~soaprl.rl.search.Restarting` rule for rule (their docstrings state the rules), so a
+These mirror `soaprl.rl.search.Power`, `CEM` and
+`Restarting` rule for rule (their docstrings state the rules), so a
 lane-batched driver can advance many independent runs without returning to Python per
 episode. Each run r owns row r of every array; a run's state is:
 
 - ``mean[r]``, ``sigma[r]``: the Gaussian (``theta0[r]`` and ``sigma0`` after a (re)start);
 - ``mem_theta[r, i]``, ``mem_ret[r, i]``, ``mem_arrival[r, i]``: PoWER's kept rollouts (at
   most ``n_best``), or CEM's current generation (at most ``population``);
-- ``st[r]``: the scalars in the :data:`ST_FIELDS` order;
+- ``st[r]``: the scalars in the `ST_FIELDS` order;
 - ``hist[r]``: a ring of the last ``patience + 1`` best returns (the restart test);
-- ``cfg[r]``: the settings in the :data:`CFG_FIELDS` order (:func:`config_row`).
+- ``cfg[r]``: the settings in the `CFG_FIELDS` order (`config_row`).
 
 Exploration noise is not drawn here: callers pass the run's next ``standard_normal(n)``
 row, drawn in Python from the run's own ``np.random.Generator`` exactly as the per-run path
@@ -281,13 +281,13 @@ class SearchState:
             start(r, self.cfg, self.theta0, self.mean, self.sigma, self.st, self.hist)
 
     def tell(self, r: int, theta: np.ndarray, ret: float, terminated: bool) -> bool:
-        """:func:`tell` for run r (tests and one-offs)."""
+        """`tell` for run r (tests and one-offs)."""
         return bool(tell(r, np.ascontiguousarray(theta, dtype=np.float64), float(ret), bool(terminated),
                          self.cfg, self.theta0, self.mean, self.sigma, self.mem_theta, self.mem_ret,
                          self.mem_arrival, self.st, self.hist, self.work))
 
     def ask(self, r: int, noise: np.ndarray) -> np.ndarray:
-        """:func:`ask` for run r."""
+        """`ask` for run r."""
         out = np.empty(self.mean.shape[1])
         ask(r, self.mean, self.sigma, np.ascontiguousarray(noise, dtype=np.float64), out)
         return out

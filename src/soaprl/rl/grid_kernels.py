@@ -69,7 +69,7 @@ def grid_factors(state, dims, centers, counts, inv_widths, steps, normalized, g)
     instead of one per center and no data-dependent branches (an anchored variant with one
     exp measured slower: its branches mispredict). Far outside the grid, where the first
     Gaussian underflows, the row is recomputed center by center with the nearest-center
-    fallback of :func:`soaprl.features.rbf_into`.
+    fallback of `soaprl.features.rbf_into`.
     """
     norm = 1.0
     for i in range(dims.shape[0]):

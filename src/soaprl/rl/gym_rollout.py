@@ -1,9 +1,9 @@
 """The generic rollout: one episode of a linear RBF policy on any gymnasium env per call.
 
-Implements the :class:`~soaprl.rl.rollout.Rollout` protocol for every task without a
+Implements the `Rollout` protocol for every task without a
 compiled rollout of its own. Each step is one call into gymnasium (``env.step``) and one into
-compiled code (:func:`policy_reward_step`): the policy's and the reward's RBF features
-(:func:`soaprl.features.rbf_periodic_into`, the same kernel as ``RBFSpec.__call__``), the
+compiled code (`policy_reward_step`): the policy's and the reward's RBF features
+(`soaprl.features.rbf_periodic_into`, the same kernel as ``RBFSpec.__call__``), the
 action a = clip(theta . f(s), -1, 1) mapped onto the env's Box bounds, the learned reward
 r(s) = w . phi(s) of the state the action is taken in, and the state written into a
 preallocated buffer. soaprl allocates no arrays per step (the env allocates what it returns).
@@ -15,7 +15,7 @@ the task has one. An episode ends at the step cap, or when the env terminates or
 which is what RL restarts look at; ``env_return`` is the env's own return and ``ret`` the
 return under the optimized reward (the env's own when none is given).
 
-For tasks made by :func:`soaprl.gym_task.gym_task` (task files) the rollout steps the
+For tasks made by [`soaprl.gym_task.gym_task`][soaprl.gym_task.gym_task] (task files) the rollout steps the
 underlying env directly with the task's state function and action scaling; for any other
 task it steps ``task.make_env(...)`` as it is, with the observation as the state.
 
@@ -180,7 +180,7 @@ class GymRollout:
         return obs
 
     def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
-        """One episode of the policy ``theta`` (flat, :attr:`n_params` long)."""
+        """One episode of the policy ``theta`` (flat, `n_params` long)."""
         theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(-1)
         if theta.shape[0] != self.n_params:
             raise SoaprlError(f"the policy has {theta.shape[0]} weights, this rollout needs {self.n_params}")

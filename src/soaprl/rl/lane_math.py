@@ -1,4 +1,4 @@
-"""exp, sin and cos on :mod:`soaprl.rl.simd` vectors: polynomials with no branches or tables.
+"""exp, sin and cos on `soaprl.rl.simd` vectors: polynomials with no branches or tables.
 
 libm's exp/sin/cos are scalar calls, so a lane kernel that called them would serialize its
 lanes again. These polynomials vectorize and stay within 1 ulp of libm on their ranges
@@ -7,9 +7,9 @@ from glibc in the last bit; sin/cos likewise). Outside the ranges kernels must n
 they flag the lane and recompute it with the exact scalar functions, so a lane's results
 are always those of the scalar kernel up to these last-bit differences.
 
-- :func:`vexp`: x in [-700, 700] (Cody-Waite reduction x = n ln2 + r, |r| <= ln2/2, then the
+- `vexp`: x in [-700, 700] (Cody-Waite reduction x = n ln2 + r, |r| <= ln2/2, then the
   Taylor series of exp(r) to degree 13, whose truncation error is below 1e-17 relative).
-- :func:`vsincos`: |x| <= 0.78 (Taylor series to degrees 15 and 16; truncation below 1e-17).
+- `vsincos`: |x| <= 0.78 (Taylor series to degrees 15 and 16; truncation below 1e-17).
 
 ``*_reference`` are the same formulas in plain numpy, for tests.
 """
@@ -23,9 +23,9 @@ from numba import njit
 
 from soaprl.rl.simd import pow2_of_shifted
 
-#: Largest |x| for which :func:`vexp` is used (beyond it kernels take the scalar path).
+#: Largest |x| for which `vexp` is used (beyond it kernels take the scalar path).
 EXP_RANGE = 700.0
-#: Largest |x| for which :func:`vsincos` is used.
+#: Largest |x| for which `vsincos` is used.
 SINCOS_RANGE = 0.78
 
 _LOG2E = 1.4426950408889634
@@ -44,7 +44,7 @@ _C2, _C3, _C4, _C5, _C6, _C7, _C8 = _C
 
 @njit(inline="always", error_model="numpy")
 def vexp(x):  # noqa: ANN001
-    """exp(x) lane by lane, for |x| <= :data:`EXP_RANGE`."""
+    """exp(x) lane by lane, for |x| <= `EXP_RANGE`."""
     t = x * _LOG2E + _SHIFT
     n = t - _SHIFT
     r = (x - n * _LN2_HI) - n * _LN2_LO
@@ -68,7 +68,7 @@ def vexp(x):  # noqa: ANN001
 
 @njit(inline="always", error_model="numpy")
 def vsincos(x):  # noqa: ANN001
-    """(sin x, cos x) lane by lane, for |x| <= :data:`SINCOS_RANGE`."""
+    """(sin x, cos x) lane by lane, for |x| <= `SINCOS_RANGE`."""
     x2 = x * x
     s = x2 * _S7 + _S6
     s = s * x2 + _S5
@@ -87,7 +87,7 @@ def vsincos(x):  # noqa: ANN001
 
 
 def vexp_reference(x: np.ndarray) -> np.ndarray:
-    """:func:`vexp` in numpy (same operations, same order)."""
+    """`vexp` in numpy (same operations, same order)."""
     x = np.asarray(x, dtype=np.float64)
     t = x * _LOG2E + _SHIFT
     n = t - _SHIFT
@@ -102,7 +102,7 @@ def vexp_reference(x: np.ndarray) -> np.ndarray:
 
 
 def vsincos_reference(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`vsincos` in numpy (same operations, same order)."""
+    """`vsincos` in numpy (same operations, same order)."""
     x = np.asarray(x, dtype=np.float64)
     x2 = x * x
     s = x2 * _S7 + _S6

@@ -1,8 +1,8 @@
 """The one policy-search loop: ask, roll out, tell, and evaluate the mean policy every k episodes.
 
-Every task's RL goes through :func:`run_policy_search`, as every SB3 algorithm goes through
-its base class's ``learn()``: only the :class:`~soaprl.rl.rollout.Rollout` (compiled
-cart-pole, the arm, the generic gymnasium one) and the :class:`~soaprl.rl.search.PolicySearch`
+Every task's RL goes through `run_policy_search`, as every SB3 algorithm goes through
+its base class's ``learn()``: only the `Rollout` (compiled
+cart-pole, the arm, the generic gymnasium one) and the `PolicySearch`
 change. Two learning curves come out: the executed exploration rollouts, and the mean policy
 evaluated without exploration at episodes 0, k, 2k, ..., n. Rollouts are deterministic, so the
 evaluations draw nothing from ``rng`` and leave the executed curve unchanged.
@@ -66,8 +66,8 @@ def run_policy_search(
     With ``roll_out_start`` the first episode rolls out the start (the search's mean) without
     exploration and tells the search its return like any other, so samples that do worse
     cannot pull the mean away from a good start. Reuse runs have it on by default (the reuse
-    protocol, :attr:`soaprl.rl.training.TrainConfig.start_rolled_out`), and start with less
-    exploration (:attr:`~soaprl.rl.training.TrainConfig.reuse_exploration`).
+    protocol, `soaprl.rl.training.TrainConfig.start_rolled_out`), and start with less
+    exploration (`reuse_exploration`).
     """
     if episodes < 1:
         raise SoaprlError(f"episodes must be >= 1, got {episodes}")

@@ -1,6 +1,6 @@
 """The `Rollout` seam: one episode of a flat policy-weight vector per call, any task.
 
-Policy search (:mod:`soaprl.rl.loop`) only ever calls ``rollout.run(theta)``; tasks supply
+Policy search (`soaprl.rl.loop`) only ever calls ``rollout.run(theta)``; tasks supply
 compiled rollouts (the cart-pole's numba episode, the arm's) or use the generic gymnasium one.
 """
 
@@ -51,7 +51,7 @@ class Rollout(Protocol):
 
 
 def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
-    """(dims, centers, counts, 1 / widths, steps) of a grid for :mod:`soaprl.rl.grid_kernels`.
+    """(dims, centers, counts, 1 / widths, steps) of a grid for `soaprl.rl.grid_kernels`.
 
     ``steps[i] = (h, exp(-h^2))`` with h the center spacing over the width when dimension i's
     centers are evenly spaced and increasing (the kernel then takes a two-exp recurrence),

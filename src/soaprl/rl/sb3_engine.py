@@ -1,12 +1,12 @@
 """The stable-baselines3 engines: SAC or PPO on a neural policy, curves like the built-in engine.
 
 ``TrainConfig(engine="sb3-sac" | "sb3-ppo")`` runs here instead of the policy search
-(:func:`soaprl.rl.training.run_training` dispatches). What is the same as the built-in
+(`soaprl.rl.training.run_training` dispatches). What is the same as the built-in
 engine, so one results store and one figure compare engines:
 
 - the env is the task's scenario env (``task.make_env`` with the scenario's options, capped
   at ``max_steps``), rewarded by the learned reward through
-  :class:`~soaprl.vec_wrappers.LearnedRewardVecEnv` (or the env's own reward: the baseline);
+  [`LearnedRewardVecEnv`][soaprl.vec_wrappers.LearnedRewardVecEnv] (or the env's own reward: the baseline);
 - **executed curve**: every finished training episode (its length, its return under the
   optimized reward, its env return), ``episodes`` of them;
 - **evaluated curve**: the deterministic policy (``predict(deterministic=True)``) rolled out
@@ -16,11 +16,11 @@ engine, so one results store and one figure compare engines:
 
 What differs: the policy is a neural network, so ``RunResult.final_theta`` is empty
 (the network is not stored: SB3's own save format pickles, which the house avoids) and
-``restarts`` is 0. Settings are SB3's keyword arguments (:data:`DEFAULTS`, overridden by
+``restarts`` is 0. Settings are SB3's keyword arguments (`DEFAULTS`, overridden by
 ``TrainConfig.search``), plus ``net_arch`` and ``n_envs``.
 
 This module imports stable-baselines3 only when a run starts, so soaprl works without it;
-:func:`require_sb3` turns its absence into a one-line error.
+`require_sb3` turns its absence into a one-line error.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ class PolicySearch(Protocol):
         """The parameters to roll out next (exploration included)."""
 
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
-        """Report a rollout of ``theta`` (from :meth:`ask`): its return, whether it failed."""
+        """Report a rollout of ``theta`` (from `ask`): its return, whether it failed."""
 
     @property
     def mean(self) -> np.ndarray:
@@ -123,11 +123,11 @@ class Power(_GaussianSearch):
       with return W, and among several entries with return W the one with the smallest
       arrival index (the oldest);
     - ``ret < W``: the rollout is discarded;
-    - except with ``cap_ties`` (:class:`PowerConfig`): once any told rollout was terminated,
+    - except with ``cap_ties`` (`PowerConfig`): once any told rollout was terminated,
       a rollout that was not (it ran to the cap) replaces the kept entry with the smallest
       arrival index when every kept entry also ran to the cap, whatever the returns.
 
-    Then u = :func:`return_weights` of the kept returns, normalized to sum 1, and the mean is
+    Then u = `return_weights` of the kept returns, normalized to sum 1, and the mean is
     sum_i u_i theta_i over the kept entries (in any order: it is a sum). Admitting ties is
     what keeps a capped return working: under +1 per step capped at 5000, once ``n_best``
     rollouts reach the cap a strictly-better rule admits nothing more and the mean freezes

@@ -6,17 +6,17 @@ auto-vectorizers that is fragile: a lane loop with a constant trip count is full
 before the loop vectorizer sees it, the SLP vectorizer then gives up on deep expression trees
 or on what it cannot prove about aliasing (measured here: 0.5-1.6x the scalar kernel,
 depending on loop shapes and LLVM thresholds, with spills). So lanes are a numba type,
-:data:`vec` (``<W x double>`` in LLVM IR), and kernels are written on it: ``a * b + c`` is
+`vec` (``<W x double>`` in LLVM IR), and kernels are written on it: ``a * b + c`` is
 one vector multiply and one add on all lanes, in registers, whatever the optimizer's
 heuristics. No global LLVM option is touched (alias-analysis and unroll thresholds would
 change how *every* later numba function compiles, the reassociated 4x4 kernel included, so
 its bits could differ between processes that did and did not import this module).
 
 Rounding: every operation is a plain IEEE operation (no fast-math flags) and multiply-add is
-fused only where a kernel calls :func:`fma` explicitly, so a lane computes exactly what the
+fused only where a kernel calls `fma` explicitly, so a lane computes exactly what the
 same scalar code computes, on any CPU; LLVM may not reorder anything.
 
-Width. :data:`WIDTH` lanes per vector (8 doubles = 512 bits by default; 4 or 16 by
+Width. `WIDTH` lanes per vector (8 doubles = 512 bits by default; 4 or 16 by
 ``SOAPRL_SIMD_WIDTH`` or the start-up check's cached choice). On an AVX2 CPU LLVM splits an
 8-wide operation into two 256-bit halves, which also gives two independent dependency chains
 per operation; on an AVX-512 CPU it is one zmm operation. The "prefer 256-bit vectors" tuning
@@ -27,8 +27,8 @@ instructions (checked). Nothing here requires AVX-512 or even AVX2 (``NUMBA_CPU_
 and ``generic`` work; without AVX the vectors become SSE pairs).
 
 Start-up checks. Which numba target and width the lanes are built for is measured once per
-CPU model by :mod:`soaprl.rl.simd_target` (candidates in subprocesses, the choice cached and
-applied at ``import soaprl``). Within a process, :func:`choose` runs a kernel's self-test
+CPU model by `soaprl.rl.simd_target` (candidates in subprocesses, the choice cached and
+applied at ``import soaprl``). Within a process, `choose` runs a kernel's self-test
 once: the vectorized path must agree with the scalar one and be faster, else the scalar path
 is used and one warning line says why. ``SOAPRL_SIMD=0`` forces the scalar path,
 ``SOAPRL_SIMD=1`` skips the timing (not the agreement test).
@@ -69,9 +69,9 @@ def _width_from_env() -> int:
 
 
 #: Lanes per vector, fixed for the process when this module is imported (``SOAPRL_SIMD_WIDTH``,
-#: else the start-up check's cached choice, else :data:`DEFAULT_WIDTH`). numba's cache does
+#: else the start-up check's cached choice, else `DEFAULT_WIDTH`). numba's cache does
 #: not notice a change of a global its kernels read (commit e523c91), so kernels compiled for
-#: another width are cached in their own directory (:func:`_separate_cache`).
+#: another width are cached in their own directory (`_separate_cache`).
 WIDTH = _width_from_env()
 
 
@@ -97,7 +97,7 @@ _VB = ir.VectorType(ir.IntType(1), WIDTH)
 
 
 class VecType(types.Type):
-    """numba type of a vector of :data:`WIDTH` float64 lanes."""
+    """numba type of a vector of `WIDTH` float64 lanes."""
 
     def __init__(self) -> None:
         super().__init__(name=f"f64x{WIDTH}")

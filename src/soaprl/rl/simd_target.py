@@ -6,28 +6,28 @@ native AVX-512 one. So the candidates this CPU can run are measured against each
 
 - numba's target for this CPU (``host``) and, where the CPU has AVX2 and FMA and is not
   itself a haswell, numba's ``haswell`` target;
-- vectors of each width in :data:`soaprl.rl.simd.WIDTHS` except 16 (4 doubles = one AVX2
+- vectors of each width in `soaprl.rl.simd.WIDTHS` except 16 (4 doubles = one AVX2
   register, 8 = one AVX-512 register or two AVX2 halves; 16 spilled registers, measured).
 
 Each candidate runs in its own subprocess (``NUMBA_CPU_NAME``, ``SOAPRL_SIMD_WIDTH``: numba
-caches per target, and :mod:`soaprl.rl.simd` caches other widths in their own directory, so
+caches per target, and `soaprl.rl.simd` caches other widths in their own directory, so
 no compiled kernel is ever reused for the wrong candidate) on the cart-pole lanes' self-test
-(:func:`soaprl.tasks.cartpole.selftest.measure`): the lanes must agree with the
+(`soaprl.tasks.cartpole.selftest.measure`): the lanes must agree with the
 single-episode kernel (steps, failure flags, returns to 1e-9) and be faster than it. The
 fastest agreeing candidate wins; a target other than ``host`` only if it beats the best
-``host`` candidate by :data:`MARGIN` (the single-episode kernel's reassociated sums may
+``host`` candidate by `MARGIN` (the single-episode kernel's reassociated sums may
 vectorize differently for another target, so results of processes before and after the
 choice would differ in the last bits for nothing).
 
-The choice is cached in a small JSON (:func:`cache_path`), keyed by the CPU model and its
+The choice is cached in a small JSON (`cache_path`), keyed by the CPU model and its
 feature flags, numba's and soaprl's versions and a hash of the kernels' sources, and applied
 when ``soaprl`` is imported, before numba is: it sets ``NUMBA_CPU_NAME`` and
 ``SOAPRL_SIMD_WIDTH`` unless they are set already (then they win, and nothing is measured).
-The measurement runs on the first use of the lanes in a process (:func:`ensure_measured`:
+The measurement runs on the first use of the lanes in a process (`ensure_measured`:
 about 35 s with numba's cache warm, 1.5 min cold, once per key), says in one line what it
 chose and why, and applies from the next process on. ``SOAPRL_SIMD_TUNE=0`` skips it (the
 lanes are then only checked against the scalar kernel, as before). ``soaprl --version``
-prints the cached line (:func:`describe`).
+prints the cached line (`describe`).
 
 Reading the cache imports neither numba, numpy nor (on Linux) llvmlite, so that ``import soaprl``
 stays cheap; only measuring asks LLVM about the CPU.

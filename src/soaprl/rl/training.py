@@ -1,12 +1,12 @@
 """Learning curves: many independent policy-search runs, each a pure function of config + seed.
 
-:func:`run_training` is the unit a job runner (local pool or Ray) calls: it takes a
-:class:`TrainConfig` and a run index and returns a :class:`RunResult`, touching no global
+`run_training` is the unit a job runner (local pool or Ray) calls: it takes a
+`TrainConfig` and a run index and returns a [`RunResult`][soaprl.rl.training.RunResult], touching no global
 state. Run ``i`` draws all its randomness from ``SeedSequence(seed, spawn_key=(i,))``, which is
 child ``i`` of ``SeedSequence(seed).spawn(n)`` for any n, so a run's curve depends on neither
 the number of runs nor the number of workers. Every task goes through the same loop
-(:func:`soaprl.rl.loop.run_policy_search`); only the rollout differs: the task's compiled one
-(:attr:`soaprl.task.Task.make_rollout`) or the generic gymnasium rollout.
+(`soaprl.rl.loop.run_policy_search`); only the rollout differs: the task's compiled one
+([`soaprl.task.Task.make_rollout`][soaprl.task.Task.make_rollout]) or the generic gymnasium rollout.
 """
 
 from __future__ import annotations
@@ -28,18 +28,18 @@ from soaprl.store.results import canonical
 from soaprl.task import get_task
 
 #: RL engines: the built-in policy search over linear RBF policies (PoWER/CEM), or a
-#: stable-baselines3 algorithm on a neural policy (:mod:`soaprl.rl.sb3_engine`).
+#: stable-baselines3 algorithm on a neural policy (`soaprl.rl.sb3_engine`).
 ENGINES = ("linear", "sb3-sac", "sb3-ppo")
 
 #: Default settings per method (both tuned on the cart-pole's baseline/nominal benchmark,
-#: docs/rl.md); a task's :attr:`~soaprl.task.Task.search_defaults` override them.
+#: docs/rl.md); a task's `search_defaults` override them.
 DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
     "power": asdict(PowerConfig()),
     "cem": asdict(CEMConfig()),
 }
 
 #: Reuse runs (``init_theta`` given) explore with the search's initial sigma and its floor
-#: times this, relative to a run from scratch (:attr:`TrainConfig.reuse_exploration`).
+#: times this, relative to a run from scratch (`TrainConfig.reuse_exploration`).
 #: Chosen from benchmarks/reuse_protocol.py (docs/rl.md, "Reusing a taught policy").
 REUSE_EXPLORATION = 0.3
 
@@ -49,11 +49,12 @@ class TrainConfig:
     """One learning curve's settings: task, scenario, reward, search, budget and seed."""
 
     task: str = "cartpole"
-    """Task name or task-file path (:func:`soaprl.task.get_task`)."""
+    """Task name or task-file path ([`soaprl.task.get_task`][soaprl.task.get_task])."""
     scenario: str | None = None
-    """Scenario name (one of the task's :attr:`~soaprl.task.Task.scenarios`; None: the first)."""
+    """Scenario name (one of the task's [`scenarios`][soaprl.task.Task.scenarios]; None: the first)."""
     reward: dict[str, Any] | None = None
-    """A :meth:`LinearReward.to_dict` body, or None for the env's own reward (the baseline)."""
+    """A [`LinearReward.to_dict`][soaprl.objectives.reward.LinearReward.to_dict] body, or None for the env's
+    own reward (the baseline)."""
     reward_name: str = "baseline"
     """Label of the reward in results (``baseline``, ``soap``, a file name...)."""
     init_theta: tuple[float, ...] | None = None
@@ -61,7 +62,7 @@ class TrainConfig:
     method: str = "power"
     """Policy search: ``power`` or ``cem``."""
     search: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the method's settings (:data:`DEFAULT_SEARCH`, then the task's)."""
+    """Overrides of the method's settings (`DEFAULT_SEARCH`, then the task's)."""
     restart_patience: int = 100
     """Episodes without progress (while the best rollout still fails) before a restart."""
     restart_tol: float = 0.1
@@ -77,14 +78,14 @@ class TrainConfig:
     so keep the taught policy's rollout in the search's memory; else the task's default)."""
     reuse_exploration: float | None = None
     """Reuse runs only: the initial exploration (sigma and sigma_min) times this, relative to a
-    run from scratch (None: :data:`REUSE_EXPLORATION`)."""
+    run from scratch (None: `REUSE_EXPLORATION`)."""
     rollout_options: dict[str, Any] = field(default_factory=dict)
     """Keyword options of the task's rollout factory (e.g. the arm's ``policy`` parameterization)."""
     seed: int = 0
     """Root seed; run i uses SeedSequence(seed, spawn_key=(i,))."""
     engine: str = "linear"
     """``linear`` (policy search, ``method``) or ``sb3-sac``/``sb3-ppo`` (``search`` then holds
-    SB3 settings, see :mod:`soaprl.rl.sb3_engine`)."""
+    SB3 settings, see `soaprl.rl.sb3_engine`)."""
 
     def __post_init__(self) -> None:
         task = get_task(self.task)
@@ -126,15 +127,15 @@ class TrainConfig:
 
     @property
     def exploration_scale(self) -> float:
-        """Factor on the initial exploration: :attr:`reuse_exploration` for reuse runs, else 1."""
+        """Factor on the initial exploration: `reuse_exploration` for reuse runs, else 1."""
         if self.init_theta is None or self.engine != "linear":
             return 1.0
         return float(REUSE_EXPLORATION if self.reuse_exploration is None else self.reuse_exploration)
 
     @property
     def run_search_options(self) -> dict[str, Any]:
-        """:attr:`search_options` as the search runs them: sigma and sigma_min times
-        :attr:`exploration_scale` (the recorded config keeps the unscaled options)."""
+        """`search_options` as the search runs them: sigma and sigma_min times
+        `exploration_scale` (the recorded config keeps the unscaled options)."""
         options = self.search_options
         scale = self.exploration_scale
         if scale != 1.0:
@@ -171,7 +172,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Inverse of :meth:`to_dict` (a task file's hash is checked against the file)."""
+        """Inverse of `to_dict` (a task file's hash is checked against the file)."""
         data = dict(data)
         recorded_hash = data.pop("task_hash", None)
         if data.get("init_theta") is not None:
@@ -200,7 +201,7 @@ class RunResult:
     run_index: int
     """Which run of the config (its seed is SeedSequence(seed, spawn_key=(run_index,)))."""
     key: str
-    """:meth:`TrainConfig.run_key` of this run."""
+    """`TrainConfig.run_key` of this run."""
     steps: np.ndarray
     """(episodes,) length of each exploration rollout (steps balanced, on the cart-pole)."""
     returns: np.ndarray
@@ -234,7 +235,7 @@ class RunResult:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunResult:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of [`to_dict`][soaprl.rl.training.RunResult.to_dict]."""
         ints = {"steps", "eval_episodes", "eval_steps"}
         arrays = {k: np.asarray(data[k], dtype=np.int64 if k in ints else np.float64) for k in cls._ARRAYS}
         return cls(run_index=int(data["run"]), key=str(data["key"]), restarts=int(data["restarts"]),
@@ -335,8 +336,8 @@ def run_training(config: TrainConfig, run_index: int) -> RunResult:
 def run_training_many(config: TrainConfig, run_indices: Iterable[int]) -> list[RunResult]:
     """The runs ``run_indices`` of ``config``, through the task's batch path where it has one.
 
-    :attr:`soaprl.task.Task.train_batch` (the cart-pole multiplexes its runs onto SIMD
-    lanes) returns what ``[run_training(config, i) for i in run_indices]`` returns up to
+    [`soaprl.task.Task.train_batch`][soaprl.task.Task.train_batch] (the cart-pole multiplexes its runs onto
+    SIMD lanes) returns what ``[run_training(config, i) for i in run_indices]`` returns up to
     round-off, much faster; tasks without one, and non-linear engines, run one by one.
     """
     return run_training_pairs([(config, int(i)) for i in run_indices])

@@ -6,7 +6,7 @@ Routes (``{token}`` is a participant's random token; admin routes need the admin
 - ``GET /p/{token}``: the participant's page (consent, instructions, teaching, questionnaire).
 - ``GET /api/p/{token}``: where the participant is; ``POST /api/p/{token}/consent``,
   ``POST /api/p/{token}/questionnaire``.
-- ``WS /ws/{token}``: live teaching (:mod:`soaprl.server.live`).
+- ``WS /ws/{token}``: live teaching (`soaprl.server.live`).
 - ``GET /admin``: the dashboard; ``GET /admin/api/progress``; ``GET /admin/download/answers.csv``;
   ``GET /admin/download/sessions.zip``.
 """

@@ -1,6 +1,6 @@
 """Simulated participants: a websocket client that teaches like a simulated teacher.
 
-:class:`SimulatedParticipant` joins a study by its link, consents, and teaches every task
+`SimulatedParticipant` joins a study by its link, consents, and teaches every task
 over the socket as a person would: it sees each frame's state, asks a simulated teacher
 (any preset, e.g. ``human-like`` with its reaction delay) for the correction, and presses or
 releases direction keys when that correction changes, echoing the frame id it reacted to.

@@ -1,6 +1,6 @@
 """Live teaching over a socket: the server steps the episode, the page shows it and sends keys.
 
-One :class:`~soaprl.teaching.TeachingSession` per participant and task, driven here at the
+One `TeachingSession` per participant and task, driven here at the
 task's dt times the condition's speed. Every frame carries an id (the step it shows); every
 keydown/keyup the page sends carries the id of the frame on screen when the key moved, so
 the correction is credited (COACH) from the frame the person saw however late the packet
@@ -52,7 +52,7 @@ class Disconnected(Exception):  # noqa: N818 (a control-flow signal, not an erro
 
 
 def parse_message(text: str | bytes) -> dict[str, Any]:
-    """A client message as a dict with a ``type``, or :class:`ProtocolError`."""
+    """A client message as a dict with a ``type``, or `ProtocolError`."""
     if len(text) > MAX_MESSAGE:
         raise ProtocolError(f"message too long ({len(text)} bytes, at most {MAX_MESSAGE})")
     try:

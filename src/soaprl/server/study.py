@@ -99,7 +99,7 @@ class Study:
     """Key rebindings, the keyboard window's ``[keys]`` table (action -> key name(s))."""
 
     def keymap(self) -> Any:
-        """The study's :class:`~soaprl.teachers.keys.KeyMap` (defaults with ``[keys]`` applied)."""
+        """The study's `KeyMap` (defaults with ``[keys]`` applied)."""
         from soaprl.teachers.keys import KeyMap
 
         return KeyMap.from_names(self.keys, source=f"{self.source} [keys]")
@@ -148,7 +148,8 @@ def _typed(where: str, value: Any, kind: type | tuple[type, ...], what: str) -> 
 
 
 def load_study(path: str | Path) -> Study:
-    """Read and check a study file; a one-line :class:`SoaprlError` for anything wrong."""
+    """Read and check a study file; a one-line [`SoaprlError`][soaprl.errors.SoaprlError] for anything
+    wrong."""
     path = Path(path)
     if not path.is_file():
         raise SoaprlError(f"{path}: no such study file")

@@ -1,17 +1,17 @@
 """The one results store: every finished job of ``train`` and ``reproduce``, for every task.
 
-An SQLite file (schema version :data:`SCHEMA_VERSION`, ``meta.kind = soaprl-results``):
+An SQLite file (schema version `SCHEMA_VERSION`, ``meta.kind = soaprl-results``):
 
 - ``jobs(key, kind, payload, result, engine_version, soaprl_version, seconds, finished_at,
   checksum)``: one row per finished job. ``key`` is the SHA-256 of the payload's canonical
-  JSON (:func:`job_key`): the payload holds everything that decides the numbers (task, its
+  JSON (`job_key`): the payload holds everything that decides the numbers (task, its
   hash, config, reward body, seed), so a rerun skips what is there. ``checksum`` is the
   SHA-256 of key, payload and result: a row whose bytes changed is reported, never read.
 - ``claims(key, owner, claimed_at, heartbeat)``: jobs being computed now. Two runs on one
   file claim jobs before computing them, so no job is computed twice; a claim whose owner
-  stopped refreshing it for :data:`STALE_CLAIM_S` seconds (a killed process) is taken over.
+  stopped refreshing it for `STALE_CLAIM_S` seconds (a killed process) is taken over.
 
-Each row records the :data:`soaprl.engine.ENGINE_VERSION` that computed it. A file holding
+Each row records the `soaprl.engine.ENGINE_VERSION` that computed it. A file holding
 rows of another engine version is refused (numbers of two engines must not be mixed) unless
 the caller asks to recompute them.
 
@@ -357,7 +357,7 @@ def summarize_results(path: str | Path, *, verify: bool = False) -> dict[str, An
     """What a results file holds (jobs by kind, engine versions), read without changing it.
 
     With ``verify``, SQLite's integrity check and every row's checksum are checked too; a
-    damaged row is a one-line :class:`SoaprlError` naming the job.
+    damaged row is a one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming the job.
     """
     path = Path(path)
     _inspect_existing(path)

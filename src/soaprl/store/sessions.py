@@ -117,7 +117,7 @@ class SessionWriter:
                  lock: int | None = None) -> None:
         self.path = path
         self._conn = conn
-        #: The descriptor holding the one-writer lock (see :func:`_lock_writer`).
+        #: The descriptor holding the one-writer lock (see `_lock_writer`).
         self._lock = lock
         #: Whether this writer created the file (only such a file is discarded when empty).
         self._created = False
@@ -546,10 +546,10 @@ def _iter_episodes(path: Path, conn: sqlite3.Connection, meta: dict[str, Any],
 
 
 def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
-    """Read a session file into a typed :class:`Session` (finished episodes only).
+    """Read a session file into a typed [`Session`][soaprl.trajectory.Session] (finished episodes only).
 
     Every episode read is checked against its checksums (schema 2): a changed byte is a
-    one-line :class:`SoaprlError` naming the episode, never data.
+    one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming the episode, never data.
     """
     path = Path(path)
     conn = _connect_readonly(path)
@@ -587,7 +587,7 @@ def verify_session(path: str | Path) -> dict[str, Any]:
     """Check a whole session file: SQLite's integrity check, the metadata and every episode.
 
     Returns ``{"ok": True, "episodes": n, "checksums": bool}``; any damage is a one-line
-    :class:`SoaprlError` naming what is damaged.
+    [`SoaprlError`][soaprl.errors.SoaprlError] naming what is damaged.
     """
     path = Path(path)
     conn = _connect_readonly(path)

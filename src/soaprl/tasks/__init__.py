@@ -1,8 +1,8 @@
 """The built-in tasks, one package each; every one registers through the ``soaprl.tasks`` entry points.
 
 The core never imports the task packages: it finds them through the same seam a user's task
-uses (:func:`soaprl.register_task` or an entry point in ``pyproject.toml``). This file names
-only the gymnasium ids of their envs, as strings, so ``import soaprl`` can register them
+uses ([`soaprl.register_task`][soaprl.task.register_task] or an entry point in ``pyproject.toml``). This file
+names only the gymnasium ids of their envs, as strings, so ``import soaprl`` can register them
 without importing any task code.
 """
 
@@ -16,7 +16,7 @@ GYM_ENVS = {
 
 
 def register_envs() -> None:
-    """Register every :data:`GYM_ENVS` id with gymnasium (idempotent; imports gymnasium)."""
+    """Register every `GYM_ENVS` id with gymnasium (idempotent; imports gymnasium)."""
     import gymnasium as gym
 
     for env_id, entry_point in GYM_ENVS.items():

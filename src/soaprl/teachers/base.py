@@ -82,10 +82,10 @@ class TeacherNoise:
     """B-Pref's myopia gamma: an episode's score weighs its step t of T by gamma^(T-1-t) (the
     last step counts fully); 1 is the plain outcome. Per-step scores: the task teacher's
     ``step_rewards`` (a task file's env rewards), else the outcome spread evenly over the steps
-    (exact for the cart-pole's steps; see :meth:`ReferenceTeacher.preference`)."""
+    (exact for the cart-pole's steps; see `ReferenceTeacher.preference`)."""
     skip_eps: float = 0.0
     """B-Pref's eps_skip: no preference (p = 0) when both outcomes are at most eps_skip times the
-    mean outcome of the last :data:`BPREF_WINDOW` episodes."""
+    mean outcome of the last `BPREF_WINDOW` episodes."""
     equal_eps: float = 0.0
     """B-Pref's eps_equal: 'can't tell' (p = 0) when the outcomes differ by less than eps_equal
     times that mean."""
@@ -93,12 +93,12 @@ class TeacherNoise:
     """Green light at the latest after this many episodes."""
     criterion: str | None = None
     """What the preferences compare: one of the task teacher's named criteria
-    (:attr:`ReferenceTeacher.criteria`; the cart-pole's: ``steps``, ``steady``); None: the
+    (`ReferenceTeacher.criteria`; the cart-pole's: ``steps``, ``steady``); None: the
     teacher's default outcome."""
     anticipate: bool = False
     """Act on the present state predicted from what was perceived ``delay_steps`` ago (and from
     the known fixed start before anything is perceived), where the task's teacher can predict
-    (:attr:`ReferenceTeacher.predict`); False: judge the delayed state itself."""
+    (`ReferenceTeacher.predict`); False: judge the delayed state itself."""
 
     def __post_init__(self) -> None:
         for name in ("feedback_p0", "flip_prob", "preference_mistake", "skip_eps", "equal_eps"):
@@ -131,8 +131,8 @@ class TeacherNoise:
 
 #: Named presets. ``human-like`` adds 0.2 s of reaction delay at the cart-pole's 50 Hz and judges
 #: the state it saw that long ago; ``human-like-anticipating`` has the same delay but acts on the
-#: present state it predicts (see :class:`ReferenceTeacher`), as a person who has learned the
-#: fixed start does. Tasks with another step rate rescale ``delay_steps`` with :func:`preset`'s
+#: present state it predicts (see `ReferenceTeacher`), as a person who has learned the
+#: fixed start does. Tasks with another step rate rescale ``delay_steps`` with `preset`'s
 #: ``dt``.
 #:
 #: The teacher models of the literature, with their published parameters:
@@ -339,7 +339,7 @@ class ReferenceTeacher:
 
         B-Pref's thresholds are eps x the mean true return of the recent episodes x segment /
         max steps; the segment here is the whole episode, so the factor is the mean outcome of
-        the last :data:`BPREF_WINDOW` episodes (this one included). One uniform draw decides the
+        the last `BPREF_WINDOW` episodes (this one included). One uniform draw decides the
         mistake for every preference (as before these models), a second the Bernoulli label
         only when ``preference_beta`` > 0, so the oracle and noisy streams are unchanged.
         """

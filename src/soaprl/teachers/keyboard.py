@@ -1,6 +1,6 @@
-"""A person at the keyboard as a :class:`~soaprl.teachers.base.Teacher`: a live pygame window.
+"""A person at the keyboard as a `Teacher`: a live pygame window.
 
-The teaching loop calls :meth:`KeyboardTeacher.correction` once per env step. That call
+The teaching loop calls `KeyboardTeacher.correction` once per env step. That call
 draws the task from the state alone, shows it for ``dt / speed`` seconds while reading the
 keyboard, and returns the correction h the person gave during that time: a direction key
 held down (or tapped within the frame) gives -1 or +1 on its action dimension. After each
@@ -9,13 +9,13 @@ to continue or finish (the green light).
 
 Nothing here steps the env: the window draws from ``info["state"]`` (what the loop passes
 to ``correction``) with the task's own drawing code, or, for a task without one, shows the
-live ``rgb_array`` frame of the env being taught (:func:`~soaprl.teachers.view.generic_view`;
-that env is :attr:`KeyboardTeacher.env`, which the teaching loop then steps). The same loop
+live ``rgb_array`` frame of the env being taught (`generic_view`;
+that env is `KeyboardTeacher.env`, which the teaching loop then steps). The same loop
 runs a simulated teacher or a person. Key presses come from pygame's event queue, which is
-also how tests and the screenshot script drive it: :class:`ScriptedKeys` posts ``KEYDOWN``/``KEYUP`` events
+also how tests and the screenshot script drive it: `ScriptedKeys` posts ``KEYDOWN``/``KEYUP`` events
 from the per-frame ``on_frame`` hook.
 
-Ending early: Esc (or closing the window) raises :class:`TeachingStopped`. The session file
+Ending early: Esc (or closing the window) raises `TeachingStopped`. The session file
 already holds every finished episode; ``soaprl teach ... --resume SESSION.db`` continues it.
 """
 
@@ -105,7 +105,7 @@ class ScriptedKey:
     episode: int
     """Episode index of the frame."""
     phase: str = "step"
-    """Phase of the frame (see :class:`Frame`)."""
+    """Phase of the frame (see `Frame`)."""
     step: int | None = None
     """Step of the frame; None matches the first frame of that phase."""
 
@@ -207,10 +207,10 @@ class KeyboardTeacher:
         env_options: Mapping[str, Any] | None = None,
         on_frame: FrameHook | None = None,
     ) -> KeyboardTeacher:
-        """The keyboard teacher for a :class:`soaprl.task.Task`, with its window open.
+        """The keyboard teacher for a [`soaprl.task.Task`][soaprl.task.Task], with its window open.
 
         ``env_options`` should be the teaching env's (so a longer pole is drawn longer);
-        ``keymap`` a :class:`KeyMap` or a TOML file, else :meth:`KeyMap.load`'s lookup.
+        ``keymap`` a `KeyMap` or a TOML file, else `KeyMap.load`'s lookup.
         Fails in one line without a display, before anything is written.
         """
         check_display()

@@ -2,7 +2,7 @@
 
 A keymap names *what the person means* (``left``, ``better``, ``finish``...) and which keys
 mean it; what ``left`` does to the robot (push the cart left, turn the camera left) is the
-task's business (see :mod:`soaprl.teachers.keyboard`). A file only needs the actions it
+task's business (see `soaprl.teachers.keyboard`). A file only needs the actions it
 rebinds::
 
     # ~/.config/soaprl/keys.toml
@@ -195,7 +195,7 @@ class KeyState:
     events, a browser's keydown/keyup over a socket): a held key corrects every frame it is
     down; a tap shorter than a frame still counts on the frame it came in; opposite keys
     cancel. ``directions`` maps a direction (``left``...) to (action dimension, sign).
-    :attr:`lag` is how many steps late the latest key event came (a browser's: the frame it
+    `lag` is how many steps late the latest key event came (a browser's: the frame it
     was given on is older than the step it arrives at); COACH credits from that frame.
     """
 

@@ -1,7 +1,7 @@
 """What the keyboard window shows of a task: its picture, the direction keys, the outcome line.
 
-A task supplies its own :class:`TaskView` (``Task.keyboard_view``), which draws a picture from
-a state, or gets :func:`generic_view`, which shows the live ``rgb_array`` frame of the env
+A task supplies its own `TaskView` (``Task.keyboard_view``), which draws a picture from
+a state, or gets `generic_view`, which shows the live ``rgb_array`` frame of the env
 being taught.
 """
 
@@ -50,7 +50,7 @@ def generic_view(name: str, env: Any, keys: Mapping[str, tuple[int, int]] | None
 
     The view cannot rebuild a picture from a state vector (an env's observation is rarely its
     full internal state), so it draws whatever ``env`` shows now: the teaching loop must step
-    this very env, which the view hands over as :attr:`TaskView.live_env` (the keyboard teacher
+    this very env, which the view hands over as `TaskView.live_env` (the keyboard teacher
     passes it on as ``teacher.env``). ``keys`` maps direction actions (left, right, up, down)
     to (action dimension, sign of h); by default left/right correct dimension 0 and down/up
     dimension 1.

@@ -1,9 +1,9 @@
 """The cart-pole task of the paper (section IV-A), registered as ``cartpole``.
 
-Everything of the task lives in this package: the env (:mod:`.env`) and its numba physics,
+Everything of the task lives in this package: the env (`env`) and its numba physics,
 the LQR reference teacher, the 4x4x4x4 RBF features, the transfer scenarios, the compiled
 rollout, the engineered reward, the keyboard view and the experiment configs. The core finds
-it only through the ``soaprl.tasks`` entry point naming :func:`make_task`.
+it only through the ``soaprl.tasks`` entry point naming `make_task`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from soaprl.task import Task
 
 
 def make_task() -> Task:
-    """The ``cartpole`` :class:`~soaprl.task.Task`."""
+    """The ``cartpole`` [`Task`][soaprl.task.Task]."""
     from soaprl.tasks.cartpole.baseline import REFERENCE
     from soaprl.tasks.cartpole.env import DEFAULT_MAX_STEPS, PAPER_INIT_STATES, ContinuousCartPoleEnv
     from soaprl.tasks.cartpole.features import cartpole_policy_features, cartpole_reward_features

@@ -20,7 +20,7 @@ def cartpole_baseline_reward(states: np.ndarray) -> np.ndarray:
 
 
 def cartpole_reference_states(rng: np.random.Generator, n: int) -> np.ndarray:
-    """n states uniform over :data:`CARTPOLE_EPIC_BOX` (the documented EPIC distribution)."""
+    """n states uniform over `CARTPOLE_EPIC_BOX` (the documented EPIC distribution)."""
     half = np.asarray(CARTPOLE_EPIC_BOX)
     return rng.uniform(-half, half, size=(int(n), 4))
 

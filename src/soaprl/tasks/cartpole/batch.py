@@ -1,27 +1,27 @@
 """Many cart-pole training runs multiplexed onto lanes: episodes and search updates compiled.
 
-:func:`run_training_batch` gives the same :class:`~soaprl.rl.training.RunResult` list as
-calling :func:`~soaprl.rl.training.run_training` once per run index, but the runs advance
-together in one numba loop: each of the :data:`~.lanes.LANES` lanes holds one run's current
+`run_training_batch` gives the same [`RunResult`][soaprl.rl.training.RunResult] list as
+calling `run_training` once per run index, but the runs advance
+together in one numba loop: each of the `LANES` lanes holds one run's current
 episode (its exploration rollout, or the evaluation of its mean policy), and when a lane's
 episode ends the run's search is told (compiled PoWER/CEM with restarts,
-:mod:`soaprl.rl.compiled_search`) and its next episode starts in the same lane; a finished
+`soaprl.rl.compiled_search`) and its next episode starts in the same lane; a finished
 run hands its lane to the next pending run. Python is entered only to draw exploration noise.
 
 Seeds. Run i draws from ``default_rng(SeedSequence(seed, spawn_key=(i,)))`` exactly as the
 per-run path: one ``standard_normal(n)`` per exploration episode, in order, drawn here in
-blocks of :data:`NOISE_BLOCK` episodes (a block is the same stream as that many single
+blocks of `NOISE_BLOCK` episodes (a block is the same stream as that many single
 draws; tested). Evaluations and restarts draw nothing, as in the per-run path.
 
 Agreement with the per-run path. Episodes: lanes equal the single-episode kernel in steps and
-failure flags, returns to about 1e-13 relative (:mod:`.lanes`). Search: the compiled updates
+failure flags, returns to about 1e-13 relative (`lanes`). Search: the compiled updates
 follow the Python rules; PoWER's mean is summed in another order than ``u @ thetas`` (round-
 off). So a run's curve equals the per-run curve until, rarely, a chaotic episode's length
 flips on a last-bit difference; from there the run's numbers differ (as they do between the
 per-run path's own two kernels: 1 of 30 runs in a 1000-episode check, docs/rl.md).
 
 Engines. ``engine="lanes"`` (default where supported and the start-up check of
-:mod:`soaprl.rl.simd` passes) or ``"scalar"``: the same compiled search loop with each
+`soaprl.rl.simd` passes) or ``"scalar"``: the same compiled search loop with each
 episode run by the per-run path's own kernel (bit-identical episodes), for rollouts the
 lanes do not support and for CPUs where the vector kernel does not pay.
 """
@@ -267,7 +267,7 @@ def run_training_batch(config: TrainConfig, run_indices, *, engine: str | None =
     """Runs ``run_indices`` of ``config``, multiplexed; equal to ``[run_training(config, i) ...]``.
 
     Up to the round-off described in the module docstring. ``engine``: ``lanes``, ``scalar``
-    or None (choose: :func:`choose_engine`).
+    or None (choose: `choose_engine`).
     """
     return run_training_pairs([(config, int(i)) for i in run_indices], engine=engine)
 

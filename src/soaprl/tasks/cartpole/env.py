@@ -17,7 +17,7 @@ PAPER_INIT_STATES = ((0.0, 0.0, 0.0, 0.01), (0.0, 0.0, 0.0, -0.6))
 
 
 def check_state(state: Sequence[float] | np.ndarray, what: str = "state") -> np.ndarray:
-    """A finite float64 4-vector, or a one-line :class:`SoaprlError`."""
+    """A finite float64 4-vector, or a one-line [`SoaprlError`][soaprl.errors.SoaprlError]."""
     arr = np.asarray(state, dtype=np.float64).reshape(-1)
     if arr.shape != (4,):
         raise SoaprlError(f"{what} must have 4 entries (x, xdot, theta, thetadot), got {arr.size}")

@@ -1,8 +1,8 @@
 """Compiled cart-pole episodes: physics, policy, reward and termination in one numba call.
 
 The grid arithmetic (factorized RBF features, bilinear products) is the core's
-:mod:`soaprl.rl.grid_kernels`; this module adds the cart-pole's physics and its
-4 x 4 x 4 x 4 special case. See :mod:`soaprl.rl.grid_kernels` for the factorization.
+`soaprl.rl.grid_kernels`; this module adds the cart-pole's physics and its
+4 x 4 x 4 x 4 special case. See `soaprl.rl.grid_kernels` for the factorization.
 """
 
 from __future__ import annotations
@@ -198,7 +198,7 @@ def cartpole_episode_4x4(
     max_steps,
     states_out,
 ):  # noqa: ANN001
-    """:func:`cartpole_episode` for the cart-pole's own policy grid: 4 x 4 x 4 x 4 normalized
+    """`cartpole_episode` for the cart-pole's own policy grid: 4 x 4 x 4 x 4 normalized
     RBFs on evenly spaced centers.
 
     Literal loop bounds let the compiler unroll everything, measured 1.3-1.45x faster than

@@ -1,15 +1,15 @@
 """Lane-batched cart-pole episodes: L independent episodes in lockstep, one per SIMD lane.
 
-The single-episode kernel (:mod:`.kernels`) is latency-bound: each step is one serial chain
-of exps, sums, divisions and physics, and the CPU waits on it. Here L = :data:`LANES`
+The single-episode kernel (`kernels`) is latency-bound: each step is one serial chain
+of exps, sums, divisions and physics, and the CPU waits on it. Here L = `LANES`
 episodes (each with its own policy, start state, physical parameters, reward and step cap)
-advance together, every value a :mod:`soaprl.rl.simd` vector with one episode per lane, so
+advance together, every value a `soaprl.rl.simd` vector with one episode per lane, so
 the chains of different episodes overlap. A lane whose episode ends is refilled with the
 next pending one at once (waiting for the whole batch instead wasted about half the work on
 the long tail of episode lengths, measured on the Xeon this was designed on).
 
 What a lane computes is the scalar kernel's step, with three differences in the last bits:
-exp, sin and cos are the polynomials of :mod:`soaprl.rl.lane_math` (within 1 ulp of libm);
+exp, sin and cos are the polynomials of `soaprl.rl.lane_math` (within 1 ulp of libm);
 the first Gaussian of each dimension is divided out of the normalized grid row (it cancels
 in f = outer(rows) / product(row sums)), so a row costs one exp instead of two; and the
 sums follow the general kernel's order (strict IEEE, no fused multiply-adds in the policy's;
@@ -17,20 +17,20 @@ the learned reward's are fused, which moves returns only), not the 4x4 kernel's 
 one. A lane whose state leaves the polynomials' ranges (a grid row
 more than 20 widths from its first center, where the exact kernel may take its far-outside
 fallback, or |theta| > 0.78, or NaN) is recomputed for that step by the exact scalar code of
-:func:`~soaprl.tasks.cartpole.kernels.cartpole_episode` (libm, the grid's own fallback), so
+`cartpole_episode` (libm, the grid's own fallback), so
 no lane ever depends on the polynomials outside their ranges. Tests compare every lane with
 the single-episode kernel: same steps and failure flags, returns within round-off.
 
 Supported: the cart-pole policy grid (4 dims x 4 evenly spaced centers, normalized) with the
-baseline reward or a linear reward on the same grid; :func:`lanes_support` says whether a
+baseline reward or a linear reward on the same grid; `lanes_support` says whether a
 rollout qualifies. Layout: each per-lane quantity is a row of L consecutive float64 in a
 flat array (state row j at ``S[j * L : (j + 1) * L]``, weight k at ``TH[k * L : ...]``).
 
-Where the time goes (one core of the Zen 3 EPYC, :func:`component_seconds`): per 8-lane
+Where the time goes (one core of the Zen 3 EPYC, `component_seconds`): per 8-lane
 step, features 0.13 us, policy and reward products 0.21 us with a shared reward (0.28 us with
 per-lane reward weights), physics 0.04 us. The products are bound by reading the weights:
 a lane's 256 policy weights (and its reward's) are read every step, so a reward shared by
-every lane is broadcast from 2 KB instead (:func:`linear_mode`).
+every lane is broadcast from 2 KB instead (`linear_mode`).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ _N = 256  # the grid's features: 4 x 4 x 4 x 4
 
 
 def lanes_support(rollout) -> bool:  # noqa: ANN001
-    """True when a :class:`~soaprl.tasks.cartpole.rollout.CartPoleRollout` can run on lanes.
+    """True when a `CartPoleRollout` can run on lanes.
 
     Its policy grid must be the cart-pole's own (the 4x4 kernel's case) and its reward the
     baseline or linear on that same grid.
@@ -350,8 +350,8 @@ def run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c
 
     Returns (code, lockstep steps taken). On 0 the step is committed and ``EV`` marks the
     lanes that ended. On 1 nothing is committed: ``SN``, ``INC`` and ``FL`` hold the vector
-    step and ``EV`` marks the lanes to recompute with :func:`patch_and_commit`. ``any_linear``:
-    see :func:`linear_mode` (``WS`` the shared reward of mode 2). The loop holds
+    step and ``EV`` marks the lanes to recompute with `patch_and_commit`. ``any_linear``:
+    see `linear_mode` (``WS`` the shared reward of mode 2). The loop holds
     no call at all: a call in it, even on a branch never taken, slowed every step by 30%
     (measured), so everything rare happens in the caller.
     """
@@ -369,7 +369,7 @@ def run_steps(S, SN, P, TH, W, WS, AB, C, INC, FL, RET, T, MAXT, LIN, ACT, EV, c
 @njit(cache=True, error_model="numpy")
 def patch_and_commit(S, SN, P, THR, WR, INC, FL, RET, T, MAXT, LIN, ACT, EV, dims, centers, counts,
                      inv_widths, steps, g, a, b, spn):  # noqa: ANN001
-    """After :func:`run_steps` returned 1: recompute the marked lanes exactly, then commit.
+    """After `run_steps` returned 1: recompute the marked lanes exactly, then commit.
 
     Returns True when an episode ended (``EV`` marks which).
     """
@@ -491,7 +491,7 @@ def component_seconds(n: int = 200_000, mode: int = 1) -> dict[str, float]:
 
     ``physics`` (cartpole_step), ``features`` (the grid's rows and outer products), ``weights``
     (theta . f and, for ``mode`` 1 or 2, a learned reward's w . f: per-lane or shared weights,
-    see :func:`linear_mode`). Each part's steps wait on each other as in the kernel, so the
+    see `linear_mode`). Each part's steps wait on each other as in the kernel, so the
     three add up to about the kernel's own time per step.
     """
     import time

@@ -14,7 +14,7 @@ from numba import njit
 
 from soaprl.errors import SoaprlError
 
-#: Order of the entries of :meth:`CartPoleParams.as_array`, the layout the kernels read.
+#: Order of the entries of `CartPoleParams.as_array`, the layout the kernels read.
 PARAM_FIELDS = (
     "gravity",
     "masscart",
@@ -57,7 +57,7 @@ class CartPoleParams:
                 raise SoaprlError(f"cart-pole parameter {name} must be positive, got {value}")
 
     def as_array(self) -> np.ndarray:
-        """The parameters as a float64 vector in :data:`PARAM_FIELDS` order (kernel layout)."""
+        """The parameters as a float64 vector in `PARAM_FIELDS` order (kernel layout)."""
         return np.array([getattr(self, name) for name in PARAM_FIELDS], dtype=np.float64)
 
     def to_dict(self) -> dict[str, float]:

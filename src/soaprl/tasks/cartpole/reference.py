@@ -1,7 +1,7 @@
 """The plain-Python twin of the compiled episode: a gymnasium loop with numpy features.
 
 This is the loop people write around gymnasium (``env.step`` plus ``spec(state)`` and a dot
-product every step). Tests compare :class:`soaprl.rl.rollout.CartPoleRollout` against it, and
+product every step). Tests compare `soaprl.rl.rollout.CartPoleRollout` against it, and
 the throughput benchmark times both.
 """
 

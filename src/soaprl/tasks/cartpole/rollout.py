@@ -16,7 +16,7 @@ from soaprl.tasks.cartpole.physics import CartPoleParams
 
 
 class CartPoleRollout:
-    """Runs cart-pole episodes of a linear RBF policy through :func:`cartpole_episode`.
+    """Runs cart-pole episodes of a linear RBF policy through `cartpole_episode`.
 
     ``reward=None`` is the baseline (+1 per step). The kernel's arrays are built once here,
     so a call costs only the episode itself.
@@ -104,7 +104,7 @@ def make_cartpole_rollout(
     policy_spec: RBFSpec | None = None,
     generic: bool = False,
 ) -> CartPoleRollout:
-    """The task's :data:`~soaprl.task.RolloutFactory`: env options as for the env itself."""
+    """The task's `RolloutFactory`: env options as for the env itself."""
     options = dict(env_options or {})
     init_state = options.pop("init_state", None)
     if init_state is None:

@@ -1,8 +1,8 @@
 """The start-up check of the lane kernel: agree with the 4x4 kernel, and be faster, or not used.
 
-:func:`lanes_choice` runs once per process (through :func:`soaprl.rl.simd.choose`): a fixed
+`lanes_choice` runs once per process (through `soaprl.rl.simd.choose`): a fixed
 mixed workload (random, perturbed-LQR and LQR-like policies, both rewards, four scenarios'
-parameters) through :func:`~.lanes.lane_episodes` and through the single-episode kernel. The
+parameters) through `lane_episodes` and through the single-episode kernel. The
 lanes are used only if every episode has the same steps and failure flag, returns agree to
 1e-9 relative, and the lanes take less CPU time. About 0.1 s, plus compilation on a cold
 numba cache.
@@ -95,7 +95,7 @@ def _selftest() -> tuple[bool, float, float]:
 def measure(episodes: int = 200, repeat: int = 3) -> tuple[bool, float, float]:
     """(agree, CPU seconds of the lanes, of the single-episode kernel) on a mixed workload.
 
-    What :mod:`soaprl.rl.simd_target` compares the candidate vector targets by (best of
+    What `soaprl.rl.simd_target` compares the candidate vector targets by (best of
     ``repeat`` calls each, after a first call that compiles): 200 episodes of up to 5000
     steps, about 0.6 M steps, so a call takes tens of milliseconds, not a few.
     """
@@ -108,7 +108,7 @@ def lanes_choice() -> Choice:
     """Whether this process runs cart-pole episodes on lanes (checked once, see module doc).
 
     The first use on a CPU also measures the candidate vector targets
-    (:func:`soaprl.rl.simd_target.ensure_measured`) unless ``SOAPRL_SIMD=0``.
+    (`soaprl.rl.simd_target.ensure_measured`) unless ``SOAPRL_SIMD=0``.
     """
     import os
 

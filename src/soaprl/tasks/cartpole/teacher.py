@@ -52,7 +52,7 @@ def preference_criteria(params: CartPoleParams) -> dict[str, Callable[[Episode],
     """The cart-pole teacher's preference criteria by name (higher is better).
 
     ``steps``: steps balanced (the default, and the RL studies' evaluation measure);
-    ``steady``: how steady the episode looked, -:func:`steadiness`, which the evaluation does
+    ``steady``: how steady the episode looked, -`steadiness`, which the evaluation does
     not measure, so SOAP is not fit to rankings by the measure it is compared with.
     """
     return {
@@ -80,7 +80,7 @@ def make_cartpole_teacher(
 ) -> ReferenceTeacher:
     """LQR reference teacher; prefers by ``noise.criterion`` (default: steps); done at the cap.
 
-    It can anticipate (``noise.anticipate``) with :class:`LinearizedModel` of the env's own
+    It can anticipate (``noise.anticipate``) with `LinearizedModel` of the env's own
     masses: a model, not the simulator, so its predictions carry the linearization's error.
     """
     inner = env.unwrapped

@@ -1,10 +1,10 @@
 """The visual-servoing task of the paper (section IV-B), registered as ``visual-servo``.
 
 A KUKA iiwa 14 R820 with an eye-in-hand camera tracks a target moving on a screen. Everything
-of the task lives in this package: kinematics (:mod:`.iiwa`), env, renderer and keyboard
+of the task lives in this package: kinematics (`iiwa`), env, renderer and keyboard
 view, the IBVS reference teacher, features, scenarios, the compiled rollout, the engineered
-reward (eq. 8) and the study of figs. 6-7 (:mod:`.experiment`). The core finds it only through
-the ``soaprl.tasks`` entry point naming :func:`make_task`.
+reward (eq. 8) and the study of figs. 6-7 (`experiment`). The core finds it only through
+the ``soaprl.tasks`` entry point naming `make_task`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from soaprl.task import Task
 
 
 def make_task() -> Task:
-    """The ``visual-servo`` :class:`~soaprl.task.Task` (teaching on A1 + A4 at 30 Hz)."""
+    """The ``visual-servo`` [`Task`][soaprl.task.Task] (teaching on A1 + A4 at 30 Hz)."""
     from soaprl.tasks.visual_servo.baseline import REFERENCE
     from soaprl.tasks.visual_servo.env import DT, TEACH_JOINTS
     from soaprl.tasks.visual_servo.rollout import (

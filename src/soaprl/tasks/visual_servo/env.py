@@ -19,7 +19,7 @@ a * velocity_scale * QDOT_MAX[i]. Locked and inactive joints hold their angle. P
 clipped to the joint limits. Reward (eq. 8 of the paper): r = -100 sqrt(x^2 + y^2) on the
 clipped coordinates. Fixed duration: 600 steps at 30 Hz, truncation only.
 
-The step is the numba kernel :func:`visual_servo_step`; ``.py_func`` is its Python twin.
+The step is the numba kernel `visual_servo_step`; ``.py_func`` is its Python twin.
 """
 
 from __future__ import annotations

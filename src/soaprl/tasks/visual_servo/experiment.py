@@ -214,7 +214,7 @@ def valleys(weights: Sequence[float], points: Sequence[tuple[float, float]]) -> 
 
     A valley (Fig. 6: "3 subtle valleys ... the three situations of the episode when the
     moving object stops"): the reward at the point is below its mean on the ring of radius
-    :data:`VALLEY_RADIUS` around it (the ring's points inside the frame) and below the centre's.
+    `VALLEY_RADIUS` around it (the ring's points inside the frame) and below the centre's.
     """
     from soaprl.tasks.visual_servo.task import visual_servo_reward_features
 
@@ -513,7 +513,7 @@ def _dip_then_rise(values: np.ndarray, baseline: np.ndarray, x: np.ndarray, k: i
     """"First decreases, later improved with high rate", relative to the baseline's curve.
 
     Exploration alone makes every curve dip below an unperturbed first episode, so the dip
-    must be SOAP's own: its runs' early dips (:func:`early_dips`) exceed the baseline runs'
+    must be SOAP's own: its runs' early dips (`early_dips`) exceed the baseline runs'
     (one-sided Welch, as "outperforms"), and its mean over the final ``window`` episodes lies
     above its start.
     """
@@ -769,7 +769,7 @@ def _claim_line(c: dict[str, Any]) -> str:
 
 
 def experiment_of(config: Any) -> VisualServoExperiment:
-    """The analysis's settings from an :class:`~soaprl.experiments.config.ExperimentConfig`."""
+    """The analysis's settings from an `ExperimentConfig`."""
     study = dict(config.study)
     unknown = sorted(set(study) - {"policy", "window", "improve_margin"})
     if unknown:
@@ -833,7 +833,8 @@ def _runs_of(result: Any) -> dict[str, list[dict[str, Any]]]:
 def write_study_report(results: Sequence[Any], out: Path, *, seconds: float, backend: str,
                        figures: Sequence[str] = (), stats: dict[str, Any] | None = None,
                        quick: bool = False) -> dict[str, Any]:
-    """The task's report hook (:attr:`soaprl.task.Task.report`): figures 6-7, `report.md`, `summary.json`."""
+    """The task's report hook ([`soaprl.task.Task.report`][soaprl.task.Task.report]): figures 6-7,
+    `report.md`, `summary.json`."""
     from soaprl._version import __version__
 
     (result,) = results

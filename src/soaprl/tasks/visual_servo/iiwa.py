@@ -118,7 +118,8 @@ def flange_pose(q: Sequence[float] | np.ndarray) -> np.ndarray:
 
 
 def check_q(q: Sequence[float] | np.ndarray, what: str = "joint angles") -> np.ndarray:
-    """A finite float64 7-vector, or a one-line :class:`SoaprlError` (limits not checked)."""
+    """A finite float64 7-vector, or a one-line [`SoaprlError`][soaprl.errors.SoaprlError] (limits not
+    checked)."""
     arr = np.asarray(q, dtype=np.float64).reshape(-1)
     if arr.shape != (N_JOINTS,):
         raise SoaprlError(f"{what} must have {N_JOINTS} entries, got {arr.size}")
@@ -128,7 +129,8 @@ def check_q(q: Sequence[float] | np.ndarray, what: str = "joint angles") -> np.n
 
 
 def check_within_limits(q: np.ndarray, what: str = "joint angles") -> None:
-    """Raise a one-line :class:`SoaprlError` if any joint is outside its position limit."""
+    """Raise a one-line [`SoaprlError`][soaprl.errors.SoaprlError] if any joint is outside its position
+    limit."""
     bad = np.flatnonzero(np.abs(q) > Q_MAX + 1e-12)
     if bad.size:
         i = int(bad[0])

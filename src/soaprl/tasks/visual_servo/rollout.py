@@ -1,11 +1,11 @@
 """RL on the visual-servoing task: a compiled whole-episode kernel and one pure training run.
 
-An episode is one call of :func:`visual_servo_episode`: the env's own step kernel
-(:func:`soaprl.tasks.visual_servo.env.visual_servo_step`), the policy a = clip(Theta f(s), -1, 1)
-over :func:`soaprl.features.rbf_into` features (441 over (x, y, xdot, ydot)) and, when a
+An episode is one call of `visual_servo_episode`: the env's own step kernel
+(`soaprl.tasks.visual_servo.env.visual_servo_step`), the policy a = clip(Theta f(s), -1, 1)
+over `soaprl.features.rbf_into` features (441 over (x, y, xdot, ydot)) and, when a
 learned reward is given, r(s) = w . phi(s) over its features (25 over (x, y)); nothing runs
-in Python per step. :func:`reference_visual_servo_episode` is its plain-Python twin (stepping
-:class:`~soaprl.tasks.visual_servo.env.VisualServoEnv` with a :class:`~soaprl.policy.LinearPolicy`),
+in Python per step. `reference_visual_servo_episode` is its plain-Python twin (stepping
+`VisualServoEnv` with a [`LinearPolicy`][soaprl.policy.LinearPolicy]),
 which the tests hold it to.
 
 Return conventions (the same as the rest of the project):
@@ -15,12 +15,12 @@ Return conventions (the same as the rest of the project):
 * **learned return**: the sum of w . phi(s_t) over the states actions were taken in,
   s_0 .. s_{T-1} (the states SOAP and the IRL learners sum features over).
 
-:func:`train_visual_servo_run` is one RL run from scratch on a (transfer) env: parameter-space
-exploration by the search of :mod:`soaprl.rl.search`, one perturbed parameter vector per
+`train_visual_servo_run` is one RL run from scratch on a (transfer) env: parameter-space
+exploration by the search of `soaprl.rl.search`, one perturbed parameter vector per
 episode, and the per-episode baseline return, the return under the optimized reward and the
 learned reward's return. It is pure: the numbers depend only on its arguments.
 
-**Policy parameterizations** (:data:`VS_POLICIES`, :func:`policy_parameterization`): what the
+**Policy parameterizations** (`VS_POLICIES`, `policy_parameterization`): what the
 search explores. ``grid`` is the teaching policy's own 441 features with every weight free
 (882 parameters on two joints); ``p`` is a saturating proportional controller,
 a_k = clip(sum_d K_kd tanh(s_d), -1, 1) over the image position (x, y) (4 gains), and ``pd``
@@ -64,7 +64,7 @@ from soaprl.tasks.visual_servo.task import (
     visual_servo_reward_features,
 )
 
-#: Policy parameterizations of :func:`train_visual_servo_run` (see the module docstring).
+#: Policy parameterizations of `train_visual_servo_run` (see the module docstring).
 VS_POLICIES = ("grid", "p", "pd")
 
 #: Search settings per policy parameterization and method, tuned on the locked arm with 100
@@ -102,7 +102,7 @@ VS_SEARCH_OPTIONS: dict[str, dict[str, dict[str, Any]]] = {
     },
 }
 #: Whether a run's first episode rolls out the start policy itself (see
-#: :func:`train_visual_servo_run`), per policy parameterization. Off for ``grid``, whose tuned
+#: `train_visual_servo_run`), per policy parameterization. Off for ``grid``, whose tuned
 #: settings were measured without it.
 VS_ROLL_OUT_START: dict[str, bool] = {"grid": False, "p": True, "pd": True}
 
@@ -116,7 +116,7 @@ class VSPolicyParameterization:
     """
 
     name: str
-    """One of :data:`VS_POLICIES`."""
+    """One of `VS_POLICIES`."""
     spec: RBFSpec
     """The policy features f(s) the kernel evaluates."""
     action_dim: int
@@ -142,14 +142,14 @@ class VSPolicyParameterization:
         return params.copy() if self.basis is None else self.basis @ params
 
     def policy(self, params: np.ndarray) -> LinearPolicy:
-        """The :class:`~soaprl.policy.LinearPolicy` these parameters define."""
+        """The [`LinearPolicy`][soaprl.policy.LinearPolicy] these parameters define."""
         return LinearPolicy(self.spec, self.weights(params).reshape(self.action_dim, -1))
 
 
 def gain_features(dims: Sequence[int]) -> RBFSpec:
     """Normalized 2-per-axis RBF grid over observation entries ``dims`` whose odd part is tanh.
 
-    Centers at -r and +r (r = 1 for x, y; :data:`~soaprl.tasks.visual_servo.task.VELOCITY_RANGE`
+    Centers at -r and +r (r = 1 for x, y; `VELOCITY_RANGE`
     for the velocities), width r: along each axis g_+(s) - g_-(s) = tanh(s / r).
     """
     ranges = [1.0 if d < 2 else VELOCITY_RANGE for d in dims]
@@ -181,7 +181,7 @@ def gain_basis(spec: RBFSpec, action_dim: int) -> np.ndarray:
 
 
 def policy_features(name: str) -> RBFSpec:
-    """The features of the policy parameterization called ``name`` (:data:`VS_POLICIES`)."""
+    """The features of the policy parameterization called ``name`` (`VS_POLICIES`)."""
     if name == "grid":
         return visual_servo_policy_features()
     if name in ("p", "pd"):
@@ -190,7 +190,7 @@ def policy_features(name: str) -> RBFSpec:
 
 
 def policy_parameterization(name: str, action_dim: int = 2) -> VSPolicyParameterization:
-    """The parameterization called ``name`` (:data:`VS_POLICIES`) for ``action_dim`` joints."""
+    """The parameterization called ``name`` (`VS_POLICIES`) for ``action_dim`` joints."""
     if action_dim < 1:
         raise SoaprlError(f"action_dim must be >= 1, got {action_dim}")
     spec = policy_features(name)
@@ -272,7 +272,7 @@ class VSEpisodeOutcome:
 
 
 class VisualServoRollout:
-    """Runs visual-servoing episodes of a linear RBF policy through :func:`visual_servo_episode`.
+    """Runs visual-servoing episodes of a linear RBF policy through `visual_servo_episode`.
 
     ``env_options`` are the task env's options (default: the transfer env, A1 + A4 locked,
     A3 + A6 active); ``reward`` a learned reward to measure every episode by (None: none).
@@ -349,8 +349,8 @@ class VisualServoRollout:
 
 
 class VisualServoSearchRollout:
-    """The :class:`~soaprl.rl.rollout.Rollout` RL uses on the arm: a parameterization's
-    parameters in, an :class:`~soaprl.rl.rollout.EpisodeOutcome` out.
+    """The `Rollout` RL uses on the arm: a parameterization's
+    parameters in, an `EpisodeOutcome` out.
 
     ``optimize`` says which return the search maximizes: the learned ``reward``'s (True) or
     eq. 8's (False, the baseline; a ``reward`` given then is only measured alongside).
@@ -395,7 +395,7 @@ def make_visual_servo_rollout(
     max_steps: int | None = None,
     policy: str = "p",
 ) -> VisualServoSearchRollout:
-    """The task's :data:`~soaprl.task.RolloutFactory` (the 4-gain transfer policy by default)."""
+    """The task's `RolloutFactory` (the 4-gain transfer policy by default)."""
     options = dict(env_options or {})
     if max_steps is not None:
         options["max_steps"] = int(max_steps)
@@ -444,13 +444,13 @@ def train_visual_servo_run(
 
     ``reward=None`` optimizes the baseline (eq. 8); a learned reward is optimized otherwise.
     ``env_options`` default to the transfer env (A1 + A4 locked, A3 + A6 active). ``policy``
-    names the parameterization the search explores (:data:`VS_POLICIES`: ``grid``, the
+    names the parameterization the search explores (`VS_POLICIES`: ``grid``, the
     teaching features with every weight free; ``p`` / ``pd``, proportional (-derivative) gains on
     tanh of the image error). The search starts from ``theta0`` (that parameterization's
     parameters; default zeros, the arm holds still) with the task-tuned options
     ``VS_SEARCH_OPTIONS[policy][method]`` updated by ``search_options``. ``measure`` is a learned
     reward to also score a baseline-driven run by (``reward=None`` only; a learned-reward run is
-    scored by its own reward). With ``roll_out_start`` (None: :data:`VS_ROLL_OUT_START`) the
+    scored by its own reward). With ``roll_out_start`` (None: `VS_ROLL_OUT_START`) the
     first episode rolls out the start itself, without exploration, and the search is told its
     return like any other: the search then knows what the start earns, and samples that do worse
     (a gain of the wrong sign loses the target) cannot pull its mean away from it.

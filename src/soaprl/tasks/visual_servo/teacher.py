@@ -211,7 +211,7 @@ def reference_tracking_error(env: gym.Env, **controller_options: float | bool) -
 
 
 class VisualServoTeacher(ReferenceTeacher):
-    """A :class:`ReferenceTeacher` that also says what tracking it asks for."""
+    """A `ReferenceTeacher` that also says what tracking it asks for."""
 
     def __init__(
         self,
