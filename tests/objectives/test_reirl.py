@@ -225,3 +225,13 @@ def test_leave_one_session_out_scores_and_picks_one_eps_for_every_seed() -> None
     assert max(totals) > totals[2]
     with pytest.raises(SoaprlError, match="two sessions"):
         heldout_log_likelihood(seeds[0][:1], spec, ReirlLearner())
+
+
+def test_one_sample_gives_the_zero_reward_not_a_step_of_one_over_zero() -> None:
+    # One non-expert episode: ln Z is constant, the dual linear; the old solver took a step of
+    # 1 / 1e-300 and wrote inf weights (found on a 2-episode Pendulum session).
+    rng = np.random.default_rng(0)
+    problem = ReirlProblem(samples=rng.random((1, 6)), log_q=np.zeros(1), f_hat=rng.random(6),
+                           eps=np.full(6, 1e-3))
+    theta, report = solve_dual(problem, ReirlConfig())
+    assert np.all(theta == 0.0) and report["reason"].startswith("no contrast")

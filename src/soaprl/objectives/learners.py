@@ -87,6 +87,9 @@ class _Identified:
         from soaprl.objectives.early_end import early_end_check
 
         reward = self.learner.learn(sessions, spec)
+        if not (np.all(np.isfinite(reward.w)) and np.isfinite(reward.w_abs or 0.0)):
+            raise SoaprlError(f"{self.name} learned non-finite weights from these sessions (its "
+                              "optimization diverged); teach more episodes or use another method")
         if reward.task_hash is None:
             reward.task_hash = task_hash_of(sessions)
         # Recorded, so inspect and train can warn from the reward file alone.

@@ -223,11 +223,19 @@ def solve_dual(problem: ReirlProblem, config: ReirlConfig) -> tuple[np.ndarray, 
     if config.solver == "fixed":
         return solve_fixed(problem, config)
     theta = np.zeros(problem.f_hat.shape[0])
-    step = 1.0 / problem.lipschitz()
+    curvature = problem.lipschitz()
     _, g, p = problem.smooth(theta)
     r0 = float(np.linalg.norm(problem.residual(theta, g)))
     norm, it = r0, 0
     ess = [effective_sample_size(p)]
+    if curvature <= 1e-300:
+        # One sample, or samples with equal feature counts: ln Z is constant, the dual is
+        # linear and has no finite maximum unless theta = 0 is one; nothing contrasts the
+        # experts with anything, so the reward stays 0 (as the preference learners' without
+        # a comparison) instead of a step of 1 / 0.
+        return theta, _report(problem, theta, "no contrast (samples with equal feature counts)", 0, g,
+                              r0, 0.0, ess)
+    step = 1.0 / curvature
     reason = "converged" if r0 == 0.0 else "max_iter"
     while reason == "max_iter" and it < config.max_iter:
         it += 1
