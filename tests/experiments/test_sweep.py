@@ -16,7 +16,13 @@ import pytest
 
 from soaprl.errors import SoaprlError
 from soaprl.executors import LocalExecutor, make_executor
-from soaprl.experiments.config import builtin_config, load_config, parse_config
+from soaprl.experiments.config import (
+    PAPER_REWARDS,
+    VARIANT_REWARDS,
+    builtin_config,
+    load_config,
+    parse_config,
+)
 from soaprl.experiments.sweep import run_sweep
 from soaprl.store.results import STALE_CLAIM_S
 from tests.conftest import assert_one_line_error, run_cli
@@ -139,8 +145,18 @@ def test_builtin_configs_parse():
     for fig in ("2", "3a", "3b", "4a", "4b"):
         full, quick = builtin_config(f"cartpole-fig{fig}"), builtin_config(f"cartpole-fig{fig}-quick")
         assert full.rl.runs == 50 and full.rl.episodes == 1000 and len(full.teaching.seeds) == 5
-        assert [c.reward for c in full.curves] == [c.reward for c in quick.curves]
+        # The paper's curves alike; the quick variant keeps only a few of soaprl's variants.
+        paper = [(c.reward, c.reuse) for c in full.curves if c.reward in PAPER_REWARDS]
+        assert paper == [(c.reward, c.reuse) for c in quick.curves if c.reward in PAPER_REWARDS]
+        assert {(c.reward, c.reuse) for c in quick.curves} <= {(c.reward, c.reuse) for c in full.curves}
         assert full.claims
+        # Claims are the paper's: none names a variant curve.
+        named = [n for claim in full.claims for key in ("a", "b")
+                 for n in (lambda v: v if isinstance(v, list) else [v])(claim.args.get(key))]
+        assert not {str(n).removesuffix("-reuse") for n in named} & set(VARIANT_REWARDS)
+    for fig in ("2", "3a", "4b"):  # the main figures carry every variant
+        rewards = {c.reward for c in builtin_config(f"cartpole-fig{fig}").curves}
+        assert set(VARIANT_REWARDS) <= rewards
 
 
 @pytest.mark.parametrize(
@@ -187,3 +203,70 @@ def test_the_teacher_criterion_reaches_the_teaching_jobs(tmp_path):
     assert all(j["payload"]["teach_options"] == {} for j in default.values())
     assert all(j["payload"]["teach_options"] == {"criterion": "steady"} for j in steady.values())
     assert {j["key"] for j in default.values()}.isdisjoint(j["key"] for j in steady.values())
+
+
+VARIANTS = """
+name = "variants"
+task = "cartpole"
+figure = "2"
+title = "the variants beside the paper's curves"
+[teaching]
+seeds = [0]
+init_states = [[0.0, 0.0, 0.0, 0.01], [0.0, 0.0, 0.0, -0.6]]
+max_episodes = [12, 12]
+[rl]
+runs = 2
+episodes = 12
+eval_every = 6
+[[curves]]
+reward = "soap"
+[[curves]]
+reward = "reirl"
+[[curves]]
+reward = "bt"
+[[curves]]
+reward = "soap-abs"
+[[curves]]
+reward = "reirlp-abs"
+[[curves]]
+reward = "bt-abs"
+reuse = true
+[[claims]]
+text = "SOAP beats BT"
+check = "greater"
+args = { a = "soap", b = "bt" }
+"""
+
+
+def test_variant_curves_are_learned_from_the_same_sessions(tmp_path):
+    from soaprl.experiments.jobs import VARIANT_LEARNERS
+    from soaprl.experiments.report import write_report
+    from soaprl.experiments.sweep import teaching_jobs
+    from soaprl.objectives.reward import LinearReward
+
+    assert tuple(VARIANT_LEARNERS) == VARIANT_REWARDS
+    path = tmp_path / "variants.toml"
+    path.write_text(VARIANTS)
+    cfg = load_config(path)  # variant rewards (and claims naming them) pass validation
+    # Only the variants the curves name are learned; a paper-only config keeps its teaching key.
+    (job,) = teaching_jobs(cfg, tmp_path).values()
+    assert job["payload"]["variants"] == ["bt", "soap-abs", "reirlp-abs", "bt-abs"]
+    paper = load_config(_small(tmp_path))
+    assert all("variants" not in j["payload"] for j in teaching_jobs(paper, tmp_path).values())
+
+    (res,) = run_sweep([cfg], tmp_path / "out", LocalExecutor(1))
+    assert [c.curve.label for c in res.curves] == ["SOAP", "REIRL", "BT", "SOAP-abs", "REIRLp-abs",
+                                                   "BT-abs (reuse)"]
+    assert all(c.steps.shape == (2, 12) and np.all(c.steps >= 1) for c in res.curves)
+    t = res.teaching[0]
+    assert set(t["rewards"]) == {"soap", "reirl", "reirlp", "bt", "soap-abs", "reirlp-abs", "bt-abs"}
+    rewards = {n: LinearReward.load(Path(t["dir"]) / f) for n, f in t["rewards"].items()}
+    # Same sessions for all; the -abs rewards have the absorbing end, the paper's do not.
+    assert len({tuple(r.sessions) for r in rewards.values()}) == 1
+    assert {n for n, r in rewards.items() if r.horizon is not None} == {"soap-abs", "reirlp-abs", "bt-abs"}
+    assert rewards["bt"].method == "bt" and rewards["bt"].config["green_light"] is True
+    # Batch SOAP with the absorbing end: the paper's update, as the sessions were taught.
+    assert rewards["soap-abs"].config["update"] == rewards["soap"].config.get("update", "paper")
+    summary = write_report([res], tmp_path / "report", title="variants", seconds=1.0, backend="local")
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "| BT-abs (reuse) |" in report and summary["claims"] == 1

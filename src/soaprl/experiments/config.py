@@ -10,9 +10,18 @@ from typing import Any
 
 from soaprl.errors import SoaprlError
 
-REWARDS = ("soap", "reirl", "reirlp", "baseline")
-#: Names and order of the curves in legends and tables.
-REWARD_LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline"}
+#: The paper's rewards: SOAP (online), REIRL, REIRLp and the task's own (baseline).
+PAPER_REWARDS = ("soap", "reirl", "reirlp", "baseline")
+#: soaprl's variants beside them (issue 17), learned in the teaching stage from the very same
+#: sessions (:data:`soaprl.experiments.jobs.VARIANT_LEARNERS`): Bradley-Terry with the green
+#: light's pairs, and each learned reward with an absorbing end of episode (``-abs``).
+VARIANT_REWARDS = ("bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs")
+#: Every reward a curve can name.
+REWARDS = (*PAPER_REWARDS, *VARIANT_REWARDS)
+#: Names of the curves in legends and tables.
+REWARD_LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline",
+                 "bt": "BT", "soap-abs": "SOAP-abs", "reirl-abs": "REIRL-abs", "reirlp-abs": "REIRLp-abs",
+                 "bt-abs": "BT-abs"}
 
 
 @dataclass(frozen=True)
@@ -33,7 +42,8 @@ class TeachingStage:
     """``same``: every run of teacher seed s is taught with seed s; ``distinct``: run k with
     n s + k (n runs), for tasks whose runs start alike and would otherwise replay each other."""
     learners: dict[str, Any] = field(default_factory=dict)
-    """Options of the IRL learners by name, e.g. ``{reirl = {eps_scale = 1.0}}``."""
+    """Options of the batch learners by name (reirl, reirlp, bt), e.g. ``{reirl = {eps_scale = 1.0}}``;
+    a variant curve's learner (``reirl-abs``) takes its base learner's options too."""
     criterion: str | None = None
     """What the simulated teacher's preferences compare (the task teacher's criteria, e.g. the
     cart-pole's ``steps`` or ``steady``); None: the teacher's default."""
@@ -87,7 +97,8 @@ class Curve:
     """One learning curve: a reward on a scenario, from scratch or from the taught policy."""
 
     reward: str
-    """soap, reirl, reirlp or baseline."""
+    """soap, reirl, reirlp or baseline (the paper's), or one of soaprl's variants
+    (:data:`VARIANT_REWARDS`)."""
     scenario: str = "nominal"
     """Transfer scenario name."""
     reuse: bool = False
@@ -265,9 +276,9 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] run_seeds must be 'same' or 'distinct'")
     if config.teaching.criterion is not None:
         _check_criterion(config, source)
-    unknown = sorted(set(config.teaching.learners) - {"reirl", "reirlp"})
+    unknown = sorted(set(config.teaching.learners) - {"reirl", "reirlp", "bt"})
     if unknown:
-        raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp)")
+        raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp, bt)")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
     from soaprl.limits import MAX_EPISODES, MAX_RUNS, check_int

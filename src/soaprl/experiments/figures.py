@@ -19,9 +19,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-COLOURS = {"soap": "tab:blue", "reirl": "tab:red", "reirlp": "tab:green", "baseline": "tab:gray"}
+#: A colour per reward: the paper's four, then soaprl's variants (each -abs near its base hue).
+COLOURS = {"soap": "tab:blue", "reirl": "tab:red", "reirlp": "tab:green", "baseline": "tab:gray",
+           "bt": "tab:purple", "soap-abs": "tab:cyan", "reirl-abs": "tab:orange",
+           "reirlp-abs": "tab:olive", "bt-abs": "tab:pink"}
 #: A marker per reward, so a curve lying exactly on another (every run at the cap) still shows.
-MARKERS = {"soap": "o", "reirl": "s", "reirlp": "^", "baseline": "D"}
+MARKERS = {"soap": "o", "reirl": "s", "reirlp": "^", "baseline": "D", "bt": "v", "soap-abs": "P",
+           "reirl-abs": "X", "reirlp-abs": "*", "bt-abs": "h"}
 #: Panel titles of the two learning curves.
 EXECUTED_TITLE = "executed rollouts (with exploration)"
 EVALUATED_TITLE = "mean policy, evaluated without exploration"

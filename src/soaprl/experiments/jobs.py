@@ -15,10 +15,22 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from soaprl.errors import SoaprlError
 from soaprl.task import _jsonable, get_task
 
 #: The learned rewards a teaching stage produces: SOAP online, then the IRL baselines.
 REWARD_NAMES_LEARNED = ("soap", "reirl", "reirlp")
+#: soaprl's variant rewards (:data:`soaprl.experiments.config.VARIANT_REWARDS`), each learned
+#: in batch from the teaching stage's sessions: name -> (learner, the settings that make the
+#: variant, over the base learner's ``[teaching.learners]`` options). ``soap-abs`` is batch SOAP
+#: with the update the sessions were taught with, plus the absorbing end.
+VARIANT_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
+    "bt": ("bt", {"green_light": True, "absorbing": False}),
+    "soap-abs": ("soap", {"absorbing": True}),
+    "reirl-abs": ("reirl", {"absorbing": True}),
+    "reirlp-abs": ("reirlp", {"absorbing": True}),
+    "bt-abs": ("bt", {"green_light": True, "absorbing": True}),
+}
 
 
 def teaching_payload(
@@ -27,12 +39,19 @@ def teaching_payload(
     runs: Sequence[Mapping[str, Any]],
     learners: Mapping[str, Mapping[str, Any]] | None = None,
     teach_options: Mapping[str, Any] | None = None,
+    variants: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The payload of one teaching stage: chained SOAP runs, then the IRL learners on all of them.
 
     Each run is ``{"seed": int, "max_episodes": int, "env_options": {...}}``; run k + 1 starts
-    with the SOAP weights run k ended with (the paper's chained runs).
+    with the SOAP weights run k ended with (the paper's chained runs). ``variants`` names the
+    :data:`VARIANT_LEARNERS` rewards to learn too (none: the payload, and so its key, is the
+    paper's stage alone).
     """
+    unknown = sorted(set(variants) - set(VARIANT_LEARNERS))
+    if unknown:
+        raise SoaprlError(f"unknown variant reward {unknown[0]!r}; choose from {', '.join(VARIANT_LEARNERS)}")
+    extra = {"variants": [n for n in VARIANT_LEARNERS if n in set(variants)]} if variants else {}
     return {
         "kind": "teach",
         "task": str(task),
@@ -42,6 +61,7 @@ def teaching_payload(
                   "env_options": _jsonable(dict(r.get("env_options", {})))} for r in runs],
         "learners": {k: _jsonable(dict(v)) for k, v in (learners or {}).items()},
         "teach_options": _jsonable(dict(teach_options or {})),
+        **extra,
     }
 
 
@@ -52,7 +72,8 @@ def _env_options(options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
-    """Teach the chained runs, learn REIRL and REIRLp from all of them; save the rewards.
+    """Teach the chained runs, learn REIRL, REIRLp and the payload's variants from all of them;
+    save the rewards.
 
     Also rolls each run's taught policy out once without the teacher on its teaching env and
     records the env's return (how good the taught policy is on its own).
@@ -87,6 +108,10 @@ def run_teaching(job: dict[str, Any]) -> dict[str, Any]:
     for name in ("reirl", "reirlp"):
         options = p.get("learners", {}).get(name)
         rewards[name] = get_learner(name, options).learn(sessions, task.reward_features())
+    for name in p.get("variants", []):
+        learner, fixed = VARIANT_LEARNERS[name]
+        options = {**p.get("learners", {}).get(learner, {}), **fixed}
+        rewards[name] = get_learner(learner, options).learn(sessions, task.reward_features())
     files, hashes, diagnostics = {}, {}, {}
     for name, rw in rewards.items():
         files[name] = str(rw.save(work / f"reward-{name}.json").name)

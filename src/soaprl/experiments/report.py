@@ -381,16 +381,25 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
              "REIRL's and REIRLp's weights (1: the preference prior changed nothing).", "",
              "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 | REIRL | REIRLp | cosine |",
              "|---|---|---|---|---|---|---|"]
+    # With the absorbing-end variants learned too, their diagnostics and cosine as well.
+    pairs = [("reirl", "reirlp")] + ([("reirl-abs", "reirlp-abs")] if any(
+        "reirl-abs" in (t.get("rewards") or {}) for t in result.teaching.values()) else [])
+    if len(pairs) > 1:
+        lines[-2] = lines[-2][:-1] + " REIRL-abs | REIRLp-abs | cosine (abs) |"
+        lines[-1] += "---|---|---|"
     cosines = []
     for seed, t in sorted(result.teaching.items()):
         eps = t["episodes"]
         solved = "yes" if all(t["solved"]) else "no"
         diag = t.get("reward_diagnostics") or {}
-        cells = [_diagnostics_cell(diag.get(name)) for name in ("reirl", "reirlp")]
-        cos = _reirl_cosine(t)
-        cosines.append(cos)
-        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} | "
-                     f"{'-' if cos is None else f'{cos:.5f}'} |")
+        cells = []
+        for a, b in pairs:
+            cos = _reirl_cosine(t, (a, b))
+            if a == "reirl":
+                cosines.append(cos)
+            cells += [_diagnostics_cell(diag.get(a)), _diagnostics_cell(diag.get(b)),
+                      "-" if cos is None else f"{cos:.5f}"]
+        lines.append(f"| {seed} | {' | '.join(str(e) for e in eps)} | {solved} | {' | '.join(cells)} |")
     if cosines and all(c is not None and c >= 0.99 for c in cosines):
         diags = [(t.get("reward_diagnostics") or {}).get("reirl") or {} for t in result.teaching.values()]
         collapsed = all(d.get("primal_feasible") is False and d.get("effective_samples", 99) < 1.5
@@ -405,15 +414,16 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
     return [*lines, ""]
 
 
-def _reirl_cosine(teaching: dict[str, Any]) -> float | None:
-    """Cosine between the REIRL and REIRLp rewards of a teaching stage (None: not on disk / zero)."""
+def _reirl_cosine(teaching: dict[str, Any], names: tuple[str, str] = ("reirl", "reirlp")) -> float | None:
+    """Cosine between the REIRL and REIRLp rewards (``names``) of a teaching stage (None: not on
+    disk / zero)."""
     from soaprl.objectives.reward import LinearReward
 
     files = teaching.get("rewards") or {}
-    if "dir" not in teaching or "reirl" not in files or "reirlp" not in files:
+    if "dir" not in teaching or any(n not in files for n in names):
         return None
     try:
-        a, b = (LinearReward.load(Path(teaching["dir"]) / files[n]).effective_w for n in ("reirl", "reirlp"))
+        a, b = (LinearReward.load(Path(teaching["dir"]) / files[n]).effective_w for n in names)
     except (OSError, SoaprlError):
         return None
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))

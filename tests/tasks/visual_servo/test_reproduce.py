@@ -71,9 +71,11 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     assert "REIRL's diagnostics" in report and "effective samples, first -> last" in report
     assert "## Learned rewards: do they point at the image centre?" in report
     checks = one["analysis"]["reward_checks"]
-    assert set(checks) == {"0", "1"} and all(set(c) == {"soap", "reirl", "reirlp"} for c in checks.values())
+    assert set(checks) == {"0", "1"}
+    assert all(set(c) == {"soap", "reirl", "reirlp", "bt"} for c in checks.values())
     curves = one["analysis"]["curves"]
-    assert set(curves) == {"soap", "reirl", "reirlp", "baseline"}
+    # The paper's four and soaprl's Bradley-Terry variant beside them (not in the claims).
+    assert set(curves) == {"soap", "reirl", "reirlp", "baseline", "bt"} and "| BT |" in report
     assert all(c["runs"] == QUICK.runs and len(c["curve_mean"]) == QUICK.episodes for c in curves.values())
 
     proc = run_cli("reproduce", "visual-servo", "--quick", "--out", str(tmp_path / "two"),
@@ -85,6 +87,18 @@ def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     # A rerun into the same directory finds every job done and gives the same numbers.
     again = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=None)
     assert _numbers(again) == _numbers(one)
+
+
+def test_the_built_in_configs_are_the_full_and_quick_settings():
+    from soaprl.experiments.config import builtin_config
+    from soaprl.tasks.visual_servo.experiment import FULL, VARIANTS, experiment_of
+
+    assert experiment_of(builtin_config("visual-servo-paper", "visual-servo")) == FULL
+    assert experiment_of(builtin_config("visual-servo-paper-quick", "visual-servo")) == QUICK
+    assert FULL.rewards[4:] == VARIANTS  # every variant beside the paper's curves in the full study
+    for rewards in (("soap", "baseline"), (*FULL.rewards, "gail"), (*FULL.rewards, "bt")):
+        with pytest.raises(SoaprlError, match="the curves are the paper's"):
+            reproduce_visual_servo(Path("unused"), experiment=replace(QUICK, rewards=rewards), progress=None)
 
 
 def test_figure_6_alone_needs_no_rl(tmp_path):

@@ -27,9 +27,14 @@ import numpy as np
 from soaprl.errors import SoaprlError
 from soaprl.rl.loop import evaluation_points
 
-#: Curve order in legends and tables; learned rewards first.
+#: The paper's curves, in legend and table order; learned rewards first.
 REWARDS = ("soap", "reirl", "reirlp", "baseline")
-LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline (eq. 8)"}
+#: soaprl's variants beside them (:data:`soaprl.experiments.config.VARIANT_REWARDS`); the
+#: claims are the paper's, made on the paper's curves alone.
+VARIANTS = ("bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs")
+LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline (eq. 8)",
+          "bt": "BT", "soap-abs": "SOAP-abs", "reirl-abs": "REIRL-abs", "reirlp-abs": "REIRLp-abs",
+          "bt-abs": "BT-abs"}
 FIGURES = ("6", "7")
 #: Within this factor of the reference controller's tracking error counts as taught (issue 6).
 TAUGHT_FACTOR = 2.0
@@ -73,6 +78,8 @@ class VisualServoExperiment:
     improve_margin: float = 0.1
     """'Clearly better': the last window's mean return beats the first's by this fraction of
     its magnitude (the tracking error is at least this much lower)."""
+    rewards: tuple[str, ...] = REWARDS
+    """The curves of Fig. 7a: the paper's four, then any of soaprl's :data:`VARIANTS`."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -85,9 +92,9 @@ class VisualServoExperiment:
 SELECTED_LEARNERS: dict[str, Any] = {"reirl": {"eps_scale": 0.03}, "reirlp": {"eps_scale": 0.03}}
 #: The full and quick settings (the built-in configs configs/visual-servo-paper[-quick].toml hold
 #: the same; tests check they agree).
-FULL = VisualServoExperiment(learners=SELECTED_LEARNERS)
+FULL = VisualServoExperiment(learners=SELECTED_LEARNERS, rewards=(*REWARDS, *VARIANTS))
 QUICK = VisualServoExperiment(teacher_seeds=(0, 1), max_episodes=(30, 30), runs=4, episodes=30, window=5,
-                              learners=SELECTED_LEARNERS)
+                              learners=SELECTED_LEARNERS, rewards=(*REWARDS, "bt"))
 
 
 # --- jobs: the generic teaching and training jobs, and their results as the analysis reads them ---
@@ -428,7 +435,7 @@ def analyse(exp: VisualServoExperiment, teaching: dict[int, dict[str, Any]],
     })
     fig7: dict[str, Any] = {}
     if runs:
-        others = [n for n in curves if n != "soap"]
+        others = [n for n in curves if n in REWARDS and n != "soap"]  # the paper's curves
         verdicts = evaluate_claim_on_curves("greater_all", {"a": ["soap"], "b": others},
                                             {"executed": per_run, "evaluated": per_run_eval})
         # The same claim on the area under the curve (the conclusion's "better convergence"),
@@ -664,7 +671,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
               "| teacher seed | reward | eps_scale | centre's percentile | peak (x, y) | tracking - holding "
               "still | tracking - edge |", "|---|---|---|---|---|---|---|"]
     for s, checks in sorted(a["reward_checks"].items(), key=lambda kv: int(kv[0])):
-        for name in ("soap", "reirl", "reirlp"):
+        for name in (n for n in LABELS if n in checks):
             c = checks[name]
             eps = "-" if c["eps_scale"] is None else f"{c['eps_scale']:.3g}"
             peak = "zero reward" if c["zero"] else f"({c['peak_x']:+.2f}, {c['peak_y']:+.2f})"
@@ -676,7 +683,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
               "| teacher seed | reward | feasible (gap) | effective samples, first -> last | iterations | "
               "final subgradient norm |", "|---|---|---|---|---|---|"]
     for s, checks in sorted(a["reward_checks"].items(), key=lambda kv: int(kv[0])):
-        for name in ("reirl", "reirlp"):
+        for name in (n for n in ("reirl", "reirlp", "reirl-abs", "reirlp-abs") if n in checks):
             d = checks[name].get("diagnostics")
             if not d:
                 continue
@@ -711,7 +718,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
                   "mean policy's error at the end | runs improved | runs beating holding still "
                   "(executed / evaluated) |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for name in REWARDS:
+        for name in LABELS:
             if name not in a["curves"]:
                 continue
             c = a["curves"][name]
@@ -728,7 +735,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
                   "same RL seeds but no teacher):", "",
                   "| reward | " + " | ".join(f"seed {s}" for s in seeds) + " |",
                   "|---|" + "---|" * len(seeds)]
-        for name in REWARDS:
+        for name in LABELS:
             if name in a["curves"]:
                 c = a["curves"][name]
                 cells = [f"{c['improved_by_teacher_seed'][s]}, {c['final_error_by_teacher_seed'][s]:.3f}"
@@ -749,7 +756,7 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
     lines.append(f"- {'met' if taught else 'NOT met'}: every teaching run ends within {TAUGHT_FACTOR:g}x "
                  "of the reference controller's tracking error (last episode and final policy)")
     need = int(np.ceil(0.9 * exp.runs))
-    for name in REWARDS:
+    for name in REWARDS:  # issue 6's checks are about the paper's curves
         if name in a["curves"]:
             c = a["curves"][name]
             ok = c["improved_runs"] >= need
@@ -779,7 +786,8 @@ def experiment_of(config: Any) -> VisualServoExperiment:
     exp = VisualServoExperiment(
         teacher=t.teacher, teacher_seeds=tuple(t.seeds), max_episodes=tuple(t.max_episodes),
         runs=rl.runs, episodes=rl.episodes, method=rl.method, search_options=dict(rl.search),
-        roll_out_start=rl.roll_out_start, learners=dict(t.learners), rl_seed=rl.seed, **study,
+        roll_out_start=rl.roll_out_start, learners=dict(t.learners), rl_seed=rl.seed,
+        rewards=tuple(c.reward for c in config.curves) or REWARDS, **study,
     )
     return check_experiment(exp)
 
@@ -792,6 +800,11 @@ def check_experiment(exp: VisualServoExperiment) -> VisualServoExperiment:
         raise SoaprlError("visual-servo: runs >= 1, episodes >= 2 x window and a teacher seed are required")
     if exp.policy not in VS_SEARCH_OPTIONS or exp.method not in VS_SEARCH_OPTIONS[exp.policy]:
         raise SoaprlError(f"visual-servo: unknown policy {exp.policy!r} or search method {exp.method!r}")
+    missing = [n for n in REWARDS if n not in exp.rewards]
+    unknown = [n for n in exp.rewards if n not in LABELS]
+    if missing or unknown or len(set(exp.rewards)) != len(exp.rewards):
+        raise SoaprlError(f"visual-servo: the curves are the paper's {', '.join(REWARDS)} (each once), "
+                          f"then any of {', '.join(VARIANTS)}; got {', '.join(exp.rewards)}")
     return exp
 
 
@@ -803,7 +816,8 @@ def config_of(exp: VisualServoExperiment, figures: Sequence[str] = FIGURES) -> A
     check_experiment(exp)
     anchor = VS_ROLL_OUT_START[exp.policy] if exp.roll_out_start is None else exp.roll_out_start
     search = {**VS_SEARCH_OPTIONS[exp.policy][exp.method], **exp.search_options}
-    curves = tuple(Curve(reward=name, scenario="locked-arm") for name in REWARDS) if "7" in figures else ()
+    curves = (tuple(Curve(reward=name, scenario="locked-arm") for name in exp.rewards)
+              if "7" in figures else ())
     return ExperimentConfig(
         name="visual-servo-paper", task="visual-servo", figure=",".join(figures),
         title="transfer to the locked arm", curves=curves,
