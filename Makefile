@@ -43,14 +43,17 @@ docs: setup
 # runs/rerun (about 20-40 min on 2 idle cores): both studies, the fixed-budget REIRL variant, the
 # REIRL eps sweeps and transfer, the plateau counts, and the claims of 0.1.0, 0.2.0 and now.
 RERUN := runs/rerun
+# One teaching folder per teacher seed: the figures with soaprl's variant curves and the others
+# teach the very same sessions, in folders of their own.
+TEACH_DIRS = $$(ls -d $(RERUN)/cartpole/teaching/cartpole-noisy-seed*-* | awk -F- '!seen[$$(NF-1)]++')
 rerun: setup
 	mkdir -p $(RERUN)
 	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole
 	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole-reirl-fixed \
 	  --config src/soaprl/tasks/cartpole/configs/reirl/cartpole-fig2-reirl-fixed.toml
 	$(PY) -m soaprl reproduce visual-servo --out $(RERUN)/visual-servo
-	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/cartpole/teaching/cartpole-noisy-seed* > $(RERUN)/reirl-eps-cartpole.md
-	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/cartpole/teaching/cartpole-noisy-seed* --absorbing 5000 \
+	$(PY) scripts/reirl_eps_sweep.py $(TEACH_DIRS) > $(RERUN)/reirl-eps-cartpole.md
+	$(PY) scripts/reirl_eps_sweep.py $(TEACH_DIRS) --absorbing 5000 \
 	  > $(RERUN)/reirl-eps-cartpole-absorbing.md
 	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/visual-servo/teaching/* > $(RERUN)/reirl-eps-visual-servo.md
 	$(PY) scripts/reirl_transfer.py $(RERUN)/visual-servo/teaching/* --task-config visual-servo-paper \

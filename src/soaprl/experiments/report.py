@@ -20,9 +20,11 @@ PAPER_CURVE_NOTE = (
     "Which curve the paper shows: most likely the **executed** rollouts. Its Fig. 7b is described "
     "as \"the executed episodes were evaluated with both the learned reward function used in the "
     "RL, and the baseline one\"; its x axes count RL episodes with one value per episode (1000 "
-    "per run) and no separate evaluation protocol is mentioned; and PoWER's learning curves "
-    "(Kober & Peters) plot the returns of the sampled rollouts. The evaluated curve (the search's "
-    "mean policy without exploration, every k episodes) is what a policy learned with the reward "
+    "per run on the cart-pole, 100 on the arm) and no separate evaluation protocol is mentioned. "
+    "The paper never names its RL algorithm: PoWER is soaprl's choice (its learning curves, Kober "
+    "& Peters, plot the sampled rollouts), not evidence of what the paper plots. The evaluated "
+    "curve (the search's mean policy without exploration, every k episodes) is what a policy "
+    "learned with the reward "
     "does; the executed one also measures how well that mean survives the exploration noise."
 )
 
