@@ -43,13 +43,15 @@ def test_the_steady_configs_choose_the_criterion_and_bad_ones_are_refused() -> N
     import pytest
 
     from soaprl.errors import SoaprlError
-    from soaprl.experiments.config import load_config, parse_config
+    from soaprl.experiments.config import PAPER_REWARDS, load_config, parse_config
 
     root = Path(__file__).resolve().parents[3] / "src/soaprl/tasks/cartpole/configs/steady"
     for name in ("cartpole-fig2-steady", "cartpole-fig4b-steady"):
         cfg, plain = load_config(root / f"{name}.toml"), builtin_config(name.replace("-steady", ""))
         assert cfg.teaching.teach_options() == {"criterion": "steady"}
-        assert cfg.curves == plain.curves and cfg.rl == plain.rl and cfg.figure == plain.figure + "-steady"
+        # The paper's curves of the plain figure (which also carries soaprl's variant curves).
+        paper = tuple(c for c in plain.curves if c.reward in PAPER_REWARDS)
+        assert cfg.curves == paper and cfg.rl == plain.rl and cfg.figure == plain.figure + "-steady"
     # The default teacher adds nothing to the teaching jobs (their keys stay as they were).
     assert builtin_config("cartpole-fig2").teaching.teach_options() == {}
     text = ("name = 'x'\ntask = 'cartpole'\nfigure = '2'\ntitle = 't'\n[teaching]\ncriterion = 'pretty'\n"
