@@ -227,6 +227,8 @@ reward = "bt"
 [[curves]]
 reward = "soap-abs"
 [[curves]]
+reward = "reirl-abs"
+[[curves]]
 reward = "reirlp-abs"
 [[curves]]
 reward = "bt-abs"
@@ -250,23 +252,26 @@ def test_variant_curves_are_learned_from_the_same_sessions(tmp_path):
     cfg = load_config(path)  # variant rewards (and claims naming them) pass validation
     # Only the variants the curves name are learned; a paper-only config keeps its teaching key.
     (job,) = teaching_jobs(cfg, tmp_path).values()
-    assert job["payload"]["variants"] == ["bt", "soap-abs", "reirlp-abs", "bt-abs"]
+    assert job["payload"]["variants"] == ["bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs"]
     paper = load_config(_small(tmp_path))
     assert all("variants" not in j["payload"] for j in teaching_jobs(paper, tmp_path).values())
 
     (res,) = run_sweep([cfg], tmp_path / "out", LocalExecutor(1))
-    assert [c.curve.label for c in res.curves] == ["SOAP", "REIRL", "BT", "SOAP-abs", "REIRLp-abs",
-                                                   "BT-abs (reuse)"]
+    assert [c.curve.label for c in res.curves] == ["SOAP", "REIRL", "BT", "SOAP-abs", "REIRL-abs",
+                                                   "REIRLp-abs", "BT-abs (reuse)"]
     assert all(c.steps.shape == (2, 12) and np.all(c.steps >= 1) for c in res.curves)
     t = res.teaching[0]
-    assert set(t["rewards"]) == {"soap", "reirl", "reirlp", "bt", "soap-abs", "reirlp-abs", "bt-abs"}
+    assert set(t["rewards"]) == {"soap", "reirl", "reirlp", *VARIANT_REWARDS}
     rewards = {n: LinearReward.load(Path(t["dir"]) / f) for n, f in t["rewards"].items()}
     # Same sessions for all; the -abs rewards have the absorbing end, the paper's do not.
     assert len({tuple(r.sessions) for r in rewards.values()}) == 1
-    assert {n for n, r in rewards.items() if r.horizon is not None} == {"soap-abs", "reirlp-abs", "bt-abs"}
+    assert {n for n, r in rewards.items() if r.horizon is not None} == {"soap-abs", "reirl-abs", "reirlp-abs",
+                                                                         "bt-abs"}
     assert rewards["bt"].method == "bt" and rewards["bt"].config["green_light"] is True
     # Batch SOAP with the absorbing end: the paper's update, as the sessions were taught.
     assert rewards["soap-abs"].config["update"] == rewards["soap"].config.get("update", "paper")
     summary = write_report([res], tmp_path / "report", title="variants", seconds=1.0, backend="local")
     report = (tmp_path / "report" / "report.md").read_text()
     assert "| BT-abs (reuse) |" in report and summary["claims"] == 1
+    header = next(ln for ln in report.splitlines() if ln.startswith("| teacher seed | episodes run 1"))
+    assert header.endswith("| cosine | REIRL-abs | REIRLp-abs | cosine (abs) |")

@@ -387,7 +387,7 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
     pairs = [("reirl", "reirlp")] + ([("reirl-abs", "reirlp-abs")] if any(
         "reirl-abs" in (t.get("rewards") or {}) for t in result.teaching.values()) else [])
     if len(pairs) > 1:
-        lines[-2] = lines[-2][:-1] + " REIRL-abs | REIRLp-abs | cosine (abs) |"
+        lines[-2] += " REIRL-abs | REIRLp-abs | cosine (abs) |"
         lines[-1] += "---|---|---|"
     cosines = []
     for seed, t in sorted(result.teaching.items()):
