@@ -24,6 +24,8 @@ nav:
   - Reproducing the paper:
       - reproducing.md
       - Cart-pole report: results/cartpole/report.md
+      - Cart-pole claims, 0.1.0 to now: results/cartpole/claims-table.md
+      - Cart-pole, fixed-budget REIRL: results/cartpole-reirl-fixed/report.md
       - Visual-servo report: results/visual-servo/report.md
       - Claims, measures, fair baselines: claims.md
   - Running on a cluster: cluster.md

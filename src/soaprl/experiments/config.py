@@ -13,7 +13,7 @@ from soaprl.errors import SoaprlError
 #: The paper's rewards: SOAP (online), REIRL, REIRLp and the task's own (baseline).
 PAPER_REWARDS = ("soap", "reirl", "reirlp", "baseline")
 #: soaprl's variants beside them (issue 17), learned in the teaching stage from the very same
-#: sessions (:data:`soaprl.experiments.jobs.VARIANT_LEARNERS`): Bradley-Terry with the green
+#: sessions (`soaprl.experiments.jobs.VARIANT_LEARNERS`): Bradley-Terry with the green
 #: light's pairs, and each learned reward with an absorbing end of episode (``-abs``).
 VARIANT_REWARDS = ("bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs")
 #: Every reward a curve can name.
@@ -98,7 +98,7 @@ class Curve:
 
     reward: str
     """soap, reirl, reirlp or baseline (the paper's), or one of soaprl's variants
-    (:data:`VARIANT_REWARDS`)."""
+    (`VARIANT_REWARDS`)."""
     scenario: str = "nominal"
     """Transfer scenario name."""
     reuse: bool = False

@@ -20,7 +20,7 @@ from soaprl.task import _jsonable, get_task
 
 #: The learned rewards a teaching stage produces: SOAP online, then the IRL baselines.
 REWARD_NAMES_LEARNED = ("soap", "reirl", "reirlp")
-#: soaprl's variant rewards (:data:`soaprl.experiments.config.VARIANT_REWARDS`), each learned
+#: soaprl's variant rewards (`soaprl.experiments.config.VARIANT_REWARDS`), each learned
 #: in batch from the teaching stage's sessions: name -> (learner, the settings that make the
 #: variant, over the base learner's ``[teaching.learners]`` options). ``soap-abs`` is batch SOAP
 #: with the update the sessions were taught with, plus the absorbing end.
@@ -45,7 +45,7 @@ def teaching_payload(
 
     Each run is ``{"seed": int, "max_episodes": int, "env_options": {...}}``; run k + 1 starts
     with the SOAP weights run k ended with (the paper's chained runs). ``variants`` names the
-    :data:`VARIANT_LEARNERS` rewards to learn too (none: the payload, and so its key, is the
+    `VARIANT_LEARNERS` rewards to learn too (none: the payload, and so its key, is the
     paper's stage alone).
     """
     unknown = sorted(set(variants) - set(VARIANT_LEARNERS))

@@ -29,7 +29,7 @@ from soaprl.rl.loop import evaluation_points
 
 #: The paper's curves, in legend and table order; learned rewards first.
 REWARDS = ("soap", "reirl", "reirlp", "baseline")
-#: soaprl's variants beside them (:data:`soaprl.experiments.config.VARIANT_REWARDS`); the
+#: soaprl's variants beside them (`soaprl.experiments.config.VARIANT_REWARDS`); the
 #: claims are the paper's, made on the paper's curves alone.
 VARIANTS = ("bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs")
 LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline (eq. 8)",
@@ -79,7 +79,7 @@ class VisualServoExperiment:
     """'Clearly better': the last window's mean return beats the first's by this fraction of
     its magnitude (the tracking error is at least this much lower)."""
     rewards: tuple[str, ...] = REWARDS
-    """The curves of Fig. 7a: the paper's four, then any of soaprl's :data:`VARIANTS`."""
+    """The curves of Fig. 7a: the paper's four, then any of soaprl's `VARIANTS`."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
