@@ -45,6 +45,23 @@ def _on_sigint(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def _note_only(signum: int, frame: FrameType | None) -> None:
+    global _received, _signum
+    if not _received:
+        _signum = int(signum)
+    _received = True
+
+
+def hold() -> None:
+    """From now on a Ctrl-C or SIGTERM is only recorded, not raised: the command's work is
+    done and its clean-up (atexit: pools, semaphores, files) must not be cut in half."""
+    try:
+        signal.signal(signal.SIGINT, _note_only)
+        signal.signal(signal.SIGTERM, _note_only)
+    except ValueError:  # not the main thread
+        pass
+
+
 def exit_code() -> int:
     """The exit code of the interruption: 130 for Ctrl-C (SIGINT), 143 for SIGTERM."""
     return 128 + _signum

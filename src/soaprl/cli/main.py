@@ -144,4 +144,22 @@ def main(argv: list[str] | None = None) -> None:
         raise
     if interrupt.received():
         _interrupted()  # typer returned Ctrl-C's exit code 130 instead of raising
-    sys.exit(rv if isinstance(rv, int) else 0)
+    # Done: a Ctrl-C from now on (interpreter shutdown, atexit clean-up) is recorded, not
+    # raised, so it cannot end the process by SIGINT (-2) half-way through the clean-up.
+    interrupt.hold()
+    code = rv if isinstance(rv, int) else 0
+    if _OWN_PROCESS and interrupt.received():
+        # The command finished although a Ctrl-C came (it came too late to stop it): CPython
+        # may still remember the KeyboardInterrupt and end the process by SIGINT whatever
+        # sys.exit says, so clean up here and exit with the command's own code.
+        import atexit
+        import os
+
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        atexit._run_exitfuncs()
+        os._exit(code)
+    sys.exit(code)
