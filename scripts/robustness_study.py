@@ -15,7 +15,8 @@ judged on its ``nominal`` scenario (the second run's start); the examples with 1
 most, judged on their teaching env. At the end each task prints the CPU seconds of each stage
 and a linear projection to ``--project-seeds`` seeds x ``--project-episodes`` episodes on
 ``--workers`` processes (RL scaled by seeds x episodes, teaching and rewards by seeds, rewards
-also by the learners x absorbing settings that had no variant here but will after the merge).
+also by ``--project-learners`` reward rows). The conditions are not scaled: run the ones to
+project.
 """
 
 from __future__ import annotations
@@ -56,13 +57,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--conditions", default=",".join(CONDITIONS))
-    parser.add_argument("--learners", default=None, help="comma-separated (default: every registered one)")
+    parser.add_argument("--learners", default=None,
+                        help="comma-separated learner or variant names (default: DEFAULT_REWARDS)")
     parser.add_argument("--starts", default="scratch,reuse")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "robustness")
     parser.add_argument("--project-seeds", type=int, default=20)
     parser.add_argument("--project-episodes", type=int, default=1000)
-    parser.add_argument("--project-learners", type=int, default=5, help="learners after the merge (with bt)")
+    parser.add_argument("--project-learners", type=int, default=None,
+                        help="reward rows of the projected study (default: as run)")
     args = parser.parse_args()
     from soaprl.executors import LocalExecutor
 
@@ -92,13 +95,14 @@ def main() -> None:
             seeds = args.project_seeds / args.seeds
             learners = len(cfg.learner_list)
             have = learners * len(cfg.absorbing) - len(summary["unsupported"])
-            want = args.project_learners * len(cfg.absorbing)
+            want = (args.project_learners or learners) * len(cfg.absorbing)
             cells = (want + cfg.baseline) / (have + cfg.baseline)
             projected = (js["teaching"] * seeds + js["rewards"] * seeds * want / max(have, 1)
                          + js["rl"] * seeds * cells * args.project_episodes / args.episodes
                          + js["verdicts"] * seeds * cells) / args.workers
             print(f"  projected: {args.project_seeds} seeds x {args.project_episodes} episodes, "
-                  f"{args.project_learners} learners x absorbing on/off: {projected / 3600:.1f} h on "
+                  f"{args.project_learners or learners} reward rows x absorbing on/off: "
+                  f"{projected / 3600:.1f} h on "
                   f"{args.workers} workers (linear in the job seconds measured here, under this run's "
                   "load; episode lengths change as runs learn)")
     finally:

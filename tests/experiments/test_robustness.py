@@ -10,7 +10,14 @@ import pytest
 
 from soaprl.errors import SoaprlError
 from soaprl.executors import LocalExecutor
-from soaprl.experiments.robustness import StudyConfig, canonical_teacher, learner_setting, plot, run_study
+from soaprl.experiments.robustness import (
+    StudyConfig,
+    canonical_teacher,
+    learner_setting,
+    plot,
+    resolve_reward,
+    run_study,
+)
 
 PENDULUM = str(Path(__file__).resolve().parents[2] / "examples" / "pendulum" / "pendulum.toml")
 
@@ -18,11 +25,11 @@ PENDULUM = str(Path(__file__).resolve().parents[2] / "examples" / "pendulum" / "
 def test_a_tiny_study_runs_every_stage_and_resumes(tmp_path: Path) -> None:
     cfg = StudyConfig(task=PENDULUM, teaching_runs=({"max_episodes": 60},),
                       conditions=("mistake-0", "bpref-oracle", "mistake-20"), seeds=1,
-                      learners=("soap", "reirl"), episodes=3)
+                      learners=("soap-paper", "reirl"), episodes=3)
     summary = run_study(cfg, tmp_path, LocalExecutor(1))
     on_disk = json.loads((tmp_path / "robustness.json").read_text())
-    assert on_disk["format"] == 1 and on_disk["engine_version"] == summary["engine_version"]
-    assert on_disk["config"]["learners"] == ["soap", "reirl"] and on_disk["task"] == "pendulum"
+    assert on_disk["format"] == 2 and on_disk["engine_version"] == summary["engine_version"]
+    assert on_disk["config"]["learners"] == ["soap-paper", "reirl"] and on_disk["task"] == "pendulum"
     absorbing = [a for _, a in map(tuple, summary["unsupported"])]
     per_stage = 2 * (1 + 2 * 2 - len(absorbing))  # starts x (baseline + learners x absorbing)
     rows = summary["rows"]
@@ -37,9 +44,22 @@ def test_a_tiny_study_runs_every_stage_and_resumes(tmp_path: Path) -> None:
     verdict = {(r["condition"], r["reward"], r["start"]): r["solved"] for r in rows if not r["absorbing"]}
     assert verdict[("mistake-0", "baseline", "reuse")] and not verdict[("mistake-0", "baseline", "scratch")]
     assert all(0.0 <= s["share"] <= 1.0 and s["sessions"] == 1 for s in summary["shares"])
+    assert on_disk["config"]["variants"] == {"soap-paper": {"learner": "soap", "options": {
+        "update": "paper", "green_light": False}}}
     assert plot(summary, tmp_path / "fig.png").stat().st_size > 0
     again = run_study(cfg, tmp_path, LocalExecutor(1))
     assert again["rows"] == rows
+
+
+def test_the_default_rows_are_five_learners_with_soap_and_bt_in_both_settings() -> None:
+    from soaprl.objectives.learners import RECOMMENDED_SOAP, learner_names
+
+    rows = StudyConfig(task="cartpole").learner_list
+    assert {resolve_reward(r)[0] for r in rows} == set(learner_names())
+    assert resolve_reward("soap-robust")[1] == RECOMMENDED_SOAP
+    assert resolve_reward("soap-paper")[1]["update"] == "paper"
+    assert resolve_reward("bt-green", {"l2": 0.5}) == ("bt", {"green_light": True, "l2": 0.5})
+    assert resolve_reward("reirl") == ("reirl", {})
 
 
 def test_settings_are_checked_and_forwarded() -> None:

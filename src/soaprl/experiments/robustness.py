@@ -17,6 +17,11 @@ store (so an interrupted study resumes, and finished jobs are never recomputed):
 3. ``train`` (the core RL job; the cart-pole's go through its lane-batched path);
 4. :func:`run_verdict`: the final policies of one stage rolled out and judged.
 
+Reward rows: a row is a registered learner (its default options) or one of :data:`VARIANTS`,
+a learner with fixed options, so SOAP's paper update and the recommended robust setting
+(bounded step + green light) are separate rows, and Bradley-Terry with and without the green
+light; the default rows are :data:`DEFAULT_REWARDS`.
+
 Absorbing end: the setting is forwarded to a learner as its ``absorbing`` option when the
 learner's config has that field; a learner without it has no absorbing variant, and its
 absorbing cells are recorded as unsupported (no numbers are made up for them).
@@ -41,14 +46,31 @@ from soaprl.experiments.runner import JobRunner, Progress
 from soaprl.store.results import ResultsStore, job_key
 from soaprl.teachers.base import BPREF_PRESETS, PRESETS
 
-#: Study file format (the JSON :func:`run_study` writes).
-FORMAT = 1
+#: Study file format (the JSON :func:`run_study` writes). 2: reward rows may be variants
+#: (:data:`VARIANTS`), recorded with their learner and options in ``config["variants"]``.
+FORMAT = 2
 #: The teacher conditions: the plain mistake rates, then B-Pref's presets.
 CONDITIONS = ("mistake-0", "mistake-5", "mistake-10", "mistake-20", *BPREF_PRESETS)
 #: RL starts: from zero weights, and from the taught policy (the reuse protocol).
 STARTS = ("scratch", "reuse")
 #: The env's own reward, run beside the learned ones as the reference row.
 BASELINE = "baseline"
+#: Reward rows that are one learner with fixed options: row name -> (learner, options).
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "soap-paper": ("soap", {"update": "paper", "green_light": False}),
+    "soap-robust": ("soap", {"update": "bounded", "green_light": True}),  # RECOMMENDED_SOAP
+    "bt-plain": ("bt", {"green_light": False}),
+    "bt-green": ("bt", {"green_light": True}),
+}
+#: The rows studied by default: all five learners, SOAP and Bradley-Terry in both settings.
+DEFAULT_REWARDS = ("soap-paper", "soap-robust", "reirl", "reirlp", "perceptron", "bt-plain", "bt-green")
+
+
+def resolve_reward(name: str, options: Mapping[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    """(learner, options) of a reward row: a variant's, else the registered learner's defaults;
+    ``options`` (the study's per-row options) override."""
+    learner, base = VARIANTS.get(name, (name, {}))
+    return learner, {**base, **dict(options or {})}
 
 
 @dataclass(frozen=True)
@@ -65,7 +87,7 @@ class StudyConfig:
     seeds: int = 20
     """Teacher seeds 0 .. seeds - 1 per condition."""
     learners: tuple[str, ...] | None = None
-    """Learner names (None: every registered learner)."""
+    """Reward rows: learner names or :data:`VARIANTS` names (None: :data:`DEFAULT_REWARDS`)."""
     absorbing: tuple[bool, ...] = (False, True)
     """The absorbing-end settings to learn with."""
     starts: tuple[str, ...] = STARTS
@@ -81,7 +103,7 @@ class StudyConfig:
     rl_seed: int = 0
     """Root seed of the RL runs; run index = the teacher seed."""
     learner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    """Options per learner (their config fields)."""
+    """Options per reward row (the learner's config fields; over a variant's own)."""
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.conditions if c not in PRESETS]
@@ -96,11 +118,11 @@ class StudyConfig:
 
     @property
     def learner_list(self) -> tuple[str, ...]:
-        """The learners studied."""
+        """The reward rows studied (learner or variant names)."""
         from soaprl.objectives.learners import learner_names
 
-        names = learner_names() if self.learners is None else self.learners
-        known = set(learner_names())
+        names = DEFAULT_REWARDS if self.learners is None else self.learners
+        known = set(learner_names()) | set(VARIANTS)
         bad = [n for n in names if n not in known]
         if bad:
             raise SoaprlError(f"unknown learner(s) {', '.join(bad)}; choose from {', '.join(sorted(known))}")
@@ -110,6 +132,8 @@ class StudyConfig:
         """JSON-ready."""
         d = dataclasses.asdict(self)
         d["learners"] = list(self.learner_list)
+        d["variants"] = {n: {"learner": VARIANTS[n][0], "options": VARIANTS[n][1]}
+                         for n in d["learners"] if n in VARIANTS}
         d["teaching_runs"] = [dict(r) for r in self.teaching_runs]
         return d
 
@@ -231,16 +255,17 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
         learn: dict[tuple[str, int, str, bool], dict[str, Any]] = {}
         unsupported: set[tuple[str, bool]] = set()
         for (c, s), job in stages.items():
-            for learner in cfg.learner_list:
+            for row in cfg.learner_list:
+                learner, options = resolve_reward(row, cfg.learner_options.get(row))
                 for a in cfg.absorbing:
-                    opts = learner_setting(learner, a, cfg.learner_options.get(learner))
+                    opts = learner_setting(learner, a, options)
                     if opts is None:
-                        unsupported.add((learner, a))
+                        unsupported.add((row, a))
                         continue
                     payload = {"kind": "soaprl.experiments.robustness:run_learn", "task": cfg.task,
                                "task_hash": task.source_hash, "teaching": job["key"],
                                "runs": len(cfg.teaching_runs), "learner": learner, "options": opts}
-                    learn[(c, s, learner, a)] = _job(payload, {"teaching": job["files"]["out"]})
+                    learn[(c, s, row, a)] = _job(payload, {"teaching": job["files"]["out"]})
         runner.run(list({j["key"]: j for j in learn.values()}.values()), "rewards")
         say(f"rewards: {len(learn)} ({time.time() - t0:.0f} s)")
         # 3. RL
