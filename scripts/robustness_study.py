@@ -8,7 +8,8 @@ registered learner with and without the absorbing end (where the learner has the
 plus the env's own reward; RL from scratch and from the taught policy; the final mean policy
 judged by the task's success test. Writes ``OUT/TASK/results.db`` (every job; a re-run resumes),
 ``OUT/TASK/robustness.json`` (config, seeds, versions, every row, the shares) and
-``OUT/TASK/robustness.png`` (one figure per task). See docs/robustness.md.
+``OUT/TASK/robustness.png`` (one figure per task) and ``OUT/TASK/robustness.md`` (the shares as a
+table). See docs/robustness.md.
 
 The cart-pole is taught as in the paper (two chained runs, 40 + 60 episodes at most) and
 judged on its ``nominal`` scenario (the second run's start); the examples with 100 episodes at
@@ -49,7 +50,7 @@ def teaching_runs(task: str) -> tuple[dict, ...]:
 
 def main() -> None:
     """Run the study per task; print the shares and where the files are."""
-    from soaprl.experiments.robustness import CONDITIONS, StudyConfig, plot, run_study
+    from soaprl.experiments.robustness import CONDITIONS, StudyConfig, plot, run_study, table
 
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -83,6 +84,7 @@ def main() -> None:
             t0 = time.time()
             summary = run_study(cfg, out, executor, log=lambda m, n=name: print(f"  {n}: {m}", flush=True))
             figure = plot(summary, out / "robustness.png")
+            (out / "robustness.md").write_text(table(summary))
             print(f"{name}: {len(summary['rows'])} RL results in {time.time() - t0:.0f} s -> {figure}")
             if summary["unsupported"]:
                 print(f"  no absorbing variant (learner, absorbing): {summary['unsupported']}")

@@ -17,6 +17,7 @@ from soaprl.experiments.robustness import (
     plot,
     resolve_reward,
     run_study,
+    table,
 )
 
 PENDULUM = str(Path(__file__).resolve().parents[2] / "examples" / "pendulum" / "pendulum.toml")
@@ -47,6 +48,9 @@ def test_a_tiny_study_runs_every_stage_and_resumes(tmp_path: Path) -> None:
     assert on_disk["config"]["variants"] == {"soap-paper": {"learner": "soap", "options": {
         "update": "paper", "green_light": False}}}
     assert plot(summary, tmp_path / "fig.png").stat().st_size > 0
+    lines = table(summary).splitlines()
+    assert lines[0].startswith("| reward | absorbing | scratch mistake-0") and len(lines) == 2 + 1 + 2 * 2
+    assert lines[2].startswith("| baseline | - |") and lines[2].endswith(" |")
     again = run_study(cfg, tmp_path, LocalExecutor(1))
     assert again["rows"] == rows
 

@@ -369,3 +369,27 @@ def plot(summary: Mapping[str, Any], path: Path) -> Path:
     fig.savefig(path, dpi=80)
     plt.close(fig)
     return path
+
+
+def table(summary: Mapping[str, Any]) -> str:
+    """The shares as a Markdown table: a row per reward x absorbing setting, a column per
+    start x condition ("solved/sessions"), and each row's total over the conditions."""
+    cfg = summary["config"]
+    conditions = list(cfg["conditions"])
+    rewards = ([BASELINE] if cfg["baseline"] else []) + list(cfg["learners"])
+    counts = {(r["reward"], r["absorbing"], r["start"], r["condition"]): (r["solved"], r["sessions"])
+              for r in summary["shares"]}
+    head = ["reward", "absorbing"]
+    for start in cfg["starts"]:
+        head += [f"{start} {c}" for c in conditions] + [f"{start} all"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rw in rewards:
+        for a in ([False] if rw == BASELINE else cfg["absorbing"]):
+            cells = [rw, "-" if rw == BASELINE else ("on" if a else "off")]
+            for start in cfg["starts"]:
+                got = [counts.get((rw, a, start, c)) for c in conditions]
+                cells += ["" if g is None else f"{g[0]}/{g[1]}" for g in got]
+                done = [g for g in got if g is not None]
+                cells.append(f"**{sum(g[0] for g in done)}/{sum(g[1] for g in done)}**" if done else "")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
