@@ -41,6 +41,7 @@ exclude_docs: |
   results/*/teaching/
   results/reirl-eps/
   results/plateau/
+  results/robustness/*.md
 
 validation:
   omitted_files: warn
