@@ -8,14 +8,16 @@ registered learner with and without the absorbing end (where the learner has the
 plus the env's own reward; RL from scratch and from the taught policy; the final mean policy
 judged by the task's success test. Writes ``OUT/TASK/results.db`` (every job; a re-run resumes),
 ``OUT/TASK/robustness.json`` (config, seeds, versions, every row, the shares) and
-``OUT/TASK/robustness.png`` (one figure per task). See docs/robustness.md.
+``OUT/TASK/robustness.png`` (one figure per task) and ``OUT/TASK/robustness.md`` (the shares as a
+table). See docs/robustness.md.
 
 The cart-pole is taught as in the paper (two chained runs, 40 + 60 episodes at most) and
 judged on its ``nominal`` scenario (the second run's start); the examples with 100 episodes at
 most, judged on their teaching env. At the end each task prints the CPU seconds of each stage
 and a linear projection to ``--project-seeds`` seeds x ``--project-episodes`` episodes on
 ``--workers`` processes (RL scaled by seeds x episodes, teaching and rewards by seeds, rewards
-also by the learners x absorbing settings that had no variant here but will after the merge).
+also by ``--project-learners`` reward rows). The conditions are not scaled: run the ones to
+project.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def teaching_runs(task: str) -> tuple[dict, ...]:
 
 def main() -> None:
     """Run the study per task; print the shares and where the files are."""
-    from soaprl.experiments.robustness import CONDITIONS, StudyConfig, plot, run_study
+    from soaprl.experiments.robustness import CONDITIONS, StudyConfig, plot, run_study, table
 
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -56,13 +58,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--conditions", default=",".join(CONDITIONS))
-    parser.add_argument("--learners", default=None, help="comma-separated (default: every registered one)")
+    parser.add_argument("--learners", default=None,
+                        help="comma-separated learner or variant names (default: DEFAULT_REWARDS)")
     parser.add_argument("--starts", default="scratch,reuse")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "robustness")
     parser.add_argument("--project-seeds", type=int, default=20)
     parser.add_argument("--project-episodes", type=int, default=1000)
-    parser.add_argument("--project-learners", type=int, default=5, help="learners after the merge (with bt)")
+    parser.add_argument("--project-learners", type=int, default=None,
+                        help="reward rows of the projected study (default: as run)")
     args = parser.parse_args()
     from soaprl.executors import LocalExecutor
 
@@ -80,6 +84,7 @@ def main() -> None:
             t0 = time.time()
             summary = run_study(cfg, out, executor, log=lambda m, n=name: print(f"  {n}: {m}", flush=True))
             figure = plot(summary, out / "robustness.png")
+            (out / "robustness.md").write_text(table(summary))
             print(f"{name}: {len(summary['rows'])} RL results in {time.time() - t0:.0f} s -> {figure}")
             if summary["unsupported"]:
                 print(f"  no absorbing variant (learner, absorbing): {summary['unsupported']}")
@@ -92,13 +97,14 @@ def main() -> None:
             seeds = args.project_seeds / args.seeds
             learners = len(cfg.learner_list)
             have = learners * len(cfg.absorbing) - len(summary["unsupported"])
-            want = args.project_learners * len(cfg.absorbing)
+            want = (args.project_learners or learners) * len(cfg.absorbing)
             cells = (want + cfg.baseline) / (have + cfg.baseline)
             projected = (js["teaching"] * seeds + js["rewards"] * seeds * want / max(have, 1)
                          + js["rl"] * seeds * cells * args.project_episodes / args.episodes
                          + js["verdicts"] * seeds * cells) / args.workers
             print(f"  projected: {args.project_seeds} seeds x {args.project_episodes} episodes, "
-                  f"{args.project_learners} learners x absorbing on/off: {projected / 3600:.1f} h on "
+                  f"{args.project_learners or learners} reward rows x absorbing on/off: "
+                  f"{projected / 3600:.1f} h on "
                   f"{args.workers} workers (linear in the job seconds measured here, under this run's "
                   "load; episode lengths change as runs learn)")
     finally:
