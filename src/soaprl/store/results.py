@@ -96,7 +96,7 @@ def _inspect_existing(path: Path) -> None:
         if "meta" in tables:
             row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
             kind = None if row is None else row[0]
-    except sqlite3.Error as exc:
+    except (sqlite3.Error, UnicodeDecodeError) as exc:  # a flipped byte in text
         raise SoaprlError(f"{path} is not a readable soaprl results file ({exc})") from None
     finally:
         conn.close()
@@ -376,7 +376,7 @@ def summarize_results(path: str | Path, *, verify: bool = False) -> dict[str, An
             problems = [r[0] for r in conn.execute("PRAGMA integrity_check").fetchall()]
             if problems != ["ok"]:
                 raise SoaprlError(f"{path}: SQLite integrity check failed ({' '.join(problems[0].split())})")
-    except sqlite3.Error as exc:
+    except (sqlite3.Error, UnicodeDecodeError) as exc:  # a flipped byte in text
         raise SoaprlError(f"{path}: unreadable results file ({exc})") from None
     finally:
         conn.close()
