@@ -4,11 +4,12 @@ For each example task file (Pendulum-v1 swing-up from hanging, MountainCarContin
 
 1. the ``noisy`` simulated teacher teaches seeds 0..S-1 (up to ``--max-episodes``); the
    episodes it needs to give the green light are counted;
-2. SOAP (online, from the session), REIRL and REIRLp rewards are learned from each session;
+2. SOAP (online, from the session), REIRL, REIRLp and Bradley-Terry rewards are learned from
+   each session (a task file's defaults: the absorbing end, SOAP's bounded step, the green light);
 3. RL (PoWER with soaprl's default settings; from the taught policy its first episode is the
-   policy itself, unperturbed) runs for R runs x E episodes under SOAP, REIRL, REIRLp and
-   the env's own reward, from scratch and from the taught policy; run i uses teacher seed i's
-   rewards and policy. Reported: the env's return of the mean policy (no exploration) after
+   policy itself, unperturbed) runs for R runs x E episodes under SOAP, REIRL, REIRLp,
+   Bradley-Terry and the env's own reward, from scratch and from the taught policy; run i uses
+   teacher seed i's rewards and policy. Reported: the env's return of the mean policy (no exploration) after
    the last episode, mean +- std over the runs.
 
 Runs go through ``soaprl.rl.training.run_training`` on a process pool
@@ -38,7 +39,7 @@ TASKS = {
     "pendulum": REPO / "examples" / "pendulum" / "pendulum.toml",
     "mountain-car": REPO / "examples" / "mountain_car" / "mountain_car.toml",
 }
-REWARDS = ("soap", "reirl", "reirlp", "env")
+REWARDS = ("soap", "reirl", "reirlp", "bt", "env")
 
 
 def teach_seeds(task_file: Path, seeds: int, max_episodes: int, out: Path) -> list[dict[str, Any]]:
@@ -56,7 +57,7 @@ def teach_seeds(task_file: Path, seeds: int, max_episodes: int, out: Path) -> li
                                    max_episodes=max_episodes), out / f"{task.name}-{seed}.db")
         eps = result.session.episodes
         rewards = {"soap": result.reward.to_dict()}
-        for method in ("reirl", "reirlp"):
+        for method in ("reirl", "reirlp", "bt"):
             rewards[method] = get_learner(method).learn([result.session], spec).to_dict()
         taught.append({
             "seed": seed, "episodes": len(eps), "solved": bool(result.solved),

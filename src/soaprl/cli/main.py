@@ -74,21 +74,27 @@ def _interrupted() -> None:
     print(f"interrupted: {interrupt.note()}", file=sys.stderr)
     code = interrupt.exit_code()
     if _OWN_PROCESS:
-        # CPython remembers a KeyboardInterrupt that ended any exec'd string (a dataclass
-        # being built while Ctrl-C came) and then ends the process by SIGINT (-2) whatever
-        # sys.exit says. The clean-up is done here (atexit: pools, semaphores) and the code
-        # given is the code the process ends with.
-        import atexit
-        import os
-
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
-        atexit._run_exitfuncs()
-        os._exit(code)
+        _exit_now(code)
     sys.exit(code)
+
+
+def _exit_now(code: int) -> None:
+    """Clean up (streams, atexit: pools, semaphores) and end the process with ``code``.
+
+    CPython remembers a KeyboardInterrupt that ended any exec'd string (a dataclass being
+    built while Ctrl-C came) and then ends the process by SIGINT (-2) whatever sys.exit says;
+    only the command's own process (``run``) may end this way.
+    """
+    import atexit
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 def run() -> None:
@@ -149,17 +155,5 @@ def main(argv: list[str] | None = None) -> None:
     interrupt.hold()
     code = rv if isinstance(rv, int) else 0
     if _OWN_PROCESS and interrupt.received():
-        # The command finished although a Ctrl-C came (it came too late to stop it): CPython
-        # may still remember the KeyboardInterrupt and end the process by SIGINT whatever
-        # sys.exit says, so clean up here and exit with the command's own code.
-        import atexit
-        import os
-
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
-        atexit._run_exitfuncs()
-        os._exit(code)
+        _exit_now(code)  # the command finished although a Ctrl-C came too late to stop it
     sys.exit(code)
