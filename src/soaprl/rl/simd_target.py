@@ -11,8 +11,8 @@ native AVX-512 one. So the candidates this CPU can run are measured against each
 
 Each candidate runs in its own subprocess (``NUMBA_CPU_NAME``, ``SOAPRL_SIMD_WIDTH``: numba
 caches per target, and `soaprl.rl.simd` caches other widths in their own directory, so
-no compiled kernel is ever reused for the wrong candidate) on the cart-pole lanes' self-test
-(`soaprl.tasks.cartpole.selftest.measure`): the lanes must agree with the
+no compiled kernel is ever reused for the wrong candidate) on the self-test that the task
+owning the lanes names (`ensure_measured`'s ``selftest``): the lanes must agree with the
 single-episode kernel (steps, failure flags, returns to 1e-9) and be faster than it. The
 fastest agreeing candidate wins; a target other than ``host`` only if it beats the best
 ``host`` candidate by `MARGIN` (the single-episode kernel's reassociated sums may
@@ -101,9 +101,10 @@ def _host() -> tuple[str, set[str]]:
     return llvm.get_host_cpu_name(), features
 
 
-#: The sources whose code the candidates' figures depend on (their hash is part of the key,
-#: so a changed kernel is measured again even before a version bump).
-_KERNEL_SOURCES = ("rl/simd.py", "rl/lane_math.py", "tasks/cartpole/lanes.py", "tasks/cartpole/kernels.py")
+#: The names of the sources the candidates' figures depend on: the core's vector types and lane
+#: math, and every package module of lane or episode kernels, wherever a task keeps them (their
+#: hash is part of the key, so a changed kernel is measured again even before a version bump).
+_KERNEL_NAMES = ("simd.py", "lane_math.py", "lanes.py", "kernels.py")
 
 
 def _kernel_hash() -> str:
@@ -111,9 +112,9 @@ def _kernel_hash() -> str:
 
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for rel in _KERNEL_SOURCES:
+    for path in sorted(p for name in _KERNEL_NAMES for p in root.rglob(name)):
         with contextlib.suppress(OSError):
-            digest.update((root / rel).read_bytes())
+            digest.update(path.relative_to(root).as_posix().encode() + path.read_bytes())
     return digest.hexdigest()[:12]
 
 
@@ -194,7 +195,7 @@ def measure_candidate(cpu_name: str, width: int, selftest: str, timeout: float =
     t_scalar)) in a subprocess built for one candidate; its figures or an error.
 
     The self-test is named, not imported here: the core knows no task; the task whose lanes
-    these are passes its own (the cart-pole's ``soaprl.tasks.cartpole.selftest:measure``)."""
+    these are passes its own."""
     env = {**os.environ, "SOAPRL_SIMD_WIDTH": str(width), "SOAPRL_SIMD_TUNE": "0",
            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     env.pop("NUMBA_CPU_NAME", None)
