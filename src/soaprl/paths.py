@@ -148,6 +148,13 @@ def check_output_folder(folder: Path, what: str) -> None:
     check_folder_writable(folder, what)
 
 
+def new_file_mode() -> int:
+    """0666 less the umask: the mode ``open()`` gives a new file (SQLite's own default)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     """Write ``path`` by ``write(tmp)`` into a temporary file beside it, then rename.
 
@@ -169,9 +176,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     tmp = Path(name)
     try:
         write(tmp)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
+        os.chmod(tmp, new_file_mode())
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError, refuse_newer
+from soaprl.paths import new_file_mode
 from soaprl.store.sqlite import connect_readonly, is_sqlite
 from soaprl.trajectory import Episode, Session
 
@@ -161,7 +162,7 @@ class SessionWriter:
             conn.execute("COMMIT")
             conn.close()
             conn = None
-            os.chmod(tmp, _file_mode())
+            os.chmod(tmp, new_file_mode())
             # A hard link, not a rename: it fails if another writer created the file meanwhile
             # (a rename would replace that one's session).
             try:
@@ -330,11 +331,6 @@ def _lock_writer(path: Path) -> int:
     return fd
 
 
-def _file_mode() -> int:
-    """0666 less the umask: the mode ``open()`` gives a new file (SQLite's own default)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 def _check_file(path: Path) -> None:
