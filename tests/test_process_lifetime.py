@@ -220,14 +220,15 @@ def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
     try:
         time.sleep(delay)  # still importing, or building the task: before the session exists
         os.killpg(proc.pid, signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
         proc.wait()
     if proc.returncode == 0:
         # On a fast machine with numba's cache warm the oracle teaches it in under 1.5 s: a
         # Ctrl-C after the work is done changes nothing (and never kills the clean-up by SIGINT).
-        assert "session:" in out and session.exists() and "Traceback" not in err, out + err
+        # stdout is not captured here: the session itself is the evidence.
+        assert session.exists() and read_session(session).episodes and "Traceback" not in err, err
         return
     assert proc.returncode == 130 and "Traceback" not in err, err
     last = [ln for ln in err.splitlines() if ln.strip()][-1]
