@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.executors import LocalExecutor
 from soaprl.experiments.config import builtin_config
 from soaprl.objectives.reirl import EPS_SCALES, ReirlConfig, ReirlLearner, ReirlpLearner
 from soaprl.objectives.reward import LinearReward
@@ -28,12 +29,17 @@ from soaprl.store.sessions import read_session
 from soaprl.task import get_task
 
 
+def _train(pair: tuple[TrainConfig, int]):  # noqa: ANN202
+    return run_training(*pair)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the table."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--task-config", required=True, help="a built-in study config, e.g. visual-servo-paper")
     ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=None, help="processes (default: the CPUs)")
     args = ap.parse_args(argv)
     try:
         cfg = builtin_config(args.task_config, args.task_config.split("-paper")[0].split("-fig")[0])
@@ -47,30 +53,45 @@ def main(argv: list[str] | None = None) -> int:
     curve = cfg.curves[0]
     window = min(10, max(1, cfg.rl.episodes // 10))
 
-    def train(rewards: list[LinearReward | None], name: str) -> tuple[np.ndarray, np.ndarray]:
-        ex, ev = [], []
+    def configs(rewards: list[LinearReward | None], name: str) -> list[tuple[TrainConfig, int]]:
+        out = []
         for j in range(args.runs):
             r = rewards[j % len(rewards)]
             body = None if r is None else r.to_dict()
-            tc = TrainConfig(task=cfg.task, scenario=curve.scenario, reward=body, reward_name=name,
-                             method=cfg.rl.method, search=dict(cfg.rl.search),
-                             episodes=cfg.rl.episodes, eval_every=cfg.rl.eval_every, seed=cfg.rl.seed,
-                             rollout_options=dict(cfg.rl.rollout_options))
-            out = run_training(tc, j)
-            ex.append(np.mean(out.env_returns[-window:]))
-            ev.append(np.mean(np.asarray(out.eval_env_returns)[-2:]))
-        return np.array(ex), np.array(ev)
+            out.append((TrainConfig(task=cfg.task, scenario=curve.scenario, reward=body, reward_name=name,
+                                    method=cfg.rl.method, search=dict(cfg.rl.search),
+                                    episodes=cfg.rl.episodes, eval_every=cfg.rl.eval_every,
+                                    seed=cfg.rl.seed, rollout_options=dict(cfg.rl.rollout_options)), j))
+        return out
 
-    rows = [("baseline", "-", *train([None], "baseline")), ("soap", "-", *train(soap, "soap"))]
-    print(f"{cfg.task}, scenario {curve.scenario}, {args.runs} runs x {cfg.rl.episodes} episodes; "
-          f"env return over the last {window} executed episodes / the mean policy's last 2 evaluations")
+    # Every reward's runs first, then all of them at once on the local pool (run j of a config
+    # gives the same numbers on any worker).
+    planned = [("baseline", "-", configs([None], "baseline")), ("soap", "-", configs(soap, "soap"))]
     for name, cls in (("reirl", ReirlLearner), ("reirlp", ReirlpLearner)):
         for k in EPS_SCALES:
             learner = cls(replace(ReirlConfig(), eps_scale=k))
             rewards = [learner.learn(s, spec) for s in sessions]
             zero = sum(not np.any(r.w) for r in rewards)
-            rows.append((name, f"{k:g} ({zero} zero)", *train(rewards, name)))
-            print(f"  {name} eps x {k:g}: done", file=sys.stderr, flush=True)
+            planned.append((name, f"{k:g} ({zero} zero)", configs(rewards, name)))
+    jobs = [pair for _, _, pairs in planned for pair in pairs]
+    results: list = [None] * len(jobs)
+    executor = LocalExecutor(args.workers)
+    try:
+        for done, (i, res) in enumerate(executor.run(_train, jobs), 1):
+            results[i] = res
+            if done % 20 == 0 or done == len(jobs):
+                print(f"  RL runs: {done}/{len(jobs)}", file=sys.stderr, flush=True)
+    finally:
+        executor.close()
+    rows, at = [], 0
+    for name, k, pairs in planned:
+        mine = results[at:at + len(pairs)]
+        at += len(pairs)
+        ex = np.array([np.mean(out.env_returns[-window:]) for out in mine])
+        ev = np.array([np.mean(np.asarray(out.eval_env_returns)[-2:]) for out in mine])
+        rows.append((name, k, ex, ev))
+    print(f"{cfg.task}, scenario {curve.scenario}, {args.runs} runs x {cfg.rl.episodes} episodes; "
+          f"env return over the last {window} executed episodes / the mean policy's last 2 evaluations")
     print("| reward | eps scale (seeds with w = 0) | executed | evaluated |")
     print("|---|---|---|---|")
     for name, k, ex, ev in rows:

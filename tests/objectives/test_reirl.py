@@ -235,3 +235,21 @@ def test_one_sample_gives_the_zero_reward_not_a_step_of_one_over_zero() -> None:
                            eps=np.full(6, 1e-3))
     theta, report = solve_dual(problem, ReirlConfig())
     assert np.all(theta == 0.0) and report["reason"].startswith("no contrast")
+
+
+def test_logsumexp_is_scipys_to_the_bit():
+    # REIRL's own logsumexp must give scipy's numbers exactly: the committed studies' rewards
+    # were learned with scipy's, and a last-bit change would move every REIRL curve.
+    from scipy.special import logsumexp as scipy_lse
+
+    from soaprl.objectives.reirl import logsumexp
+
+    rng = np.random.default_rng(0)
+    cases = [np.array([0.0]), np.array([3.0, 3.0]), np.array([-1e300, 0.0]), np.array([700.0, -700.0, 5.0])]
+    for n in (2, 3, 17, 200, 5001):
+        for scale in (1e-3, 1.0, 50.0, 1e4):
+            x = rng.normal(0.0, scale, n)
+            cases.append(x)
+            cases.append(np.round(x))  # ties at the maximum
+    for x in cases:
+        assert logsumexp(x) == float(scipy_lse(x)), x[:5]

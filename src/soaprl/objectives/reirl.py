@@ -83,7 +83,6 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
-from scipy.special import logsumexp
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
@@ -140,6 +139,22 @@ class ReirlConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return asdict(self)
+
+
+def logsumexp(x: np.ndarray) -> float:
+    """ln sum exp(x) of a 1-D float64 array, in scipy.special.logsumexp's arithmetic.
+
+    The same operations in the same order as scipy 1.17's (the maximal terms taken out of the
+    sum, log1p of the rest), so the numbers are the same to the bit; scipy's array-API
+    dispatch cost ~200 us per call, most of REIRL's time on long sessions.
+    """
+    x_max = x.max()
+    at_max = x == x_max
+    m = np.float64(np.count_nonzero(at_max))
+    s = np.exp(np.where(at_max, -np.inf, x) - x_max).sum()
+    if s != 0:
+        s = s / m
+    return float(np.log1p(s) + np.log(m) + x_max)
 
 
 @dataclass(frozen=True)
