@@ -114,3 +114,30 @@ def test_the_absorbing_setting_reaches_a_learner_that_has_it(monkeypatch) -> Non
     assert learner_setting("without", True) is None  # no such setting: no absorbing variant
     assert learner_setting("without", False) == {}
     assert learners.get_learner("with-absorbing", {"absorbing": True}).config.absorbing is True
+
+
+def test_a_compiled_verdict_judges_as_the_env_loop_does(tmp_path: Path) -> None:
+    # The cart-pole's verdicts run on its compiled rollout; the env loop (the path of tasks
+    # without one) must reach the same verdict, length and return on the same policies.
+    import numpy as np
+
+    from soaprl.experiments.robustness import run_verdict
+    from soaprl.task import get_task
+    from soaprl.tasks.cartpole.env import PAPER_INIT_STATES
+    from soaprl.teaching import TeachConfig, teach
+
+    task = get_task("cartpole")
+    n = task.policy_features().n_features
+    rng = np.random.default_rng(3)
+    start = list(PAPER_INIT_STATES[1])
+    taught = teach(TeachConfig(teacher="oracle", seed=0, max_episodes=60, env_options={"init_state": start}),
+                   tmp_path / "s.db")
+    assert taught.solved
+    thetas = [np.zeros(n), rng.normal(0.0, 0.5, n), taught.session.policy_theta.reshape(-1)]
+    payload = {"kind": "soaprl.experiments.robustness:run_verdict", "task": "cartpole", "task_hash": None,
+               "env_options": {"init_state": start},
+               "thetas": [t.tolist() for t in thetas]}
+    by_env = run_verdict({"payload": payload})["verdicts"]
+    compiled = run_verdict({"payload": {**payload, "rollout": "compiled"}})["verdicts"]
+    assert compiled == by_env
+    assert [v["solved"] for v in compiled] == [False, False, True]

@@ -178,21 +178,35 @@ def run_learn(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_verdict(job: dict[str, Any]) -> dict[str, Any]:
-    """Roll each policy out once on the scenario's env; the task's success test on each episode."""
+    """Roll each policy out once on the scenario's env; the task's success test on each episode.
+
+    A task with a compiled rollout (``Task.make_rollout``, what its RL trained and evaluated
+    with) rolls out there, about 100x faster than stepping the env from Python; the episode the
+    success test reads is that rollout's states with the policy's actions in them.
+    """
     from soaprl.policy import LinearPolicy
+    from soaprl.rl.rollout import outcome_episode
     from soaprl.task import get_task
     from soaprl.teaching import run_episode
 
     p = job["payload"]
     task = get_task(p["task"])
-    env = task.make_env(**dict(p["env_options"]))
     spec = task.policy_features()
+    compiled = task.make_rollout is not None and p.get("rollout") == "compiled"
+    if compiled:
+        rollout = task.make_rollout(dict(p["env_options"]), reward=None, max_steps=task.max_steps)
+    else:
+        env = task.make_env(**dict(p["env_options"]))
     out = []
     for theta in p["thetas"]:
         policy = LinearPolicy(spec, np.asarray(theta, dtype=np.float64).reshape(-1, spec.n_features))
-        ep = run_episode(env, policy, None, None, 0)
+        if compiled:
+            ep = outcome_episode(rollout.run(policy.theta.reshape(-1), record=True), policy)
+        else:
+            ep = run_episode(env, policy, None, None, 0)
         out.append({"solved": bool(task.solved(ep)), "length": ep.length, "env_return": ep.baseline_return})
-    env.close()
+    if not compiled:
+        env.close()
     return {"verdicts": out}
 
 
@@ -299,6 +313,8 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
             payload = {"kind": "soaprl.experiments.robustness:run_verdict", "task": cfg.task,
                        "task_hash": task.source_hash, "env_options": dict(scenario.env_options),
                        "thetas": thetas}
+            if task.make_rollout is not None:
+                payload["rollout"] = "compiled"  # in the key: verdicts of the env loop stay apart
             verdict_jobs[k] = _job(payload)
         runner.run(list({j["key"]: j for j in verdict_jobs.values()}.values()), "verdicts")
         # CPU seconds of each stage's jobs (the wall-time estimate of a larger study scales these).

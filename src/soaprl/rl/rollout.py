@@ -13,6 +13,8 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
+from soaprl.policy import LinearPolicy
+from soaprl.trajectory import Episode
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,21 @@ class Rollout(Protocol):
 
     def run(self, theta: np.ndarray, *, record: bool = False) -> EpisodeOutcome:
         """One episode of the policy ``theta`` from the rollout's start state."""
+
+
+def outcome_episode(outcome: EpisodeOutcome, policy: LinearPolicy) -> Episode:
+    """A recorded rollout as the `Episode` a task's success test reads.
+
+    Its states, the actions ``policy`` takes in them, no corrections, the env's return and
+    whether it ended by failure. ``outcome`` must have been run with ``record=True``.
+    """
+    if outcome.states is None:
+        raise SoaprlError("the rollout was not recorded (run it with record=True)")
+    states = np.asarray(outcome.states, dtype=np.float64)
+    actions = np.clip(policy.spec.batch(states) @ policy.theta.T, policy.low, policy.high)
+    return Episode(index=0, states=states, actions=actions,
+                   corrections=np.zeros(actions.shape, dtype=np.int8),
+                   baseline_return=outcome.measure, terminated=outcome.terminated)
 
 
 def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
