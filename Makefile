@@ -53,7 +53,7 @@ rerun: setup
 	  --config src/soaprl/tasks/cartpole/configs/reirl/cartpole-fig2-reirl-fixed.toml
 	$(PY) -m soaprl reproduce visual-servo --out $(RERUN)/visual-servo
 	$(PY) scripts/reirl_eps_sweep.py $(TEACH_DIRS) > $(RERUN)/reirl-eps-cartpole.md
-	$(PY) scripts/reirl_eps_sweep.py $(TEACH_DIRS) --absorbing 5000 \
+	$(PY) scripts/reirl_eps_sweep.py $(TEACH_DIRS) --absorbing \
 	  > $(RERUN)/reirl-eps-cartpole-absorbing.md
 	$(PY) scripts/reirl_eps_sweep.py $(RERUN)/visual-servo/teaching/* > $(RERUN)/reirl-eps-visual-servo.md
 	$(PY) scripts/reirl_transfer.py $(RERUN)/visual-servo/teaching/* --task-config visual-servo-paper \

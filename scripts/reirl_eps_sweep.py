@@ -1,6 +1,6 @@
 """REIRL / REIRLp on a study's taught sessions: the eps sweep, the fixed budget, the absorbing end.
 
-    python scripts/reirl_eps_sweep.py TEACHING_DIR [TEACHING_DIR ...] [--absorbing H] [--json OUT]
+    python scripts/reirl_eps_sweep.py TEACHING_DIR [TEACHING_DIR ...] [--absorbing] [--json OUT]
 
 Each TEACHING_DIR is one teacher seed's teaching folder of a reproduction (``OUT/teaching/
 <task>-<teacher>-seed<s>-<key>``, holding run1.db, run2.db). For every eps scale of
@@ -10,11 +10,10 @@ of REIRL and REIRLp, |theta|, the effective sample size at the end, the cosine b
 and REIRLp's weights, and the leave-one-session-out held-out log-likelihood of the left-out
 expert (teaching data only); then the scale that criterion picks for REIRL and for REIRLp.
 
-``--absorbing H`` pads every episode's feature counts to the horizon H with one extra feature,
-the padded count (H - T) / T_ref (an absorbing state after the end, Kostrikov et al. 2019), so
-the short samples and the long expert carry the same total mass. This is a local stand-in for
-the absorbing-end feature of the objectives (issue 17): :func:`absorbing_problem` is the one
-place to swap for it. The best eps on transfer needs RL runs: the study configs take
+``--absorbing`` turns on the objectives' absorbing end of episode
+(:mod:`soaprl.objectives.absorbing`, Kostrikov et al. 2019): each episode's counts gain the
+padded steps up to the horizon as one more feature, so the short samples and the long expert
+carry the same total mass. The best eps on transfer needs RL runs: the study configs take
 ``[teaching.learners] reirl = { eps_scale = ... }`` (one value for all seeds).
 """
 
@@ -30,15 +29,14 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.objectives.absorbing import resolve_horizon
 from soaprl.objectives.reirl import (
     EPS_SCALES,
     ReirlConfig,
     ReirlLearner,
     ReirlpLearner,
-    ReirlProblem,
     build_problem,
     effective_sample_size,
-    eps_horizon_and_experts,
     heldout_log_likelihood,
     primal_feasibility,
     solve_dual,
@@ -48,37 +46,18 @@ from soaprl.task import get_task
 from soaprl.trajectory import Session
 
 
-def absorbing_problem(problem: ReirlProblem, sessions: list[Session], t_ref: int,
-                      horizon: int, config: ReirlConfig) -> ReirlProblem:
-    """The problem with one more feature: each episode's padded count (horizon - T) / T_ref.
-
-    The samples are every episode but each session's last, the experts the last ones, in the
-    order :func:`soaprl.objectives.reirl.build_problem` stacks them; eps of the new feature is
-    the same Hoeffding bound for a per-step feature in [0, 1], with the same scale.
-    """
-    pad = [[(horizon - ep.length) / t_ref for ep in s.episodes] for s in sessions]
-    samples_pad = np.concatenate([np.asarray(p[:-1]) for p in pad])
-    expert_pad = float(np.mean([p[-1] for p in pad]))
-    h, n = eps_horizon_and_experts(sessions)
-    eps_pad = config.eps_scale * h * float(np.sqrt(-np.log(1.0 - config.delta) / (2.0 * n))) / t_ref
-    return ReirlProblem(np.column_stack([problem.samples, samples_pad]), problem.log_q,
-                        np.append(problem.f_hat, expert_pad), np.append(problem.eps, eps_pad))
-
-
 def _cos(a: np.ndarray, b: np.ndarray) -> float | None:
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
     return float(a @ b / (na * nb)) if na > 0 and nb > 0 else None
 
 
-def one_seed(sessions: list[Session], spec: Any, config: ReirlConfig,
-             absorbing: int | None) -> dict[str, Any]:
+def one_seed(sessions: list[Session], spec: Any, config: ReirlConfig) -> dict[str, Any]:
     """REIRL and REIRLp of one teacher seed under ``config``: weights' stats, ESS, cosine."""
     out: dict[str, Any] = {}
     thetas = {}
+    absorbing = resolve_horizon(sessions, spec, config.absorbing) is not None
     for name, prefs in (("reirl", False), ("reirlp", True)):
-        problem, t_ref = build_problem(sessions, spec, config, prefs)
-        if absorbing:
-            problem = absorbing_problem(problem, sessions, t_ref, absorbing, config)
+        problem, _ = build_problem(sessions, spec, config, prefs)
         theta, report = solve_dual(problem, config)
         thetas[name] = theta
         _, _, p = problem.smooth(theta)
@@ -102,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     """Print the sweep (and write it as JSON with --json)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path)
-    ap.add_argument("--absorbing", type=int, default=None, metavar="H")
+    ap.add_argument("--absorbing", action="store_true",
+                    help="the absorbing end of episode on, whatever the sessions recorded")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--no-heldout", action="store_true", help="skip the leave-one-session-out scores")
     args = ap.parse_args(argv)
@@ -117,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     spec = get_task(seeds[0][0].task).reward_features()
-    base = ReirlConfig()
+    base = ReirlConfig(absorbing=True) if args.absorbing else ReirlConfig()
     variants = [(f"eps x {k:g}", replace(base, eps_scale=k)) for k in EPS_SCALES]
     variants.append(("fixed budget (100 x 0.01), eps x 1", replace(base, solver="fixed")))
     rows: dict[str, Any] = {}
@@ -127,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, cfg in variants:
         per = []
         for i, sessions in enumerate(seeds):
-            r = one_seed(sessions, spec, cfg, args.absorbing)
+            r = one_seed(sessions, spec, cfg)
             if not args.no_heldout and not args.absorbing and len(sessions) >= 2:
                 r["heldout"] = {"reirl": heldout_log_likelihood(sessions, spec, ReirlLearner(cfg)),
                                 "reirlp": heldout_log_likelihood(sessions, spec, ReirlpLearner(cfg))}
