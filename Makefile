@@ -39,12 +39,15 @@ lint: setup
 docs: setup
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict -d site
 
-# Issue 18's full re-runs on the current engine, and everything the docs quote from them, into
-# runs/rerun (about 20-40 min on 2 idle cores): both studies, the fixed-budget REIRL variant, the
-# REIRL eps sweeps and transfer, the plateau counts, and the claims of 0.1.0, 0.2.0 and now.
+# The whole set of cart-pole and visual-servo studies on the current engine, and everything the
+# docs quote from them, into runs/rerun (about 14 min on 2 idle cores, README "Budget"): both
+# paper studies with soaprl's variant curves, the fixed-budget REIRL variant, the REIRL eps
+# sweeps and transfer, the plateau counts, the claims of 0.1.0, 0.2.0 and now, and the
+# cart-pole's robustness study (mistake rates, then B-Pref's teachers).
 RERUN := runs/rerun
 # One teaching folder per teacher seed: the figures with soaprl's variant curves and the others
 # teach the very same sessions, in folders of their own.
+BPREF = bpref-oracle,bpref-stochastic,bpref-myopic,bpref-skip,bpref-equal,bpref-mistake
 TEACH_DIRS = $$(ls -d $(RERUN)/cartpole/teaching/cartpole-noisy-seed*-* | awk -F- '!seen[$$(NF-1)]++')
 rerun: setup
 	mkdir -p $(RERUN)
@@ -64,6 +67,12 @@ rerun: setup
 	git show 8a11aa8:docs/results/cartpole/summary.json > $(RERUN)/cartpole-0.2.0.json
 	$(PY) scripts/claims_table.py 0.1.0=$(RERUN)/cartpole-0.1.0.json 0.2.0=$(RERUN)/cartpole-0.2.0.json \
 	  new=$(RERUN)/cartpole/summary.json > $(RERUN)/claims-table-cartpole.md
+	$(PY) scripts/robustness_study.py --tasks cartpole --seeds 5 --episodes 1000 \
+	  --conditions mistake-0,mistake-5,mistake-10,mistake-20 --out $(RERUN)/robustness
+	for f in json md png; do cp $(RERUN)/robustness/cartpole/robustness.$$f $(RERUN)/robustness/cartpole.$$f; done
+	$(PY) scripts/robustness_study.py --tasks cartpole --seeds 5 --episodes 1000 \
+	  --conditions $(BPREF) --out $(RERUN)/robustness
+	for f in json md png; do cp $(RERUN)/robustness/cartpole/robustness.$$f $(RERUN)/robustness/cartpole-bpref.$$f; done
 
 clean:
 	rm -rf .venv runs site dist
