@@ -7,16 +7,14 @@
    ``--fraction`` of each curve's runs; the teaching stage runs whole (it does not scale with
    runs), the RL stage's wall time is scaled by 1 / fraction. Every curve's runs are
    independent, so the RL stage's cost is proportional to its number of runs.
-2. The budget of each study, projected from what the grid measured: its job counts times the
-   measured CPU seconds per run of the same kind of curve (learned reward or baseline; from
-   scratch or from the taught policy), over the grid's measured parallel efficiency. The
-   studies of issues 17 and 18 are being built in parallel, so their job counts are this
-   script's assumptions, printed with the figures and set by options: the absorbing-end
-   variant beside every learned-reward curve (and a second teaching stage), a fifth learner
-   (Bradley-Terry) beside every SOAP curve in both variants, REIRL's epsilon sweep (5 more
-   values beside the derived one, plus the fixed-iteration variant), and the robustness study
-   (teacher variants x teacher seeds x 5 learners x 2 ends x 2 starts; the cart-pole only:
-   the examples run on the generic gymnasium path, see benchmarks/lanes_throughput.py).
+2. The budget of each study at full scale: the grid's two parts as measured (the paper's 48
+   curves, and soaprl's variant curves beside them: Bradley-Terry and the absorbing end, taught
+   from the same sessions), split by their runs' measured job seconds, and the cart-pole's
+   robustness study (teacher conditions x teacher seeds x the study's reward rows x absorbing
+   off/on x 2 starts, as `make rerun` runs it) projected from the measured CPU seconds per
+   learned-reward run. The REIRL eps sweeps, transfer and plateau scripts run no cart-pole RL
+   (about a minute in all; `make rerun` measures everything, README "Budget"); the examples'
+   robustness study runs on the generic gymnasium path (benchmarks/lanes_throughput.py).
 3. Where the RL stage's time goes, measured on one core in this process: the lanes' episode
    kernel split into env physics, grid features, and policy / reward weight products
    (:func:`soaprl.tasks.cartpole.lanes.component_seconds`), the search updates (compiled
@@ -44,9 +42,11 @@ import numpy as np
 
 from soaprl.cli.reproduce import reproduce_configs
 from soaprl.executors import LocalExecutor
+from soaprl.experiments.config import VARIANT_REWARDS
+from soaprl.experiments.robustness import DEFAULT_REWARDS, STARTS
 from soaprl.experiments.sweep import run_sweep
 
-LEARNED = ("soap", "reirl", "reirlp")
+LEARNED = ("soap", "reirl", "reirlp", *VARIANT_REWARDS)  # every curve with a learned reward
 
 
 def _cpu() -> float:
@@ -141,11 +141,10 @@ def main() -> None:
     parser.add_argument("--fraction", type=float, default=1.0)
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None, help="keep the results here")
-    parser.add_argument("--eps-values", type=int, default=6,
-                        help="REIRL epsilon sweep: values (incl. the derived one)")
     parser.add_argument("--robust-teachers", type=int, default=10,
                         help="robustness study: teacher variants (4 mistake rates + 6 B-Pref presets)")
-    parser.add_argument("--robust-seeds", type=int, default=20, help="robustness study: teacher seeds each")
+    parser.add_argument("--robust-seeds", type=int, default=5,
+                        help="robustness study: teacher seeds each (5: the committed study, make rerun)")
     parser.add_argument("--robust-runs", type=int, default=1, help="robustness study: RL runs per session")
     parser.add_argument("--robust-episodes", type=int, default=1000, help="robustness study: RL episodes")
     args = parser.parse_args()
@@ -201,22 +200,19 @@ def main() -> None:
     for j in train:
         per[("learned" if j["reward"] in LEARNED else "baseline", j["reuse"])].append(j)
     cost = {k: to_cpu * sum(j["seconds"] for j in v) / len(v) for k, v in per.items()}
-    by_reward: dict[str, int] = defaultdict(int)
-    for j in train:
-        by_reward[j["reward"]] += 1
-    n_learned = max(1, sum(by_reward[r] for r in LEARNED))
-    soap_share, reirl_share = by_reward["soap"] / n_learned, by_reward["reirl"] / n_learned
-    learned_cpu = sum(cost[k] * len(v) for k, v in per.items() if k[0] == "learned") * scale  # full grid
+    # The paper's curves and soaprl's variants beside them, split by their runs' job seconds.
+    variant_s = sum(j["seconds"] for j in train if j["reward"] in VARIANT_REWARDS)
+    variant_share = variant_s / max(1e-9, sum(j["seconds"] for j in train))
+    n_paper = sum(1 for c in configs for k in c.curves if k.reward not in VARIANT_REWARDS)
+    n_variant = n_curves - n_paper
     study_cpu = {  # (RL CPU s, teaching CPU s) at full scale
-        "paper grid (measured)": (rl_full, teach_cpu),
-        "absorbing-end variant of every learned-reward curve (+ a second teaching stage)":
-            (learned_cpu, teach_cpu),
-        "Bradley-Terry learner beside every SOAP curve, both ends": (2 * soap_share * learned_cpu, 0.0),
-        f"REIRL epsilon sweep ({args.eps_values - 1} more values) + fixed-iteration REIRL":
-            (args.eps_values * reirl_share * learned_cpu, 0.0),
+        f"paper grid: {n_paper} curves (measured)": (rl_full * (1 - variant_share), teach_cpu),
+        f"soaprl's variant curves beside them: {n_variant} (measured, same teaching)":
+            (rl_full * variant_share, 0.0),
     }
     sessions = args.robust_teachers * args.robust_seeds
-    robust_runs = sessions * 5 * 2 * 2 * args.robust_runs
+    # The study's reward rows x absorbing off/on, the baseline row, x its 2 starts.
+    robust_runs = sessions * (len(DEFAULT_REWARDS) * 2 + 1) * len(STARTS) * args.robust_runs
     c_robust = (cost.get(("learned", False), 0.0) + cost.get(("learned", True), 0.0)) / 2
     c_robust *= args.robust_episodes / configs[0].rl.episodes
     teach_per_job = teach_cpu / max(1, len(teach))
