@@ -181,16 +181,24 @@ class Cluster:
                                                env={**self.env, **(env or {})}, cwd=self.tmp,
                                                start_new_session=True))
 
-    def _wait_for_port(self, timeout: float = 60) -> None:
-        """Until the head's GCS accepts connections (cheaper than asking Ray)."""
+    def _wait_for_port(self, timeout: float = 180) -> None:
+        """Until the head's GCS accepts connections (cheaper than asking Ray).
+
+        Generous: the first `ray start` on a fresh machine took over 60 s once, beside the rest
+        of the suite starting up; a head that died says so at once, with its log.
+        """
         deadline = time.time() + timeout
         while time.time() < deadline:
             try:
                 socket.create_connection((self.head_ip, self.port), timeout=1).close()
                 return
             except OSError:
+                if self.procs[0].poll() is not None:
+                    log = (self.tmp / "head.log").read_text(errors="replace")[-2000:]
+                    raise RuntimeError(f"the head exited with {self.procs[0].returncode}:\n{log}") from None
                 time.sleep(0.2)
-        raise RuntimeError(f"the head did not listen on {self.address} in {timeout} s")
+        log = (self.tmp / "head.log").read_text(errors="replace")[-2000:]
+        raise RuntimeError(f"the head did not listen on {self.address} in {timeout} s:\n{log}")
 
     def _wait_for_nodes(self, n: int, timeout: float = 90) -> None:
         probe = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
