@@ -237,13 +237,7 @@ def test_one_sample_gives_the_zero_reward_not_a_step_of_one_over_zero() -> None:
     assert np.all(theta == 0.0) and report["reason"].startswith("no contrast")
 
 
-def test_logsumexp_is_scipys_to_the_bit():
-    # REIRL's own logsumexp must give scipy's numbers exactly: the committed studies' rewards
-    # were learned with scipy's, and a last-bit change would move every REIRL curve.
-    from scipy.special import logsumexp as scipy_lse
-
-    from soaprl.objectives.reirl import logsumexp
-
+def _lse_cases() -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     cases = [np.array([0.0]), np.array([3.0, 3.0]), np.array([-1e300, 0.0]), np.array([700.0, -700.0, 5.0])]
     for n in (2, 3, 17, 200, 5001):
@@ -251,5 +245,29 @@ def test_logsumexp_is_scipys_to_the_bit():
             x = rng.normal(0.0, scale, n)
             cases.append(x)
             cases.append(np.round(x))  # ties at the maximum
-    for x in cases:
+    return cases
+
+
+def test_logsumexp_is_accurate():
+    import math
+
+    from soaprl.objectives.reirl import logsumexp
+
+    for x in _lse_cases():
+        m = float(x.max())
+        want = m + math.log(math.fsum(np.exp(x - m)))  # an exactly rounded sum
+        assert abs(logsumexp(x) - want) <= 4 * np.spacing(max(abs(want), 1.0)), x[:5]
+
+
+def test_logsumexp_is_scipys_to_the_bit():
+    # REIRL's own logsumexp copies scipy 1.17's arithmetic: the committed studies' rewards were
+    # learned with scipy's, and a last-bit change would move every REIRL curve.
+    import scipy
+    from scipy.special import logsumexp as scipy_lse
+
+    from soaprl.objectives.reirl import logsumexp
+
+    if not scipy.__version__.startswith("1.17."):
+        pytest.skip(f"the copy follows scipy 1.17's logsumexp; scipy {scipy.__version__} is installed")
+    for x in _lse_cases():
         assert logsumexp(x) == float(scipy_lse(x)), x[:5]
