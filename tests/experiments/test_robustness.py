@@ -141,3 +141,20 @@ def test_a_compiled_verdict_judges_as_the_env_loop_does(tmp_path: Path) -> None:
     compiled = run_verdict({"payload": {**payload, "rollout": "compiled"}})["verdicts"]
     assert compiled == by_env
     assert [v["solved"] for v in compiled] == [False, False, True]
+
+
+def test_a_compiled_rollout_that_records_other_states_falls_back_to_the_env() -> None:
+    # The arm's compiled rollout records full simulator states, not what its policy reads:
+    # its verdicts step the env instead, with no error.
+    import numpy as np
+
+    from soaprl.experiments.robustness import run_verdict
+    from soaprl.task import get_task
+
+    task = get_task("visual-servo")
+    n = task.policy_features().n_features * task.action_dim
+    scenario = task.scenario(None)
+    payload = {"kind": "soaprl.experiments.robustness:run_verdict", "task": "visual-servo", "task_hash": None,
+               "env_options": dict(scenario.env_options), "thetas": [np.zeros(n).tolist()]}
+    assert (run_verdict({"payload": {**payload, "rollout": "compiled"}})["verdicts"]
+            == run_verdict({"payload": payload})["verdicts"])

@@ -192,22 +192,26 @@ def run_verdict(job: dict[str, Any]) -> dict[str, Any]:
     p = job["payload"]
     task = get_task(p["task"])
     spec = task.policy_features()
-    compiled = task.make_rollout is not None and p.get("rollout") == "compiled"
-    if compiled:
+    policies = [LinearPolicy(spec, np.asarray(t, dtype=np.float64).reshape(-1, spec.n_features))
+                for t in p["thetas"]]
+    episodes = None
+    if task.make_rollout is not None and p.get("rollout") == "compiled" and policies:
         rollout = task.make_rollout(dict(p["env_options"]), reward=None, max_steps=task.max_steps)
-    else:
+        # Only a rollout that takes the policy's own weights and records the states its
+        # features read (the cart-pole's) gives the episode the success test would see; others
+        # (the arm's records full simulator states) step the env.
+        if rollout.n_params == policies[0].theta.size:
+            outcomes = [rollout.run(pol.theta.reshape(-1), record=True) for pol in policies]
+            if all(o.states is not None and o.states.shape[1:] == (spec.state_size,) for o in outcomes):
+                episodes = [outcome_episode(o, pol) for o, pol in zip(outcomes, policies, strict=True)]
+    if episodes is None:
         env = task.make_env(**dict(p["env_options"]))
-    out = []
-    for theta in p["thetas"]:
-        policy = LinearPolicy(spec, np.asarray(theta, dtype=np.float64).reshape(-1, spec.n_features))
-        if compiled:
-            ep = outcome_episode(rollout.run(policy.theta.reshape(-1), record=True), policy)
-        else:
-            ep = run_episode(env, policy, None, None, 0)
-        out.append({"solved": bool(task.solved(ep)), "length": ep.length, "env_return": ep.baseline_return})
-    if not compiled:
-        env.close()
-    return {"verdicts": out}
+        try:
+            episodes = [run_episode(env, pol, None, None, 0) for pol in policies]
+        finally:
+            env.close()
+    return {"verdicts": [{"solved": bool(task.solved(ep)), "length": ep.length,
+                          "env_return": ep.baseline_return} for ep in episodes]}
 
 
 def _job(payload: dict[str, Any], files: dict[str, Any] | None = None) -> dict[str, Any]:
