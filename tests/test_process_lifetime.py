@@ -51,6 +51,30 @@ def _alive(pids: set[int]) -> set[int]:
     return {pid for pid in pids if (st := _stat(pid)) is not None and st[0] != "Z"}
 
 
+def _wait_gone(pids: set[int], timeout: float = 5.0) -> None:
+    """Until none of ``pids`` is alive or ``timeout`` s passed (the caller asserts which)."""
+    deadline = time.time() + timeout
+    while _alive(pids) and time.time() < deadline:
+        time.sleep(0.1)
+
+
+def _teach_then_signal(session: Path, cwd: Path, episodes: int, send) -> tuple[subprocess.Popen, str]:  # noqa: ANN001
+    """Teach the cart-pole until ``episodes`` episode lines, then ``send(proc)``; (proc, stderr)."""
+    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60",
+                   "--session", str(session)], cwd)
+    try:
+        seen = 0
+        deadline = time.time() + 120
+        while seen < episodes and time.time() < deadline:
+            seen += proc.stderr.readline().startswith("episode")
+        send(proc)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    return proc, err
+
+
 def _default_sigint() -> None:
     # A shell starts background jobs with SIGINT ignored, and an ignored signal stays ignored
     # across exec: give the command the default a terminal user's process has.
@@ -108,9 +132,7 @@ def test_sigkill_of_train_leaves_no_worker_alive(tmp_path):
         assert any(b"resource_tracker" in _cmdline(pid) for pid in kids)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
-        deadline = time.time() + 5.0
-        while _alive(kids) and time.time() < deadline:
-            time.sleep(0.1)
+        _wait_gone(kids)
         assert not _alive(kids), [_cmdline(pid) for pid in _alive(kids)]
     finally:
         proc.kill()
@@ -131,9 +153,7 @@ def test_ctrl_c_of_train_says_what_is_kept_and_exits_130(tmp_path):
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
         assert lines[-1].startswith("interrupted: ") and "runs finished now are kept in" in lines[-1], err
         assert sum(ln.startswith("interrupted") for ln in lines) == 1
-        deadline = time.time() + 5.0
-        while _alive(kids) and time.time() < deadline:
-            time.sleep(0.1)
+        _wait_gone(kids)
         assert not _alive(kids)
     finally:
         proc.kill()
@@ -143,18 +163,7 @@ def test_ctrl_c_of_train_says_what_is_kept_and_exits_130(tmp_path):
 
 def test_ctrl_c_of_teach_names_the_episodes_kept_and_how_to_resume(tmp_path):
     session = tmp_path / "s.db"
-    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60",
-                   "--session", str(session)], tmp_path)
-    try:
-        seen = 0
-        deadline = time.time() + 120
-        while seen < 2 and time.time() < deadline:
-            seen += proc.stderr.readline().startswith("episode")
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        proc.kill()
-        proc.wait()
+    proc, err = _teach_then_signal(session, tmp_path, 2, lambda p: os.killpg(p.pid, signal.SIGINT))
     assert proc.returncode == 130, err
     last = [ln for ln in err.splitlines() if ln.strip()][-1]
     kept = len(read_session(session).episodes)
@@ -179,9 +188,7 @@ def test_sigterm_of_train_is_handled_like_ctrl_c(tmp_path):
         assert "Traceback" not in err and "leaked semaphore" not in err, err
         assert lines[-1].startswith("interrupted: ") and "runs finished now are kept in" in lines[-1], err
         assert sum(ln.startswith("interrupted") for ln in lines) == 1
-        deadline = time.time() + 5.0
-        while _alive(kids) and time.time() < deadline:
-            time.sleep(0.1)
+        _wait_gone(kids)
         assert not _alive(kids)
         assert not list(tmp_path.glob("r.db-*")), "a -wal/-shm left beside the results"
     finally:
@@ -192,18 +199,7 @@ def test_sigterm_of_train_is_handled_like_ctrl_c(tmp_path):
 
 def test_sigterm_of_teach_keeps_the_episodes_and_exits_143(tmp_path):
     session = tmp_path / "s.db"
-    proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60",
-                   "--session", str(session)], tmp_path)
-    try:
-        seen = 0
-        deadline = time.time() + 120
-        while seen < 1 and time.time() < deadline:
-            seen += proc.stderr.readline().startswith("episode")
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        proc.kill()
-        proc.wait()
+    proc, err = _teach_then_signal(session, tmp_path, 1, lambda p: p.send_signal(signal.SIGTERM))
     assert proc.returncode == 143, err
     last = [ln for ln in err.splitlines() if ln.strip()][-1]
     kept = len(read_session(session).episodes)
@@ -252,9 +248,7 @@ def test_sigterm_of_reproduce_is_handled_like_ctrl_c(tmp_path):
         assert proc.returncode == 143, err
         assert "Traceback" not in err and "leaked semaphore" not in err, err
         assert lines[-1].startswith("interrupted: ") and "jobs finished now are kept in" in lines[-1], err
-        deadline = time.time() + 5.0
-        while _alive(kids) and time.time() < deadline:
-            time.sleep(0.1)
+        _wait_gone(kids)
         assert not _alive(kids)
         assert not list(out.glob("*-wal")) and not list(out.glob("*-shm"))
     finally:
