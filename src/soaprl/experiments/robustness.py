@@ -200,10 +200,12 @@ def run_verdict(job: dict[str, Any]) -> dict[str, Any]:
         # Only a rollout that takes the policy's own weights and records the states its
         # features read (the cart-pole's) gives the episode the success test would see; others
         # (the arm's records full simulator states) step the env.
-        if rollout.n_params == policies[0].theta.size:
-            outcomes = [rollout.run(pol.theta.reshape(-1), record=True) for pol in policies]
-            if all(o.states is not None and o.states.shape[1:] == (spec.state_size,) for o in outcomes):
-                episodes = [outcome_episode(o, pol) for o, pol in zip(outcomes, policies, strict=True)]
+        first = (rollout.run(policies[0].theta.reshape(-1), record=True)
+                 if rollout.n_params == policies[0].theta.size else None)
+        if first is not None and first.states is not None and first.states.shape[1:] == (spec.state_size,):
+            episodes = [outcome_episode(first, policies[0])]
+            episodes += [outcome_episode(rollout.run(pol.theta.reshape(-1), record=True), pol)
+                         for pol in policies[1:]]
     if episodes is None:
         env = task.make_env(**dict(p["env_options"]))
         try:
