@@ -132,13 +132,11 @@ def _products(TH, W, WS, AB, C, any_linear):  # noqa: ANN001
         if any_linear == 0:
             # Policy only: four rows at a time, so each b_q is loaded once per four rows.
             r0 = p * 16
-            # b_0 is exactly 1 (the rows' first Gaussians are divided out): x * 1.0 == x, so
-            # the q = 0 terms skip their multiply (the products are bound by the multiplies).
-            c_0 = splat(0.0) + load(TH, r0 * L)
-            c_1 = splat(0.0) + load(TH, (r0 + 16) * L)
-            c_2 = splat(0.0) + load(TH, (r0 + 32) * L)
-            c_3 = splat(0.0) + load(TH, (r0 + 48) * L)
-            for q in range(1, 16):
+            c_0 = splat(0.0)
+            c_1 = splat(0.0)
+            c_2 = splat(0.0)
+            c_3 = splat(0.0)
+            for q in range(16):
                 bq = load(AB, (16 + q) * L)
                 c_0 = c_0 + load(TH, (r0 + q) * L) * bq
                 c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
@@ -149,22 +147,19 @@ def _products(TH, W, WS, AB, C, any_linear):  # noqa: ANN001
             continue
         for pair in range(2):
             r0 = (p + 2 * pair) * 16
-            # q = 0 without its multiply by b_0 = 1 (fma(1, w, d) == d + w: one rounding either way).
-            c_0 = splat(0.0) + load(TH, r0 * L)
-            c_1 = splat(0.0) + load(TH, (r0 + 16) * L)
+            c_0 = splat(0.0)
+            c_1 = splat(0.0)
+            d_0 = splat(0.0)
+            d_1 = splat(0.0)
             if any_linear == 2:
-                d_0 = splat(0.0) + WS[r0]
-                d_1 = splat(0.0) + WS[r0 + 16]
-                for q in range(1, 16):
+                for q in range(16):
                     bq = load(AB, (16 + q) * L)
                     c_0 = c_0 + load(TH, (r0 + q) * L) * bq
                     c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
                     d_0 = fma(bq, WS[r0 + q], d_0)
                     d_1 = fma(bq, WS[r0 + 16 + q], d_1)
             else:
-                d_0 = splat(0.0) + load(W, r0 * L)
-                d_1 = splat(0.0) + load(W, (r0 + 16) * L)
-                for q in range(1, 16):
+                for q in range(16):
                     bq = load(AB, (16 + q) * L)
                     c_0 = c_0 + load(TH, (r0 + q) * L) * bq
                     c_1 = c_1 + load(TH, (r0 + 16 + q) * L) * bq
