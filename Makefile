@@ -49,6 +49,11 @@ RERUN := runs/rerun
 # teach the very same sessions, in folders of their own.
 BPREF = bpref-oracle,bpref-stochastic,bpref-myopic,bpref-skip,bpref-equal,bpref-mistake
 TEACH_DIRS = $$(ls -d $(RERUN)/cartpole/teaching/cartpole-noisy-seed*-* | awk -F- '!seen[$$(NF-1)]++')
+# The teacher-as-the-unit study (issue 26): 20 teachers, REIRL on the Boularias construction
+# beside the paper's; its per-run data and recomputed tables go to cartpole-teachers-data
+# (committed as docs/results/cartpole-teachers).
+TEACHER_CONFIGS = $(sort $(wildcard src/soaprl/tasks/cartpole/configs/teachers/*.toml)) \
+  src/soaprl/tasks/cartpole/configs/teachers/steady/cartpole-teachers-fig4b-steady.toml
 rerun: setup
 	mkdir -p $(RERUN)
 	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole
@@ -69,10 +74,15 @@ rerun: setup
 	  new=$(RERUN)/cartpole/summary.json > $(RERUN)/claims-table-cartpole.md
 	$(PY) scripts/robustness_study.py --tasks cartpole --seeds 5 --episodes 1000 \
 	  --conditions mistake-0,mistake-5,mistake-10,mistake-20 --out $(RERUN)/robustness
-	for f in json md png; do cp $(RERUN)/robustness/cartpole/robustness.$$f $(RERUN)/robustness/cartpole.$$f; done
+	for f in .json .md .png -rows.csv.gz -curves.npz; do \
+	  cp $(RERUN)/robustness/cartpole/robustness$$f $(RERUN)/robustness/cartpole$$f; done
 	$(PY) scripts/robustness_study.py --tasks cartpole --seeds 5 --episodes 1000 \
 	  --conditions $(BPREF) --out $(RERUN)/robustness
-	for f in json md png; do cp $(RERUN)/robustness/cartpole/robustness.$$f $(RERUN)/robustness/cartpole-bpref.$$f; done
+	for f in .json .md .png -rows.csv.gz -curves.npz; do \
+	  cp $(RERUN)/robustness/cartpole/robustness$$f $(RERUN)/robustness/cartpole-bpref$$f; done
+	$(PY) -m soaprl reproduce cartpole --out $(RERUN)/cartpole-teachers $(foreach c,$(TEACHER_CONFIGS),--config $(c))
+	$(PY) scripts/teacher_study.py export $(RERUN)/cartpole-teachers $(RERUN)/cartpole-teachers-data \
+	  $(foreach c,$(TEACHER_CONFIGS),--config $(c))
 
 clean:
 	rm -rf .venv runs site dist

@@ -23,7 +23,7 @@ point to (``Claim.measure``); reports show every claim under every measure.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -192,3 +192,118 @@ def evaluate_claim_on_curves(
 ) -> dict[str, tuple[bool, str]]:
     """The claim checked on each learning curve: ``{"executed": (ok, detail), ...}``."""
     return {kind: evaluate_claim(check, args, finals, lower) for kind, finals in finals_by_kind.items()}
+
+
+# --- The teacher as the unit (issue 26) -----------------------------------------------------
+#
+# Runs of one teacher share its reward and taught policy, so they are not independent samples
+# of "SOAP on the cart-pole": the unit is the teacher. Every check is written as one or more
+# linear contrasts sum_c k_c x_c > 0 over the curves' per-teacher means (`CONTRASTS`); each is a
+# one-sided one-sample t-test over the teachers' values of the contrast (paired: the curves of
+# one teacher share its reward and, through the run indices, the RL's random numbers), and a
+# check of several contrasts holds when all do (intersection-union: its p is the largest).
+# "Similar" and "around x%" are equivalence claims: two one-sided tests (TOST) against the
+# margins, so a study too small to tell gives "fails", not "holds".
+
+
+def teacher_means(values: np.ndarray, teachers: Any) -> tuple[list[int], np.ndarray]:
+    """(sorted teacher seeds, each one's mean of ``values``) from per-run values and seeds."""
+    values = np.asarray(values, dtype=float)
+    seeds = np.asarray(teachers)
+    order = sorted({int(s) for s in seeds})
+    return order, np.array([values[seeds == s].mean() for s in order])
+
+
+def contrasts(check: str, args: Mapping[str, Any], lower: bool = False) -> list[dict[str, float]]:
+    """The contrasts {curve: coefficient} whose positivity the check claims (see above).
+
+    ``lower``: the measure is one where fewer is better (episodes to the cap), so "a beats b"
+    is b - a > 0 and a ratio compares b / a.
+    """
+    def pair(x: str, kx: float, y: str, ky: float) -> dict[str, float]:
+        out: dict[str, float] = {}
+        out[x] = out.get(x, 0.0) + kx
+        out[y] = out.get(y, 0.0) + ky
+        return out
+
+    if check in ("greater", "greater_all"):
+        m = float(args.get("margin", 0.0))
+        a_list = args["a"] if isinstance(args["a"], list) else [args["a"]]
+        b_list = args["b"] if isinstance(args["b"], list) else [args["b"]]
+        if lower:  # (1 + m) a < b
+            return [pair(b, 1.0, a, -(1.0 + m)) for a in a_list for b in b_list]
+        return [pair(a, 1.0, b, -(1.0 + m)) for a in a_list for b in b_list]
+    if check == "ratio_between":
+        a, b, lo, hi = args["a"], args["b"], float(args["lo"]), float(args["hi"])
+        num, den = (b, a) if lower else (a, b)
+        return [pair(num, 1.0, den, -lo), pair(den, hi, num, -1.0)]
+    if check == "similar":
+        a, b, d = args["a"], args["b"], float(args.get("tol", 0.1))
+        # |a - b| < d (a + b) / 2, as two one-sided contrasts.
+        return [pair(a, 1 + d / 2, b, -(1 - d / 2)), pair(b, 1 + d / 2, a, -(1 - d / 2))]
+    raise KeyError(f"no teacher-level form of check {check!r}")
+
+
+def _one_sided_p(d: np.ndarray) -> float:
+    """One-sided one-sample t-test p of mean(d) > 0 (0 / 1 when d is constant)."""
+    if d.size < 2 or np.ptp(d) == 0:
+        return 0.0 if float(d.mean()) > 0 else 1.0
+    return float(stats.ttest_1samp(d, 0.0, alternative="greater").pvalue)
+
+
+def mean_ci(d: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Two-sided t confidence interval of the mean of ``d``."""
+    if d.size < 2 or np.ptp(d) == 0:
+        return float(d.mean()), float(d.mean())
+    half = float(stats.t.ppf(0.5 + level / 2, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size))
+    return float(d.mean()) - half, float(d.mean()) + half
+
+
+def teacher_test(check: str, args: Mapping[str, Any], by_teacher: Mapping[str, np.ndarray],
+                 lower: bool = False, cap: float | None = None) -> dict[str, Any]:
+    """One check on per-teacher means: p (largest over its contrasts), CIs and testability.
+
+    ``by_teacher`` maps curve names to arrays of per-teacher means in one teacher order. Not
+    testable (``testable`` False, with ``reason``): a curve is missing, or every curve the check
+    names has the same constant value for every teacher (all at the cap, say), where no
+    measure of that kind can order them.
+    """
+    try:
+        cs = contrasts(check, args, lower)
+    except KeyError as exc:
+        return {"testable": False, "reason": str(exc), "p": None}
+    names = sorted({n for c in cs for n in c})
+    missing = [n for n in names if n not in by_teacher]
+    if missing:
+        return {"testable": False, "reason": f"the study has no curve {missing[0]!r}", "p": None}
+    vals = {n: np.asarray(by_teacher[n], dtype=float) for n in names}
+    flat = np.concatenate(list(vals.values()))
+    if np.ptp(flat) == 0:
+        at = "at the cap" if cap is not None and float(flat[0]) == cap else f"at {flat[0]:g}"
+        return {"testable": False, "p": None,
+                "reason": f"every teacher's value of {', '.join(names)} is the same ({at}): "
+                          "this measure cannot order them"}
+    ps = [_one_sided_p(sum(k * vals[n] for n, k in c.items())) for c in cs]
+    a_name = args["a"][0] if isinstance(args.get("a"), list) else args.get("a")
+    b_name = args["b"][0] if isinstance(args.get("b"), list) else args.get("b")
+    diff = vals[a_name] - vals[b_name]
+    lo, hi = mean_ci(diff)
+    return {
+        "testable": True, "p": float(max(ps)), "p_contrasts": ps, "teachers": int(flat.size // len(names)),
+        "means": {n: float(v.mean()) for n, v in vals.items()},
+        "diff": float(diff.mean()), "diff_ci95": [lo, hi],
+        "ratio": float(vals[a_name].mean() / vals[b_name].mean()) if vals[b_name].mean() else None,
+    }
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (same order as given): controls the family-wise error."""
+    p = np.asarray(pvalues, dtype=float)
+    order = np.argsort(p, kind="stable")
+    m = p.size
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()

@@ -16,12 +16,16 @@ PAPER_REWARDS = ("soap", "reirl", "reirlp", "baseline")
 #: sessions (`soaprl.experiments.jobs.VARIANT_LEARNERS`): Bradley-Terry with the green
 #: light's pairs, and each learned reward with an absorbing end of episode (``-abs``).
 VARIANT_REWARDS = ("bt", "soap-abs", "reirl-abs", "reirlp-abs", "bt-abs")
+#: REIRL / REIRLp as Boularias et al. construct them (`soaprl.objectives.reirl_boularias`,
+#: issue 26), beside the paper's construction: learned in the teaching stage as the variants are.
+BOULARIAS_REWARDS = ("reirl-boularias", "reirlp-boularias")
 #: Every reward a curve can name.
-REWARDS = (*PAPER_REWARDS, *VARIANT_REWARDS)
+REWARDS = (*PAPER_REWARDS, *VARIANT_REWARDS, *BOULARIAS_REWARDS)
 #: Names of the curves in legends and tables.
 REWARD_LABELS = {"soap": "SOAP", "reirl": "REIRL", "reirlp": "REIRLp", "baseline": "Baseline",
                  "bt": "BT", "soap-abs": "SOAP-abs", "reirl-abs": "REIRL-abs", "reirlp-abs": "REIRLp-abs",
-                 "bt-abs": "BT-abs"}
+                 "bt-abs": "BT-abs", "reirl-boularias": "REIRL (Boularias)",
+                 "reirlp-boularias": "REIRLp (Boularias)"}
 
 
 @dataclass(frozen=True)
@@ -277,9 +281,11 @@ def validate(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] run_seeds must be 'same' or 'distinct'")
     if config.teaching.criterion is not None:
         _check_criterion(config, source)
-    unknown = sorted(set(config.teaching.learners) - {"reirl", "reirlp", "bt"})
+    known = ("reirl", "reirlp", "bt", "reirl-boularias", "reirlp-boularias")
+    unknown = sorted(set(config.teaching.learners) - set(known))
     if unknown:
-        raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} (reirl, reirlp, bt)")
+        raise SoaprlError(f"{source}: [teaching.learners] unknown learner {unknown[0]!r} "
+                          f"({', '.join(known)})")
     if config.rl.runs < 1 or config.rl.episodes < 1 or config.rl.eval_every < 1:
         raise SoaprlError(f"{source}: [rl] runs, episodes and eval_every must be >= 1")
     from soaprl.limits import MAX_EPISODES, MAX_RUNS, check_int

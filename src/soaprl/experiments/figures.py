@@ -1,4 +1,4 @@
-"""Learning-curve figures in the paper's style: mean +- 1 std per curve, dashed for reuse.
+"""Learning-curve figures: the median over runs with the inter-quartile band, dashed for reuse.
 
 Every RL run has two learning curves (`soaprl.rl.loop.run_policy_search`): the executed
 exploration rollouts, one value per episode, and the mean policy evaluated without exploration
@@ -22,10 +22,12 @@ import numpy as np  # noqa: E402
 #: A colour per reward: the paper's four, then soaprl's variants (each -abs near its base hue).
 COLOURS = {"soap": "tab:blue", "reirl": "tab:red", "reirlp": "tab:green", "baseline": "tab:gray",
            "bt": "tab:purple", "soap-abs": "tab:cyan", "reirl-abs": "tab:orange",
-           "reirlp-abs": "tab:olive", "bt-abs": "tab:pink"}
+           "reirlp-abs": "tab:olive", "bt-abs": "tab:pink", "reirl-boularias": "tab:brown",
+           "reirlp-boularias": "darkgreen"}
 #: A marker per reward, so a curve lying exactly on another (every run at the cap) still shows.
 MARKERS = {"soap": "o", "reirl": "s", "reirlp": "^", "baseline": "D", "bt": "v", "soap-abs": "P",
-           "reirl-abs": "X", "reirlp-abs": "*", "bt-abs": "h"}
+           "reirl-abs": "X", "reirlp-abs": "*", "bt-abs": "h", "reirl-boularias": "<",
+           "reirlp-boularias": ">"}
 #: Panel titles of the two learning curves.
 EXECUTED_TITLE = "executed rollouts (with exploration)"
 EVALUATED_TITLE = "mean policy, evaluated without exploration"
@@ -49,18 +51,29 @@ class CurveData:
     """(points,) the episode of each column (None: 1, 2, ..., points, one per episode)."""
 
 
+def bands(values: np.ndarray, smooth: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(median, 25th, 75th percentile) over runs of each run's moving average over ``smooth`` points.
+
+    Quantiles of the runs' own values never leave the range the values can take (0 to the step
+    cap), as mean +- std does on bounded, bimodal curves.
+    """
+    v = np.asarray(values, dtype=float)
+    if smooth > 1 and v.shape[1] >= smooth:
+        kernel = np.ones(smooth) / smooth
+        v = np.stack([np.convolve(row, kernel, mode="valid") for row in v])
+    q25, med, q75 = np.percentile(v, [25, 50, 75], axis=0)
+    return med, q25, q75
+
+
 def _draw(
     ax: plt.Axes, curves: Sequence[CurveData], smooth: int, floor: float | None,
     ceiling: float | None,
 ) -> None:
     for i, c in enumerate(curves):
-        v = np.asarray(c.values, dtype=float)
-        mean, std = v.mean(axis=0), v.std(axis=0)
-        x = np.arange(1, mean.size + 1, dtype=float) if c.x is None else np.asarray(c.x, dtype=float)
-        if smooth > 1 and mean.size >= smooth:
-            kernel = np.ones(smooth) / smooth
-            mean = np.convolve(mean, kernel, mode="valid")
-            std = np.convolve(std, kernel, mode="valid")
+        mid, low, high = bands(c.values, smooth)
+        x = (np.arange(1, np.asarray(c.values).shape[1] + 1, dtype=float) if c.x is None
+             else np.asarray(c.x, dtype=float))
+        if smooth > 1 and x.size >= smooth:
             x = x[smooth - 1:]  # each average is plotted at the last episode it covers
         colour = COLOURS.get(c.reward, None)
         # Markers at staggered points (curve i starts i/n of the way into the spacing): curves
@@ -69,13 +82,13 @@ def _draw(
         start = (i * every) // max(1, len(curves))
         # Earlier curves drawn wider, so a later one drawn on top leaves their edges visible.
         width = 2.8 - 1.6 * i / max(1, len(curves) - 1)
-        (line,) = ax.plot(x, mean, color=colour, linestyle="--" if c.reuse else "-", label=c.label,
+        (line,) = ax.plot(x, mid, color=colour, linestyle="--" if c.reuse else "-", label=c.label,
                           lw=width, marker=MARKERS.get(c.reward, "x"), ms=4,
                           markevery=(min(start, x.size - 1), every),
                           markerfacecolor="none" if c.reuse else colour)
         colour = line.get_color()  # a reward without a colour of its own: the band follows its line
-        low = mean - std if floor is None else np.maximum(mean - std, floor)
-        high = mean + std if ceiling is None else np.minimum(mean + std, ceiling)
+        low = low if floor is None else np.maximum(low, floor)
+        high = high if ceiling is None else np.minimum(high, ceiling)
         ax.fill_between(x, low, high, color=colour, alpha=0.06 if len(curves) > 4 else 0.12, lw=0)
     ax.grid(alpha=0.3)
 
@@ -85,13 +98,12 @@ def plot_curves(
     floor: float | None = None, ceiling: float | None = None,
     evaluated: Sequence[CurveData] | None = None,
 ) -> list[Path]:
-    """Plot mean +- std of each curve; writes PNG and SVG; returns the paths.
+    """Plot the median and inter-quartile band of each curve; writes PNG and SVG; returns the paths.
 
-    ``curves`` are the executed rollouts (smoothed over ``smooth`` episodes, said in the panel
-    title). With ``evaluated`` (the mean policy's evaluations, each with its ``x``) a second
-    panel shows those, unsmoothed: they are already k episodes apart. Bands are mean +- one
-    std as measured; ``floor`` and ``ceiling`` (default: none) would clip them, which hides how
-    skewed runs at the step cap are, so reports leave them off.
+    ``curves`` are the executed rollouts (each run smoothed over ``smooth`` episodes before the
+    quantiles, said in the panel title). With ``evaluated`` (the mean policy's evaluations, each
+    with its ``x``) a second panel shows those, unsmoothed: they are already k episodes apart.
+    Quantiles stay within the values' range; ``floor`` and ``ceiling`` clip the bands further.
     """
     if evaluated:
         fig, (left, right) = plt.subplots(1, 2, figsize=(11.0, 4.2), sharey=True)
@@ -102,14 +114,14 @@ def plot_curves(
     left.set_xlabel("episodes")
     left.set_ylabel(ylabel)
     left.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
-    note = (f"; mean +- std, moving average over {smooth} episodes" if smooth > 1
-            else "; mean +- std, not smoothed")
+    note = (f"; median and IQR over runs, moving average over {smooth} episodes" if smooth > 1
+            else "; median and IQR over runs, not smoothed")
     if right is None:
         left.set_title(title + note.replace(";", "\n", 1), fontsize=9)
     else:
         left.set_title(EXECUTED_TITLE + note.replace("; ", "\n", 1), fontsize=9)
         _draw(right, evaluated, 1, floor, ceiling)
-        right.set_title(EVALUATED_TITLE + "\nmean +- std, not smoothed", fontsize=9)
+        right.set_title(EVALUATED_TITLE + "\nmedian and IQR over runs, not smoothed", fontsize=9)
         right.set_xlabel("episodes done")
         fig.suptitle(title)
     fig.tight_layout()
@@ -117,5 +129,37 @@ def plot_curves(
     paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
     for p in paths:
         fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def plot_claim_panels(
+    panels: Sequence[tuple[str, Sequence[CurveData], Sequence[CurveData]]], path_stem: Path, *,
+    title: str, ylabel: str, smooth: int = 1, ceiling: float | None = None,
+) -> list[Path]:
+    """One row per comparison a claim makes: its curves, executed (left) and evaluated (right).
+
+    ``panels`` holds (claim text, executed curves, evaluated curves) per row; bands are the
+    median and inter-quartile range over runs (within the values' range), clipped to ``ceiling``.
+    """
+    rows = max(1, len(panels))
+    fig, axes = plt.subplots(rows, 2, figsize=(10.0, 2.3 * rows + 0.6), sharey=True, squeeze=False)
+    for (text, executed, evaluated), (left, right) in zip(panels, axes, strict=False):
+        _draw(left, executed, smooth, None, ceiling)
+        _draw(right, evaluated, 1, None, ceiling)
+        left.set_title(text, fontsize=8, loc="left")
+        left.set_ylabel(ylabel, fontsize=8)
+        left.legend(loc="lower right", fontsize=6, framealpha=0.8)
+    axes[0][0].set_title(f"{panels[0][0]}\n{EXECUTED_TITLE}, moving average over {smooth}" if panels else "",
+                         fontsize=8, loc="left")
+    axes[0][1].set_title(EVALUATED_TITLE, fontsize=8)
+    axes[-1][0].set_xlabel("episodes")
+    axes[-1][1].set_xlabel("episodes done")
+    fig.suptitle(title + " (median and IQR over runs)", fontsize=10)
+    fig.tight_layout()
+    path_stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
+    for p in paths:
+        fig.savefig(p, dpi=100)
     plt.close(fig)
     return paths

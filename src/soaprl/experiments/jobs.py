@@ -30,6 +30,8 @@ VARIANT_LEARNERS: dict[str, tuple[str, dict[str, Any]]] = {
     "reirl-abs": ("reirl", {"absorbing": True}),
     "reirlp-abs": ("reirlp", {"absorbing": True}),
     "bt-abs": ("bt", {"green_light": True, "absorbing": True}),
+    "reirl-boularias": ("reirl-boularias", {}),
+    "reirlp-boularias": ("reirlp-boularias", {}),
 }
 
 

@@ -10,7 +10,15 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.experiments.claims import MEASURES, evaluate_claim_on_curves, measure_per_run
+from soaprl.experiments.claims import (
+    ALPHA,
+    MEASURES,
+    evaluate_claim_on_curves,
+    holm,
+    measure_per_run,
+    teacher_means,
+    teacher_test,
+)
 from soaprl.experiments.figures import CurveData, plot_curves
 from soaprl.experiments.sweep import CurveResult, ExperimentResult
 from soaprl.rl.loop import evaluation_points
@@ -129,7 +137,142 @@ def summarize(result: ExperimentResult) -> dict[str, Any]:
         "window": final_window(result.curves[0].steps.shape[1]), "eval_every": k,
         "curves": curves, "claims": claims, "per_teacher": by_teacher,
         "variant_of": result.config.variant_of,
+        "teacher_claims": teacher_claims(result, k),
     }
+
+
+#: Two learned rewards whose weights have at least this cosine for a teacher are the same reward.
+SAME_REWARD_COSINE = 0.99
+
+
+def reward_cosine(teaching: dict[str, Any], a: str, b: str) -> float | None:
+    """Cosine of two learned rewards of one teaching stage: recorded (``cosines``) or from disk."""
+    recorded = teaching.get("cosines") or {}
+    if f"{a}|{b}" in recorded or f"{b}|{a}" in recorded:
+        return recorded.get(f"{a}|{b}", recorded.get(f"{b}|{a}"))
+    return _reirl_cosine(teaching, (a, b))
+
+
+def _same_rewards(result: ExperimentResult, names: list[str]) -> str | None:
+    """Why a comparison of these curves cannot test anything: two of them are one reward."""
+    curves = {curve_name(c): c.curve for c in result.curves}
+    for i, x in enumerate(names):
+        for y in names[i + 1:]:
+            cx, cy = curves.get(x), curves.get(y)
+            if cx is None or cy is None or cx.reuse != cy.reuse or "baseline" in (cx.reward, cy.reward):
+                continue
+            cos = [reward_cosine(t, cx.reward, cy.reward) for t in result.teaching.values()]
+            same = sum(c is not None and c >= SAME_REWARD_COSINE for c in cos)
+            if cos and same == len(cos):
+                return (f"{cx.reward} and {cy.reward} are the same reward (weights' cosine >= "
+                        f"{SAME_REWARD_COSINE} for {same}/{len(cos)} teachers)")
+    return None
+
+
+def claim_curves(claim: Any) -> list[str]:
+    """The curves a claim names (its ``a`` and ``b``), in order, once each."""
+    names = []
+    for key in ("a", "b"):
+        v = claim.args.get(key)
+        names += v if isinstance(v, list) else [] if v is None else [v]
+    return list(dict.fromkeys(names))
+
+
+def teacher_claims(result: ExperimentResult, k: int) -> list[dict[str, Any]]:
+    """Every claim on per-teacher means, under every measure, on both curves (`teacher_test`).
+
+    A claim comparing two curves whose rewards are one reward for every teacher (REIRL = REIRLp
+    on the paper's construction) is not testable, with that reason. Verdicts are set by
+    `apply_holm` over the study's family of pointed tests.
+    """
+    if not result.curves:
+        return []
+    seeds = result.curves[0].teacher_seeds
+    values = {curve_name(c): measures_per_run(c, k) for c in result.curves}
+    out = []
+    for claim in result.config.claims:
+        named = claim_curves(claim)
+        same = _same_rewards(result, named)
+        tests: dict[str, dict[str, Any]] = {}
+        for m, spec in MEASURES.items():
+            tests[m] = {}
+            for kind in ("executed", "evaluated"):
+                by_teacher = {n: teacher_means(v[m][kind], seeds)[1] for n, v in values.items()}
+                cap = None if spec.lower_is_better else STEP_CAP
+                t = ({"testable": False, "p": None, "reason": same} if same else
+                     teacher_test(claim.check, claim.args, by_teacher, spec.lower_is_better, cap))
+                tests[m][kind] = t
+        out.append({"text": claim.text, "measure": claim.measure, "paper": claim.paper or claim.text,
+                    "boularias": any(n.startswith(("reirl-boularias", "reirlp-boularias")) for n in named),
+                    "teachers": len(set(seeds)), "tests": tests})
+    return out
+
+
+def is_context(claim: dict[str, Any]) -> bool:
+    """A check soaprl adds beside the paper's (``paper`` id starting ``soaprl:``), counted apart."""
+    return str(claim.get("paper", "")).startswith("soaprl:")
+
+
+def apply_holm(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Holm over the family of pointed teacher-level tests of the paper's claims; sets verdicts.
+
+    The family: each check of the paper's claims (not soaprl's variant figures nor its context
+    checks), on its pointed measure, executed and evaluated, when testable. Each test gets
+    ``p_holm`` and ``verdict`` (``holds`` when p_holm < ALPHA, else ``fails``, or ``not
+    testable``); the other measures' tests get uncorrected verdicts (``p_holm`` None), shown
+    beside. Returns the family's size and counts.
+    """
+    family = []
+    for s in summaries:
+        for c in s.get("teacher_claims", []):
+            for m, by_kind in c["tests"].items():
+                for t in by_kind.values():
+                    t["pointed"] = m == c["measure"]
+                    if not t["testable"]:
+                        t["verdict"], t["p_holm"] = "not testable", None
+                        continue
+                    t["p_holm"] = None
+                    t["verdict"] = "holds" if t["p"] < ALPHA else "fails"
+                    if t["pointed"] and not s.get("variant_of") and not is_context(c):
+                        family.append(t)
+    for t, p in zip(family, holm([t["p"] for t in family]), strict=True):
+        t["p_holm"] = p
+        t["verdict"] = "holds" if p < ALPHA else "fails"
+    return {"family": len(family), "alpha": ALPHA, "method": "Holm"}
+
+
+def paper_claim_verdicts(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The paper's distinct claims on the teacher-level verdicts (after `apply_holm`).
+
+    A paper claim holds on a curve when all its checks hold; it is judged on its Boularias
+    checks when it has some and a check on the paper's construction is not testable; it is not
+    testable when a check it is judged on is, with that check's reason.
+    """
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for s in summaries:
+        if s.get("variant_of"):
+            continue
+        for c in s.get("teacher_claims", []):
+            if not is_context(c):
+                groups.setdefault(f"{s['figure']}:{c['paper']}", []).append(c)
+    out = []
+    for pid, checks in groups.items():
+        paper_checks = [c for c in checks if not c["boularias"]]
+        boul = [c for c in checks if c["boularias"]]
+        untestable = any(not c["tests"][c["measure"]][k]["testable"] for c in paper_checks
+                         for k in ("executed", "evaluated"))
+        judged = boul if (boul and untestable) else paper_checks
+        row: dict[str, Any] = {"id": pid, "construction": "boularias" if judged is boul else "paper",
+                               "checks": [c["text"] for c in judged]}
+        for kind in ("executed", "evaluated"):
+            tests = [c["tests"][c["measure"]][kind] for c in judged]
+            bad = [t for t in tests if t["verdict"] == "not testable"]
+            row[kind] = ("not testable" if bad else
+                         "holds" if all(t["verdict"] == "holds" for t in tests) else "fails")
+            if bad:
+                row[f"{kind}_reason"] = bad[0]["reason"]
+        out.append(row)
+    return out
 
 
 def _claim_verdicts(claim: Any, result: ExperimentResult, k: int,
@@ -175,6 +318,22 @@ def _per_teacher(result: ExperimentResult, k: int) -> dict[str, Any]:
     return out
 
 
+def claim_panels(res: ExperimentResult, stem: Path, ylabel: str, smooth: int) -> Path | None:
+    """Draw one row per claim with the curves it compares (`plot_claim_panels`); the PNG's path."""
+    from soaprl.experiments.figures import plot_claim_panels
+
+    if not res.config.claims:
+        return None
+    executed, evaluated = figure_data(res)
+    by_name = {c.name: (c, e) for c, e in zip(executed, evaluated, strict=True)}
+    panels = []
+    for claim in res.config.claims:
+        names = [n for n in claim_curves(claim) if n in by_name]
+        panels.append((claim.text, [by_name[n][0] for n in names], [by_name[n][1] for n in names]))
+    return plot_claim_panels(panels, stem, title=f"Fig. {res.config.figure}: the claims' comparisons",
+                             ylabel=ylabel, smooth=smooth)[0]
+
+
 def figure_data(res: ExperimentResult) -> tuple[list[CurveData], list[CurveData]]:
     """The executed and the evaluated curves of one experiment, for `plot_curves`."""
     executed = [CurveData(curve_name(c), c.curve.label, c.curve.reward, c.curve.reuse, c.steps)
@@ -190,13 +349,15 @@ def write_report(
 ) -> dict[str, Any]:
     """Write one figure per experiment (PNG, SVG), `report.md` and `summary.json` into ``out``."""
     from soaprl import __version__
+    from soaprl.engine import ENGINE_VERSION
 
     out.mkdir(parents=True, exist_ok=True)
     summaries, lines = [], [f"# {title}", ""]
     first = results[0].config
     criterion = getattr(first.teaching, "criterion", None) or "steps"
     lines += [
-        f"soaprl {__version__}; {len(results)} figure(s); teacher `{first.teaching.teacher}` "
+        f"soaprl {__version__}, engine {ENGINE_VERSION}; {len(results)} figure(s); "
+        f"teacher `{first.teaching.teacher}` "
         f"(preferences by `{criterion}`) with seeds "
         f"{list(first.teaching.seeds)}; {first.rl.runs} runs x {first.rl.episodes} episodes per curve "
         f"(runs spread evenly over the teacher seeds); policy search `{first.rl.method}`, mean policy "
@@ -233,8 +394,11 @@ def write_report(
         smooth = max(1, res.config.rl.episodes // 50)
         plot_curves(executed, stem, title=f"Fig. {res.config.figure}: {res.config.title}", ylabel=ylabel,
                     smooth=smooth, evaluated=evaluated)
+        claim_fig = claim_panels(res, stem.with_name(stem.name + "-claims"), ylabel, smooth)
         lines += [f"## Fig. {res.config.figure}: {res.config.title}", "",
                   f"![Fig. {res.config.figure}]({stem.name}.png)", "",
+                  *([f"One panel per comparison a claim makes: [{claim_fig.name}]({claim_fig.name})", ""]
+                    if claim_fig else []),
                   "| curve | executed: final steps balanced | % of baseline | evaluated: final steps "
                   "balanced | % of baseline | mean policy at 5000 at the end |",
                   "|---|---|---|---|---|---|"]
@@ -257,12 +421,19 @@ def write_report(
         lines += ["", *claims_table(s), "", *teacher_table(s), ""]
     counts = claim_counts(summaries)
     n_ok, n_eval, n_all = counts["checks"]["executed"], counts["checks"]["evaluated"], counts["checks"]["all"]
+    family = apply_holm(summaries)
+    paper_teacher = paper_claim_verdicts(summaries)
+    lines += teacher_level_section(summaries, family, paper_teacher)
     lines.insert(2, headline(counts) + "\n")
+    teachers = len(set(results[0].curves[0].teacher_seeds)) if results[0].curves else 0
+    if teachers >= 2:
+        lines.insert(3, teacher_headline(paper_teacher, family, teachers) + "\n")
     (out / "report.md").write_text("\n".join(lines))
-    summary = {"kind": "soaprl-reproduction", "soaprl_version": __version__, "title": title,
+    summary = {"kind": "soaprl-reproduction", "soaprl_version": __version__, "engine": ENGINE_VERSION,
+               "title": title,
                "seconds": seconds, "backend": backend, "jobs": stats or {},
                "claims_reproduced": n_ok, "claims_reproduced_evaluated": n_eval, "claims": n_all,
-               "claim_counts": counts,
+               "claim_counts": counts, "teacher_level": {"family": family, "paper_claims": paper_teacher},
                "figures": summaries, "configs": [r.config.to_dict() for r in results]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=float))
     return summary
@@ -384,11 +555,14 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
              "| teacher seed | episodes run 1 | episodes run 2 | balanced 5000 | REIRL | REIRLp | cosine |",
              "|---|---|---|---|---|---|---|"]
     # With the absorbing-end variants learned too, their diagnostics and cosine as well.
-    pairs = [("reirl", "reirlp")] + ([("reirl-abs", "reirlp-abs")] if any(
-        "reirl-abs" in (t.get("rewards") or {}) for t in result.teaching.values()) else [])
-    if len(pairs) > 1:
-        lines[-2] += " REIRL-abs | REIRLp-abs | cosine (abs) |"
-        lines[-1] += "---|---|---|"
+    pairs = [("reirl", "reirlp")]
+    for a, b, head in (("reirl-abs", "reirlp-abs", " REIRL-abs | REIRLp-abs | cosine (abs) |"),
+                       ("reirl-boularias", "reirlp-boularias",
+                        " REIRL (Boularias) | REIRLp (Boularias) | cosine (Boularias) |")):
+        if any(a in (t.get("rewards") or {}) for t in result.teaching.values()):
+            pairs.append((a, b))
+            lines[-2] += head
+            lines[-1] += "---|---|---|"
     cosines = []
     for seed, t in sorted(result.teaching.items()):
         eps = t["episodes"]
@@ -396,7 +570,7 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
         diag = t.get("reward_diagnostics") or {}
         cells = []
         for a, b in pairs:
-            cos = _reirl_cosine(t, (a, b))
+            cos = reward_cosine(t, a, b)
             if a == "reirl":
                 cosines.append(cos)
             cells += [_diagnostics_cell(diag.get(a)), _diagnostics_cell(diag.get(b)),
@@ -425,7 +599,11 @@ def _reirl_cosine(teaching: dict[str, Any], names: tuple[str, str] = ("reirl", "
     if "dir" not in teaching or any(n not in files for n in names):
         return None
     try:
-        a, b = (LinearReward.load(Path(teaching["dir"]) / files[n]).effective_w for n in names)
+        # The absorbing weight is part of the reward (the Boularias construction learns one).
+        a, b = (np.append(r.effective_w, [] if r.w_abs is None else [r.scale * r.w_abs])
+                for r in (LinearReward.load(Path(teaching["dir"]) / files[n]) for n in names))
+        if a.size != b.size:
+            a, b = a[:min(a.size, b.size)], b[:min(a.size, b.size)]
     except (OSError, SoaprlError):
         return None
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
@@ -438,3 +616,70 @@ def _diagnostics_cell(d: Any) -> str:
     feasible = {True: "feasible", False: "infeasible"}.get(d.get("primal_feasible"), "?")
     return (f"{feasible}, ESS {d.get('effective_samples', float('nan')):.2f} of {d.get('n_samples')}, "
             f"{d.get('iterations')} it.")
+
+
+def _p(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def _test_cell(t: dict[str, Any]) -> str:
+    if not t["testable"]:
+        return "not testable"
+    p = f"p = {_p(t['p'])}" + (f", Holm {_p(t['p_holm'])}" if t.get("p_holm") is not None else "")
+    return f"{t['verdict']} ({p})"
+
+
+def teacher_headline(paper: Sequence[dict[str, Any]], family: dict[str, Any], teachers: int) -> str:
+    """The teacher-level count of the paper's claims (the study's verdicts when it has many teachers)."""
+    def n(kind: str, v: str) -> int:
+        return sum(r[kind] == v for r in paper)
+    return (f"**Teacher as the unit ({teachers} teachers; paired t-tests on per-teacher means, TOST "
+            f"for \"similar\" and \"around\", Holm over {family['family']} tests at "
+            f"{family['alpha']}): of the paper's {len(paper)} distinct claims, executed "
+            f"{n('executed', 'holds')} hold / {n('executed', 'fails')} fail / "
+            f"{n('executed', 'not testable')} not testable; evaluated {n('evaluated', 'holds')} / "
+            f"{n('evaluated', 'fails')} / {n('evaluated', 'not testable')}.**")
+
+
+def teacher_level_section(summaries: Sequence[dict[str, Any]], family: dict[str, Any],
+                          paper: Sequence[dict[str, Any]]) -> list[str]:
+    """The teacher-level verdicts: every check (pointed measure, AUC, episodes to the cap) and
+    the paper's claims."""
+    if not summaries or not summaries[0].get("teacher_claims"):
+        return []
+    teachers = summaries[0]["teacher_claims"][0]["teachers"] if summaries[0]["teacher_claims"] else 0
+    lines = ["## Teacher-level verdicts", "",
+             f"The unit of replication is the teacher ({teachers} here): each curve's runs are averaged "
+             "per teacher, and a check is a one-sided paired t-test over the teachers' values of its "
+             "contrasts (\"a outperforms b by m\": a - (1 + m) b > 0; \"around x% of\" [lo, hi]: "
+             "a - lo b > 0 and hi b - a > 0; \"similar\" within tol: two one-sided tests, TOST); a "
+             "check of several contrasts takes the largest p. The family of the paper's claims' "
+             f"pointed tests (executed and evaluated: {family['family']} tests) is corrected by "
+             f"{family['method']} at {family['alpha']}; the AUC and episodes-to-the-cap columns are "
+             "reported beside, uncorrected. Not testable: the check compares one reward with itself "
+             "(REIRL = REIRLp on the paper's construction) or every teacher's value is the same. "
+             "CI: 95% t-interval of the per-teacher mean difference a - b.", "",
+             "| fig. | check | measure | executed | evaluated | a - b (executed, 95% CI) | AUC (ex / ev) "
+             "| to the cap (ex / ev) |", "|---|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        for c in s.get("teacher_claims", []):
+            t = c["tests"][c["measure"]]
+            ex = t["executed"]
+            ci = (f"{ex['diff']:.0f} [{ex['diff_ci95'][0]:.0f}, {ex['diff_ci95'][1]:.0f}]"
+                  if ex["testable"] else "-")
+            side = [f"{c['tests'][m]['executed']['verdict']} / {c['tests'][m]['evaluated']['verdict']}"
+                    for m in ("auc", "to_cap")]
+            tag = " (context)" if is_context(c) else ""
+            lines.append(f"| {s['figure']} | {c['text']}{tag} | {MEASURES[c['measure']].label} | "
+                         f"{_test_cell(t['executed'])} | {_test_cell(t['evaluated'])} | {ci} | "
+                         f"{side[0]} | {side[1]} |")
+    reasons = {t["reason"] for s in summaries for c in s.get("teacher_claims", [])
+               for t in c["tests"][c["measure"]].values() if not t["testable"]}
+    if reasons:
+        lines += ["", "Not testable, why: " + "; ".join(sorted(reasons)) + "."]
+    lines += ["", "The paper's claims (each holds when all its checks hold; judged on the Boularias "
+              "construction where the paper's cannot test it):", "",
+              "| claim | judged on | executed | evaluated |", "|---|---|---|---|"]
+    for r in paper:
+        lines.append(f"| {r['id']} | {r['construction']} | {r['executed']} | {r['evaluated']} |")
+    return [*lines, ""]

@@ -61,9 +61,30 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "soap-robust": ("soap", {"update": "bounded", "green_light": True}),  # RECOMMENDED_SOAP
     "bt-plain": ("bt", {"green_light": False}),
     "bt-green": ("bt", {"green_light": True}),
+    # SOAP's paper update with the green light's pairs: what Bradley-Terry with the green light
+    # amounts to on these sessions (issue 26), so the win is attributed to its two parts.
+    "soap-paper-green": ("soap", {"update": "paper", "green_light": True}),
 }
-#: The rows studied by default: all five learners, SOAP and Bradley-Terry in both settings.
-DEFAULT_REWARDS = ("soap-paper", "soap-robust", "reirl", "reirlp", "perceptron", "bt-plain", "bt-green")
+#: The rows studied by default: all five learners, SOAP in its three settings (paper update,
+#: paper update + green light, bounded step + green light) and Bradley-Terry in two.
+DEFAULT_REWARDS = ("soap-paper", "soap-paper-green", "soap-robust", "reirl", "reirlp", "perceptron",
+                   "bt-plain", "bt-green")
+#: What a learned reward is, beside its row (`reward_kind`): a reward of all-zero weights
+#: leaves the policy alone (every rollout ties), one that pays only the absorbing end judges
+#: nothing but when an episode ends; counting them with the learned rows misattributes.
+REWARD_KINDS = ("learned", "zero", "end-only")
+
+
+def reward_kind(reward: Mapping[str, Any] | None) -> str:
+    """``zero`` (w = 0 and no absorbing weight), ``end-only`` (w = 0, absorbing weight != 0),
+    else ``learned``; the env's own reward (None) is ``learned``."""
+    if reward is None:
+        return "learned"
+    w = np.asarray(reward.get("w", []), dtype=float)
+    w_abs = (reward.get("absorbing") or {}).get("w")
+    if np.any(w != 0):
+        return "learned"
+    return "end-only" if w_abs not in (None, 0, 0.0) else "zero"
 
 
 def resolve_reward(name: str, options: Mapping[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
@@ -331,9 +352,14 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
             verdicts = store.get(verdict_jobs[k]["key"])["verdicts"]
             t = taught[k]
             for cell, v in zip(cells, verdicts, strict=True):
+                key = (cell.condition, cell.seed, cell.reward, cell.absorbing)
+                learned = None if cell.reward == BASELINE else store.get(learn[key]["key"])["reward"]
                 rows.append({"condition": cell.condition, "seed": cell.seed, "reward": cell.reward,
                              "absorbing": cell.absorbing, "start": cell.start, **v,
+                             "reward_kind": reward_kind(learned),
                              "taught_solved": bool(t["solved"][-1]), "taught_episodes": t["episodes"]})
+        curves = {f"{i}": np.asarray(store.get(train[cell]["key"])["steps"], dtype=np.uint16)
+                  for i, cell in enumerate(c for cells in by_stage.values() for c in cells)}
     summary = {
         "format": FORMAT, "soaprl": __version__, "engine_version": ENGINE_VERSION,
         "task": task.name, "task_hash": task.source_hash, "scenario": scenario.name,
@@ -342,16 +368,72 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, progress: Prog
         "job_seconds": stage_seconds,
     }
     (out / "robustness.json").write_text(json.dumps(summary, separators=(",", ":")) + "\n")
+    write_rows(rows, out / "robustness-rows.csv.gz")
+    # Per-run curves (steps of every executed episode), in the order of the rows.
+    np.savez_compressed(out / "robustness-curves.npz", **curves)
     return summary
 
 
-def shares(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Share of sessions whose RL result does the task, per (reward, absorbing, start, condition)."""
-    groups: dict[tuple, list[bool]] = {}
+#: Columns of the per-session rows file, in order.
+ROW_COLUMNS = ("condition", "seed", "reward", "reward_kind", "absorbing", "start", "solved", "length",
+               "env_return", "taught_solved", "taught_episodes")
+
+
+def write_rows(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """The per-session rows as gzipped CSV (one RL result a line; taught episodes joined by ``+``)."""
+    import csv
+    import gzip
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(ROW_COLUMNS)
     for r in rows:
-        groups.setdefault((r["reward"], r["absorbing"], r["start"], r["condition"]), []).append(r["solved"])
-    return [{"reward": k[0], "absorbing": k[1], "start": k[2], "condition": k[3], "solved": int(sum(v)),
-             "sessions": len(v), "share": float(np.mean(v))} for k, v in sorted(groups.items())]
+        w.writerow([("+".join(str(e) for e in r[c]) if c == "taught_episodes" else
+                     int(r[c]) if isinstance(r[c], bool) else r.get(c, "learned") if c == "reward_kind"
+                     else r[c]) for c in ROW_COLUMNS])
+    # mtime 0: the same rows give the same bytes.
+    with gzip.GzipFile(path, "wb", mtime=0) as f:
+        f.write(buf.getvalue().encode())
+    return path
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """Inverse of `write_rows`."""
+    import csv
+    import gzip
+    import io
+
+    with gzip.open(path, "rb") as f:
+        text = f.read().decode()
+    out = []
+    for r in csv.DictReader(io.StringIO(text)):
+        out.append({"condition": r["condition"], "seed": int(r["seed"]), "reward": r["reward"],
+                    "reward_kind": r["reward_kind"], "absorbing": r["absorbing"] == "1",
+                    "start": r["start"], "solved": r["solved"] == "1", "length": int(r["length"]),
+                    "env_return": float(r["env_return"]), "taught_solved": r["taught_solved"] == "1",
+                    "taught_episodes": [int(e) for e in r["taught_episodes"].split("+") if e]})
+    return out
+
+
+def shares(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Share of sessions whose RL result does the task, per (reward, absorbing, start, condition).
+
+    Each share also counts its sessions by `reward_kind` (``zero``, ``end_only``: how many of
+    them the row's learner gave a zero or an end-only reward) and how many of those did the task.
+    """
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["reward"], r["absorbing"], r["start"], r["condition"]), []).append(r)
+    out = []
+    for k, v in sorted(groups.items()):
+        kinds = [r.get("reward_kind", "learned") for r in v]
+        by_kind = {kd: [int(sum(r["solved"] for r, x in zip(v, kinds, strict=True) if x == kd)),
+                        kinds.count(kd)] for kd in REWARD_KINDS if kd in kinds}
+        out.append({"reward": k[0], "absorbing": k[1], "start": k[2], "condition": k[3],
+                    "solved": int(sum(r["solved"] for r in v)), "sessions": len(v),
+                    "share": float(np.mean([r["solved"] for r in v])), "by_kind": by_kind})
+    return out
 
 
 def plot(summary: Mapping[str, Any], path: Path) -> Path:
@@ -401,6 +483,11 @@ def table(summary: Mapping[str, Any]) -> str:
     rewards = ([BASELINE] if cfg["baseline"] else []) + list(cfg["learners"])
     counts = {(r["reward"], r["absorbing"], r["start"], r["condition"]): (r["solved"], r["sessions"])
               for r in summary["shares"]}
+    # The sessions whose learner gave a zero or end-only reward, counted apart in rows of their own.
+    kinds = {(r["reward"], r["absorbing"], r["start"], r["condition"], kd): tuple(n)
+             for r in summary["shares"] for kd, n in (r.get("by_kind") or {}).items()}
+    labels = {"learned": "non-zero reward", "zero": "w = 0: keeps the start policy",
+              "end-only": "w = 0 but the absorbing end: pays only for ending"}
     head = ["reward", "absorbing"]
     for start in cfg["starts"]:
         head += [f"{start} {c}" for c in conditions] + [f"{start} all"]
@@ -414,4 +501,28 @@ def table(summary: Mapping[str, Any]) -> str:
                 done = [g for g in got if g is not None]
                 cells.append(f"**{sum(g[0] for g in done)}/{sum(g[1] for g in done)}**" if done else "")
             lines.append("| " + " | ".join(cells) + " |")
+            present = {kd for (r2, a2, _s, _c, kd) in kinds if (r2, a2) == (rw, a)}
+            if present - {"learned"}:
+                for kd in REWARD_KINDS:
+                    if kd not in present:
+                        continue
+                    sub = [f"{rw}, of which: {labels[kd]}", cells[1]]
+                    for start in cfg["starts"]:
+                        got = [kinds.get((rw, a, start, c, kd)) for c in conditions]
+                        sub += ["" if g is None else f"{g[0]}/{g[1]}" for g in got]
+                        done = [g for g in got if g is not None]
+                        sub.append(f"{sum(g[0] for g in done)}/{sum(g[1] for g in done)}" if done else "")
+                    lines.append("| " + " | ".join(sub) + " |")
     return "\n".join(lines) + "\n"
+
+
+def recompute(summary_path: Path, rows_path: Path) -> tuple[dict[str, Any], str]:
+    """A study's summary with its shares recomputed from the per-session rows file, and its table.
+
+    The committed robustness.json files keep the config and shares; the rows file
+    (`write_rows`) is what every share and table is recomputed from.
+    """
+    summary = json.loads(Path(summary_path).read_text())
+    rows = read_rows(Path(rows_path))
+    summary = {**summary, "shares": shares(rows), "rows": rows}
+    return summary, table(summary)

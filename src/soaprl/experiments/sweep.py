@@ -17,7 +17,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.executors import Executor
-from soaprl.experiments.config import VARIANT_REWARDS, Curve, ExperimentConfig
+from soaprl.experiments.config import BOULARIAS_REWARDS, VARIANT_REWARDS, Curve, ExperimentConfig
 from soaprl.experiments.jobs import teaching_payload, train_payload
 from soaprl.experiments.runner import JobRunner, Progress
 from soaprl.store.results import ResultsStore, job_key
@@ -60,7 +60,7 @@ class ExperimentResult:
 def teaching_jobs(cfg: ExperimentConfig, out: Path) -> dict[int, dict[str, Any]]:
     """The teaching job of every teacher seed of ``cfg``, writing under ``out/teaching``."""
     t = cfg.teaching
-    variants = [n for n in VARIANT_REWARDS if any(c.reward == n for c in cfg.curves)]
+    variants = [n for n in (*VARIANT_REWARDS, *BOULARIAS_REWARDS) if any(c.reward == n for c in cfg.curves)]
     jobs = {}
     for seed in t.seeds:
         payload = teaching_payload(cfg.task, t.teacher, t.runs(seed), t.learners, t.teach_options(),

@@ -43,6 +43,15 @@ _REGISTRY: dict[str, str] = {
 }
 
 
+#: Learners that also roll the task's env out (REIRL on the Boularias construction, issue 26):
+#: found by `get_learner`, but not among `learner_names`, whose learners learn from the
+#: recorded sessions alone (every task's tests and the robustness rows iterate those).
+_SAMPLING: dict[str, str] = {
+    "reirl-boularias": "soaprl.objectives.reirl_boularias:BoulariasLearner",
+    "reirlp-boularias": "soaprl.objectives.reirl_boularias:BoulariasPLearner",
+}
+
+
 #: The learner recommended to new users and the task-file default (docs/objectives.md,
 #: "Defaults"): SOAP with the bounded step per comparison and the green light's comparisons.
 #: The paper's update stays available as ``{"update": "paper"}`` (the paper figures run it).
@@ -56,9 +65,10 @@ def learner_names() -> tuple[str, ...]:
 
 def get_learner(name: str, config: Any = None) -> ObjectiveLearner:
     """The learner called ``name`` (with its config dataclass, or defaults)."""
-    if name not in _REGISTRY:
+    where = _REGISTRY.get(name) or _SAMPLING.get(name)
+    if where is None:
         raise SoaprlError(f"unknown method {name!r}; choose from {', '.join(_REGISTRY)}")
-    module, cls = _REGISTRY[name].split(":")
+    module, cls = where.split(":")
     factory = getattr(importlib.import_module(module), cls)
     if isinstance(config, Mapping):
         # Options as a dict (a TOML table, a job payload): build the learner's own config type.

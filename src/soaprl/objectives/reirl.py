@@ -439,6 +439,12 @@ class ReirlLearner:
         )
 
 
+    def heldout_score(self, reward: LinearReward, spec: RBFSpec, held: Session) -> float:
+        """ln P(``held``'s expert) among its session's episodes, P proportional to exp(R(zeta))."""
+        returns = np.array([reward.episode_return(ep.states) for ep in held.episodes])
+        return float(returns[-1] - logsumexp(returns))
+
+
 class ReirlpLearner(ReirlLearner):
     """REIRLp: REIRL with the reference distribution Q from the preference ranking."""
 
@@ -450,37 +456,58 @@ class ReirlpLearner(ReirlLearner):
 EPS_SCALES = (0.0, 0.03, 0.1, 0.25, 0.5, 1.0)
 
 
-def heldout_log_likelihood(sessions: Sequence[Session], spec: RBFSpec, learner: ReirlLearner) -> float:
+def heldout_log_likelihood(sessions: Sequence[Session], spec: RBFSpec, learner: Any) -> float:
     """Mean over sessions of ln P(left-out expert) among its session's episodes (teaching data only).
 
     Leave session i out, learn from the rest, and score P(zeta) proportional to exp(R(zeta))
-    over session i's episodes (its samples and its expert, R the learned return). A zero
-    reward scores ln(1 / episodes). Needs at least two sessions.
+    over session i's episodes (its samples and its expert, R the learned return). A zero reward
+    scores ln(1 / episodes). The learner's ``heldout_score`` scores: the Boularias construction
+    scores the expert against its own model's normaliser instead, over the held-out session's
+    sampled rollouts. Needs at least two sessions.
     """
+    return float(np.mean([score for score, _ in heldout_folds(sessions, spec, learner)]))
+
+
+def heldout_folds(sessions: Sequence[Session], spec: RBFSpec, learner: Any) -> list[tuple[float, bool]]:
+    """(held-out score, was the training fold's primal feasible) of each left-out session."""
     if len(sessions) < 2:
         raise SoaprlError("leave-one-session-out needs at least two sessions")
-    scores = []
+    out = []
     for i, held in enumerate(sessions):
         reward = learner.learn([s for j, s in enumerate(sessions) if j != i], spec)
-        returns = np.array([reward.episode_return(ep.states) for ep in held.episodes])
-        scores.append(float(returns[-1] - logsumexp(returns)))
-    return float(np.mean(scores))
+        feasible = (reward.config.get("diagnostics") or {}).get("primal_feasible")
+        out.append((learner.heldout_score(reward, spec, held), bool(feasible)))
+    return out
 
 
 def select_eps_scale(
     sessions_by_seed: Sequence[Sequence[Session]], spec: RBFSpec, config: ReirlConfig,
-    use_preferences: bool = False, scales: Sequence[float] = EPS_SCALES,
+    use_preferences: bool = False, scales: Sequence[float] = EPS_SCALES, learner: Any = None,
+    require_feasible: bool = False,
 ) -> dict[str, Any]:
     """The eps scale the teaching data picks, one for every seed: the best summed held-out score.
 
     Returns ``{"scales": [...], "scores": [[per seed] per scale], "chosen": scale}``; ties go to
-    the larger scale (the sparser reward).
+    the larger scale (the sparser reward). ``learner`` (a learner whose ``config`` has an
+    ``eps_scale``, e.g. `soaprl.objectives.reirl_boularias.BoulariasLearner`) replaces the
+    paper's REIRL / REIRLp of ``config`` and ``use_preferences``. With ``require_feasible`` only
+    the scales whose every training fold has a feasible primal (a dual with a maximum) compete:
+    where the primal is infeasible the ascent's stopping point, not the model, sets |theta|,
+    and a longer ascent only raises the held-out score of a separating direction (``feasible``
+    gives the share of feasible folds per scale; none feasible: the largest scale).
     """
     from dataclasses import replace
 
-    cls = ReirlpLearner if use_preferences else ReirlLearner
-    table = [[heldout_log_likelihood(s, spec, cls(replace(config, eps_scale=float(k))))
+    if learner is None:
+        learner = (ReirlpLearner if use_preferences else ReirlLearner)(config)
+    folds = [[heldout_folds(s, spec, type(learner)(replace(learner.config, eps_scale=float(k))))
               for s in sessions_by_seed] for k in scales]
+    table = [[float(np.mean([f[0] for f in seed])) for seed in row] for row in folds]
+    feasible = [float(np.mean([f[1] for seed in row for f in seed])) for row in folds]
     totals = [float(np.sum(row)) for row in table]
-    best = max(range(len(scales)), key=lambda i: (round(totals[i], 12), scales[i]))
-    return {"scales": [float(k) for k in scales], "scores": table, "chosen": float(scales[best])}
+    allowed = [i for i in range(len(scales)) if not require_feasible or feasible[i] == 1.0]
+    if not allowed:
+        allowed = [int(np.argmax(scales))]
+    best = max(allowed, key=lambda i: (round(totals[i], 12), scales[i]))
+    return {"scales": [float(k) for k in scales], "scores": table, "feasible": feasible,
+            "require_feasible": require_feasible, "chosen": float(scales[best])}
