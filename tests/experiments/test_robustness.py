@@ -158,3 +158,27 @@ def test_a_compiled_rollout_that_records_other_states_falls_back_to_the_env() ->
                "env_options": dict(scenario.env_options), "thetas": [np.zeros(n).tolist()]}
     assert (run_verdict({"payload": {**payload, "rollout": "compiled"}})["verdicts"]
             == run_verdict({"payload": payload})["verdicts"])
+
+
+def test_zero_and_end_only_rewards_are_counted_apart_and_rows_round_trip(tmp_path) -> None:
+    from soaprl.experiments.robustness import read_rows, reward_kind, shares, table, write_rows
+
+    assert reward_kind(None) == "learned"
+    assert reward_kind({"w": [0.0, 0.0]}) == "zero"
+    assert reward_kind({"w": [0.0, 0.0], "absorbing": {"w": -0.3, "horizon": 10}}) == "end-only"
+    assert reward_kind({"w": [0.0, 0.1]}) == "learned"
+    rows = [{"condition": "mistake-0", "seed": s, "reward": "reirl", "absorbing": False, "start": "reuse",
+             "solved": True, "length": 10, "env_return": 1.5, "reward_kind": kind,
+             "taught_solved": True, "taught_episodes": [3, 4]}
+            for s, kind in enumerate(["zero", "zero", "learned", "end-only"])]
+    path = write_rows(rows, tmp_path / "rows.csv.gz")
+    assert read_rows(path) == rows
+    assert write_rows(rows, tmp_path / "again.csv.gz").read_bytes() == path.read_bytes()
+    share = shares(rows)[0]
+    assert share["by_kind"] == {"learned": [1, 1], "zero": [2, 2], "end-only": [1, 1]}
+    summary = {"config": {"conditions": ["mistake-0"], "baseline": False, "learners": ["reirl"],
+                          "starts": ["reuse"], "absorbing": [False]}, "shares": shares(rows)}
+    text = table(summary)
+    assert "reirl, of which: w = 0: keeps the start policy | off | 2/2" in text
+    assert "end-only" not in text.split("\n")[2]  # the reward's own row counts all sessions: 4/4
+    assert "| reirl | off | 4/4 |" in text

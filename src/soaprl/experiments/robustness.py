@@ -392,8 +392,8 @@ def write_rows(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
         w.writerow([("+".join(str(e) for e in r[c]) if c == "taught_episodes" else
                      int(r[c]) if isinstance(r[c], bool) else r.get(c, "learned") if c == "reward_kind"
                      else r[c]) for c in ROW_COLUMNS])
-    # mtime 0: the same rows give the same bytes.
-    with gzip.GzipFile(path, "wb", mtime=0) as f:
+    # No name and mtime 0 in the header: the same rows give the same bytes.
+    with open(path, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as f:
         f.write(buf.getvalue().encode())
     return path
 
