@@ -154,6 +154,9 @@ BAD = {
                            ["start_state", "start_hook"]),
     "registered-name": (BASE.replace('"tiny-pendulum"', '"cartpole"'), ["name", "registered"]),
     "no-green-light": (BASE.replace('success = "ctl:solved"\n', ""), ["success"]),
+    "coach-unknown-key": (BASE + "[coach]\nrate = 1.0\n", ["coach", "unknown key 'rate'"]),
+    "coach-bad-rule": (BASE + "[coach]\nstep_rule = 'big'\n", ["coach", "step_rule"]),
+    "coach-bad-e": (BASE + "[coach]\nerror_magnitude = -1.0\n", ["coach", "error_magnitude"]),
 }
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -64,13 +64,17 @@ def default_session_path(task: str, teacher: str, seed: int) -> Path:
     return Path("runs") / "sessions" / f"{task}-{teacher}-seed{seed}-{stamp}.db"
 
 
-def coach_config(task: Task, credit_assignment: bool | None) -> CoachConfig:
-    """COACH's settings for ``credit_assignment`` (None: automatic, on for late teachers)."""
+def coach_config(task: Task, credit_assignment: bool | None, *, step_rule: str | None = None,
+                 error_magnitude: float | None = None, beta: float | None = None) -> CoachConfig:
+    """COACH's settings: the task's (`Task.coach`), then the ones given (None: the task's);
+    ``credit_assignment`` None is automatic (on for teachers who react late)."""
+    base = CoachConfig.for_task(task.coach, step_rule=step_rule, error_magnitude=error_magnitude,
+                                beta=beta)
     if credit_assignment is False:
-        return CoachConfig.without_credit_assignment()
+        return replace(base, credit_delays=(0,), credit_weights=())
     if credit_assignment is True:
-        return CoachConfig().resolved(task.dt, teacher_reacts_late=True)
-    return CoachConfig()
+        return base.resolved(task.dt, teacher_reacts_late=True)
+    return base
 
 
 def teach(
@@ -86,6 +90,9 @@ def teach(
     resume: bool = False,
     criterion: str | None = None,
     credit_assignment: bool | None = None,
+    step_rule: str | None = None,
+    error_magnitude: float | None = None,
+    coach_beta: float | None = None,
     soap_alpha: float = 1.0,
     on_episode: EpisodeCallback | None = None,
     speed: float = 0.5,
@@ -114,6 +121,11 @@ def teach(
         criterion: What a simulated teacher's preferences compare (task-specific).
         credit_assignment: Spread corrections over 0.1-0.3 s of past steps (None: on for
             teachers who react late).
+        step_rule: COACH's step, ``plain`` (theta += alpha h e f, the paper's) or
+            ``normalized`` (theta += alpha h e f / (f . f): the action moves by alpha e whatever
+            the features); None: the task's (a task file's default is ``normalized``).
+        error_magnitude: COACH's e (None: the task's).
+        coach_beta: The learning rate of COACH's human-feedback model (None: the task's).
         soap_alpha: SOAP's step size alpha (eq. 5).
         on_episode: Called with each finished episode and the SOAP weights after it.
         speed: Playback speed of the keyboard teacher's window (1 = real time).
@@ -135,7 +147,8 @@ def teach(
     path = Path(session) if session is not None else default_session_path(spec.name, preset, seed)
     if not resume and path.exists():
         raise SoaprlError(f"{path} already exists; pass resume=True to continue it")
-    coach = coach_config(spec, credit_assignment)
+    coach = coach_config(spec, credit_assignment, step_rule=step_rule,
+                         error_magnitude=error_magnitude, beta=coach_beta)
     options = dict(env_options or {})
     try:  # bad env options fail here, before a session file exists
         spec.make_env(**{**spec.default_env_options, **options})

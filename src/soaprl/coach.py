@@ -1,9 +1,15 @@
 """COACH (Celemin & Ruiz-del-Solar): policy learning from binary corrections (Algorithm 2).
 
 Per action dimension i with a correction h_i != 0, on the credited feature vector f:
-  H_i = psi_i . f;  psi_i += beta (h_i - H_i) f          (human-feedback model)
+  H_i = psi_i . f;  psi_i += beta (h_i - H_i) f / n       (human-feedback model)
   alpha_i = min(|psi_i . f| + alpha_floor, 1)             (adaptive rate, after the update)
-  theta_i += alpha_i * h_i * e * f                        (policy)
+  theta_i += alpha_i * h_i * e * f / n                    (policy)
+with n = 1 under the ``plain`` step rule (the authors' and the paper's) and n = f . f under the
+``normalized`` rule (as in normalized LMS). Under ``plain`` a correction moves the action by
+alpha e (f . f), and with normalized Gaussians f . f falls geometrically with the grid's
+dimensions (about 0.03 on the cart-pole's 4-D grid, 0.002 on a 6-D grid of 3 centres), so
+teaching stalls on a larger state; under ``normalized`` it moves the action by alpha e (and the
+human model by beta (h - H)) whatever the features: e is then in the action's units.
 Credit assignment: people react late, so f is a weighted average of the feature vectors
 of the steps ``credit_delays`` back, not the current one.
 """
@@ -23,6 +29,16 @@ CREDIT_WINDOW_S = (0.1, 0.3)
 #: Steps a correction may arrive after the frame it was given on (a browser's network lag)
 #: and still be credited to what the person saw (`Coach.step`'s ``lag``).
 MAX_LAG_STEPS = 250
+#: COACH's step rules (see the module docstring).
+STEP_RULES = ("plain", "normalized")
+#: A task file's COACH settings when it does not say (docs/tasks.md, ``[coach]``): the
+#: normalized step, whose e is in action units, chosen on the cart-pole and the >= 6-D examples
+#: (benchmarks/coach_step_rule.py, examples/README.md).
+TASK_FILE_COACH = {"step_rule": "normalized", "error_magnitude": 0.2, "beta": 0.4}
+#: Corrections whose mean action move (in the policy's [-1, 1] units) falls below this over
+#: `STALL_WINDOW` corrections get a warning: the teacher corrects and the action does not follow.
+STALL_MOVE = 0.002
+STALL_WINDOW = 200
 
 
 @dataclass(frozen=True)
@@ -43,8 +59,19 @@ class CoachConfig:
     (a person, ``human-like``), off for a simulated teacher without delay."""
     credit_weights: tuple[float, ...] = ()
     """Weights of ``credit_delays`` (normalized to sum 1); empty = uniform."""
+    step_rule: str = "plain"
+    """``plain``: theta += alpha h e f (the paper's; a correction moves the action by
+    alpha e (f . f), which shrinks as the grid grows); ``normalized``: theta += alpha h e f / (f . f)
+    (the action moves by alpha e, e in action units, on any features)."""
 
     def __post_init__(self) -> None:
+        if self.step_rule not in STEP_RULES:
+            raise SoaprlError(f"COACH step_rule must be one of {', '.join(STEP_RULES)}, got "
+                              f"{self.step_rule!r}")
+        for name in ("error_magnitude", "beta", "alpha_floor"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+                raise SoaprlError(f"COACH {name} must be a finite number, got {value!r}")
         if self.credit_delays and min(self.credit_delays) < 0:
             raise SoaprlError("credit_delays must be delays >= 0")
         if self.credit_weights and len(self.credit_weights) != len(self.credit_delays):
@@ -74,7 +101,7 @@ class CoachConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> CoachConfig:
-        """Inverse of `to_dict`."""
+        """Inverse of `to_dict` (a session from before step rules has the ``plain`` one)."""
         return cls(
             **{
                 **data,
@@ -82,6 +109,16 @@ class CoachConfig:
                 "credit_weights": tuple(data.get("credit_weights", ())),
             }
         )
+
+    @classmethod
+    def for_task(cls, defaults: dict | None = None, **overrides: object) -> CoachConfig:
+        """A task's COACH settings (``defaults``, e.g. `Task.coach`), then ``overrides`` (None
+        values skipped: not given)."""
+        given = {k: v for k, v in overrides.items() if v is not None}
+        unknown = sorted(set(given) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise SoaprlError(f"unknown COACH setting {unknown[0]!r}")
+        return cls(**{**dict(defaults or {}), **given})  # type: ignore[arg-type]
 
 
 class Coach:
@@ -104,6 +141,10 @@ class Coach:
         self._delays = delays
         self._weights = weights / weights.sum()
         self._history: deque[np.ndarray] = deque(maxlen=int(delays.max()) + 1 + MAX_LAG_STEPS)
+        self._normalized = config.step_rule == "normalized"
+        # How far recent corrections moved the action (for `stall_warning`).
+        self._moves: deque[float] = deque(maxlen=STALL_WINDOW)
+        self.stalled = False
 
     def start_episode(self) -> None:
         """Forget the previous episode's features (credit never crosses episodes)."""
@@ -137,10 +178,33 @@ class Coach:
             return False
         f = self.credited_features(lag)
         cfg = self.config
+        ff = float(f @ f)
+        if self._normalized:
+            if ff <= 0.0:  # no feature is active here: nothing to credit
+                return False
+            g = f / ff
+        else:
+            g = f
         for i in np.flatnonzero(h):
             hi = float(h[i])
             predicted = self.psi[i] @ f
-            self.psi[i] += cfg.beta * (hi - predicted) * f
+            self.psi[i] += cfg.beta * (hi - predicted) * g
             alpha = min(abs(self.psi[i] @ f) + cfg.alpha_floor, 1.0)
-            self.policy.theta[i] += alpha * hi * cfg.error_magnitude * f
+            self.policy.theta[i] += alpha * hi * cfg.error_magnitude * g
+            # The action at the credited features moved by this much (before clipping).
+            self._moves.append(alpha * cfg.error_magnitude * float(g @ f))
+        if (not self.stalled and len(self._moves) == STALL_WINDOW
+                and float(np.mean(self._moves)) < STALL_MOVE):
+            self.stalled = True
         return True
+
+    def stall_warning(self) -> str | None:
+        """One ``warning:`` line when corrections stopped moving the action, else None."""
+        if not self.stalled:
+            return None
+        return (f"warning: COACH's corrections moved the action by less than {STALL_MOVE} "
+                f"(of the [-1, 1] range) on average over {STALL_WINDOW} corrections: the teacher "
+                f"corrects and the action does not follow (step rule {self.config.step_rule!r}, "
+                f"error_magnitude {self.config.error_magnitude:g}); use "
+                "--step-rule normalized (a task file's coach table: step_rule) or a larger "
+                "error_magnitude (docs/tasks.md)")

@@ -11,11 +11,20 @@ the nearest image of each center, d - P round(d / P) with P the period, so a sta
 below +pi and one just above -pi get the same features. Periodic grids go through
 `rbf_periodic_into`; a spec without periodic dimensions keeps `rbf_into`, its
 numbers and its JSON exactly as before (``periods`` is written only when a dimension wraps).
+
+A spec can instead be **additive** (``additive=True``): the features are the 1-D Gaussians of
+each covered dimension side by side (sum(n_d) features, not prod(n_d)), so a linear policy over
+them is a sum of one function per dimension, a(s) = sum_d g_d(s_d), and the size grows linearly
+with the state dimension (a 10-D state with 7 centres each: 70 features, against 7^10 for the
+grid). Normalized, each dimension's block sums to 1 / n_dims, so the whole sums to 1 as a
+normalized grid does (an absorbing end needs that). `rbf_sum_into` is its kernel;
+`features_into` dispatches between the two families for the compiled rollouts.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +55,9 @@ class RBFSpec:
     """Optional names of the covered dimensions (for plots and messages)."""
     periods: tuple[float, ...] = ()
     """Period of each covered dimension, 0 where it does not wrap; empty: none wraps."""
+    additive: bool = False
+    """Per-dimension Gaussians side by side (sum of the counts) instead of the tensor grid
+    (their product); see the module docstring."""
 
     def __post_init__(self) -> None:
         if not self.dims:
@@ -58,9 +70,8 @@ class RBFSpec:
             raise SoaprlError("RBF spec: every dimension needs at least one center")
         if not all(np.isfinite(v) for c in self.centers for v in c):
             raise SoaprlError("RBF spec: centers must be finite numbers")
-        total = 1
-        for c in self.centers:
-            total *= len(c)
+        sizes = [len(c) for c in self.centers]
+        total = sum(sizes) if self.additive else math.prod(sizes)
         from soaprl.limits import MAX_FEATURES
 
         if total > MAX_FEATURES:
@@ -97,6 +108,7 @@ class RBFSpec:
         normalized: bool = True,
         names: Sequence[str] = (),
         periodic: Sequence[bool] = (),
+        additive: bool = False,
     ) -> RBFSpec:
         """Evenly spaced centers from low to high; width = spacing * width_scale.
 
@@ -126,6 +138,7 @@ class RBFSpec:
             normalized,
             tuple(names),
             tuple(periods),
+            bool(additive),
         )
 
     @property
@@ -135,8 +148,8 @@ class RBFSpec:
 
     @property
     def n_features(self) -> int:
-        """Total number of features, the product of the counts."""
-        return int(np.prod(self.counts))
+        """Total number of features: the product of the counts (the sum when additive)."""
+        return int(np.sum(self.counts)) if self.additive else int(np.prod(self.counts))
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(dims, centers padded to a 2-D array, counts, widths) for the numba kernels."""
@@ -160,7 +173,10 @@ class RBFSpec:
         out = np.empty(self.n_features)
         dims, centers, counts, widths = self._arrays
         state = np.asarray(state, dtype=np.float64)
-        if self.periods:
+        if self.additive:
+            rbf_sum_into(state, dims, centers, counts, widths, self.periods_array(),
+                         self.normalized, out)
+        elif self.periods:
             rbf_periodic_into(state, dims, centers, counts, widths, self.periods_array(),
                               self.normalized, out)
         else:
@@ -174,7 +190,11 @@ class RBFSpec:
             raise SoaprlError(f"expected states of shape (n, {self.state_size}), got {states.shape}")
         out = np.empty((states.shape[0], self.n_features))
         dims, centers, counts, widths = self._arrays
-        if self.periods:
+        if self.additive:
+            for r in range(states.shape[0]):
+                rbf_sum_into(states[r], dims, centers, counts, widths, self.periods_array(),
+                             self.normalized, out[r])
+        elif self.periods:
             rbf_periodic_batch_into(states, dims, centers, counts, widths, self.periods_array(),
                                     self.normalized, out)
         else:
@@ -208,6 +228,8 @@ class RBFSpec:
         }
         if self.periods:  # only then: older files and their hashes stay as they were
             out["periods"] = list(self.periods)
+        if self.additive:
+            out["additive"] = True
         return out
 
     @classmethod
@@ -224,6 +246,7 @@ class RBFSpec:
                 bool(data.get("normalized", True)),
                 tuple(str(n) for n in data.get("names", ())),
                 tuple(float(p) for p in data.get("periods", ())),
+                _flag(data.get("additive", False)),
             )
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise SoaprlError(f"malformed feature spec: {exc}") from None
@@ -240,6 +263,12 @@ class RBFSpec:
     def same_as(self, other: RBFSpec) -> bool:
         """True when both specs produce identical features."""
         return self.to_dict() == other.to_dict()
+
+
+def _flag(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise SoaprlError(f"malformed feature spec: additive must be true or false, got {value!r}")
+    return value
 
 
 @njit(cache=True, inline="always")
@@ -339,8 +368,60 @@ def rbf_periodic_batch_into(states, dims, centers, counts, widths, periods, norm
         rbf_periodic_into(states[r], dims, centers, counts, widths, periods, normalized, out[r])
 
 
+@njit(cache=True)
+def rbf_sum_into(state, dims, centers, counts, widths, periods, normalized, out):  # noqa: ANN001
+    """Additive features: dimension i's 1-D Gaussians (normalized to sum 1 / n_dims) in the
+    block of ``counts[i]`` entries after dimension i - 1's; ``periods`` as in
+    `rbf_periodic_into`."""
+    n_dims = dims.shape[0]
+    offset = 0
+    for i in range(n_dims):
+        s = state[dims[i]]
+        p = periods[i]
+        total = 0.0
+        best = 0
+        best_d = np.inf
+        for c in range(counts[i]):
+            d = s - centers[i, c]
+            if p > 0.0:
+                d -= p * np.floor(d / p + 0.5)
+            if abs(d) < best_d:
+                best, best_d = c, abs(d)
+            z = d / widths[i]
+            v = np.exp(-0.5 * z * z)
+            out[offset + c] = v
+            total += v
+        if normalized:
+            if total <= 0.0:  # far outside the centres: the nearest one
+                for c in range(counts[i]):
+                    out[offset + c] = 1.0 / n_dims if c == best else 0.0
+            else:
+                scale = 1.0 / (total * n_dims)
+                for c in range(counts[i]):
+                    out[offset + c] *= scale
+        offset += counts[i]
+
+
+@njit(cache=True)
+def features_into(state, dims, centers, counts, widths, periods, normalized, additive, out):  # noqa: ANN001
+    """The features of either family into ``out`` (the compiled rollouts call this one)."""
+    if additive:
+        rbf_sum_into(state, dims, centers, counts, widths, periods, normalized, out)
+    else:
+        rbf_periodic_into(state, dims, centers, counts, widths, periods, normalized, out)
+
+
 def rbf_reference(spec: RBFSpec, state: np.ndarray) -> np.ndarray:
-    """The plain definition: one n-D Gaussian per grid point, then normalize (for tests)."""
+    """The plain definition: one n-D Gaussian per grid point, then normalize (for tests); for an
+    additive spec, each dimension's 1-D Gaussians, normalized to 1 / n_dims, side by side."""
+    if spec.additive:
+        blocks = []
+        for i, d in enumerate(spec.dims):
+            one = RBFSpec((d,), (spec.centers[i],), (spec.widths[i],), spec.state_size,
+                          spec.normalized, (), (spec.periods[i],) if spec.periods else ())
+            block = rbf_reference(one, state)
+            blocks.append(block / len(spec.dims) if spec.normalized else block)
+        return np.concatenate(blocks)
     grids = np.meshgrid(*[np.asarray(c) for c in spec.centers], indexing="ij")
     points = np.stack([g.reshape(-1) for g in grids], axis=1)
     x = np.asarray(state, dtype=np.float64)[list(spec.dims)]

@@ -72,7 +72,8 @@ RESERVED_OPTIONS = ("init_state", "seed", "max_steps", "render_mode")
 DIRECTIONS = ("left", "right", "up", "down")
 #: gymnasium's own "module:EnvName-v0" form (import the module, then make the id) is an id.
 _ENV_ID = re.compile(r":[\w./-]+-v\d+$")
-FEATURE_KEYS = ("dims", "lows", "highs", "counts", "periodic", "width_scale", "normalized", "names")
+FEATURE_KEYS = ("dims", "lows", "highs", "counts", "periodic", "width_scale", "normalized", "names",
+                "additive")
 
 
 # --- "module:attribute" references ---------------------------------------------------------------
@@ -292,7 +293,10 @@ def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
                                   f"(low {lo} >= high {hi})")
         if any(c < 2 for c in counts):
             raise SoaprlError(f"{key}.counts: need at least 2 centers per dimension, got {counts}")
-        total = math.prod(counts)
+        additive = value.get("additive", False)
+        if not isinstance(additive, bool):
+            raise SoaprlError(f"{key}.additive: expected true or false")
+        total = sum(counts) if additive else math.prod(counts)
         if total > MAX_FEATURES:
             raise SoaprlError(f"{key}.counts: {counts} make {total:,} features, more than soaprl "
                               f"allows ({MAX_FEATURES:,}; see docs/troubleshooting.md, size limits)")
@@ -311,7 +315,7 @@ def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
             raise SoaprlError(f"{key}.names: expected {n} names")
         spec = RBFSpec.grid(dims, lows, highs, counts, state_size, width_scale=float(scale),
                             normalized=normalized, names=[str(x) for x in grid_names],
-                            periodic=periodic)
+                            periodic=periodic, additive=additive)
     if spec.state_size != state_size:
         raise SoaprlError(f"{key}: the grid is over a state of {spec.state_size} entries, the "
                           f"task's state has {state_size}")
@@ -446,7 +450,10 @@ def _scenario_options(key: str, table: Mapping[str, Any], defaults: Mapping[str,
     if clash:
         raise SoaprlError(f"{key}.make_kwargs: {clash[0]!r} is not an env keyword here")
     options.update(kwargs)
-    if "start_state" in table:
+    if table.get("start_state") is False:
+        # Unset: this scenario starts where the env's own reset puts it (its reset seed).
+        options.pop("init_state", None)
+    elif "start_state" in table:
         options["init_state"] = tuple(_floats(table["start_state"], f"{key}.start_state"))
     if "reset_seed" in table:
         seed = table["reset_seed"]
@@ -524,6 +531,9 @@ def gym_task(
     absorbing: bool | None = None,
     soap_update: str | None = None,
     soap_green_light: bool | None = None,
+    coach: Mapping[str, Any] | None = None,
+    alone_seeds: Sequence[int] = (),
+    green_light_alone: bool = False,
     source: str = "python",
     source_hash: str | None = None,
     folder: Path | None = None,
@@ -681,8 +691,40 @@ def gym_task(
         max_steps=int(steps),
         source=source,
         source_hash=source_hash,
+        coach=_coach(coach),
+        alone_seeds=tuple(_ints(list(alone_seeds), "alone_seeds")) if alone_seeds else (),
+        green_light_alone=_bool(green_light_alone, "green_light_alone"),
         **_reward_learning(absorbing, soap_update, soap_green_light, r_spec),
     )
+
+
+def _bool(value: Any, key: str) -> bool:
+    if not isinstance(value, bool):
+        raise SoaprlError(f"{key}: expected true or false, got {value!r}")
+    return value
+
+
+#: The COACH settings a task file's ``[coach]`` table may hold.
+COACH_KEYS = ("step_rule", "error_magnitude", "beta")
+
+
+def _coach(value: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The task's COACH settings: `TASK_FILE_COACH`, then the ``coach`` table's (checked now)."""
+    from soaprl.coach import TASK_FILE_COACH, CoachConfig
+
+    table = dict(value or {})
+    unknown = sorted(set(table) - set(COACH_KEYS))
+    if unknown:
+        raise SoaprlError(f"coach: unknown key {unknown[0]!r}; allowed: {', '.join(COACH_KEYS)}")
+    settings = {**TASK_FILE_COACH, **table}
+    if "step_rule" in table and table["step_rule"] == "plain" and "error_magnitude" not in table:
+        # The plain step's e is not in action units: its own default, not the normalized one's.
+        settings["error_magnitude"] = CoachConfig.error_magnitude
+    try:
+        CoachConfig(**settings)
+    except (SoaprlError, TypeError) as exc:
+        raise SoaprlError(f"coach: {exc}") from None
+    return settings
 
 
 #: What a task file's learned rewards use when it does not say (docs/objectives.md, "Defaults").

@@ -152,6 +152,17 @@ class Task:
     """SOAP's step per comparison: ``paper`` (eq. 5) or ``bounded`` (see docs/objectives.md)."""
     soap_green_light: bool = False
     """SOAP also learns from the green light: the approved episode beats every earlier one."""
+    coach: Mapping[str, Any] = field(default_factory=dict)
+    """COACH's settings for this task (`soaprl.coach.CoachConfig` fields: ``step_rule``,
+    ``error_magnitude``, ``beta``); empty: CoachConfig's defaults (the paper's plain step,
+    e = 5, the built-in tasks' setting). A task file's default is the normalized step
+    (`soaprl.coach.TASK_FILE_COACH`)."""
+    alone_seeds: tuple[int, ...] = ()
+    """Reset seeds (besides the task's own start) from which `soaprl.teaching.check_alone` rolls
+    the taught policy out without its teacher."""
+    green_light_alone: bool = False
+    """The simulated teacher's green light counts only when the policy also does the task
+    alone from every start of `soaprl.teaching.check_alone` (else teaching goes on)."""
 
     def scenario(self, name: str | None = None) -> Scenario:
         """The scenario called ``name`` (default: the first), or a one-line error."""

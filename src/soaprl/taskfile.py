@@ -67,6 +67,9 @@ KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
     "absorbing": ((bool,), False),
     "soap_update": ((str,), False),
     "soap_green_light": ((bool,), False),
+    "coach": ((dict,), False),
+    "alone_seeds": ((list,), False),
+    "green_light_alone": ((bool,), False),
 }
 
 _CACHE: dict[tuple[str, str], Task] = {}

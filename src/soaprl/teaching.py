@@ -8,7 +8,7 @@ episode is committed to the session file before the next one starts.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -44,8 +44,8 @@ class TeachConfig:
     """Stop after this many episodes even without the green light."""
     soap_alpha: float = 1.0
     """alpha of eq. 5."""
-    coach: CoachConfig = field(default_factory=CoachConfig)
-    """COACH settings."""
+    coach: CoachConfig | None = None
+    """COACH settings (None: the task's, `Task.coach`)."""
     noise_overrides: dict[str, Any] = field(default_factory=dict)
     """Overrides of the teacher preset's noise knobs."""
     criterion: str | None = None
@@ -65,7 +65,34 @@ class TeachConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TeachConfig:
         """Inverse of `to_dict`."""
-        return cls(**{**data, "coach": CoachConfig.from_dict(data.get("coach", {}))})
+        coach = data.get("coach", {})
+        return cls(**{**data, "coach": None if coach is None else CoachConfig.from_dict(coach)})
+
+
+@dataclass(frozen=True)
+class AloneCheck:
+    """The policy's teacher-free rollouts (`check_alone`): where each started, its length,
+    return and verdict."""
+
+    starts: tuple[str, ...]
+    """``start`` (the teaching env's own start) or ``seed N`` (a reset seed)."""
+    lengths: tuple[int, ...]
+    """Steps of each rollout."""
+    returns: tuple[float, ...]
+    """The env's return of each rollout."""
+    solved: tuple[bool, ...]
+    """The task's success test on each rollout."""
+
+    @property
+    def all_solved(self) -> bool:
+        """Every rollout did the task."""
+        return all(self.solved)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (``teach --json``'s ``alone``)."""
+        return {"starts": list(self.starts), "lengths": list(self.lengths),
+                "returns": list(self.returns), "solved": list(self.solved),
+                "n_solved": int(sum(self.solved)), "all_solved": self.all_solved}
 
 
 @dataclass(frozen=True)
@@ -82,6 +109,10 @@ class TeachResult:
     """The teacher was satisfied with the last episode (not merely out of episodes)."""
     stopped: TeachingStopped | None = None
     """Why the teacher ended the session early (it can be resumed), or None."""
+    warnings: tuple[str, ...] = ()
+    """One-line ``warning:`` messages about the run (e.g. COACH's corrections stalled)."""
+    alone: AloneCheck | None = None
+    """The final policy's teacher-free rollouts (`check_alone`), or None."""
 
 
 EpisodeCallback = Callable[[Episode, np.ndarray], None]
@@ -302,7 +333,8 @@ class TeachingSession:
                                 **chosen, **config.noise_overrides)
         # A person reacts late; an anticipating simulated teacher corrects the present state.
         reacts_late = self.noise is None or self.noise.corrections_lag
-        self.coach = Coach(policy, config.coach.resolved(task.dt, reacts_late), psi)
+        coach = config.coach if config.coach is not None else CoachConfig.for_task(task.coach)
+        self.coach = Coach(policy, coach.resolved(task.dt, reacts_late), psi)
         # Built before the session file exists, so a bad teacher setting leaves no file behind;
         # seeded by (seed, episodes done) so a resumed session is reproducible too.
         self._teacher = None if self.noise is None else task.make_teacher(
@@ -447,8 +479,9 @@ class TeachingSession:
             solved = bool(satisfied(last))
         else:  # a person: the green light is the verdict
             solved = last.green_light
+        stall = self.coach.stall_warning()
         return TeachResult(session=session, reward=reward, policy=policy, solved=solved,
-                           stopped=stopped)
+                           stopped=stopped, warnings=(stall,) if stall else ())
 
     def close(self) -> None:
         """Close the session file (every committed episode is on disk)."""
@@ -504,14 +537,21 @@ def teach(
                 stopped = exc
                 break
             ep = session.end_episode(pref)
-            ep = session.commit(bool(teacher.green_light([*session.episodes, ep])))
+            approved = bool(teacher.green_light([*session.episodes, ep]))
+            if approved and session.task.green_light_alone:  # the policy must also do it alone
+                approved = check_alone(session.task, session.policy,
+                                       session.config.env_options).all_solved
+            ep = session.commit(approved)
             if on_episode is not None:
                 on_episode(ep, session.reward_w)  # the weights over phi (w_abs aside)
     except BaseException:
         session.writer.close(discard_empty=True)  # a new session that recorded nothing is not left
         raise
     session.close()
-    return session.finish(teacher, stopped)
+    result = session.finish(teacher, stopped)
+    if not result.session.episodes:
+        return result
+    return replace(result, alone=check_alone(session.task, result.policy, session.config.env_options))
 
 
 def soap_settings(config: TeachConfig, task: Task) -> tuple[int | None, str, bool]:
@@ -537,3 +577,26 @@ def _tell_reward(teacher: Teacher, w: np.ndarray) -> None:
 
 def _episode_extras(task: Task, episode: Episode) -> dict:
     return dict(task.episode_extras(episode)) if task.episode_extras is not None else {}
+
+
+def check_alone(task: Task, policy: LinearPolicy, env_options: Mapping[str, Any] | None = None
+                ) -> AloneCheck:
+    """Does the taught policy do the task without its teacher? A green light is given to an
+    episode the teacher corrected, and a policy that balances only while corrected is not
+    taught: roll ``policy`` out with nobody correcting from the task's start (the teaching env)
+    and from each of `Task.alone_seeds` (other reset seeds), each judged by the task's success
+    test."""
+    options = {**task.default_env_options, **dict(env_options or {})}
+    starts: list[tuple[str, dict[str, Any]]] = [("start", options)]
+    starts += [(f"seed {s}", {**options, "seed": int(s)}) for s in task.alone_seeds]
+    lengths, returns, solved = [], [], []
+    for _, opts in starts:
+        env = task.make_env(**opts)
+        try:
+            ep = run_episode(env, policy.copy(), None, None, 0)
+        finally:
+            env.close()
+        lengths.append(int(ep.length))
+        returns.append(float(ep.baseline_return))
+        solved.append(bool(task.solved(ep)))
+    return AloneCheck(tuple(s for s, _ in starts), tuple(lengths), tuple(returns), tuple(solved))

@@ -52,9 +52,14 @@ def resume_conflicts(recorded: dict[str, Any], given: dict[str, Any]) -> list[st
                     was = "the task's default" if key not in have else _show(have[key])
                     out.append(f"{shown} (the session has {was})")
         elif name == "coach":
-            if value != recorded.get("coach"):
-                out.append("--credit-assignment/--no-credit-assignment (the session's COACH "
-                           "settings differ)")
+            had = recorded.get("coach")
+            if isinstance(had, dict):  # as read back now (a session from before step rules: plain)
+                from soaprl.coach import CoachConfig
+
+                had = CoachConfig.from_dict(had).to_dict()
+            if value != had:
+                out.append("--credit-assignment, --step-rule, --error-magnitude, --coach-beta "
+                           "(the session's COACH settings differ)")
         elif not _same(recorded.get(name), value):
             had = recorded.get(name)
             was = "the default" if had is None else _show(had)  # None: the option was not given

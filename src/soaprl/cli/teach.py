@@ -61,6 +61,18 @@ def teach(
         help="Spread each correction over 0.1-0.3 s of past steps (default: on for teachers "
         "who react late).",
     ),
+    step_rule: str = typer.Option(
+        None, help="COACH's step: plain (theta += alpha h e f, the paper's) or normalized "
+        "(theta += alpha h e f / (f . f): a correction moves the action by alpha e on any "
+        "features). Default: the task's (a task file's: normalized; built-in tasks: plain).",
+    ),
+    error_magnitude: float = typer.Option(
+        None, help="COACH's error magnitude e (default: the task's; under the normalized step it "
+        "is in action units, the policy's [-1, 1]).",
+    ),
+    coach_beta: float = typer.Option(
+        None, help="Learning rate of COACH's human-feedback model (default: the task's, 0.4).",
+    ),
     env: list[str] = typer.Option([], help="Env parameter KEY=VALUE, e.g. masspole=0.2."),
     speed: float = typer.Option(0.5, help="Keyboard teacher: playback speed (1 = real time)."),
     keys: Path = typer.Option(
@@ -96,7 +108,8 @@ def teach(
         default = spec_task.default_env_options.get("init_state")
         size = len(default) if default is not None else None
         env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
-    coach = coach_config(spec_task, credit_assignment)
+    coach = coach_config(spec_task, credit_assignment, step_rule=step_rule,
+                         error_magnitude=error_magnitude, beta=coach_beta)
     # Build the env once up front so bad parameters fail before any file is written.
     env_options = check_env_options(spec_task, env_options)
     if resume is None:
@@ -155,14 +168,15 @@ def teach(
         max_episodes=max_episodes if resume is None or _given(ctx, "max_episodes") else None,
         env_options=env_options, init_reward=reward0, init_policy=policy0,
         resume=resume is not None, criterion=criterion, credit_assignment=credit_assignment,
+        step_rule=step_rule, error_magnitude=error_magnitude, coach_beta=coach_beta,
         on_episode=progress, speed=speed, keys=keys,
     )
     result.reward.save(reward_path)
     from soaprl.objectives.early_end import early_end_warning
 
     warning = early_end_warning(result.reward)
-    if warning:
-        err_console.print(warning)
+    for line in ([warning] if warning else []) + list(result.warnings):
+        err_console.print(line)
     eps = result.session.episodes
     solved = result.solved
     summary = {
@@ -181,12 +195,20 @@ def teach(
         "reward_norm": float(np.linalg.norm(result.reward.w)),
         "stopped": result.stopped is not None,
         "warning": warning,
+        "warnings": [*([warning] if warning else []), *result.warnings],
+        # The final policy with nobody correcting (soaprl.teaching.check_alone).
+        "alone": result.alone.to_dict() if result.alone is not None else None,
     }
     human = (
         f"taught {spec_task.name} in {len(eps)} episodes ({'solved' if solved else 'not solved'}); "
         f"last episode {eps[-1].length if eps else 0} steps\n"
         f"session: {session_path}\nSOAP reward: {reward_path}"
     )
+    if result.alone is not None:
+        a = result.alone
+        runs = ", ".join(f"{s}: {n} steps" for s, n in zip(a.starts, a.lengths, strict=True))
+        human += (f"\nthe policy alone (no corrections): did the task from {sum(a.solved)} of "
+                  f"{len(a.solved)} starts ({runs})")
     if result.stopped is not None:
         human += (f"\nstopped before the green light; continue with: soaprl teach {task} "
                   f"--teacher {teacher} --resume {session_path}")
@@ -211,8 +233,10 @@ def _check_resume(ctx: typer.Context, resume: Path, task, session: Path | None, 
     if session is not None and session.absolute() != resume.absolute():
         raise SoaprlError(f"--session {session} and --resume {resume} name two files; give one")
     flags = {"teacher": "teacher", "seed": "seed", "criterion": "criterion",
-             "coach": "credit_assignment", "init_reward": "init_reward", "init_policy": "init_policy"}
+             "init_reward": "init_reward", "init_policy": "init_policy"}
     given = {k: v for k, v in values.items() if k in flags and _given(ctx, flags[k])}
+    if any(_given(ctx, f) for f in ("credit_assignment", "step_rule", "error_magnitude", "coach_beta")):
+        given["coach"] = values["coach"]
     if values["env_options"]:
         given["env_options"] = values["env_options"]
     config = recorded.get("config")

@@ -42,6 +42,7 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
             "names": list(spec.names),
             "counts": list(spec.counts),
             "normalized": spec.normalized,
+            "additive": spec.additive,
         },
         "scale": reward.scale,
         "sessions": list(reward.sessions),

@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec, rbf_periodic_into
+from soaprl.features import RBFSpec, features_into
 from soaprl.gym_task import GymTaskEnv
 from soaprl.objectives.reward import LinearReward
 from soaprl.rl.rollout import EpisodeOutcome
@@ -43,8 +43,9 @@ from soaprl.trajectory import Episode
 
 @njit(cache=True, error_model="numpy")
 def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,  # noqa: ANN001
-                       p_normalized, f, theta, mid, half, action,
-                       r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized, phi, w):
+                       p_normalized, p_additive, f, theta, mid, half, action,
+                       r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized, r_additive,
+                       phi, w):
     """One step's compiled part; returns r(s) (0 without ``w``), NaN for a non-finite state.
 
     Writes the env action mid + half * clip(theta . f(s), -1, 1) into ``action`` and the
@@ -60,7 +61,7 @@ def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, 
             return np.nan
         states[t, i] = v
     row = states[t]
-    rbf_periodic_into(row, p_dims, p_centers, p_counts, p_widths, p_periods, p_normalized, f)
+    features_into(row, p_dims, p_centers, p_counts, p_widths, p_periods, p_normalized, p_additive, f)
     nf = f.shape[0]
     for k in range(action.shape[0]):
         acc = 0.0
@@ -77,7 +78,8 @@ def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, 
     if r_dims.shape[0] == 0:
         feats = f
     else:
-        rbf_periodic_into(row, r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized, phi)
+        features_into(row, r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized,
+                      r_additive, phi)
         feats = phi
     r = 0.0
     for j in range(w.shape[0]):
@@ -85,13 +87,13 @@ def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, 
     return r
 
 
-def _grid(spec: RBFSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+def _grid(spec: RBFSpec) -> tuple[Any, ...]:
     dims, centers, counts, widths = spec.kernel_arrays()
-    return dims, centers, counts, widths, spec.periods_array(), spec.normalized
+    return dims, centers, counts, widths, spec.periods_array(), spec.normalized, spec.additive
 
 
 _NO_GRID = (np.zeros(0, dtype=np.int64), np.zeros((0, 1)), np.zeros(0, dtype=np.int64),
-            np.zeros(0), np.zeros(0), True)
+            np.zeros(0), np.zeros(0), True, False)
 
 
 class GymRollout:
@@ -184,8 +186,8 @@ class GymRollout:
         theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(-1)
         if theta.shape[0] != self.n_params:
             raise SoaprlError(f"the policy has {theta.shape[0]} weights, this rollout needs {self.n_params}")
-        p_dims, p_centers, p_counts, p_widths, p_periods, p_norm = self._p
-        r_dims, r_centers, r_counts, r_widths, r_periods, r_norm = self._r
+        p_dims, p_centers, p_counts, p_widths, p_periods, p_norm, p_add = self._p
+        r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, r_add = self._r
         inner, step = self._inner, self._inner.step
         state_fn, states, f, phi, w = self._state_fn, self._states, self._f, self._phi, self._w
         mid, half, action = self._mid, self._half, self._action
@@ -197,8 +199,9 @@ class GymRollout:
         while True:
             s = obs if state_fn is None else np.asarray(state_fn(inner, obs), dtype=np.float64)
             r = policy_reward_step(s, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,
-                                   p_norm, f, theta, mid, half, action,
-                                   r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, phi, w)
+                                   p_norm, p_add, f, theta, mid, half, action,
+                                   r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, r_add,
+                                   phi, w)
             if r != r:  # NaN: the state does not fit or is not finite
                 self._bad_state(s, t)
             learned += r

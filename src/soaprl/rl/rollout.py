@@ -76,6 +76,8 @@ def kernel_grid(spec: RBFSpec) -> tuple[np.ndarray, ...]:
     """
     if spec.periods:  # the compiled grids measure plain distances (rbf_periodic_into wraps)
         raise SoaprlError("a compiled grid kernel cannot take periodic RBF dimensions")
+    if spec.additive:
+        raise SoaprlError("a compiled grid kernel takes a tensor grid, not additive features")
     dims, centers, counts, widths = spec.kernel_arrays()
     steps = np.zeros((len(spec.dims), 2))
     for i, c in enumerate(spec.centers):
