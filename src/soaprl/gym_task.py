@@ -534,6 +534,7 @@ def gym_task(
     coach: Mapping[str, Any] | None = None,
     alone_seeds: Sequence[int] = (),
     green_light_alone: bool = False,
+    search: Mapping[str, Any] | None = None,
     source: str = "python",
     source_hash: str | None = None,
     folder: Path | None = None,
@@ -692,6 +693,7 @@ def gym_task(
         source=source,
         source_hash=source_hash,
         coach=_coach(coach),
+        search_defaults=_search(search),
         alone_seeds=tuple(_ints(list(alone_seeds), "alone_seeds")) if alone_seeds else (),
         green_light_alone=_bool(green_light_alone, "green_light_alone"),
         **_reward_learning(absorbing, soap_update, soap_green_light, r_spec),
@@ -702,6 +704,28 @@ def _bool(value: Any, key: str) -> bool:
     if not isinstance(value, bool):
         raise SoaprlError(f"{key}: expected true or false, got {value!r}")
     return value
+
+
+#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike).
+SEARCH_KEYS = ("sigma", "sigma_min")
+
+
+def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto) and
+    ``sigma_min`` (default: auto with an auto sigma, else the method's own)."""
+    table = dict(value or {})
+    unknown = sorted(set(table) - set(SEARCH_KEYS))
+    if unknown:
+        raise SoaprlError(f"search: unknown key {unknown[0]!r}; allowed: {', '.join(SEARCH_KEYS)}")
+    for key, v in table.items():
+        if v != "auto" and (isinstance(v, bool) or not isinstance(v, int | float)
+                            or not (math.isfinite(v) and v > 0)):
+            raise SoaprlError(f"search.{key}: expected a positive number or \"auto\", got {v!r}")
+    sigma = table.get("sigma", "auto")
+    chosen = {"sigma": sigma}
+    if "sigma_min" in table or sigma == "auto":
+        chosen["sigma_min"] = table.get("sigma_min", "auto")
+    return {"power": dict(chosen), "cem": dict(chosen)}
 
 
 #: The COACH settings a task file's ``[coach]`` table may hold.

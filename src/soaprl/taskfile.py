@@ -70,6 +70,7 @@ KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
     "coach": ((dict,), False),
     "alone_seeds": ((list,), False),
     "green_light_alone": ((bool,), False),
+    "search": ((dict,), False),
 }
 
 _CACHE: dict[tuple[str, str], Task] = {}

@@ -31,13 +31,38 @@ def build_config(
     method: str,
     eval_every: int,
     engine: str = "linear",
+    sigma: str | None = None,
 ) -> Any:
     """Validate the options into a `TrainConfig` (one-line errors)."""
     from soaprl.api import train_config
 
     return train_config(task, reward=None if reward == "baseline" else Path(reward),
                         scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
-                        method=method, eval_every=eval_every, engine=engine)
+                        method=method, eval_every=eval_every, engine=engine,
+                        options=sigma_options(sigma, method, engine))
+
+
+def sigma_options(sigma: str | None, method: str, engine: str) -> dict[str, Any]:
+    """``--sigma auto|X`` as search options: sigma and its floor (X times the method's floor
+    ratio, `soaprl.rl.training.AUTO_SIGMA_MIN`), or both ``"auto"``."""
+    import math
+
+    from soaprl.errors import SoaprlError
+    from soaprl.rl.training import AUTO_SIGMA_MIN
+
+    if sigma is None:
+        return {}
+    if engine != "linear":
+        raise SoaprlError(f"--sigma is the linear engine's exploration; the {engine} engine has its own")
+    if sigma == "auto":
+        return {"sigma": "auto", "sigma_min": "auto"}
+    try:
+        value = float(sigma)
+    except ValueError:
+        raise SoaprlError(f"--sigma expects a positive number or 'auto', got {sigma!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise SoaprlError(f"--sigma expects a positive number or 'auto', got {sigma!r}")
+    return {"sigma": value, "sigma_min": value * AUTO_SIGMA_MIN.get(method, 0.1)}
 
 
 def summarize(config: Any, results: list[Any], last: int) -> dict[str, Any]:
@@ -82,6 +107,12 @@ def train(
         help="linear: policy search (--method) on the linear RBF policy; sb3-sac, sb3-ppo: a "
         "neural policy by stable-baselines3 (needs soaprl[sb3])."),
     eval_every: int = typer.Option(10, metavar="N", help="Evaluate the mean policy every N episodes."),
+    sigma: str = typer.Option(
+        None, metavar="auto|X",
+        help="Initial exploration per weight of PoWER/CEM (its floor follows, a tenth for PoWER): "
+        "a number, or auto (it moves the action by about 0.5; from a taught policy at most the "
+        "taught weights' rms; docs/rl.md). Default: the task's (a task file's: auto; the "
+        "built-in tasks' tuned values)."),
     out: Path = typer.Option(DEFAULT_OUT, metavar="RESULTS.db",
                              help="Results file (SQLite); finished runs are skipped."),
     force: bool = typer.Option(False, "--force", help="Recompute runs stored by another engine version."),
@@ -99,7 +130,7 @@ def train(
     check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
                  exist_ok=True, longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
-                          engine)
+                          engine, sigma)
     if reward != "baseline":
         from soaprl.objectives.early_end import early_end_warning
         from soaprl.objectives.reward import LinearReward
@@ -129,6 +160,8 @@ def train(
         "workers": workers,
         "skipped": stats["skipped"], "out": str(out), "config_hash": config.config_hash(),
         "window": last, **summarize(config, results, last), "wall_time_s": wall,
+        # The exploration the runs started with (after "auto" and the reuse factor).
+        "sigma": config.run_search_options.get("sigma") if engine == "linear" else None,
     }
     at_cap = summary.get("final_eval_at_cap")
     human = (

@@ -43,6 +43,34 @@ DEFAULT_SEARCH: dict[str, dict[str, Any]] = {
 #: Chosen from benchmarks/reuse_protocol.py (docs/rl.md, "Reusing a taught policy").
 REUSE_EXPLORATION = 0.3
 
+#: ``sigma = "auto"``: the initial exploration moves the action by about this much (standard
+#: deviation, in the policy's [-1, 1] units) at the states where the features are most
+#: concentrated (`auto_sigma`). 0.5 is what the cart-pole's hand-tuned sigma = 3 gives on its grid.
+AUTO_ACTION_SIGMA = 0.5
+#: ``sigma_min = "auto"``: the floor as a share of the initial sigma (the methods' defaults' ratio).
+AUTO_SIGMA_MIN = {"power": 0.1, "cem": 0.5 / 3.0}
+
+
+def auto_sigma(spec: Any, states: int = 512) -> float:
+    """The per-weight sigma whose exploration moves the action by `AUTO_ACTION_SIGMA`.
+
+    With eps ~ N(0, sigma^2 I) on the weights, the action at state s moves by sigma |f(s)|
+    (standard deviation). |f(s)| depends on the features: about 0.17 on the cart-pole's
+    normalized 4-D grid, 0.045 on a 6-D grid of 3 centres, near 0.3 on additive ones; so
+    sigma = AUTO_ACTION_SIGMA / q95(|f(s)|) over ``states`` states drawn uniformly in the box of
+    the feature centres (a fixed seed: the rule is a function of the spec alone).
+    """
+    rng = np.random.default_rng(0)
+    x = np.zeros((states, spec.state_size))
+    for i, d in enumerate(spec.dims):
+        c = spec.centers[i]
+        x[:, d] = rng.uniform(min(c), max(c), size=states)
+    f = spec.batch(x)
+    norm = float(np.quantile(np.sqrt(np.einsum("ij,ij->i", f, f)), 0.95))
+    if not norm > 0:
+        raise SoaprlError("sigma = auto: the policy's features vanish over their own box")
+    return AUTO_ACTION_SIGMA / norm
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -134,14 +162,43 @@ class TrainConfig:
 
     @property
     def run_search_options(self) -> dict[str, Any]:
-        """`search_options` as the search runs them: sigma and sigma_min times
-        `exploration_scale` (the recorded config keeps the unscaled options)."""
+        """`search_options` as the search runs them: ``"auto"`` sigmas resolved
+        (`resolved_sigma`), then sigma and sigma_min times `exploration_scale` (the recorded
+        config keeps the unscaled options)."""
         options = self.search_options
+        if self.engine == "linear":
+            options = {**options, **self.resolved_sigma()}
         scale = self.exploration_scale
         if scale != 1.0:
             options = {**options, "sigma": options["sigma"] * scale,
                        "sigma_min": options["sigma_min"] * scale}
         return options
+
+    def resolved_sigma(self) -> dict[str, float]:
+        """``sigma`` and ``sigma_min`` as numbers, ``"auto"`` resolved (docs/rl.md, "Exploration").
+
+        ``sigma = "auto"`` is `auto_sigma` of the task's policy features; from a taught policy
+        (``init_theta``) it is at most the rms of the taught weights (before `exploration_scale`),
+        so exploration stays relative to the weights it perturbs. ``sigma_min = "auto"`` is
+        `AUTO_SIGMA_MIN` of that sigma.
+        """
+        options = self.search_options
+        sigma, floor = options.get("sigma"), options.get("sigma_min")
+        if sigma != "auto" and floor != "auto":
+            return {}
+        base = auto_sigma(get_task(self.task).policy_features())
+        if self.init_theta is not None:
+            rms = float(np.sqrt(np.mean(np.square(self.init_theta))))
+            if rms > 0:
+                base = min(base, rms)
+        out: dict[str, float] = {}
+        if sigma == "auto":
+            out["sigma"] = base
+        elif not isinstance(sigma, int | float) or isinstance(sigma, bool):
+            raise SoaprlError(f"sigma must be a positive number or 'auto', got {sigma!r}")
+        if floor == "auto":
+            out["sigma_min"] = AUTO_SIGMA_MIN[self.method] * float(out.get("sigma", sigma))
+        return out
 
     @property
     def start_rolled_out(self) -> bool:
@@ -166,6 +223,8 @@ class TrainConfig:
             del d["reuse_exploration"]  # only reuse runs have it (scratch configs keep their hash)
         else:
             d["reuse_exploration"] = self.exploration_scale
+        if self.engine == "linear" and self.resolved_sigma():
+            d["sigma_resolved"] = self.resolved_sigma()  # only for "auto" (other hashes unchanged)
         if self.engine == "linear":
             del d["engine"]  # so configs (and results keys) from before engines keep their hash
         return d
@@ -175,6 +234,7 @@ class TrainConfig:
         """Inverse of `to_dict` (a task file's hash is checked against the file)."""
         data = dict(data)
         recorded_hash = data.pop("task_hash", None)
+        data.pop("sigma_resolved", None)  # recomputed from the spec
         if data.get("init_theta") is not None:
             data["init_theta"] = tuple(float(v) for v in data["init_theta"])
         try:
