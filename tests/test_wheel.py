@@ -60,6 +60,10 @@ def test_the_wheel_installs_into_a_fresh_venv_and_teaches(tmp_path):
     assert "soaprl/py.typed" in names
     assert any(n.startswith("soaprl/tasks/cartpole/configs/") and n.endswith(".toml") for n in names)
     assert any(n.endswith("data/share/soaprl/examples/pendulum/pendulum.toml") for n in names)
+    # The study server's pages are package data (served from the package, not a string).
+    assert {"soaprl/server/static/participant.html", "soaprl/server/static/participant.js",
+            "soaprl/server/static/admin.html", "soaprl/server/static/admin.js",
+            "soaprl/server/static/style.css"} <= set(names)
 
     venv = tmp_path / "venv"
     proc = _run(sys.executable, "-m", "venv", "--without-pip", venv, cwd=tmp_path)

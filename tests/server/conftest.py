@@ -68,8 +68,10 @@ def write_study(folder: Path, participants: int = 2, episodes: int = 3, speed: f
 class Server:
     """A ``soaprl serve`` process."""
 
-    def __init__(self, study: Path, root: Path, db: str | None = None) -> None:
+    def __init__(self, study: Path, root: Path, db: str | None = None,
+                 args: list[str] | None = None) -> None:
         self.study, self.root, self.db = study, root, db
+        self.args = list(args or [])
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
@@ -80,6 +82,7 @@ class Server:
                "--root", str(self.root), "--admin-token", ADMIN]
         if self.db:
             cmd += ["--db", self.db]
+        cmd += self.args
         self.log = open(self.root.parent / f"server-{self.port}.log", "a")
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 60
@@ -118,8 +121,9 @@ class Server:
 def server_factory(tmp_path):
     started: list[Server] = []
 
-    def make(study: Path | None = None, db: str | None = None, **kw) -> Server:
-        s = Server(study or write_study(tmp_path, **kw), tmp_path / "studyroot", db).start()
+    def make(study: Path | None = None, db: str | None = None, args: list[str] | None = None,
+             **kw) -> Server:
+        s = Server(study or write_study(tmp_path, **kw), tmp_path / "studyroot", db, args).start()
         started.append(s)
         return s
 

@@ -53,10 +53,13 @@ def test_simulated_participants_teach_a_study_end_to_end(server_factory):
     import io
     import zipfile
 
-    zipped = urllib.request.urlopen(server.url + f"/admin/download/sessions.zip?token={ADMIN}").read()
+    auth = {"authorization": f"Bearer {ADMIN}"}
+    zipped = urllib.request.urlopen(urllib.request.Request(
+        server.url + "/admin/download/sessions.zip", headers=auth)).read()
     names = zipfile.ZipFile(io.BytesIO(zipped)).namelist()
     assert sorted(names) == sorted(f.name for f in files)
-    csv = urllib.request.urlopen(server.url + f"/admin/download/answers.csv?token={ADMIN}").read()
+    csv = urllib.request.urlopen(urllib.request.Request(
+        server.url + "/admin/download/answers.csv", headers=auth)).read()
     assert b"tlx_mental" in csv and b"comments" in csv
     for path in ("/admin", "/admin/api/progress", "/admin/download/answers.csv",
                  "/admin/download/sessions.zip", f"/admin?token={tokens[0]}"):

@@ -28,25 +28,31 @@ def serve(
     root: Path = typer.Option(None, help="Working folder (default runs/studies/<study>)."),
     admin_token: str = typer.Option(None, envvar="SOAPRL_ADMIN_TOKEN",
                                     help="Admin token (default: made and printed on first start)."),
+    public_url: str = typer.Option(None, help="The address participants open, e.g. "
+                                   "https://study.example.org (behind a proxy): used for the links "
+                                   "and accepted by the Origin check."),
 ) -> None:
     """Serve STUDY to participants in their browsers (live teaching, questionnaire, dashboard)."""
     _need_server()
-    from soaprl.server.run import check_port, open_state
+    from soaprl.server.run import check_port, local_base, open_state, public_base
     from soaprl.server.run import serve as run
 
     if not 0 < port < 65536:
         raise SoaprlError(f"--port must be in 1..65535, got {port}")
+    base = public_base(public_url) if public_url is not None else None
     check_port(host, port)
-    shown = "localhost" if host in ("127.0.0.1", "::1") else host
-    state, links, admin = open_state(study, db, root, admin_token, f"http://{shown}:{port}")
+    if base is None:
+        base = local_base(host, port)
+    state, links, admin = open_state(study, db, root, admin_token, base)
     err_console.print(f"study {state.study.name}: {state.store.count()} participants; "
                       f"links in {state.root / 'links.txt'}")
     for link in links:
         err_console.print(f"  new participant: {link}")
+    if state.study.recruitment is not None:
+        err_console.print(f"panel entry link: {base}/join?{state.study.recruitment.id_params[0]}=...")
     if admin is not None:
-        err_console.print(f"admin dashboard: http://{shown}:{port}/admin?token={admin}  "
-                          "(shown once; keep it)")
-    run(state, host, port)
+        err_console.print(f"admin dashboard: {base}/admin?token={admin}  (shown once; keep it)")
+    run(state, host, port, base if public_url is not None else None)
 
 
 study_app = typer.Typer(help="Study data: export sessions and answers.", no_args_is_help=True)

@@ -1,14 +1,23 @@
 """The study server's web app (Starlette): participant pages, the live socket, the dashboard.
 
-Routes (``{token}`` is a participant's random token; admin routes need the admin token as
-``?token=`` or an ``Authorization: Bearer`` header and refuse without it):
+Routes (``{token}`` is a participant's random token; admin routes need the admin token in
+the ``soaprl_admin`` cookie, which ``GET /admin?token=...`` sets (HttpOnly, SameSite=Strict)
+before redirecting to ``/admin``, or in an ``Authorization: Bearer`` header, and refuse
+without it):
 
-- ``GET /p/{token}``: the participant's page (consent, instructions, teaching, questionnaire).
-- ``GET /api/p/{token}``: where the participant is; ``POST /api/p/{token}/consent``,
+- ``GET /p/{token}``: the participant's page (static files, `soaprl.server.page`).
+- ``GET /api/p/{token}``: where the participant is and the study's texts (JSON);
+  ``POST /api/p/{token}/consent`` (``{"consent": true|false}``),
   ``POST /api/p/{token}/questionnaire``.
+- ``GET /join?<id_param>=...``: a recruiting panel's entry (``[recruitment]``): the panel's
+  participant id gets a link slot (the same one again next time) and is sent to its page.
 - ``WS /ws/{token}``: live teaching (`soaprl.server.live`).
 - ``GET /admin``: the dashboard; ``GET /admin/api/progress``; ``GET /admin/download/answers.csv``;
   ``GET /admin/download/sessions.zip``.
+- ``GET /static/{name}``: the pages' HTML, CSS and JavaScript.
+
+Every response goes through `soaprl.server.guard.Guard` (security headers, the Origin check
+of POSTs and socket upgrades).
 """
 
 from __future__ import annotations
@@ -26,19 +35,22 @@ from typing import Any
 
 from starlette.applications import Starlette
 from starlette.requests import Request
-from starlette.responses import HTMLResponse, JSONResponse, Response
+from starlette.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from soaprl.errors import SoaprlError
+from soaprl.server.guard import BodyTooLarge, Guard, read_body, url_origin
 from soaprl.server.live import Disconnected, LiveTeaching, ProtocolError, parse_message, session_path
-from soaprl.server.page import ADMIN_HTML, PARTICIPANT_HTML
-from soaprl.server.store import StudyStore, snapshot, token_hash
-from soaprl.server.study import Study
+from soaprl.server.page import STATIC, static_file
+from soaprl.server.store import StudyStore, participant_id, snapshot, token_hash
+from soaprl.server.study import PANEL_ID_CHARS, PANEL_ID_MAX, Study
 from soaprl.task import get_task
 
-#: Largest request body the JSON routes read (bytes).
+#: Largest request body the JSON routes read (bytes); a longer one is refused while it is read.
 MAX_BODY = 64 * 1024
+#: The cookie that carries the admin token after the first visit.
+ADMIN_COOKIE = "soaprl_admin"
 
 
 @dataclass
@@ -87,40 +99,86 @@ def _phase(state: ServerState, p: dict[str, Any]) -> str:
     if p["finished"]:
         return "done"
     if not p["consented"]:
-        return "consent"
+        return "declined" if state.store.declined(p["token_hash"]) else "consent"
     prog = state.store.participants()[p["position"]]["progress"]
     taught = all(prog.get(ref, {}).get("green_light") for ref in p["task_order"])
     return "questionnaire" if taught else "teach"
 
 
+def _admin_token_ok(state: ServerState, given: str) -> bool:
+    return bool(given) and len(given) <= 200 and hmac.compare_digest(token_hash(given),
+                                                                        state.admin_hash)
+
+
 def _is_admin(state: ServerState, request: Request) -> bool:
-    given = request.query_params.get("token", "")
+    """The admin token came in the cookie or an ``Authorization: Bearer`` header (not the URL)."""
+    given = request.cookies.get(ADMIN_COOKIE, "")
     auth = request.headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
         given = auth[7:].strip()
-    return bool(given) and hmac.compare_digest(token_hash(given), state.admin_hash)
+    return _admin_token_ok(state, given)
 
 
 async def _json_body(request: Request) -> Any:
-    body = await request.body()
-    if len(body) > MAX_BODY:
-        raise SoaprlError("request too large")
+    """The request's JSON body (at most `MAX_BODY` bytes, read with a counter)."""
+    body = await read_body(request, MAX_BODY)
     try:
         return json.loads(body or b"{}")
-    except ValueError:
-        raise SoaprlError("request body is not JSON") from None
+    except (ValueError, RecursionError):  # RecursionError: nested too deep to parse
+        raise SoaprlError("request body is not JSON (or nested too deeply)") from None
 
 
-def build_app(state: ServerState) -> Starlette:
-    """The Starlette app serving ``state``'s study."""
+def _bad_body(exc: SoaprlError) -> JSONResponse:
+    if isinstance(exc, BodyTooLarge):
+        # Close the connection: the rest of the body is not read (nor waited for).
+        return JSONResponse({"error": str(exc)}, status_code=413, headers={"connection": "close"})
+    return JSONResponse({"error": str(exc)}, status_code=400)
 
+
+def _anchors(qid: str) -> tuple[str, str]:
+    """The ends of a 1..21 scale as the page labels them (NASA-TLX's own anchors)."""
+    if qid == "tlx_performance":
+        return "Perfect", "Failure"
+    return "Very low", "Very high"
+
+
+def _key_legend(study: Study) -> dict[str, list[str]]:
+    """Action -> the labels of its keys (the study's ``[keys]`` applied), for the instructions."""
+    from soaprl.teachers.keys import key_label
+
+    return {action: [key_label(code) for code in codes]
+            for action, codes in study.keymap().bindings.items()}
+
+
+def _page(title: str, text: str, status: int) -> HTMLResponse:
+    """A short fixed page (nothing from the request or the study file goes into it)."""
+    return HTMLResponse(f'<!doctype html><html lang="en"><head><meta charset="utf-8"><meta name='
+                        f'"viewport" content="width=device-width, initial-scale=1"><title>{title}'
+                        f'</title><link rel="stylesheet" href="/static/style.css"></head><body>'
+                        f'<main><h1>{title}</h1><p>{text}</p></main></body></html>',
+                        status_code=status)
+
+
+def build_app(state: ServerState, public_url: str | None = None) -> Starlette:
+    """The Starlette app serving ``state``'s study, wrapped in `Guard`.
+
+    ``public_url``: the address participants reach the server at (``serve --public-url``);
+    its origin is accepted besides the server's own by the Origin check.
+    """
     def not_found() -> JSONResponse:
         return JSONResponse({"error": "unknown participant link"}, status_code=404)
 
     async def page(request: Request) -> Response:
         if _participant(state, request.path_params["token"]) is None:
-            return HTMLResponse("<h1>Unknown link</h1>", status_code=404)
-        return HTMLResponse(PARTICIPANT_HTML)
+            return _page("Unknown link", "This study link is not known here. Check that you "
+                         "opened the whole link you were given.", 404)
+        return Response(static_file("participant.html"), media_type=STATIC["participant.html"])
+
+    async def static(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in STATIC:
+            return Response("not found", status_code=404, media_type="text/plain")
+        return Response(static_file(name), media_type=STATIC[name])
 
     async def where(request: Request) -> Response:
         p = _participant(state, request.path_params["token"])
@@ -128,14 +186,22 @@ def build_app(state: ServerState) -> Starlette:
             return not_found()
         study = state.study
         phase = _phase(state, p)
-        out = {"title": study.title, "phase": phase, "consent": study.consent,
-               "instructions": study.instructions, "condition": p["condition"],
-               "tasks": [get_task(t).name for t in p["task_order"]]}
+        # The study's texts as JSON: the page shows them as text, never as HTML. The
+        # condition is not sent (the participant need not know it).
+        out: dict[str, Any] = {"title": study.title, "phase": phase, "consent": study.consent,
+                               "instructions": study.instructions,
+                               "tasks": [get_task(t).name for t in p["task_order"]],
+                               "keys": _key_legend(study)}
         if phase == "questionnaire":
             state.store.mark(p["token_hash"], "questionnaire_shown")
-            out["questions"] = [{"id": q.id, "text": q.text, "kind": q.kind} for q in study.questions]
+            out["questions"] = [{"id": q.id, "text": q.text, "kind": q.kind,
+                                 **(dict(zip(("low", "high"), _anchors(q.id), strict=True))
+                                    if q.kind == "scale" else {})}
+                                for q in study.questions]
         if phase == "done":
             out["completion_code"] = study.completion_code
+            if study.recruitment is not None and study.recruitment.completion_url:
+                out["completion_url"] = study.recruitment.completion_url
         return JSONResponse(out)
 
     async def consent(request: Request) -> Response:
@@ -145,10 +211,22 @@ def build_app(state: ServerState) -> Starlette:
         try:
             body = await _json_body(request)
         except SoaprlError as exc:
-            return JSONResponse({"error": str(exc)}, status_code=400)
-        if not isinstance(body, dict) or body.get("agree") is not True:
-            return JSONResponse({"error": "consent needs {\"agree\": true}"}, status_code=400)
-        state.store.mark(p["token_hash"], "consented")
+            return _bad_body(exc)
+        # {"consent": true|false}; {"agree": true} is the older form of yes.
+        answer = body.get("consent", body.get("agree")) if isinstance(body, dict) else None
+        if not isinstance(answer, bool):
+            return JSONResponse({"error": 'consent needs {"consent": true} or {"consent": false}'},
+                                status_code=400)
+        if state.store.declined(p["token_hash"]):
+            return JSONResponse({"error": "you declined to take part; this link is closed"},
+                                status_code=409)
+        if answer:
+            state.store.mark(p["token_hash"], "consented")
+        elif p["consented"]:
+            return JSONResponse({"error": "you already agreed; to withdraw, contact the researcher"},
+                                status_code=409)
+        else:
+            state.store.decline(p["token_hash"])
         return JSONResponse({"ok": True})
 
     async def questionnaire(request: Request) -> Response:
@@ -159,6 +237,9 @@ def build_app(state: ServerState) -> Starlette:
             return JSONResponse({"error": "the questionnaire comes after teaching"}, status_code=409)
         try:
             body = await _json_body(request)
+        except SoaprlError as exc:
+            return _bad_body(exc)
+        try:
             if not isinstance(body, dict):
                 raise SoaprlError("answers must be a JSON object")
             answers = {}
@@ -254,21 +335,56 @@ def build_app(state: ServerState) -> Starlette:
         return JSONResponse({"error": "admin token required"}, status_code=403)
 
     async def admin(request: Request) -> Response:
+        given = request.query_params.get("token")
+        if given is not None:
+            # The first visit: the token moves from the URL into a cookie, and the address
+            # bar (and history) keeps only /admin.
+            if not _admin_token_ok(state, given):
+                return _page("Admin token required", "This admin link is not valid here.", 403)
+            response = RedirectResponse("/admin", status_code=303)
+            secure = request.url.scheme == "https" or (public_url or "").startswith("https:")
+            response.set_cookie(ADMIN_COOKIE, given, path="/admin", httponly=True,
+                                samesite="strict", secure=secure)
+            return response
         if not _is_admin(state, request):
-            return refuse()
-        return HTMLResponse(ADMIN_HTML)
+            return _page("Admin token required", 'Open the admin link printed when the server '
+                         'started (it ends in <code>/admin?token=...</code>) once; then '
+                         '<a href="/admin">open the dashboard</a>.', 403)
+        return Response(static_file("admin.html"), media_type=STATIC["admin.html"])
 
     async def progress(request: Request) -> Response:
         if not _is_admin(state, request):
             return refuse()
         rows = state.store.participants()
+        extras = state.store.participant_extras()
+        live = {participant_id(h) for h in state.live}
         for row in rows:
-            row["participant"] = row.pop("token_hash")[:16]
+            hashed = row.pop("token_hash")
+            row["participant"] = participant_id(hashed)
+            row.update(extras.get(hashed, {}))
             row["tasks"] = [get_task(t).name for t in row.pop("task_order")]
             row["progress"] = {get_task(k).name: v for k, v in row["progress"].items()}
-            row["connected"] = any(h.startswith(row["participant"]) for h in state.live)
+            row["connected"] = row["participant"] in live
         return JSONResponse({"study": state.study.name, "title": state.study.title,
                              "participants": rows, "frames": dict(state.stats)})
+
+    async def join(request: Request) -> Response:
+        recruitment = state.study.recruitment
+        if recruitment is None:
+            return _page("Not found", "This study does not recruit through a panel link.", 404)
+        panel = next((request.query_params[k] for k in recruitment.id_params
+                      if request.query_params.get(k)), None)
+        if panel is None:
+            return _page("Participant id missing", "This link needs your participant id from "
+                         "the recruiting site. Open the study from there again.", 400)
+        if len(panel) > PANEL_ID_MAX or not set(panel) <= PANEL_ID_CHARS:
+            return _page("Participant id not valid", "The participant id in this link is not "
+                         "valid. Open the study from the recruiting site again.", 400)
+        token = state.store.claim_slot(panel)
+        if token is None:
+            return _page("The study is full", "Every place in this study is taken. Thank you "
+                         "for your interest; please return the study on the recruiting site.", 409)
+        return RedirectResponse(f"/p/{token}", status_code=303)
 
     async def answers_csv(request: Request) -> Response:
         if not _is_admin(state, request):
@@ -290,6 +406,8 @@ def build_app(state: ServerState) -> Starlette:
 
     routes = [
         Route("/p/{token}", page),
+        Route("/static/{name}", static),
+        Route("/join", join),
         Route("/api/p/{token}", where),
         Route("/api/p/{token}/consent", consent, methods=["POST"]),
         Route("/api/p/{token}/questionnaire", questionnaire, methods=["POST"]),
@@ -299,7 +417,9 @@ def build_app(state: ServerState) -> Starlette:
         Route("/admin/download/answers.csv", answers_csv),
         Route("/admin/download/sessions.zip", sessions_zip),
     ]
-    return Starlette(routes=routes)
+    app = Starlette(routes=routes)
+    app.add_middleware(Guard, public_origin=url_origin(public_url) if public_url else None)
+    return app
 
 
 def study_sessions(state: ServerState) -> list[tuple[str, bytes]]:

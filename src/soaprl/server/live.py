@@ -28,7 +28,7 @@ import numpy as np
 
 from soaprl.coach import MAX_LAG_STEPS
 from soaprl.errors import SoaprlError
-from soaprl.server.store import StudyStore
+from soaprl.server.store import StudyStore, participant_id
 from soaprl.server.study import Condition, Study, StudyTask
 from soaprl.store.sessions import read_session
 from soaprl.task import Task, get_task
@@ -109,14 +109,14 @@ class TaskRuntime:
 
 
 def session_path(root: Path, hashed: str, task: Task) -> Path:
-    """Where a participant's session of ``task`` is taught: ``<root>/<hash[:16]>-<task>.db``."""
-    return root / f"{hashed[:16]}-{task.name}.db"
+    """Where a participant's session of ``task`` is taught: ``<root>/<participant id>-<task>.db``."""
+    return root / f"{participant_id(hashed)}-{task.name}.db"
 
 
 def study_meta(study: Study, condition: Condition, hashed: str, position: int) -> dict[str, Any]:
     """The study's entries in a session's metadata."""
     return {"study": {"name": study.name, "file_hash": study.source_hash, "condition": condition.name,
-                      "participant": hashed, "task_position": position,
+                      "participant": participant_id(hashed), "task_position": position,
                       "speed": condition.speed, "show_reward": condition.show_reward}}
 
 

@@ -54,12 +54,46 @@ def check_port(host: str, port: int) -> None:
         raise SoaprlError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
-def serve(state, host: str, port: int) -> None:  # noqa: ANN001
-    """Serve until interrupted (uvicorn, one process)."""
+def public_base(url: str) -> str:
+    """The ``--public-url`` as the links' base (``scheme://host[:port]``), or a one-line error.
+
+    Participants reach the server there (a proxy's or load balancer's address); the pages use
+    absolute paths, so a path prefix is refused.
+    """
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url.strip())
+        parts.port  # noqa: B018 (a bad port raises here)
+    except ValueError:
+        raise SoaprlError(f"--public-url {url!r}: not a URL") from None
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise SoaprlError(f"--public-url {url!r}: give http(s)://host[:port]")
+    if parts.username or parts.password or parts.query or parts.fragment or parts.path not in ("", "/"):
+        raise SoaprlError(f"--public-url {url!r}: give only http(s)://host[:port] (no path, query "
+                          "or user)")
+    return f"{parts.scheme}://{parts.netloc}".lower()
+
+
+def local_base(host: str, port: int) -> str:
+    """The links' base without ``--public-url``: this machine's name for a wildcard address."""
+    import socket
+
+    if host in ("127.0.0.1", "::1", "localhost"):
+        shown = "localhost"
+    elif host in ("0.0.0.0", "::", ""):
+        shown = socket.getfqdn()  # 0.0.0.0 is no address a participant can open
+    else:
+        shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{port}"
+
+
+def serve(state, host: str, port: int, public_url: str | None = None) -> None:  # noqa: ANN001
+    """Serve until interrupted (uvicorn, one process); ``public_url`` as in `build_app`."""
     import uvicorn
 
     from soaprl.server.app import build_app
 
-    config = uvicorn.Config(build_app(state), host=host, port=port, log_level="warning",
+    config = uvicorn.Config(build_app(state, public_url), host=host, port=port, log_level="warning",
                             ws_max_size=64 * 1024, ws_ping_interval=5, ws_ping_timeout=10)
     uvicorn.Server(config).run()

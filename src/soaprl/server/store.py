@@ -14,6 +14,7 @@ import csv
 import hashlib
 import io
 import json
+import secrets
 import sqlite3
 import threading
 import time
@@ -43,7 +44,16 @@ _TABLES = (
     """CREATE TABLE IF NOT EXISTS session_files (
         token_hash TEXT NOT NULL, task TEXT NOT NULL, episodes INTEGER NOT NULL, data BLOB NOT NULL,
         PRIMARY KEY (token_hash, task))""",
+    # Participants who declined the consent (they never teach).
+    "CREATE TABLE IF NOT EXISTS declined (token_hash TEXT PRIMARY KEY, at REAL NOT NULL)",
+    # Recruitment: a panel's participant id (Prolific, MTurk, SONA) -> the link slot it got.
+    """CREATE TABLE IF NOT EXISTS recruitment (
+        panel_id TEXT PRIMARY KEY, position INTEGER NOT NULL UNIQUE, token TEXT NOT NULL,
+        claimed REAL NOT NULL)""",
 )
+
+#: Characters a CSV cell may not start with: a spreadsheet would read the cell as a formula.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
 def snapshot(path: Path) -> bytes:
@@ -73,6 +83,22 @@ class _Rows:
 def token_hash(token: str) -> str:
     """SHA-256 of a token (what the store keeps)."""
     return hashlib.sha256(token.encode()).hexdigest()
+
+
+def participant_id(hashed: str) -> str:
+    """The participant id shown and exported everywhere: the token hash's first 16 hex digits.
+
+    64 bits: the session file names, the dashboard, answers.csv and the sessions' metadata
+    use this one form (the full hash stays inside the store).
+    """
+    return hashed[:16]
+
+
+def csv_cell(value: Any) -> Any:
+    """A CSV cell a spreadsheet shows as text: a leading quote before ``= + - @``, tab or CR."""
+    if isinstance(value, str) and value.startswith(FORMULA_START):
+        return "'" + value
+    return value
 
 
 class StudyStore:
@@ -244,12 +270,76 @@ class StudyStore:
             self._exec("UPDATE participants SET finished = ? WHERE token_hash = ?", (now, hashed))
 
     def answers_csv(self) -> str:
-        """Every answer as CSV: participant (token hash), condition, item, answer, times."""
+        """Every answer as CSV: participant (`participant_id`), condition, item, answer, times,
+        and the panel id of a recruited participant.
+
+        A cell that a spreadsheet would read as a formula (``= + - @``, tab, CR first) gets a
+        leading quote (`csv_cell`): answers and study-file texts are data, never formulas.
+        """
         out = io.StringIO()
         writer = csv.writer(out)
-        writer.writerow(["participant", "condition", "item", "answer", "shown", "answered"])
-        for row in self._exec("SELECT a.token_hash, p.condition, a.item, a.answer, a.shown, a.answered"
-                              " FROM answers a JOIN participants p ON p.token_hash = a.token_hash "
-                              "ORDER BY p.position, a.item").fetchall():
-            writer.writerow(row)
+        writer.writerow(["participant", "condition", "item", "answer", "shown", "answered",
+                         "panel_id"])
+        for hashed, *rest, panel in self._exec(
+                "SELECT a.token_hash, p.condition, a.item, a.answer, a.shown, a.answered, r.panel_id"
+                " FROM answers a JOIN participants p ON p.token_hash = a.token_hash "
+                "LEFT JOIN recruitment r ON r.position = p.position "
+                "ORDER BY p.position, a.item").fetchall():
+            writer.writerow([csv_cell(v) for v in (participant_id(hashed), *rest, panel or "")])
         return out.getvalue()
+
+    # --- consent declined, recruitment ------------------------------------------------------
+
+    def decline(self, hashed: str) -> None:
+        """Record that a participant declined the consent (once; they cannot teach)."""
+        self._exec("INSERT INTO declined (token_hash, at) VALUES (?, ?) ON CONFLICT (token_hash) "
+                   "DO NOTHING", (hashed, time.time()))
+
+    def declined(self, hashed: str) -> bool:
+        """Whether the participant declined the consent."""
+        return self._exec("SELECT 1 FROM declined WHERE token_hash = ?", (hashed,)).fetchone() is not None
+
+    def claim_slot(self, panel_id: str) -> str | None:
+        """The participant token of the link slot of a panel's participant id, or None (full).
+
+        The first time an id comes, it gets the first free slot (a participant who has not
+        consented, declined or been claimed): the slot gets a new token (its old link in
+        links.txt stops working) and the mapping is recorded; the same id gets the same slot
+        (token) again. With two servers racing for one slot, the loser takes the next one.
+        """
+        for _attempt in range(5):
+            try:
+                with self.transaction():
+                    row = self._exec("SELECT token FROM recruitment WHERE panel_id = ?",
+                                     (panel_id,)).fetchone()
+                    if row is not None:
+                        return str(row[0])
+                    free = self._exec(
+                        "SELECT p.position FROM participants p WHERE p.consented IS NULL AND "
+                        "NOT EXISTS (SELECT 1 FROM recruitment r WHERE r.position = p.position) AND "
+                        "NOT EXISTS (SELECT 1 FROM declined d WHERE d.token_hash = p.token_hash) AND "
+                        "NOT EXISTS (SELECT 1 FROM progress g WHERE g.token_hash = p.token_hash) "
+                        "ORDER BY p.position LIMIT 1").fetchone()
+                    if free is None:
+                        return None
+                    token = secrets.token_urlsafe(18)
+                    self._exec("UPDATE participants SET token_hash = ? WHERE position = ? AND "
+                               "consented IS NULL", (token_hash(token), int(free[0])))
+                    self._exec("INSERT INTO recruitment (panel_id, position, token, claimed) "
+                               "VALUES (?, ?, ?, ?)", (panel_id, int(free[0]), token, time.time()))
+                    return token
+            except Exception as exc:  # a concurrent claim of the same slot or id: try again
+                if "unique" not in str(exc).lower() and "duplicate" not in str(exc).lower():
+                    raise
+        raise SoaprlError("could not claim a link slot (too many concurrent claims); try again")
+
+    def participant_extras(self) -> dict[str, dict[str, Any]]:
+        """Per token hash: declined, questionnaire shown (time) and panel id (the dashboard's)."""
+        out: dict[str, dict[str, Any]] = {}
+        for hashed, shown, declined, panel in self._exec(
+                "SELECT p.token_hash, p.questionnaire_shown, d.at, r.panel_id FROM participants p "
+                "LEFT JOIN declined d ON d.token_hash = p.token_hash "
+                "LEFT JOIN recruitment r ON r.position = p.position").fetchall():
+            out[hashed] = {"questionnaire_shown": shown, "declined": declined is not None,
+                           "panel_id": panel}
+        return out

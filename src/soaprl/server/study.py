@@ -68,6 +68,23 @@ class Question:
 
 
 @dataclass(frozen=True)
+class Recruitment:
+    """How a recruiting panel (Prolific, MTurk, SONA) sends participants: ``[recruitment]``."""
+
+    id_params: tuple[str, ...]
+    """The query parameter(s) carrying the panel's participant id (the first one present is
+    used), e.g. ``PROLIFIC_PID``, ``workerId``, ``id``."""
+    completion_url: str = ""
+    """Where a participant goes after the questionnaire (the panel's completion link)."""
+
+
+#: What a panel's participant id may look like (Prolific: 24 hex digits; MTurk: letters and
+#: digits; SONA: digits); anything else is refused at ``/join``.
+PANEL_ID_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_.@:")
+PANEL_ID_MAX = 64
+
+
+@dataclass(frozen=True)
 class Study:
     """A parsed study file."""
 
@@ -97,6 +114,8 @@ class Study:
     """The parsed TOML, recorded in the store."""
     keys: dict[str, Any] = field(default_factory=dict)
     """Key rebindings, the keyboard window's ``[keys]`` table (action -> key name(s))."""
+    recruitment: Recruitment | None = None
+    """The ``[recruitment]`` table (panel id parameter, completion URL), if any."""
 
     def keymap(self) -> Any:
         """The study's `KeyMap` (defaults with ``[keys]`` applied)."""
@@ -125,7 +144,8 @@ class Study:
         raise SoaprlError(f"study {self.name}: no condition {name!r}")
 
 
-_TOP = {"study", "task", "condition", "question", "keys"}
+_TOP = {"study", "task", "condition", "question", "keys", "recruitment"}
+_RECRUITMENT = {"id_param", "completion_url"}
 _STUDY = {"name", "title", "participants", "instructions", "consent", "completion_code", "nasa_tlx"}
 _TASK = {"name", "episodes"}
 _CONDITION = {"name", "speed", "show_reward", "task_order"}
@@ -145,6 +165,26 @@ def _typed(where: str, value: Any, kind: type | tuple[type, ...], what: str) -> 
     if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
         raise SoaprlError(f"{where}: {what} must be {getattr(kind, '__name__', kind)}, got {value!r}")
     return value
+
+
+def _recruitment(where: str, table: Any) -> Recruitment:
+    from urllib.parse import urlsplit
+
+    _check_keys(where, table, _RECRUITMENT)
+    params = table.get("id_param")
+    params = [params] if isinstance(params, str) else params
+    if (not isinstance(params, list) or not params
+            or not all(isinstance(p, str) and p and len(p) <= 64 and p.isascii()
+                       and all(ch.isalnum() or ch in "-_." for ch in p) for p in params)):
+        raise SoaprlError(f"{where}: id_param must be a query parameter name (letters, digits, "
+                          f"- _ .) or a list of them, e.g. \"PROLIFIC_PID\"; got {params!r}")
+    url = _typed(where, table.get("completion_url", ""), str, "completion_url")
+    if url:
+        parts = urlsplit(url)
+        if (parts.scheme not in ("http", "https") or not parts.netloc or len(url) > 2000
+                or any(ch.isspace() or ord(ch) < 32 for ch in url)):
+            raise SoaprlError(f"{where}: completion_url must be an http(s) URL, got {url!r}")
+    return Recruitment(id_params=tuple(params), completion_url=url)
 
 
 def load_study(path: str | Path) -> Study:
@@ -233,6 +273,8 @@ def load_study(path: str | Path) -> Study:
         source_hash=hashlib.sha256(data).hexdigest(),
         raw=raw,
         keys=keys,
+        recruitment=(_recruitment(f"{path} [recruitment]", raw["recruitment"])
+                     if "recruitment" in raw else None),
     )
     study.keymap()  # a bad binding fails now, in one line
     return study
