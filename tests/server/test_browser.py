@@ -106,12 +106,16 @@ def _shot(driver, name):
     suffix = "phone" if width < 600 else "wide"
     # The whole page, not just the window: the screenshot shows the stage from top to bottom.
     height = driver.execute_script("return document.documentElement.scrollHeight")
-    size = driver.get_window_size()
-    driver.set_window_size(size["width"], max(size["height"], height + 140))
+    view = driver.execute_script("return window.innerHeight")
+    if height <= view:  # fits: at once (a live frame does not wait for a relayout)
+        driver.save_screenshot(str(IMAGES / f"study-{name}-{suffix}.png"))
+        return
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+        "width": width, "height": max(view, height), "deviceScaleFactor": 1, "mobile": False})
     try:
         driver.save_screenshot(str(IMAGES / f"study-{name}-{suffix}.png"))
     finally:
-        driver.set_window_size(size["width"], size["height"])
+        driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
 
 
 def _wait_corrections(driver, timeout=30.0):
@@ -155,8 +159,10 @@ def _answers(server):
 
 
 def _no_horizontal_scroll(driver):
+    """Neither the page nor a scrolling box in it (the dashboard's table) scrolls sideways."""
     return driver.execute_script(
-        "return document.documentElement.scrollWidth <= document.documentElement.clientWidth")
+        "const boxes = [document.documentElement, ...document.querySelectorAll('.table-wrap')];"
+        "return boxes.every((b) => b.scrollWidth <= b.clientWidth);")
 
 
 SENTENCE = "before the fall, when concerned I braked:\nc n w b f, Space and Enter"
@@ -287,7 +293,7 @@ def test_the_stages_fit_a_phone_and_a_declined_consent_ends_the_study(server_fac
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.keys import Keys
 
-    server = server_factory(participants=2, episodes=2, speed=2.0)
+    server = server_factory(participants=2, episodes=2, speed=1.0)
     a, b = server.tokens()
     driver = browser(PHONE)
     driver.get(f"{server.url}/p/{a}")

@@ -55,12 +55,14 @@
         const g = p.progress[t] || {};
         const slow = belowPace(g);
         const tr = document.createElement("tr");
-        tr.append(cell(p.position + 1), cell(p.participant, "id"), cell(p.panel_id || "", "id"),
-                  cell(p.condition), cell(consent(p)), cell(t), cell(g.episodes || 0),
+        const who = cell(p.participant, "id");
+        if (p.panel_id) who.append(Object.assign(document.createElement("span"),
+                                                 {className: "panel", textContent: p.panel_id}));
+        tr.append(cell(p.position + 1), who, cell(p.condition), cell(consent(p)), cell(t), cell(g.episodes || 0),
                   cell(g.corrections || 0), cell(g.green_light ? "yes" : ""),
                   cell(typeof g.reward === "number" ? g.reward.toFixed(2) : ""),
-                  cell(Array.isArray(slow) ? (slow.length ? "below: " + slow.join(", ") : "")
-                                           : "below: " + slow + " ep.", "flag"),
+                  cell(Array.isArray(slow) ? (slow.length ? "episodes " + slow.join(", ") : "")
+                                           : slow + " episodes", "flag"),
                   cell(stage(p)), cell(p.connected ? "live" : ""));
         rows.push(tr);
       }
