@@ -22,8 +22,13 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(PY) -m soaprl demo --out runs/demo
 
+# Every test has a time limit (pytest-timeout; TEST_TIMEOUT seconds, scaled by tests/conftest.py
+# to the machine's load), so a hang fails naming the test. TESTS: what to run (default: all).
+TEST_TIMEOUT ?= 300
+TESTS ?= tests
 test: setup
-	$(PY) -m pytest -q -rfEs --durations=15 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q -rfEs --durations=15 --timeout=$(TEST_TIMEOUT) $(TESTS); \
+	  rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # Chromium, chromium-driver and PostgreSQL for the study-server tests (apt; only what is missing).
 ci-services:

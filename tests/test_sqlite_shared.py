@@ -53,7 +53,10 @@ def test_many_processes_create_one_file_at_once(tmp_path: Path) -> None:
     kind = "results"
     # Four processes race to create and switch each fresh file to WAL; before the retry,
     # about one race in 500 ended in "database is locked".
-    ctx = multiprocessing.get_context("fork")
+    # Spawned, not forked: this suite's process has run threads (and Ray) by now, and a forked
+    # child of such a process can inherit a held lock or a signal handler that ignores
+    # terminate() (the suite once hung here for 597 s).
+    ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(4) as pool:
         errors = pool.starmap(
             _open, [(str(tmp_path / f"{trial}.db"), kind) for trial in range(40) for _ in range(4)],

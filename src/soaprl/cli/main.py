@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from soaprl.cli import app, interrupt
+from soaprl.cli import app, host, interrupt
 from soaprl.errors import SoaprlError
 
 #: Command modules; each registers its commands on import.
@@ -105,7 +105,18 @@ def run() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C."""
+    """Run the CLI; exits 0 on success, 2 on bad input, 130 on Ctrl-C (143 on SIGTERM).
+
+    Called from Python (a test, a notebook, a script embedding the CLI) it leaves the host
+    process as it found it (`soaprl.cli.host`): signal handlers, umask, working directory,
+    environment, warnings filters, logging. Only as the process's own entry point (`run`)
+    does it keep recording a late Ctrl-C while the process shuts down.
+    """
+    with host.kept_as_found(signals=not _OWN_PROCESS):
+        _main(argv)
+
+
+def _main(argv: list[str] | None) -> None:
     interrupt.set_note(None)
     interrupt.watch_ctrl_c()
     try:  # Ctrl-C (or SIGTERM) while the commands still import: one line too
@@ -150,10 +161,12 @@ def main(argv: list[str] | None = None) -> None:
         raise
     if interrupt.received():
         _interrupted()  # typer returned Ctrl-C's exit code 130 instead of raising
-    # Done: a Ctrl-C from now on (interpreter shutdown, atexit clean-up) is recorded, not
-    # raised, so it cannot end the process by SIGINT (-2) half-way through the clean-up.
-    interrupt.hold()
     code = rv if isinstance(rv, int) else 0
-    if _OWN_PROCESS and interrupt.received():
-        _exit_now(code)  # the command finished although a Ctrl-C came too late to stop it
+    if _OWN_PROCESS:
+        # Done: a Ctrl-C from now on (interpreter shutdown, atexit clean-up) is recorded, not
+        # raised, so it cannot end the process by SIGINT (-2) half-way through the clean-up.
+        # Only the command's own process: a host calling `main` gets its handlers back.
+        interrupt.hold()
+        if interrupt.received():
+            _exit_now(code)  # the command finished although a Ctrl-C came too late to stop it
     sys.exit(code)

@@ -34,7 +34,14 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from soaprl.errors import SoaprlError, refuse_newer
-from soaprl.store.sqlite import connect_readonly, connect_shared, is_sqlite, retry_busy
+from soaprl.store.sqlite import (
+    connect_readonly,
+    connect_shared,
+    is_sqlite,
+    refuse_code,
+    retry_busy,
+    schema_objects,
+)
 
 SCHEMA_VERSION = 2
 T = TypeVar("T")
@@ -96,12 +103,21 @@ def _inspect_existing(path: Path) -> None:
         if "meta" in tables:
             row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
             kind = None if row is None else row[0]
+        if tables and kind != KIND:
+            raise SoaprlError(f"{path} is an SQLite file but not a soaprl results file")
+        if tables:
+            # Before a byte is written: a trigger would run on the store's own inserts.
+            refuse_code(path, conn, _allowed_objects(), "soaprl results file")
     except (sqlite3.Error, UnicodeDecodeError) as exc:  # a flipped byte in text
         raise SoaprlError(f"{path} is not a readable soaprl results file ({exc})") from None
     finally:
         conn.close()
-    if tables and kind != KIND:
-        raise SoaprlError(f"{path} is an SQLite file but not a soaprl results file")
+
+
+@functools.cache
+def _allowed_objects() -> frozenset:
+    """What sqlite_master may list in a results file: the objects `_SCHEMA` creates."""
+    return schema_objects(_SCHEMA)
 
 
 def _reported(method: Callable[..., T]) -> Callable[..., T]:

@@ -13,6 +13,7 @@ checksums) are still read, with every value checked for its type instead.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -26,7 +27,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError, refuse_newer
 from soaprl.paths import new_file_mode
-from soaprl.store.sqlite import connect_readonly, is_sqlite
+from soaprl.store.sqlite import SchemaObject, connect_readonly, is_sqlite, refuse_code, schema_objects
 from soaprl.trajectory import Episode, Session
 
 SESSION_SCHEMA_VERSION = 2
@@ -385,7 +386,27 @@ def _read_meta_rows(path: Path, conn: sqlite3.Connection) -> dict[str, str]:
             raise _corrupt(path, "the session's metadata", "its kind")
         raise SoaprlError(f"{path} is an SQLite file but not a soaprl session file")
     _refuse_weaker_claim(path, conn, raw)
+    version = _claimed_version(raw)
+    if isinstance(version, int) and not isinstance(version, bool) and version <= SESSION_SCHEMA_VERSION:
+        # A newer file may hold more: it is refused as newer by `_parse_meta`, saying so.
+        refuse_code(path, conn, _allowed_objects(version), f"soaprl session file of schema {version}")
     return raw
+
+
+def _claimed_version(raw: dict[str, str]) -> object:
+    try:
+        return json.loads(raw.get("schema_version", "null"))
+    except json.JSONDecodeError:
+        return raw.get("schema_version")
+
+
+@functools.cache
+def _allowed_objects(version: int) -> frozenset[SchemaObject]:
+    """What sqlite_master may list in a session of schema ``version``: the objects `_SCHEMA`
+    creates. Derived from the DDL, not listed: every version's tables are among the current
+    DDL's (a version only adds tables or columns), so a table a new version adds is allowed
+    with it."""
+    return schema_objects(_SCHEMA)
 
 
 def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, str]) -> None:
@@ -395,10 +416,7 @@ def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, st
     (the meta checksum row, or the episodes' checksum columns) was edited: the claim would
     switch verification off, so it is refused as corruption.
     """
-    try:
-        claimed = json.loads(raw.get("schema_version", "null"))
-    except json.JSONDecodeError:
-        claimed = raw.get("schema_version")
+    claimed = _claimed_version(raw)
     if isinstance(claimed, int) and not isinstance(claimed, bool) and claimed >= 2:
         return  # checked as schema 2 (or refused as newer)
     try:

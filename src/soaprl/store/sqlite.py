@@ -79,16 +79,88 @@ def connect_readonly(path: Path) -> sqlite3.Connection:
     """Open an SQLite file to read it without writing anything, beside it included.
 
     A file in WAL mode (or one whose header says so after a flipped byte) opened read-only
-    makes SQLite create its ``-wal`` and ``-shm`` files when they are missing; with no
-    ``-wal`` there is nothing beyond the main file to read, so it is opened ``immutable`` (no
-    locks, no shared memory). With a ``-wal`` (a live writer, or one killed mid-write) it is
-    read through it, read-only.
+    makes SQLite create its ``-wal`` and ``-shm`` files when they are missing; with neither a
+    ``-wal`` nor a ``-journal`` there is nothing beyond the main file to read, so it is opened
+    ``immutable`` (no locks, no shared memory). With a ``-wal`` (a live writer, or one killed
+    mid-write) it is read through it, read-only. With a ``-journal`` it is opened read-only,
+    not immutable, so SQLite sees the journal: a hot one (a writer that crashed mid-write,
+    whose half-written pages are in the main file) needs a write to roll it back, and the
+    file is refused with one line saying how to recover it (`unrecovered`) instead of being
+    read in its half-written state.
     """
     import urllib.parse
 
     path = Path(path)
     # Quoted: a path may hold '?', '#' or '%', which a URI would read as its own syntax.
     uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
-    if not path.with_name(path.name + "-wal").exists():
+    journal = path.with_name(path.name + "-journal").exists()
+    if not journal and not path.with_name(path.name + "-wal").exists():
         uri += "&immutable=1"
-    return sqlite3.connect(uri, uri=True)
+    conn = sqlite3.connect(uri, uri=True)
+    if journal:
+        try:
+            conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+        except sqlite3.OperationalError as exc:
+            conn.close()
+            if "readonly" in str(exc) or "read-only" in str(exc):
+                raise unrecovered(path) from None
+            raise
+        except BaseException:
+            conn.close()
+            raise
+    return conn
+
+
+def unrecovered(path: Path) -> Exception:
+    """The one-line error for a file beside a hot ``-journal``: a crash left it half-written."""
+    from soaprl.errors import SoaprlError
+
+    return SoaprlError(
+        f"{path}: a crash left a write to it unfinished ({path.name}-journal beside it) and it is "
+        "not recovered yet; soaprl reads without writing, so recover it first (on a copy if you "
+        "like) by opening it once for writing: python3 -c \"import sqlite3,sys; "
+        "sqlite3.connect(sys.argv[1]).execute('PRAGMA quick_check')\" FILE, which rolls the "
+        "unfinished write back")
+
+
+#: What sqlite_master lists: (type, name, table) of every table, index, view and trigger.
+SchemaObject = tuple[str, str, str]
+
+
+def schema_objects(ddl: str) -> frozenset[SchemaObject]:
+    """The objects a file built by ``ddl`` holds (its automatic indexes included).
+
+    Built in memory from the DDL itself, so a schema that gains a table (a new version)
+    is allowed it here without a second list of names to keep in step.
+    """
+    conn = sqlite3.connect(":memory:")
+    try:
+        conn.executescript(ddl)
+        return frozenset(file_objects(conn))
+    finally:
+        conn.close()
+
+
+def file_objects(conn: sqlite3.Connection) -> set[SchemaObject]:
+    """Every object in an open file's sqlite_master."""
+    return {(str(t), str(n), str(tb))
+            for t, n, tb in conn.execute("SELECT type, name, tbl_name FROM sqlite_master")}
+
+
+def refuse_code(path: Path, conn: sqlite3.Connection, allowed: frozenset[SchemaObject],
+                what: str) -> None:
+    """Refuse a file holding any object its schema does not (a trigger, a view, a table or an
+    index of its own): a soaprl file is only data, and SQLite runs a trigger or a view's query
+    when the file is written or read. The one-line error names the first such object."""
+    from soaprl.errors import SoaprlError
+
+    extra = sorted(file_objects(conn) - allowed)
+    if not extra:
+        return
+    kind, name, table = extra[0]
+    on = f" on table {table!r}" if kind in ("trigger", "index") else ""
+    more = f" (and {len(extra) - 1} more object(s))" if len(extra) > 1 else ""
+    raise SoaprlError(
+        f"{path}: holds {kind} {name!r}{on}{more}, which no {what} has; a soaprl file is only "
+        f"data and soaprl neither reads nor writes one that carries SQL of its own (drop the {kind} "
+        "with SQLite, or use the file it was copied from)")
