@@ -154,7 +154,11 @@ def refuse_code(path: Path, conn: sqlite3.Connection, allowed: frozenset[SchemaO
     when the file is written or read. The one-line error names the first such object."""
     from soaprl.errors import SoaprlError
 
-    extra = sorted(file_objects(conn) - allowed)
+    try:
+        extra = sorted(file_objects(conn) - allowed)
+    except (sqlite3.DatabaseError, UnicodeDecodeError) as exc:  # a flipped byte in the schema
+        raise SoaprlError(f"{path}: the {what}'s schema (sqlite_master) is unreadable ({exc}); the "
+                          "file was changed after it was written (restore it from a copy)") from None
     if not extra:
         return
     kind, name, table = extra[0]
