@@ -99,9 +99,13 @@ def _wait_text(driver, css, text, timeout=30.0):
     raise AssertionError(f"{text!r} did not show in {css}; page: {_body(driver)}")
 
 
-def _shot(driver, name):
+def _shot(driver, name, width=None):
+    """Save the page as docs/images/study-NAME-{wide,phone}.png (``width``: emulate that one)."""
     if not SHOTS:
         return
+    if width is not None:
+        driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+            "width": width, "height": PHONE[1], "deviceScaleFactor": 1, "mobile": False})
     width = driver.execute_script("return window.innerWidth")
     suffix = "phone" if width < 600 else "wide"
     # The whole page, not just the window: the screenshot shows the stage from top to bottom.
@@ -109,6 +113,7 @@ def _shot(driver, name):
     view = driver.execute_script("return window.innerHeight")
     if height <= view:  # fits: at once (a live frame does not wait for a relayout)
         driver.save_screenshot(str(IMAGES / f"study-{name}-{suffix}.png"))
+        driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
         return
     driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
         "width": width, "height": max(view, height), "deviceScaleFactor": 1, "mobile": False})
@@ -261,6 +266,7 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
     _wait_text(driver, "#missing", "Frustration")
     assert _active(driver) == "q-5" and _answers(server) == []
     _shot(driver, "questionnaire-missing")
+    _shot(driver, "questionnaire-missing", width=PHONE[0])
     _set_slider(driver, SLIDERS[5][0])
     _keys(driver, Keys.TAB, Keys.TAB, Keys.ENTER)
     assert _wait(driver, "#code").text == "SOAP-4711"
@@ -276,6 +282,7 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
     assert driver.current_url.endswith("/admin")  # the token left the address bar
     assert _no_horizontal_scroll(driver)
     _shot(driver, "dashboard")
+    _shot(driver, "dashboard", width=PHONE[0])
     session = sorted((server.root / "sessions").glob("*.db"))[0]
     verify_session(session)
     s = read_session(session)
