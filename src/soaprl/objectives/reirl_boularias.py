@@ -175,7 +175,9 @@ def derived_sigma(task: Any, sessions: Sequence[Session]) -> float:
     """The RL's reuse exploration as an action std (module docstring)."""
     from soaprl.rl.search import PowerConfig
 
-    sigma_theta = float(dict(task.search_defaults.get("power", {})).get("sigma", PowerConfig().sigma))
+    setting = dict(task.search_defaults.get("power", {})).get("sigma", PowerConfig().sigma)
+    # A task whose search sigma is set from its features ("auto") falls back to PoWER's default.
+    sigma_theta = float(setting) if isinstance(setting, int | float) else PowerConfig().sigma
     feats = task.policy_features()
     norms = np.concatenate([np.linalg.norm(feats.batch(s.episodes[-1].states), axis=1) for s in sessions])
     return sigma_theta * float(np.sqrt(np.mean(norms * norms)))

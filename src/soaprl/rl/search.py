@@ -93,7 +93,7 @@ class PowerConfig:
     beta: float = 3.0
     """Sharpness of the ``exp`` transform."""
     cap_ties: bool = True
-    """Ties judged on the step cap, for every reward alike (issue 18; engine 3): once the run
+    """Ties judged on the step cap, for every reward alike (issue 18; engine 4): once the run
     has seen a failed (terminated) rollout and every kept rollout ran to the cap, a rollout
     that also ran to the cap replaces the oldest kept one, whatever its return. The baseline's
     capped returns tie exactly, so this is what the plain rule already does for it (its numbers
