@@ -36,11 +36,8 @@ def _curve_key(cfg: Any, curve: Any) -> str:
 
 def export(run_dir: Path, out: Path, configs: list[Path]) -> None:
     """Write runs.npz and teaching.json of a finished study (module docstring)."""
-    from soaprl import __version__
-    from soaprl.engine import ENGINE_VERSION
     from soaprl.executors import LocalExecutor
     from soaprl.experiments.config import load_config
-    from soaprl.experiments.report import reward_cosine
     from soaprl.experiments.sweep import run_sweep
 
     cfgs = [load_config(p) for p in configs]
@@ -48,6 +45,15 @@ def export(run_dir: Path, out: Path, configs: list[Path]) -> None:
     results = run_sweep(cfgs, run_dir, LocalExecutor(1), stats=stats)
     if stats.get("ran"):
         raise SoaprlError(f"{run_dir}: {stats['ran']} jobs were not done yet; run the study first")
+    save(results, out, stats.get("all_job_seconds"))
+
+
+def save(results: list[Any], out: Path, job_seconds: float | None = None) -> None:
+    """runs.npz and teaching.json of ``results`` (`soaprl.experiments.sweep.ExperimentResult`s)."""
+    from soaprl import __version__
+    from soaprl.engine import ENGINE_VERSION
+    from soaprl.experiments.report import reward_cosine
+
     arrays: dict[str, np.ndarray] = {}
     teaching: dict[str, Any] = {}
     for res in results:
@@ -68,14 +74,15 @@ def export(run_dir: Path, out: Path, configs: list[Path]) -> None:
                 "episodes": t["episodes"], "solved": t["solved"], "seconds": t.get("seconds"),
                 "session_hashes": t.get("session_hashes"), "reward_hashes": t.get("reward_hashes"),
                 "reward_diagnostics": diag,
-                "cosines": {f"{a}|{b}": reward_cosine(t, a, b) for a, b in COSINE_PAIRS
-                            if a in (t.get("rewards") or {}) and b in (t.get("rewards") or {})},
+                "cosines": {**(t.get("cosines") or {}),
+                            **{f"{a}|{b}": reward_cosine(t, a, b) for a, b in COSINE_PAIRS
+                               if a in (t.get("rewards") or {}) and b in (t.get("rewards") or {})}},
             }
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "runs.npz", **arrays)
     meta = {"kind": "soaprl-teacher-study", "soaprl_version": __version__, "engine": ENGINE_VERSION,
             "configs": [r.config.to_dict() for r in results], "teaching": teaching,
-            "job_seconds": stats.get("all_job_seconds")}
+            "job_seconds": job_seconds}
     (out / "teaching.json").write_text(json.dumps(meta, indent=1, allow_nan=False, default=float))
 
 
