@@ -69,4 +69,5 @@ def test_holm_is_step_down_and_monotone() -> None:
 
 def test_mean_ci_covers_the_mean() -> None:
     lo, hi = mean_ci(np.array([1.0, 2.0, 3.0, 4.0]))
-    assert lo < 2.5 < hi and hi - lo == pytest.approx(2 * 3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2, rel=1e-4)
+    half = 3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2  # t(0.975, 3) x s / sqrt(4)
+    assert lo < 2.5 < hi and hi - lo == pytest.approx(2 * half, rel=1e-4)
