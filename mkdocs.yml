@@ -26,6 +26,7 @@ nav:
       - Cart-pole report: results/cartpole/report.md
       - Cart-pole claims, 0.1.0 to now: results/cartpole/claims-table.md
       - Cart-pole, fixed-budget REIRL: results/cartpole-reirl-fixed/report.md
+      - Cart-pole, 20 teachers (issue 26): results/cartpole-teachers/report.md
       - Visual-servo report: results/visual-servo/report.md
       - Claims, measures, fair baselines: claims.md
   - Running on a cluster: cluster.md

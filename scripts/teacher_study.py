@@ -114,11 +114,17 @@ def load(out: Path) -> tuple[list[Any], dict[str, Any]]:
 
 def report(out: Path, title: str) -> dict[str, Any]:
     """Recompute report.md, summary.json and the figures of an exported study into ``out``."""
+    import time
+
     from soaprl.experiments.report import write_report
 
+    t0 = time.time()
     results, meta = load(out)
-    return write_report(results, out, title=title, seconds=float(meta.get("job_seconds") or 0.0),
-                        backend="recomputed from runs.npz + teaching.json")
+    jobs = meta.get("job_seconds")
+    backend = ("recomputed from runs.npz + teaching.json" if jobs is None else
+               f"recomputed from runs.npz + teaching.json; the study's jobs took {jobs:.0f} s, summed "
+               "over workers")
+    return write_report(results, out, title=title, seconds=time.time() - t0, backend=backend)
 
 
 def main(argv: list[str] | None = None) -> int:

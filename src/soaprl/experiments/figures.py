@@ -160,6 +160,6 @@ def plot_claim_panels(
     path_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
     for p in paths:
-        fig.savefig(p, dpi=100)
+        fig.savefig(p, dpi=72)
     plt.close(fig)
     return paths

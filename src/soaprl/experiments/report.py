@@ -501,7 +501,8 @@ def claim_counts(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """How many claims hold: every check, per measure and curve, and the paper's own claims.
 
     The paper's own claims are the distinct ``paper`` ids of the experiments that are not a
-    soaprl variant; one holds when every check sharing its id holds (on the marked measures).
+    soaprl variant (context checks, ids ``soaprl:...``, are counted with the variants); one holds
+    when every check sharing its id holds (on the marked measures).
     """
     kinds = ("executed", "evaluated")
     checks = [c for s in summaries for c in s["claims"]]
@@ -515,8 +516,10 @@ def claim_counts(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for s in summaries:
         if not s.get("variant_of"):
             for c in s["claims"]:
-                paper.setdefault(f"{s['figure']}:{c['paper']}", []).append(c)
-    variants = [c for s in summaries if s.get("variant_of") for c in s["claims"]]
+                if not is_context(c):
+                    paper.setdefault(f"{s['figure']}:{c['paper']}", []).append(c)
+    # soaprl's variant figures and its context checks (``paper`` id ``soaprl:...``), apart.
+    variants = [c for s in summaries for c in s["claims"] if s.get("variant_of") or is_context(c)]
     out["paper"] = {"distinct": len(paper),
                     "checks": sum(len(v) for v in paper.values()),
                     "executed": sum(all(c["reproduced"] for c in v) for v in paper.values()),
@@ -537,8 +540,8 @@ def headline(counts: dict[str, Any]) -> str:
             f"reproduced on the executed rollouts, {p['evaluated']} on the evaluated mean policy, each "
             f"judged on the measure its words point to.**")
     if v["checks"]:
-        text += (f" soaprl's added variants: {v['executed']} / {v['evaluated']} of {v['checks']} checks."
-                 )
+        text += (f" soaprl's added variants and context checks: {v['executed']} / {v['evaluated']} of "
+                 f"{v['checks']} checks.")
     text += (f" All {ch['all']} checks: {ch['executed']} executed, {ch['evaluated']} evaluated. "
              "Under one measure for every claim (executed / evaluated, the paper's claims): "
              + "; ".join(f"{MEASURES[m].label} {c['executed']} / {c['evaluated']}"
@@ -559,7 +562,9 @@ def _teaching_table(result: ExperimentResult) -> list[str]:
     for a, b, head in (("reirl-abs", "reirlp-abs", " REIRL-abs | REIRLp-abs | cosine (abs) |"),
                        ("reirl-boularias", "reirlp-boularias",
                         " REIRL (Boularias) | REIRLp (Boularias) | cosine (Boularias) |")):
-        if any(a in (t.get("rewards") or {}) for t in result.teaching.values()):
+        # Reward files on disk, or (a study recomputed from its data) their diagnostics.
+        if any(a in (t.get("rewards") or t.get("reward_diagnostics") or {})
+               for t in result.teaching.values()):
             pairs.append((a, b))
             lines[-2] += head
             lines[-1] += "---|---|---|"
@@ -614,8 +619,10 @@ def _diagnostics_cell(d: Any) -> str:
     if not isinstance(d, dict):
         return "-"
     feasible = {True: "feasible", False: "infeasible"}.get(d.get("primal_feasible"), "?")
+    # Converged at theta = 0 before any step: the eps box holds the samples' mean, w = 0.
+    zero = ", **w = 0**" if d.get("iterations") == 0 and d.get("stop_reason") == "converged" else ""
     return (f"{feasible}, ESS {d.get('effective_samples', float('nan')):.2f} of {d.get('n_samples')}, "
-            f"{d.get('iterations')} it.")
+            f"{d.get('iterations')} it.{zero}")
 
 
 def _p(x: float | None) -> str:
