@@ -3,7 +3,8 @@
 A task file names code (``module:function``) that soaprl calls: the env factory, the
 controller, ``state``, ``start_hook``, ``success``, ``failure``, ``preference`` and the
 reference reward. Each may raise, answer with the wrong shape or the wrong type, answer NaN,
-or call ``sys.exit`` (which must not end the command with success). For every cell of that
+or call ``sys.exit`` (which must not end the command with success), or raise a BaseException that is
+not an Exception (GeneratorExit). For every cell of that
 table the command exits 2 with exactly one line naming the function's key, and leaves no file
 but what it had recorded before (a new session that recorded no episode is removed).
 
@@ -24,12 +25,13 @@ from soaprl.store.sessions import read_session
 
 FUNCTIONS = ("env", "controller", "state", "start_hook", "success", "failure", "preference",
              "reference_reward")
-BEHAVIOURS = ("raises", "wrong-shape", "wrong-type", "nan", "exits")
+BEHAVIOURS = ("raises", "wrong-shape", "wrong-type", "nan", "exits", "base-exception")
 
 #: What the bad function does, by behaviour; ``{ok}`` is the good answer's expression.
 _BODIES = {
     "raises": "raise RuntimeError('boom')",
     "exits": "raise SystemExit(0)",
+    "base-exception": "raise GeneratorExit('not an Exception')",
 }
 
 #: The misbehaving answers per function (wrong shape, wrong type, NaN).

@@ -11,6 +11,7 @@ import os
 import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
 from soaprl.errors import SoaprlError
@@ -112,6 +113,17 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _worker_died(index: int, payloads: Sequence[Any], finished: int) -> SoaprlError:
+    """One line for a pool whose worker process died (killed, ``os._exit``, out of memory)."""
+    payload = payloads[index]
+    inner = payload.get("payload", payload) if isinstance(payload, dict) else None
+    kind = f" ({inner['kind']})" if isinstance(inner, dict) and isinstance(inner.get("kind"), str) else ""
+    return SoaprlError(
+        f"a worker process died while running job {index + 1} of {len(payloads)}{kind} (killed by "
+        f"a signal, out of memory, or the job's code ended its process); the {finished} job(s) "
+        "finished before are kept: run the same command again to finish the rest")
+
+
 class Executor(Protocol):
     """Runs jobs and yields (index, result) as each finishes, in any order."""
 
@@ -161,12 +173,18 @@ class LocalExecutor:
                     pending[pool.submit(fn, p)] = i
                     if len(pending) >= 2 * self.workers:
                         break
+                finished = 0
                 try:
                     while pending:
                         done, _ = wait(pending, return_when=FIRST_COMPLETED)
                         for fut in done:
                             i = pending.pop(fut)
-                            yield i, fut.result()
+                            try:
+                                result = fut.result()
+                            except BrokenProcessPool:
+                                raise _worker_died(i, payloads, finished) from None
+                            finished += 1
+                            yield i, result
                             nxt = next(todo, None)
                             if nxt is not None:
                                 pending[pool.submit(fn, nxt[1])] = nxt[0]

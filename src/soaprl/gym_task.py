@@ -35,11 +35,13 @@ state and the controller, so mistakes show before anything is recorded.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
 import importlib.util
 import math
+import os
 import re
 import sys
 import types
@@ -91,11 +93,16 @@ def resolve(ref: Any, key: str, folder: Path | None = None) -> Any:
     module_name, sep, attr = ref.partition(":")
     if not sep or not module_name or not attr:
         raise SoaprlError(f"{key}: expected 'module:attribute', got {ref!r}")
+    cwd = _cwd()
     try:
         module = _import(module_name, folder)
-    except (Exception, SystemExit) as exc:  # whatever the user's module raises while importing
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # whatever the user's module raises while importing
         raise SoaprlError(f"{key}: {ref!r} cannot be imported: {type(exc).__name__}: "
                           f"{_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
     obj: Any = module
     for part in attr.split("."):
         if not hasattr(obj, part):
@@ -348,6 +355,7 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
     extra = dict(kwargs)
     if render_mode is not None:
         extra["render_mode"] = render_mode
+    cwd = _cwd()
     try:
         if isinstance(env, str):
             made = gym.make(env, max_episode_steps=max_steps, **extra)
@@ -367,9 +375,13 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
                           f"{_one_line(exc)}") from None
     except SoaprlError:
         raise
-    except (Exception, SystemExit) as exc:  # the user's factory (or the env's constructor)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # the user's factory (or the env's constructor)
         raise SoaprlError(f"env: making {getattr(env, '__name__', env)!r} raised "
                           f"{type(exc).__name__}: {_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
     if not isinstance(made, gym.Env):
         raise SoaprlError(f"env: {env!r} made a {type(made).__name__}, not a gymnasium.Env")
     return made
@@ -777,12 +789,29 @@ def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:
     """Call a task file's function; what it raises (``SystemExit`` included: a controller's
     ``sys.exit(0)`` must not end the command with success) becomes a one-line error naming
     ``key``. Ctrl-C still interrupts."""
+    cwd = _cwd()
     try:
         return fn(*args)
-    except SoaprlError:
+    except (SoaprlError, KeyboardInterrupt):
         raise
-    except (Exception, SystemExit) as exc:
+    except BaseException as exc:  # GeneratorExit, a bare BaseException: still the function's error
         raise SoaprlError(f"{key}: raised {type(exc).__name__}: {_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
+
+
+def _cwd() -> str | None:
+    try:
+        return os.getcwd()
+    except OSError:
+        return None
+
+
+def _keep_cwd(cwd: str | None) -> None:
+    """Undo a task function's ``os.chdir``: the command's relative outputs stay where it said."""
+    if cwd is not None and _cwd() != cwd:
+        with contextlib.suppress(OSError):
+            os.chdir(cwd)
 
 
 def _numbers(value: Any, key: str) -> np.ndarray:
@@ -814,7 +843,10 @@ def _score(fn: Callable[[Episode], Any], key: str, episode: Episode) -> float:
     answer = _call(fn, key, episode)
     if isinstance(answer, bool) or not isinstance(answer, int | float | np.integer | np.floating):
         raise SoaprlError(f"{key}: must return a number, got {type(answer).__name__} {answer!r:.60}")
-    value = float(answer)
+    try:
+        value = float(answer)
+    except OverflowError:  # an int beyond float's range (10**400)
+        value = math.inf if answer > 0 else -math.inf
     if not math.isfinite(value):
         raise SoaprlError(f"{key}: returned {value} for episode {episode.index}; a score must be "
                           "finite to compare episodes")

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError, refuse_newer
+from soaprl.limits import load_json
 
 
 def write_artifact(path: str | Path, kind: str, version: int, body: dict[str, Any]) -> Path:
@@ -35,8 +36,13 @@ def read_artifact(path: str | Path, kind: str, max_version: int) -> dict[str, An
     path = Path(path)
     if path.is_dir():
         raise SoaprlError(f"{path}: is a directory, not a {kind} file")
+    from soaprl.paths import special_kind
+
+    special = special_kind(path)
+    if special:  # /dev/zero would be read for ever, a FIFO blocks
+        raise SoaprlError(f"{path}: is {special}, not a {kind} file")
     try:
-        doc = json.loads(path.read_bytes().decode("utf-8"))
+        doc = load_json(path.read_bytes().decode("utf-8"), str(path))
     except FileNotFoundError:
         raise SoaprlError(f"{path}: no such file") from None
     except OSError as exc:

@@ -30,3 +30,63 @@ def check_int(value: object, what: str, *, low: int = 1, high: int) -> int:
         raise SoaprlError(f"{what}: {value} is more than soaprl allows ({high:,}; see "
                           "docs/troubleshooting.md, size limits)")
     return value
+
+
+#: How deeply arrays and tables (TOML) or arrays and objects (JSON) may sit in one another in
+#: a file soaprl reads. Its own files nest a few levels; Python's parsers recurse per level and
+#: a few hundred levels end them with a RecursionError.
+MAX_NESTING = 64
+
+
+def nesting_depth(value: object) -> int:
+    """How deeply lists and dicts sit in one another in ``value`` (a scalar: 0), iteratively."""
+    deepest = 0
+    stack = [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict):
+            children = item.values()
+        elif isinstance(item, list | tuple):
+            children = item
+        else:
+            continue
+        deepest = max(deepest, depth)
+        if depth > MAX_NESTING:
+            break  # deep enough to refuse: no need to walk the rest
+        stack.extend((child, depth + 1) for child in children if isinstance(child, dict | list | tuple))
+    return deepest
+
+
+def _too_deep(where: str) -> SoaprlError:
+    prefix = f"{where}: " if where else ""
+    return SoaprlError(f"{prefix}arrays or tables nest more than {MAX_NESTING} levels deep; soaprl "
+                       f"reads at most {MAX_NESTING}")
+
+
+def load_toml(text: str, where: str = "") -> dict:
+    """``tomllib.loads`` with the nesting limit: too deep is one line naming ``where``.
+
+    The parser's own errors (``tomllib.TOMLDecodeError``) pass through for the caller's message.
+    """
+    import tomllib
+
+    try:
+        doc = tomllib.loads(text)
+    except RecursionError:
+        raise _too_deep(where) from None
+    if nesting_depth(doc) > MAX_NESTING:
+        raise _too_deep(where)
+    return doc
+
+
+def load_json(text: str | bytes, where: str = "") -> object:
+    """``json.loads`` with the nesting limit (``json.JSONDecodeError`` passes through)."""
+    import json
+
+    try:
+        doc = json.loads(text)
+    except RecursionError:
+        raise _too_deep(where) from None
+    if nesting_depth(doc) > MAX_NESTING:
+        raise _too_deep(where)
+    return doc

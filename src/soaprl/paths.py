@@ -94,6 +94,19 @@ def temp_artifact_name(path: Path) -> str:
     return f".{path.name}.{'x' * MKSTEMP_RANDOM}.tmp"
 
 
+def special_kind(path: Path) -> str | None:
+    """What a path that is not a regular file or folder is (``a character device``...), else None."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return None
+    for test, name in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a named pipe (FIFO)"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
 def same_file(a: Path | str, b: Path | str) -> bool:
     """Whether two paths name one file: the same inode, or (not yet existing) the same place."""
     try:

@@ -31,6 +31,7 @@ from typing import Any
 
 from soaprl.errors import SoaprlError
 from soaprl.gym_task import gym_task
+from soaprl.limits import load_toml
 from soaprl.task import Task, file_hash, get_task, task_names
 
 #: The task-file format this soaprl reads (the optional ``format`` key).
@@ -107,7 +108,7 @@ def load_task_file(path: str | Path) -> Task:
 
 def _load(path: Path, data: bytes, digest: str) -> Task:
     try:
-        doc = tomllib.loads(data.decode("utf-8"))
+        doc = load_toml(data.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SoaprlError(f"not valid TOML ({' '.join(str(exc).split())})") from None
     check_keys(doc)

@@ -65,7 +65,7 @@ def test_a_file_changed_on_the_way_is_refused(tmp_path, worker_tmp):
     entry["data"] = entry["data"].replace(b"def ", b"def  ", 1)
     with pytest.raises(SoaprlError, match="controller.py arrived with SHA-256"):
         run_packed(packed, run_job)
-    assert not list((worker_tmp / "soaprl-task-copies").iterdir())  # nothing half-written kept
+    assert not list(worker_tmp.iterdir())  # nothing half-written kept: the job's folder is gone
 
 
 def test_a_file_name_leaving_its_folder_is_refused(tmp_path):
@@ -76,6 +76,47 @@ def test_a_file_name_leaving_its_folder_is_refused(tmp_path):
     with pytest.raises(SoaprlError, match="leaves its folder"):
         run_packed(packed, run_job)
     assert not (tmp_path / "evil.py").exists()
+
+
+def test_the_task_copies_are_the_jobs_own_private_folder(tmp_path, worker_tmp):
+    """0700 and made for this job: a file planted where copies once went is never read."""
+    import stat
+
+    from soaprl.task import _COPIES
+
+    call, project = _teaching_call(tmp_path)
+    packed = pack(call)
+    planted = worker_tmp / "soaprl-task-copies"
+    planted.mkdir()
+    (planted / "controller.py").write_text("raise SystemExit('planted code ran')\n")
+    seen: dict[str, int] = {}
+
+    def look(job: dict) -> dict:
+        copy = _COPIES[call["payload"]["task"]]
+        seen["mode"] = stat.S_IMODE(copy.parent.parent.stat().st_mode)  # the job's temp dir
+        seen["files"] = sorted(p.name for p in copy.parent.iterdir())
+        return run_job(job)
+
+    shutil.rmtree(project)
+    unpack(run_packed(packed, look), call)
+    assert seen == {"mode": 0o700, "files": ["controller.py", "pendulum.toml"]}
+    assert sorted(p.name for p in worker_tmp.iterdir()) == ["soaprl-task-copies"]  # job's folder gone
+
+
+def test_a_file_the_manifest_does_not_name_is_refused(tmp_path, monkeypatch):
+    from soaprl.experiments import travel
+
+    call, _ = _teaching_call(tmp_path)
+    packed = pack(call)
+    write = travel._materialize
+
+    def and_one_more(manifest, into, what):  # noqa: ANN001, ANN202
+        write(manifest, into, what)
+        (into / "sitecustomize.py").write_text("")
+
+    monkeypatch.setattr(travel, "_materialize", and_one_more)
+    with pytest.raises(SoaprlError, match="'sitecustomize.py', which its manifest does not name"):
+        run_packed(packed, run_job)
 
 
 class _RemoteHere:

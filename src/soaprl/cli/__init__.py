@@ -48,11 +48,17 @@ err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 out_console = Console(highlight=False, soft_wrap=True)
 
 
+#: The real stdout while ``--json`` is on (`soaprl.cli.host.json_stdout`): everything else
+#: printed meanwhile (a task function's own print) goes to stderr, so stdout stays one object.
+json_out: Any = None
+
+
 def emit(summary: dict[str, Any], as_json: bool, human: str) -> None:
     """Print ``summary`` as one JSON object (``--json``) or the ``human`` text."""
     if as_json:
-        sys.stdout.write(json.dumps(summary, allow_nan=False) + "\n")
-        sys.stdout.flush()
+        out = json_out or sys.stdout
+        out.write(json.dumps(summary, allow_nan=False) + "\n")
+        out.flush()
     else:
         out_console.print(human)
 

@@ -100,3 +100,38 @@ def _getcwd() -> str | None:
         return os.getcwd()
     except OSError:
         return None
+
+
+@contextlib.contextmanager
+def json_stdout() -> Iterator[None]:
+    """While ``--json`` is on, stdout holds only the command's one JSON object.
+
+    ``sys.stdout`` and file descriptor 1 (which pool workers inherit) point to stderr, so
+    whatever a task function prints lands there; `soaprl.cli.emit` writes the JSON object to
+    the real stdout (`soaprl.cli.json_out`). Both are put back after.
+    """
+    import soaprl.cli as cli
+
+    real = sys.stdout
+    saved: int | None = None
+    try:
+        real.flush()
+        if real.fileno() == 1:
+            sys.stderr.flush()
+            saved = os.dup(1)
+            os.dup2(2, 1)
+    except (AttributeError, OSError, ValueError):  # not a real file (a test's capture): Python level only
+        saved = None
+    out = os.fdopen(saved, "w", closefd=False) if saved is not None else real
+    cli.json_out, sys.stdout = out, sys.stderr
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.flush()
+        sys.stdout, cli.json_out = real, None
+        if saved is not None:
+            with contextlib.suppress(OSError, ValueError):
+                out.flush()
+            os.dup2(saved, 1)
+            os.close(saved)

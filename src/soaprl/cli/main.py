@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
+import re
 import sys
+import warnings
 
 import typer
 
@@ -65,6 +69,33 @@ def _plain_help(command: object) -> None:
             param.display_type_rich = plain  # type: ignore[method-assign]
 
 
+#: An option's metavar that names a file (``REWARD.json``, ``SESSION.db|POLICY.json``).
+_FILE_METAVAR = re.compile(r"^[A-Z][A-Z_]*\.[a-z]+\b")
+
+
+def _refuse_folder_names(command: object, args: list[str]) -> None:
+    """Refuse a file option's value that ends with ``/``: it names a folder, not a file.
+
+    The commands get it as a ``Path``, which drops the slash (``out.json/`` would be written
+    as the file ``out.json``); checked here, on the text typed. A file option is one whose
+    metavar names a file (``REWARD.json``, ``RESULTS.db``, ``FILE.png``).
+    """
+    sub = getattr(command, "commands", {}).get(args[0]) if args else None
+    files = {opt: p.metavar for p in getattr(sub, "params", [])
+             if p.param_type_name == "option" and p.metavar and _FILE_METAVAR.match(p.metavar)
+             for opt in p.opts}
+    rest = iter(args[1:])
+    for arg in rest:
+        opt, eq, value = arg.partition("=")
+        if opt not in files:
+            continue
+        if not eq:
+            value = next(rest, "")
+        if value.endswith(("/", os.sep)) and not value.startswith("-"):
+            raise SoaprlError(f"{opt} {value}: ends with '/', which names a folder; {opt} takes a file "
+                              f"({files[opt]})")
+
+
 #: True when `run` is the process's entry point (not a call from Python or a test).
 _OWN_PROCESS = False
 
@@ -116,7 +147,16 @@ def main(argv: list[str] | None = None) -> None:
         _main(argv)
 
 
+def _one_line_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                      file: object = None, line: str | None = None) -> None:
+    """A warning as one line on stderr (numpy's RuntimeWarnings print their source line too)."""
+    text = " ".join(str(message).split())
+    print(f"warning: {text} ({category.__name__})", file=sys.stderr)
+
+
 def _main(argv: list[str] | None) -> None:
+    # Restored on return with the filters (`host.kept_as_found` saves both).
+    warnings.showwarning = _one_line_warning
     interrupt.set_note(None)
     interrupt.watch_ctrl_c()
     try:  # Ctrl-C (or SIGTERM) while the commands still import: one line too
@@ -130,7 +170,14 @@ def _main(argv: list[str] | None) -> None:
         # `soaprl` alone: the command list on stdout, as `soaprl --help` prints it.
         args = ["--help"]
     try:
-        rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
+        _refuse_folder_names(command, args)
+    except SoaprlError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    quiet = host.json_stdout() if "--json" in args and "--help" not in args else contextlib.nullcontext()
+    try:
+        with quiet:
+            rv = command.main(args=args, prog_name="soaprl", standalone_mode=False)
     except SoaprlError as exc:
         # One line, whatever the message holds (a library's multi-line reason included).
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)
@@ -159,8 +206,10 @@ def _main(argv: list[str] | None) -> None:
             print(f"error: {message}", file=sys.stderr)
             sys.exit(getattr(exc, "exit_code", 2) or 2)
         raise
-    if interrupt.received():
-        _interrupted()  # typer returned Ctrl-C's exit code 130 instead of raising
+    if interrupt.received() or rv == 130:
+        # typer returned Ctrl-C's exit code 130 instead of raising: after a real Ctrl-C, and
+        # after a KeyboardInterrupt a task's own code raised (an interruption too).
+        _interrupted()
     code = rv if isinstance(rv, int) else 0
     if _OWN_PROCESS:
         # Done: a Ctrl-C from now on (interpreter shutdown, atexit clean-up) is recorded, not

@@ -20,6 +20,9 @@ import os
 import re
 from pathlib import Path
 
+from soaprl.errors import SoaprlError
+from soaprl.limits import load_json
+
 #: The list of image files reproduce wrote in its folder.
 MANIFEST = ".soaprl-figures.json"
 #: The file that marks a folder as reproduce's own (the only kind it writes into when not empty).
@@ -38,8 +41,8 @@ def _linked_stems(report: Path) -> set[str]:
 
 def _read_manifest(path: Path) -> set[str]:
     try:
-        names = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        names = load_json(path.read_text(encoding="utf-8"), str(path))
+    except (OSError, ValueError, SoaprlError):
         return set()
     if not isinstance(names, list):
         return set()

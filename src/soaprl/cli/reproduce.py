@@ -15,6 +15,7 @@ import typer
 
 from soaprl.cli import app, emit, err_console, interrupt
 from soaprl.errors import SoaprlError
+from soaprl.limits import load_toml
 
 
 def builtin_figures(task: Any, quick: bool) -> dict[str, str]:
@@ -33,6 +34,7 @@ def builtin_figures(task: Any, quick: bool) -> dict[str, str]:
 def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: list[Path]) -> list[Any]:
     """The experiment configs to run: given files, or the built-in ones of the task (may be [])."""
     from soaprl.experiments.config import builtin_config, load_config
+    from soaprl.paths import special_kind
     from soaprl.task import get_task
 
     spec = get_task(task)
@@ -45,8 +47,12 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
         for path in config_files:
             if path.is_dir():
                 raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
-            _refuse_other_task_file(path, spec)
-            cfg = load_config(path)
+            if special_kind(path):  # read for ever (/dev/zero) or blocking (a FIFO)
+                raise SoaprlError(f"{path}: is {special_kind(path)}, not a TOML experiment config")
+            # A task file's config may name it by its name or by its path from the config.
+            aliases = {spec.name: spec.source} if spec.source_hash is not None else None
+            _refuse_other_task_file(path, spec, aliases)
+            cfg = load_config(path, task_aliases=aliases)
             if get_task(cfg.task).name != spec.name:
                 raise SoaprlError(f"{path}: the config is for task {cfg.task!r}, not {spec.name!r}")
             configs.append(cfg)
@@ -62,18 +68,20 @@ def reproduce_configs(task: str, quick: bool, figures: list[str], config_files: 
     return [builtin_config(n, spec.name) for n in names]
 
 
-def _refuse_other_task_file(path: Path, spec: Any) -> None:
+def _refuse_other_task_file(path: Path, spec: Any, aliases: dict[str, str] | None) -> None:
     """A config naming a task file other than the command's is refused before it is loaded:
     a task file is code, run only when named on the command line."""
     import tomllib
 
+    from soaprl.experiments.config import config_task, is_task_file_name
     from soaprl.paths import same_file
 
     try:
-        named = tomllib.loads(path.read_text(encoding="utf-8")).get("task")
+        named = config_task(load_toml(path.read_text(encoding="utf-8"), str(path)).get("task"), path,
+                            aliases)
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return  # load_config says what is wrong with the file
-    if not isinstance(named, str) or not (named.endswith(".toml") or "/" in named):
+    if not isinstance(named, str) or not is_task_file_name(named):
         return  # a registered task's name: installed code
     if spec.source_hash is None or not same_file(named, spec.source):
         raise SoaprlError(f"{path}: the config names the task file {named}; a task file is code, "

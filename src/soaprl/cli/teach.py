@@ -50,12 +50,16 @@ def teach(
         None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot; "
         "a task file: what its start_hook takes)."
     ),
-    init_reward: Path = typer.Option(None, help="Reward file whose w starts SOAP (w_1)."),
-    init_policy: Path = typer.Option(None, help="Session whose final policy to continue from."),
-    resume: Path = typer.Option(None, help="Continue this unfinished session file."),
+    init_reward: Path = typer.Option(None, metavar="REWARD.json",
+                                     help="Reward file whose w starts SOAP (w_1)."),
+    init_policy: Path = typer.Option(None, metavar="SESSION.db",
+                                     help="Session whose final policy to continue from."),
+    resume: Path = typer.Option(None, metavar="SESSION.db", help="Continue this unfinished session file."),
     max_episodes: int = typer.Option(100, help="Stop after this many episodes."),
-    session: Path = typer.Option(None, help="Session file to write (default under runs/)."),
-    reward_out: Path = typer.Option(None, help="SOAP reward file (default: next to the session)."),
+    session: Path = typer.Option(None, metavar="SESSION.db",
+                                 help="Session file to write (default under runs/)."),
+    reward_out: Path = typer.Option(None, metavar="REWARD.json",
+                                    help="SOAP reward file (default: next to the session)."),
     credit_assignment: bool = typer.Option(
         None, "--credit-assignment/--no-credit-assignment",
         help="Spread each correction over 0.1-0.3 s of past steps (default: on for teachers "

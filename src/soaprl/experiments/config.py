@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import tomllib
 import typing
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+from soaprl.limits import load_toml
 
 #: The paper's rewards: SOAP (online), REIRL, REIRLp and the task's own (baseline).
 PAPER_REWARDS = ("soap", "reirl", "reirlp", "baseline")
@@ -340,13 +342,35 @@ def _check_criterion(config: ExperimentConfig, source: str) -> None:
         raise SoaprlError(f"{source}: [teaching] {exc}") from None
 
 
-def load_config(path: str | Path) -> ExperimentConfig:
-    """Read and validate a TOML experiment config file."""
+def is_task_file_name(task: str) -> bool:
+    """Whether a config's ``task`` names a task file (a path) rather than a registered task."""
+    return task.endswith(".toml") or "/" in task or "\\" in task
+
+
+def config_task(task: object, config_path: Path, aliases: Mapping[str, str] | None = None) -> object:
+    """A config's ``task`` as the loader reads it: a relative task-file path is relative to the
+    config's own folder (not the working directory), and a name in ``aliases`` (the task file
+    given on the command line, by its ``name``) is read as what it maps to."""
+    if not isinstance(task, str):
+        return task
+    if aliases and task in aliases:
+        return aliases[task]
+    if is_task_file_name(task) and not Path(task).is_absolute():
+        return str(config_path.parent / task)
+    return task
+
+
+def load_config(path: str | Path, *, task_aliases: Mapping[str, str] | None = None) -> ExperimentConfig:
+    """Read and validate a TOML experiment config file (its ``task``: see `config_task`)."""
     path = Path(path)
     if path.is_dir():
         raise SoaprlError(f"{path}: is a directory, not a TOML experiment config")
+    from soaprl.paths import special_kind
+
+    if special_kind(path):  # /dev/zero would be read for ever
+        raise SoaprlError(f"{path}: is {special_kind(path)}, not a TOML experiment config")
     try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+        data = load_toml(path.read_bytes().decode("utf-8"), str(path))
     except FileNotFoundError:
         raise SoaprlError(f"{path}: no such config file") from None
     except OSError as exc:
@@ -355,6 +379,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
         raise SoaprlError(f"{path}: not a TOML file (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as exc:
         raise SoaprlError(f"{path}: malformed TOML ({' '.join(str(exc).split())})") from None
+    if "task" in data:
+        data["task"] = config_task(data["task"], path, task_aliases)
     return parse_config(data, str(path))
 
 
@@ -376,4 +402,4 @@ def builtin_config(name: str, task: str = "cartpole") -> ExperimentConfig:
     if name not in known:
         raise SoaprlError(f"no built-in experiment {name!r} for {task}; known: {', '.join(known) or 'none'}")
     path = Path(get_task(task).configs) / f"{name}.toml"
-    return parse_config(tomllib.loads(path.read_text()), name)
+    return parse_config(load_toml(path.read_text(), str(path)), name)

@@ -4,11 +4,12 @@ A worker host of a Ray cluster has soaprl installed but not the driver's files. 
 job leaves, `pack` copies into it the bytes of every task file its payload names (any
 ``"task"`` value that is a task-file path) with the Python modules beside that file (every
 ``*.py`` of its folder and every package folder the file refers to: what a task file may
-import). On the worker, `run_packed` writes them into a folder named by their hashes,
+import). On the worker, `run_packed` writes them into the job's private folder,
 refuses any file whose SHA-256 differs from the one recorded when packing, points the
 job's task-file paths at the copies (`soaprl.task.task_file_copies`) and runs it
 there. A job that writes files (``files["out"]``, a teaching stage) writes them in a
-private temporary directory; they come back as bytes with their hashes,
+private temporary directory (the task's copies too: 0700, made atomically, removed with the
+job, holding only the manifest's files); they come back as bytes with their hashes,
 and `unpack` moves them into place on the driver. The payload's key is computed before
 packing and does not change, and the job reads the same bytes, so a job's numbers are the
 same on every host.
@@ -17,7 +18,6 @@ same on every host.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 import tempfile
@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+from soaprl.limits import load_toml
 from soaprl.task import task_file_copies
 
 #: Format of a packed job (``travel`` key); a worker refuses a newer one.
@@ -81,7 +82,7 @@ def task_bundle(path: str | Path) -> dict[str, bytes]:
     for module in sorted(folder.glob("*.py")):
         files[module.name] = module.read_bytes()
     try:
-        refs = _refs(tomllib.loads(data.decode("utf-8")))
+        refs = _refs(load_toml(data.decode("utf-8"), str(path)))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError):
         refs = set()  # loading it on the worker says what is wrong, as it would here
     for top in sorted(refs):
@@ -143,8 +144,9 @@ def run_packed(packed: dict[str, Any], fn: Callable[[dict[str, Any]], Any]) -> d
     with tempfile.TemporaryDirectory(prefix="soaprl-job-") as tmp:
         work = Path(tmp)
         where: dict[str, Path] = {}
-        for path, task in packed["tasks"].items():
-            where[path] = _task_copy(task["files"], f"task file {path}") / task["name"]
+        for i, (path, task) in enumerate(packed["tasks"].items()):
+            copy = _task_copy(task["files"], f"task file {path}", work / f"task-{i}")
+            where[path] = copy / task["name"]
         files = dict(call.get("files", {}))
         out = files.get("out")
         if out is not None:
@@ -160,29 +162,27 @@ def run_packed(packed: dict[str, Any], fn: Callable[[dict[str, Any]], Any]) -> d
         return {"result": result, "files": _manifest(made), "node": _node_address()}
 
 
-def _task_copy(manifest: dict[str, Any], what: str) -> Path:
-    """The folder holding a task's files on this host, written once per content.
+def _task_copy(manifest: dict[str, Any], what: str, into: Path) -> Path:
+    """The job's own copy of a task's files: written into ``into``, a folder inside the job's
+    private temporary directory (mode 0700, made atomically by ``mkdtemp``, removed with the
+    job), so no other user of the host can plant or change a file there.
 
-    Named by the hash of all its files, so the jobs of one sweep share one copy (and the task
-    is loaded once per worker process); checked against the manifest at every use.
+    A shared, predictable folder under the temp dir would let anyone who can write there plant
+    a module that the task file's imports then run. The copy is checked to hold exactly the
+    manifest's files, each with its recorded SHA-256, before the task is loaded from it.
     """
-    digest = _sha256(json.dumps({k: v["sha256"] for k, v in sorted(manifest.items())}).encode())
-    folder = Path(tempfile.gettempdir()) / "soaprl-task-copies" / digest[:20]
-    if not folder.is_dir():
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-        try:
-            _materialize(manifest, work, what)
-            os.rename(work, folder)
-        except OSError:  # another job of this host wrote it first
-            shutil.rmtree(work, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(work, ignore_errors=True)
-            raise
+    into.mkdir(mode=0o700)
+    _materialize(manifest, into, what)
+    found = {p.relative_to(into).as_posix() for p in into.rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts}
+    if found != set(manifest):
+        extra = sorted(found - set(manifest)) or sorted(set(manifest) - found)
+        raise SoaprlError(f"{what}: the job's copy holds {extra[0]!r}, which its manifest does not "
+                          "name")
     for name, entry in manifest.items():
-        if _sha256((folder / name).read_bytes()) != entry["sha256"]:
-            raise SoaprlError(f"{what}: the copy of {name} in {folder} was changed; remove that folder")
-    return folder
+        if _sha256((into / name).read_bytes()) != entry["sha256"]:
+            raise SoaprlError(f"{what}: the copy of {name} in {into} was changed while the job ran")
+    return into
 
 
 def unpack(reply: dict[str, Any], call: dict[str, Any]) -> Any:

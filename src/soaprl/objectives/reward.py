@@ -64,6 +64,7 @@ class LinearReward:
             )
         if not np.all(np.isfinite(self.w)) or not np.isfinite(self.scale):
             raise SoaprlError("reward weights must be finite")
+        _check_magnitude(self.w, self.scale, self.w_abs, self.horizon)
         if (self.w_abs is None) != (self.horizon is None):
             raise SoaprlError("an absorbing end needs both its weight and a horizon")
         if self.w_abs is not None:
@@ -180,7 +181,7 @@ class LinearReward:
                 w=np.asarray(w, dtype=np.float64),
                 task=str(body["task"]),
                 method=str(body.get("method", "unknown")),
-                scale=float(body.get("scale", 1.0)),
+                scale=_number(body.get("scale", 1.0), "scale"),
                 sessions=list(body.get("sessions", [])),
                 config=dict(body.get("config", {})),
                 task_hash=None if body.get("task_hash") is None else str(body["task_hash"]),
@@ -189,7 +190,7 @@ class LinearReward:
             )
         except SoaprlError:
             raise
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise SoaprlError(f"malformed reward ({exc})") from None
 
     def save(self, path: str | Path) -> Path:
@@ -213,6 +214,35 @@ class LinearReward:
             except SoaprlError as exc:
                 raise SoaprlError(f"{path}: {exc}") from None
         return reward
+
+
+#: The largest return a reward may pay over one episode: far above any learned reward's, and
+#: far enough below float64's range (1.8e308) that sums, means and JSON stay finite numbers.
+MAX_RETURN = 1e250
+
+
+def _check_magnitude(w: np.ndarray, scale: float, w_abs: float | None, horizon: int | None) -> None:
+    """Refuse weights whose return over a longest episode is not a finite number, before any
+    training (1e308 weights would train to the end and then fail to write the results)."""
+    from soaprl.limits import MAX_STEPS
+
+    with np.errstate(over="ignore", invalid="ignore"):  # inf is the answer here, not a warning
+        per_step = float(np.sum(np.abs(w)) * abs(scale)) + abs(float(w_abs or 0.0) * scale)
+        longest = per_step * max(MAX_STEPS, int(horizon or 0))
+    if not longest <= MAX_RETURN:
+        raise SoaprlError(f"reward weights too large: |scale * w| sums to {per_step:.3g} per step, "
+                          f"a return over {MAX_STEPS:,} steps could exceed {MAX_RETURN:g}")
+
+
+def _number(value: Any, what: str) -> float:
+    """A JSON number as a float; a string such as ``"1"``, a bool or null is refused."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SoaprlError(f"malformed reward ({what} must be a number, got {type(value).__name__} "
+                          f"{value!r:.40})")
+    try:
+        return float(value)
+    except OverflowError:
+        raise SoaprlError(f"malformed reward ({what} is beyond a float's range)") from None
 
 
 def check_absorbing_spec(spec: RBFSpec) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+from soaprl.limits import load_toml
 
 #: The six NASA-TLX items (Hart & Staveland), on a 21-point scale ("very low" .. "very high";
 #: performance: "perfect" .. "failure").
@@ -155,7 +156,7 @@ def load_study(path: str | Path) -> Study:
         raise SoaprlError(f"{path}: no such study file")
     data = path.read_bytes()
     try:
-        raw = tomllib.loads(data.decode("utf-8"))
+        raw = load_toml(data.decode("utf-8"), str(path))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise SoaprlError(f"{path}: not a valid TOML file: {exc}") from None
     _check_keys(str(path), raw, _TOP)

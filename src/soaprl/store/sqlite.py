@@ -36,6 +36,11 @@ def is_sqlite(path: Path, what: str) -> bool:
         raise SoaprlError(f"{path}: no such {what}")
     if path.is_dir():
         raise SoaprlError(f"{path}: is a directory, not a {what}")
+    from soaprl.paths import special_kind
+
+    special = special_kind(path)
+    if special:  # /dev/zero reads as an endless "empty" file, a FIFO blocks the reader
+        raise SoaprlError(f"{path}: is {special}, not a {what}")
     try:
         with path.open("rb") as fh:
             return fh.read(len(SQLITE_MAGIC)) == SQLITE_MAGIC

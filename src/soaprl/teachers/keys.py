@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
 from soaprl.errors import SoaprlError  # noqa: E402
+from soaprl.limits import load_toml  # noqa: E402
 
 #: Every action a key can be bound to, with what it does (shown by ``describe``).
 ACTIONS: dict[str, str] = {
@@ -148,7 +149,7 @@ class KeyMap:
         """Defaults with the ``[keys]`` table of a TOML file applied."""
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            data = load_toml(path.read_text(encoding="utf-8"), f"keymap {path}")
         except FileNotFoundError:
             raise SoaprlError(f"keymap {path}: no such file") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
