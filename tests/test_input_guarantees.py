@@ -37,6 +37,7 @@ def unfinished(tmp_path_factory) -> Path:
     with sqlite3.connect(path) as conn:
         conn.execute("DELETE FROM steps WHERE episode >= 1")
         conn.execute("DELETE FROM episodes WHERE idx >= 1")
+        conn.execute("DELETE FROM answers WHERE episode >= 1")  # schema 3 keeps them apart
     conn.close()
     assert len(read_session(path).episodes) == 1 and not read_session(path).episodes[0].green_light
     return path

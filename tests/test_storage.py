@@ -49,7 +49,7 @@ def test_round_trip_is_exact(tmp_path):
         assert a.preference == b.preference
     np.testing.assert_array_equal(s.weights[-1], [2.0, 3.0])
     np.testing.assert_array_equal(s.policy_theta, np.full((1, 3), 2.0))
-    assert s.config["schema_version"] == 2 and "soaprl_version" in s.config
+    assert s.config["schema_version"] == 3 and "soaprl_version" in s.config
     assert read_session(path).content_hash == s.content_hash
 
 
@@ -136,7 +136,7 @@ def test_schema_1_files_without_checksums_are_still_read(tmp_path):
     np.testing.assert_array_equal(s.episodes[0].states[:, 2], [0.0, 0.01, 0.02])
     from soaprl.store.sessions import verify_session
 
-    assert verify_session(path) == {"ok": True, "episodes": 1, "checksums": False}
+    assert verify_session(path) == {"ok": True, "episodes": 1, "checksums": False, "pending": None}
     # Without checksums a changed value is still checked for its type.
     with sqlite3.connect(path) as conn:
         conn.execute("UPDATE steps SET state = '[0.0, \"x\"]' WHERE t = 1")

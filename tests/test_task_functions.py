@@ -164,7 +164,8 @@ def test_a_misbehaving_task_function_is_one_error_line(tmp_path, capsys, monkeyp
     gc.collect()  # a connection an in-process traceback kept alive closes (a process exits)
     left = sorted(p.name for p in folder.iterdir() if p.name not in ("ctl.py", "task.toml", "__pycache__"))
     if "s.db" in left:  # episodes finished before the function failed are kept, and read back
-        assert read_session(folder / "s.db").episodes
+        kept = read_session(folder / "s.db")  # (one whose question failed: awaiting its answer)
+        assert kept.episodes or kept.pending is not None
         left.remove("s.db")
     if "results.db" in left:
         # In this process a pool worker may still hold the store for a moment after the error

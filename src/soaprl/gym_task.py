@@ -55,7 +55,7 @@ from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 from soaprl.limits import MAX_FEATURES, MAX_STEPS, check_int
 from soaprl.objectives.learners import RECOMMENDED_SOAP
-from soaprl.task import ReferenceReward, Scenario, Task
+from soaprl.task import ReferenceReward, Scenario, Task, outcome_templates
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode
 
@@ -524,6 +524,7 @@ def gym_task(
     absorbing: bool | None = None,
     soap_update: str | None = None,
     soap_green_light: bool | None = None,
+    outcome: Mapping[str, str] | None = None,
     source: str = "python",
     source_hash: str | None = None,
     folder: Path | None = None,
@@ -619,6 +620,7 @@ def gym_task(
     r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size, names)
     reference = _reference(reference_reward, size, folder)
     directions = _keys(keys, n_act)
+    outcome_hook = None if outcome is None else outcome_templates(outcome)
     defaults: dict[str, Any] = {} if init_state is None else {"init_state": init_state}
 
     def make_env(*, init_state: Sequence[float] | None = None, seed: int | None = None,
@@ -635,7 +637,7 @@ def gym_task(
     else:
         threshold = float(success_return)  # type: ignore[arg-type]
         solved = lambda ep: ep.baseline_return >= threshold  # noqa: E731
-    outcome: Callable[[Episode], float] = (
+    score: Callable[[Episode], float] = (
         (lambda ep: _score(preference_fn, "preference", ep)) if preference_fn is not None
         else (lambda ep: ep.baseline_return))
 
@@ -643,7 +645,7 @@ def gym_task(
         # A myopic teacher weighs the env's per-step rewards; episodes are deterministic (one
         # reset seed), so replaying an episode's actions gives them (only when it asks).
         replay = _replay_rewards(env) if preference_fn is None else None
-        return ReferenceTeacher(teacher_action, noise, rng, outcome=outcome, satisfied=solved,
+        return ReferenceTeacher(teacher_action, noise, rng, outcome=score, satisfied=solved,
                                 step_rewards=replay)
 
     nominal_text = description or f"{name}: the teaching env"
@@ -681,6 +683,7 @@ def gym_task(
         max_steps=int(steps),
         source=source,
         source_hash=source_hash,
+        outcome_text=outcome_hook,
         **_reward_learning(absorbing, soap_update, soap_green_light, r_spec),
     )
 

@@ -15,6 +15,7 @@ writes through a temporary file renamed into place.
 from __future__ import annotations
 
 import os
+import re
 import stat
 from collections.abc import Callable
 from pathlib import Path
@@ -103,9 +104,23 @@ def same_file(a: Path | str, b: Path | str) -> bool:
     return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
 
 
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+:/")
+
+
+def looks_like_url(path: Path | str) -> bool:
+    """Whether a path given on the command line is a URL (``mysql://host/db``; a Path folds
+    its ``//``): soaprl would otherwise make a folder named ``mysql:``."""
+    return bool(_URL.match(str(path)))
+
+
+def _scheme(path: Path | str) -> str:
+    # Only the scheme is echoed: the rest of a URL may hold a password.
+    return str(path).split(":", 1)[0]
+
+
 def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...] | list = (),
                  force: bool = False, exist_ok: bool = False, longest: str | None = None,
-                 force_hint: str = "--force") -> None:
+                 force_hint: str = "--force", kind: str | None = None) -> None:
     """The one check of every output a command writes, before any work starts.
 
     Refuses, in one line: a symbolic link at ``path`` (dangling or not: soaprl never writes
@@ -114,8 +129,15 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
     name: even ``force`` does not make an input its own output), an existing file unless
     ``force`` (or ``exist_ok``, for a file the command continues, like a results store), and
     everything `check_new_file` refuses.
+
+    ``kind`` (a store the command continues, e.g. ``soaprl-study``): an existing file must be
+    an SQLite file of that kind; a session, a results file, another program's SQLite or any
+    other file is refused, naming what it is.
     """
     path = Path(path)
+    if looks_like_url(path):
+        raise SoaprlError(f"{_scheme(path)}://...: looks like a URL, not a file name; give the {what} "
+                          "a path")
     if path.is_symlink():
         target = os.readlink(path)
         raise SoaprlError(f"{path}: is a symbolic link (to {target}); soaprl neither writes "
@@ -134,11 +156,22 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
                               "to another file (an input is never overwritten, not even with "
                               f"{force_hint})")
     check_new_file(path, what, longest=longest, overwrite=force or exist_ok, force_hint=force_hint)
+    if kind is not None and st is not None and stat.S_ISREG(st.st_mode) and st.st_size:
+        from soaprl.store.sqlite import KINDS, sqlite_kind
+
+        found = sqlite_kind(path)
+        if found != kind:
+            it = ("not an SQLite file" if found is None else KINDS.get(found, "another program's "
+                                                                             "SQLite file"))
+            raise SoaprlError(f"{path}: is {it}, not {KINDS.get(kind, kind)}; give the {what} "
+                              "its own file")
 
 
 def check_output_folder(folder: Path, what: str) -> None:
     """`check_folder_writable`, and no symbolic link or special file as the folder."""
     folder = Path(folder)
+    if looks_like_url(folder):
+        raise SoaprlError(f"{_scheme(folder)}://...: looks like a URL, not a folder; give {what} a path")
     if folder.is_symlink():
         raise SoaprlError(f"{folder}: is a symbolic link (to {os.readlink(folder)}); give "
                           f"{what} a real path")

@@ -152,6 +152,10 @@ class Task:
     """SOAP's step per comparison: ``paper`` (eq. 5) or ``bounded`` (see docs/objectives.md)."""
     soap_green_light: bool = False
     """SOAP also learns from the green light: the approved episode beats every earlier one."""
+    outcome_text: Callable[[Episode], str] | None = None
+    """How an episode ended, in plain words for the person who taught it (the study page's
+    prompt: "The pole fell after 35 steps."); None: `outcome_text`'s default from the length
+    and whether the episode ended early."""
 
     def scenario(self, name: str | None = None) -> Scenario:
         """The scenario called ``name`` (default: the first), or a one-line error."""
@@ -180,6 +184,62 @@ class Task:
         if self.source_hash is not None and stored is not None and stored != self.source_hash:
             raise SoaprlError(f"{what} was made with another version of the task file "
                               f"{self.source} (hash {str(stored)[:10]} != {self.source_hash[:10]})")
+
+
+def outcome_text(task: Task, episode: Episode) -> str:
+    """How ``episode`` ended, in plain words: the task's own `Task.outcome_text`, else the
+    default ("The episode ended early, after 35 steps." / "The episode ran its full length
+    (500 steps).")."""
+    if task.outcome_text is not None:
+        return str(task.outcome_text(episode))
+    return default_outcome_text(episode)
+
+
+def default_outcome_text(episode: Episode) -> str:
+    """The outcome of an episode from whether it ended early and its length."""
+    steps = episode.length
+    unit = "step" if steps == 1 else "steps"
+    if episode.terminated:
+        return f"The episode ended early, after {steps} {unit}."
+    return f"The episode ran its full length ({steps} {unit})."
+
+
+#: Fields an ``[outcome]`` template of a task file may name.
+OUTCOME_FIELDS = ("steps", "corrections", "return")
+
+
+def outcome_templates(table: Mapping[str, Any]) -> Callable[[Episode], str]:
+    """A task file's ``[outcome]`` table (``ended``: an episode that ended early, ``full``: one
+    that ran to its cap; each a template naming {steps}, {corrections}, {return}) as a
+    `Task.outcome_text` hook; refuses unknown keys and fields in one line."""
+    import string
+
+    if not isinstance(table, Mapping):
+        raise SoaprlError("outcome: expected a table with ended and full templates")
+    unknown = sorted(set(table) - {"ended", "full"})
+    if unknown:
+        raise SoaprlError(f"outcome: unknown key {unknown[0]!r}; allowed: ended, full")
+    for key, text in table.items():
+        if not isinstance(text, str) or not text.strip() or len(text) > 300:
+            raise SoaprlError(f"outcome.{key}: expected a short text (at most 300 characters)")
+        try:
+            names = [f for _, f, _, _ in string.Formatter().parse(text) if f is not None]
+        except ValueError as exc:
+            raise SoaprlError(f"outcome.{key}: not a template ({exc})") from None
+        bad = [n for n in names if n not in OUTCOME_FIELDS]
+        if bad:
+            raise SoaprlError(f"outcome.{key}: unknown field {{{bad[0]}}}; a template may name "
+                              + ", ".join("{" + f + "}" for f in OUTCOME_FIELDS))
+    templates = dict(table)
+
+    def text(episode: Episode) -> str:
+        template = templates.get("ended" if episode.terminated else "full")
+        if template is None:
+            return default_outcome_text(episode)
+        return template.format(steps=episode.length, corrections=episode.n_corrections,
+                               **{"return": f"{episode.baseline_return:.4g}"})
+
+    return text
 
 
 TaskFactory = Callable[[], Task]

@@ -67,6 +67,7 @@ KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
     "absorbing": ((bool,), False),
     "soap_update": ((str,), False),
     "soap_green_light": ((bool,), False),
+    "outcome": ((dict,), False),
 }
 
 _CACHE: dict[tuple[str, str], Task] = {}

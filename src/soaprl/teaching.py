@@ -2,8 +2,10 @@
 
 The policy learns online from every correction (COACH); after each episode from the second
 on, the teacher says whether it was better or worse than the previous one and the reward
-weights move by w <- w + alpha (Phi(zeta_j) - Phi(zeta_{j-1})) p_j (eq. 5). Every finished
-episode is committed to the session file before the next one starts.
+weights move by w <- w + alpha (Phi(zeta_j) - Phi(zeta_{j-1})) p_j (eq. 5). Every episode
+is committed to the session file when its steps end, and each answer to it (the preference,
+the green light) when it is given: a teacher who leaves at a question loses no finished
+episode, and resuming asks that question first.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from soaprl.objectives.early_end import early_end_check
 from soaprl.objectives.reward import LinearReward, check_absorbing_spec
 from soaprl.objectives.soap import check_update, green_light_update, soap_update
 from soaprl.policy import LinearPolicy
-from soaprl.store.sessions import SessionWriter, read_session
+from soaprl.store.sessions import SessionWriter, read_pending, read_session
 from soaprl.task import Task, get_task
 from soaprl.teachers.base import Teacher, TeachingStopped, preset
 from soaprl.trajectory import Episode, Session
@@ -235,10 +237,13 @@ class TeachingSession:
         session_path = Path(session_path)
         self.path = session_path
         self.previous: Episode | None = None
+        pending = None
         if resume:
             done = read_session(session_path)
+            pending = read_pending(session_path) if done.pending is not None else None
+            recorded = len(done.episodes) + (pending is not None)
             config = TeachConfig.from_dict(done.config["config"])
-            if done.episodes and done.episodes[-1].green_light:
+            if pending is None and done.episodes and done.episodes[-1].green_light:
                 if len(done.episodes) >= config.max_episodes:  # a used-up budget, not the teacher
                     raise SoaprlError(f"{session_path}: the session finished when it used its budget of "
                                       f"{config.max_episodes} episodes; to teach on, start a new session "
@@ -246,8 +251,8 @@ class TeachingSession:
                 raise SoaprlError(f"{session_path}: the session already finished (green light given)")
             changed = {}
             if max_episodes is not None and max_episodes != config.max_episodes:
-                if max_episodes <= len(done.episodes):
-                    raise SoaprlError(f"{session_path}: the session has {len(done.episodes)} episodes; "
+                if max_episodes <= recorded:
+                    raise SoaprlError(f"{session_path}: the session has {recorded} episodes; "
                                       f"--max-episodes {max_episodes} leaves none to teach")
                 changed["max_episodes"] = [config.max_episodes, max_episodes]
                 config = replace(config, max_episodes=max_episodes)
@@ -284,14 +289,22 @@ class TeachingSession:
                 )
             psi = init_policy.psi
         self.episodes: list[Episode] = []
+        #: The committed episode whose answers are not all given yet, and those given.
+        self._pending: Episode | None = None
+        self._answered: tuple[str, ...] = ()
         if resume:
-            if done.episodes:
+            if pending is not None:  # left at a question: the models as its steps left them
+                policy = LinearPolicy(policy_spec, pending.theta.copy())
+                psi = pending.psi
+                w = pending.w.copy()
+                self._pending, self._answered = pending.episode, pending.answered
+            elif done.episodes:
                 policy = LinearPolicy(policy_spec, done.policy_theta.copy())
                 psi = done.psi
                 w = done.weights[-1].copy()
-                self.previous = done.episodes[-1]
             else:
                 w = done.w_init.copy()
+            self.previous = done.episodes[-1] if done.episodes else None
             self.episodes = list(done.episodes)
         self.policy = policy
         self.w = w
@@ -324,8 +337,9 @@ class TeachingSession:
             self.writer = SessionWriter.create(session_path,
                                                _session_meta(config, task, w, action_dim, extra))
         self.theta_start = policy.theta.copy()
+        #: The policy as the session file last recorded it (what a stopped session returns).
+        self._saved_theta = self.theta_start
         self.run: EpisodeRun | None = None
-        self._judged: Episode | None = None
         self.green = False
 
     def simulated_teacher(self) -> Teacher:
@@ -342,15 +356,24 @@ class TeachingSession:
 
     @property
     def finished(self) -> bool:
-        """The green light was given or the episode budget is spent."""
-        return self.green or len(self.episodes) >= self.config.max_episodes
+        """The green light was given or the episode budget is spent (every answer given)."""
+        return self._pending is None and (self.green or len(self.episodes) >= self.config.max_episodes)
+
+    @property
+    def pending_question(self) -> str | None:
+        """The question the committed episode awaits (``preference``, then ``green_light``), or
+        None when no episode awaits an answer."""
+        if self._pending is None:
+            return None
+        return "green_light" if "preference" in self._answered else "preference"
 
     def begin_episode(self) -> np.ndarray:
         """Start the next episode; the observation of its first step."""
         if self.finished:
             raise SoaprlError(f"{self.path}: the session is finished")
+        if self._pending is not None:
+            raise SoaprlError(f"episode {self._pending.index} awaits its {self.pending_question} answer")
         self.run = EpisodeRun(self.env, self.policy, self.coach, self.writer.next_index)
-        self._judged = None
         return self.run.begin()
 
     def step(self, h: np.ndarray | None = None, lag: int = 0) -> bool:
@@ -360,15 +383,38 @@ class TeachingSession:
         return self.run.step(h, lag)
 
     def episode(self) -> Episode:
-        """The finished episode in hand, before its preference (what the teacher judges)."""
+        """The finished episode in hand, before its answers (what the teacher judges)."""
+        if self._pending is not None:
+            return self._pending
         if self.run is None:
             raise SoaprlError("no episode is running")
         return self.run.episode()
 
+    def record_steps(self, extra: dict[str, Any] | None = None) -> Episode:
+        """Commit the episode whose steps just ended (one transaction), before its answers;
+        ``extra`` adds JSON-ready fields to its extras (e.g. a browser's key log and pace).
+
+        A schema 2 session (continued from an older file) keeps it until its green light and
+        records it whole then, in that file's format.
+        """
+        if self._pending is not None:
+            return self._pending
+        ep = self.episode()
+        ep = replace(ep, extra={**_episode_extras(self.task, ep), **(extra or {})})
+        if self.writer.records_answers:
+            self.writer.append_steps(ep, self.w, self.policy.theta, self.coach.psi)
+            self._saved_theta = self.policy.theta.copy()
+        self._pending, self._answered = ep, ()
+        self.run = None
+        return ep
+
     def end_episode(self, preference: int) -> Episode:
         """Judge the finished episode against the previous one (+1 better, -1 worse, 0 can't
-        tell; ignored for the first) and move the SOAP weights (eq. 5)."""
-        ep = self.episode()
+        tell; ignored for the first) and move the SOAP weights (eq. 5); the answer is recorded.
+        Commits the episode's steps first if `record_steps` has not."""
+        ep = self.record_steps()
+        if self.pending_question != "preference":
+            raise SoaprlError(f"episode {ep.index} already has its preference")
         pref = 0 if self.previous is None else int(preference)
         if self.previous is not None:
             if pref not in (-1, 0, 1):
@@ -381,35 +427,44 @@ class TeachingSession:
                 self.config.soap_alpha,
                 self.update,
             )
-        self._judged = replace(ep, preference=pref, extra=_episode_extras(self.task, ep))
-        return self._judged
+        ep = replace(ep, preference=pref)
+        if self.writer.records_answers:
+            self.writer.answer(ep.index, "preference", pref, self.w)
+        self._pending, self._answered = ep, ("preference",)
+        return ep
 
-    def commit(self, green_light: bool, extra: dict[str, Any] | None = None) -> Episode:
-        """Record the judged episode (the budget's last one gets the green light anyway);
-        ``extra`` adds JSON-ready fields to the episode's extras (e.g. a browser's latencies)."""
-        if self._judged is None:
+    def commit(self, green_light: bool) -> Episode:
+        """Record the green light (the budget's last episode gets it anyway): the judged episode
+        is complete."""
+        if self.pending_question != "green_light":
             raise SoaprlError("no judged episode to commit; end_episode first")
-        ep = self._judged
+        ep = self._pending
+        assert ep is not None
         approved = bool(green_light)
         if approved and self.green_pairs:
             phi = [episode_phi(self.reward_spec, e.states, self.horizon) for e in self.episodes]
             self.w = green_light_update(self.w, phi, episode_phi(self.reward_spec, ep.states, self.horizon),
                                         self.config.soap_alpha, self.update)
         green = approved or ep.index + 1 >= self.config.max_episodes
-        ep = replace(ep, green_light=green, extra={**ep.extra, **(extra or {})})
-        self.writer.append(ep, self.w, self.policy.theta, self.coach.psi)
+        ep = replace(ep, green_light=green)
+        if self.writer.records_answers:
+            self.writer.answer(ep.index, "green_light", int(green), self.w)
+        else:
+            self.writer.append(ep, self.w, self.policy.theta, self.coach.psi)
+            self._saved_theta = self.policy.theta.copy()
         if approved:  # the teacher's own green light, not the episode budget
             self.writer.record_meta("approved_episode", ep.index)
         self.episodes.append(ep)
         self.previous = ep
         self.green = green
-        self.run, self._judged = None, None
+        self._pending, self._answered = None, ()
         return ep
 
     def abandon(self) -> None:
         """Drop the episode in progress (its COACH updates stay in the live policy until
-        `finish`, which returns the policy as saved)."""
-        self.run, self._judged = None, None
+        `finish`, which returns the policy as saved). A committed episode awaiting its answers
+        stays in the file; resuming asks them."""
+        self.run = None
 
     def finish(self, teacher: Teacher | None = None, stopped: TeachingStopped | None = None
                ) -> TeachResult:
@@ -421,8 +476,7 @@ class TeachingSession:
         policy = self.policy
         if stopped is not None or self.run is not None:
             # COACH already moved the policy during a dropped episode: return what was saved.
-            theta = session.policy_theta if session.episodes else self.theta_start
-            policy = LinearPolicy(task.policy_features(), theta.copy())
+            policy = LinearPolicy(task.policy_features(), self._saved_theta.copy())
         init = self.init_reward
         w, w_abs = split_weights(self.w, self.horizon)
         reward = LinearReward(
@@ -490,21 +544,25 @@ def teach(
         while not session.finished:
             _tell_reward(teacher, session.reward_w)
             try:
-                obs = session.begin_episode()
-                assert session.run is not None
-                run = session.run
-                teacher.start_episode(run.index, obs)
-                while not session.step(teacher.correction(run.state, run.action)):
-                    pass
+                if session.pending_question is None:  # else: resumed at a question, asked first
+                    obs = session.begin_episode()
+                    assert session.run is not None
+                    run = session.run
+                    teacher.start_episode(run.index, obs)
+                    while not session.step(teacher.correction(run.state, run.action)):
+                        pass
+                    session.record_steps()  # committed now: a question left open loses nothing
                 ep = session.episode()
-                previous = session.previous
-                pref = 0 if previous is None else int(teacher.preference(ep, previous))
+                if session.pending_question == "preference":
+                    previous = session.previous
+                    ep = session.end_episode(0 if previous is None else int(teacher.preference(ep, previous)))
+                approved = bool(teacher.green_light([*session.episodes, ep]))
             except TeachingStopped as exc:
-                # Esc: the episode in progress is dropped, every finished one is on disk.
+                # Esc: the episode in progress is dropped, every finished one is on disk (one
+                # awaiting its answers too: --resume asks them).
                 stopped = exc
                 break
-            ep = session.end_episode(pref)
-            ep = session.commit(bool(teacher.green_light([*session.episodes, ep])))
+            ep = session.commit(approved)
             if on_episode is not None:
                 on_episode(ep, session.reward_w)  # the weights over phi (w_abs aside)
     except BaseException:

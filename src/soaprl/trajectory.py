@@ -69,3 +69,7 @@ class Session:
     """SHA-256 over the recorded episodes, to name the session in provenance."""
     path: str = ""
     """Where it was read from."""
+    pending: Episode | None = None
+    """An episode committed when its steps ended whose answers (preference, green light) are
+    not all given yet (the teacher left at its question; schema 3). Not among ``episodes``:
+    nothing has judged it; resuming the session asks its questions first."""

@@ -142,28 +142,45 @@ def test_bad_messages_get_a_clean_error_and_tokens_are_isolated(server_factory):
             while True:
                 m = json.loads(await ws.recv())
                 if m["type"] == "error":
-                    errors.append(m["message"])
+                    errors.append(m)
                 if m["type"] == kind:
                     return m
 
         await until("ready")
-        for bad in ("not json", json.dumps({"type": 5}), "x" * 5000, json.dumps({"type": "what"})):
+        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "left", "frame": 0,
+                                  "episode": 0}))  # before start: no episode runs
+        for bad in ("not json", json.dumps({"type": 5}), "x" * 5000, json.dumps({"type": "what"}),
+                    "[" * 500 + "]" * 500):
             await ws.send(bad)
         await ws.send(json.dumps({"type": "start"}))
         frame = await until("frame")
-        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "left", "frame": 10**6}))
-        await ws.send(json.dumps({"type": "key", "kind": "down", "key": "nosuchkey",
-                                  "frame": frame["id"]}))
-        await ws.send(json.dumps({"type": "key", "kind": "sideways", "key": "left", "frame": 0}))
-        while len(errors) < 7:
+        await ws.send(json.dumps({"type": "pause"}))  # the frame on show stays: ids are stable
+        await until("paused")
+        fid = frame["id"]
+        for key in ({"kind": "down", "key": "left", "frame": 10**6, "episode": 0},
+                    {"kind": "down", "key": "left", "frame": -1, "episode": 0},
+                    {"kind": "down", "key": "left", "episode": 0},
+                    {"kind": "down", "key": "left", "frame": fid},
+                    {"kind": "down", "key": "left", "frame": fid, "episode": 7},
+                    {"kind": "down", "key": "nosuchkey", "frame": fid, "episode": 0},
+                    {"kind": "sideways", "key": "left", "frame": fid, "episode": 0}):
+            await ws.send(json.dumps({"type": "key", **key}))
+        while len(errors) < 13:
             m = json.loads(await ws.recv())
             if m["type"] == "error":
-                errors.append(m["message"])
+                errors.append(m)
         return errors
 
     errors = asyncio.run(_raw(server.url, a, script))
-    assert len(errors) == 7 and not any("Traceback" in e for e in errors)
-    assert "not JSON" in errors[0] and "too long" in errors[2] and "out of order" in errors[4]
+    assert len(errors) == 13 and all(e["fatal"] is False for e in errors)
+    words = [e["message"] for e in errors]
+    assert not any("Traceback" in w or str(server.root.parent) in w or str(ROOT) in w for w in words)
+    assert "no episode is running" in words[0]
+    assert "not JSON" in words[1] and "too long" in words[3] and "JSON object" in words[5]
+    assert "out of order" in words[6] and "out of order" in words[7]
+    assert '"frame"' in words[8] and '"episode"' in words[9] and "episode 7" in words[10]
+    assert "unknown key name" in words[11] or "nosuchkey" in words[11]
+    assert "down/up" in words[12]
     # Nothing of a dropped episode is kept; the participant continues where they were.
     p = SimulatedParticipant(server.url, a, teacher="noisy")
     asyncio.run(p.teach())
@@ -177,7 +194,8 @@ def test_bad_messages_get_a_clean_error_and_tokens_are_isolated(server_factory):
         async def first(ws):
             return json.loads(await ws.recv())
 
-        assert asyncio.run(_raw(server.url, token, first))["type"] == "error"
+        refused = asyncio.run(_raw(server.url, token, first))
+        assert refused["type"] == "error" and refused["fatal"] is True
     with pytest.raises(urllib.error.HTTPError) as err:
         urllib.request.urlopen(server.url + "/api/p/made-up")
     assert err.value.code == 404
@@ -272,3 +290,115 @@ def test_postgresql_store_serves_two_processes_and_exports_the_sessions(server_f
     s = read_session(files[0])
     assert len(s.episodes) == 3 and s.episodes[-1].green_light
     assert (out / "answers.csv").read_text().startswith("participant,")
+
+
+def _progress(server):
+    req = urllib.request.Request(server.url + "/admin/api/progress",
+                                 headers={"authorization": f"Bearer {ADMIN}"})
+    return json.loads(urllib.request.urlopen(req).read())
+
+
+def test_fifty_back_to_back_connections_leave_one_live_and_no_lock(server_factory):
+    import websockets
+
+    server = server_factory(participants=1, episodes=2)
+    token = server.tokens()[0]
+    p = SimulatedParticipant(server.url, token, teacher="noisy")
+    p.consent()
+    url = server.url.replace("http://", "ws://") + f"/ws/{token}"
+
+    async def storm():
+        conns = [await websockets.connect(url) for _ in range(50)]
+        told, codes = [], []
+        for ws in conns[:-1]:
+            seen = []
+            try:
+                while True:
+                    seen.append(json.loads(await asyncio.wait_for(ws.recv(), 60))["type"])
+            except websockets.ConnectionClosed:
+                pass
+            told.append(seen[-1] if seen else None)
+            codes.append(ws.close_code)
+        last = conns[-1]
+        first = []
+        while "ready" not in first:
+            first.append(json.loads(await asyncio.wait_for(last.recv(), 60))["type"])
+        online = [r["connected"] for r in _progress(server)["participants"]]
+        for ws in conns:
+            await ws.close()
+        return told, codes, first, online
+
+    told, codes, first, online = asyncio.run(storm())
+    assert told == ["taken_over"] * 49 and codes == [4001] * 49
+    assert first == ["task", "ready"] and online == [True]
+    # No orphaned session holds the lock: the participant teaches on to the questionnaire.
+    asyncio.run(p.teach())
+    assert p.stats.episodes == 2 and not p.stats.errors and not p.stats.taken_over
+    assert p.questionnaire()["completion_code"] == "SOAP-4711"
+    (file,) = _sessions(server)
+    verify_session(file)
+    assert len(read_session(file).episodes) == 2
+
+
+def test_a_new_tab_takes_over_and_the_old_one_is_told(server_factory):
+    import websockets
+
+    server = server_factory(participants=1, episodes=3, speed=1.0)
+    token = server.tokens()[0]
+    SimulatedParticipant(server.url, token).consent()
+    url = server.url.replace("http://", "ws://") + f"/ws/{token}"
+
+    async def two_tabs():
+        old = await websockets.connect(url)
+        while json.loads(await old.recv())["type"] != "ready":
+            pass
+        await old.send(json.dumps({"type": "start"}))
+        while json.loads(await old.recv())["type"] != "frame":
+            pass
+        new = await websockets.connect(url)  # mid-episode, as a second tab would
+        last = None
+        try:
+            while True:
+                last = json.loads(await asyncio.wait_for(old.recv(), 30))
+        except websockets.ConnectionClosed:
+            pass
+        got = [json.loads(await asyncio.wait_for(new.recv(), 30))["type"] for _ in range(2)]
+        await new.close()
+        return last, old.close_code, got
+
+    last, code, got = asyncio.run(two_tabs())
+    assert last == {"type": "taken_over", "message": "This study is open in another tab or window."}
+    assert code == 4001 and got == ["task", "ready"]
+
+
+def test_closing_the_tab_at_the_preference_keeps_the_episode_and_the_prompt_comes_back(
+        server_factory):
+    import websockets
+
+    server = server_factory(participants=1, episodes=3)
+    token = server.tokens()[0]
+    p = SimulatedParticipant(server.url, token, teacher="noisy")
+    p.consent()
+    asyncio.run(p.teach(leave_at="preference"))  # episode 0, then episode 1 up to its question
+    assert p.stats.prompts == [("green_light", 0), ("preference", 1)] and p.stats.episodes == 2
+    (file,) = _sessions(server)
+    session = read_session(file)
+    assert [e.index for e in session.episodes] == [0]
+    assert session.pending is not None and session.pending.index == 1 and session.pending.length > 0
+    assert verify_session(file)["pending"] == 1
+
+    async def first_messages():
+        async with websockets.connect(server.url.replace("http://", "ws://") + f"/ws/{token}") as ws:
+            return [json.loads(await asyncio.wait_for(ws.recv(), 30)) for _ in range(2)]
+
+    task, prompt = asyncio.run(first_messages())
+    assert task["type"] == "task" and task["episodes_done"] == 2 and task["title"] == "Cart-pole"
+    assert prompt["type"] == "prompt" and prompt["kind"] == "preference" and prompt["episode"] == 1
+    assert prompt["number"] == 2 and prompt["outcome_text"].startswith(("The pole fell", "Balanced"))
+    q = SimulatedParticipant(server.url, token, teacher="noisy", seed=1)
+    asyncio.run(q.teach())
+    assert q.stats.prompts[0] == ("preference", 1) and not q.stats.errors
+    done = read_session(file)
+    assert done.pending is None and [e.index for e in done.episodes] == [0, 1, 2]
+    np.testing.assert_array_equal(done.episodes[1].states, session.pending.states)
+    assert done.episodes[-1].green_light

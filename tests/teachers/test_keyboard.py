@@ -273,17 +273,40 @@ def test_esc_at_the_green_light_keeps_that_episode(tmp_path):
         (0, 0, False), (1, 0, False)]
 
 
-def test_esc_at_the_preference_asks_again_before_dropping_the_episode(tmp_path):
+@pytest.mark.parametrize("leave", ["esc", "close"])
+def test_leaving_at_the_preference_keeps_the_episode_and_resuming_asks_again(tmp_path, leave):
     path = tmp_path / "s.db"
-    person = _teacher([
-        _key("continue", "tap", 0, "ready"), _key("continue", "tap", 0, "green_light"),
-        _key("quit", "tap", 1, "preference"), _key("better", "tap", 1, "confirm_quit"),
-        _key("continue", "tap", 1, "green_light"),
-        _key("quit", "tap", 2, "preference"), _key("quit", "tap", 2, "confirm_quit"),
-    ])
-    stopped = _teach_until_stopped(path, person)
-    assert stopped.episode == 2 and stopped.during_episode
-    assert [ep.preference for ep in read_session(path).episodes] == [0, 1]
+
+    def close(teacher, frame):
+        if leave == "close" and frame.phase == "preference" and frame.episode == 1:
+            pygame.event.post(pygame.event.Event(pygame.QUIT))
+
+    events = [_key("continue", "tap", 0, "ready"), _key("continue", "tap", 0, "green_light")]
+    if leave == "esc":
+        events.append(_key("quit", "tap", 1, "preference"))
+    stopped = _teach_until_stopped(path, _teacher(events, hook=close))
+    assert stopped.episode == 1 and stopped.at_question and not stopped.during_episode
+    session = read_session(path)
+    # Episode 1 is in the file, committed when its steps ended; nothing has judged it yet.
+    assert [ep.index for ep in session.episodes] == [0]
+    assert session.pending is not None and session.pending.index == 1 and session.pending.length > 0
+    steps_before = session.pending.states.copy()
+    # Resumed: the window asks episode 1's question first (before any episode runs).
+    asked = []
+
+    def spy(teacher, frame):
+        asked.append((frame.phase, frame.episode))
+
+    person = _teacher([_key("better", "tap", 1, "preference"), _key("finish", "tap", 1, "green_light")],
+                      hook=spy)
+    result = teach(_config(), path, teacher=person, resume=True)
+    assert asked[0] == ("preference", 1)
+    after = result.session
+    assert after.pending is None
+    assert [(ep.index, ep.preference, ep.green_light) for ep in after.episodes] == [
+        (0, 0, False), (1, 1, True)]
+    np.testing.assert_array_equal(after.episodes[1].states, steps_before)
+    np.testing.assert_array_equal(after.weights[-1], _eq5(after))
 
 
 def test_closing_the_window_mid_episode_stops(tmp_path):

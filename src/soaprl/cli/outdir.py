@@ -74,11 +74,15 @@ def prune_stale_figures(out: Path, report_name: str = "report.md") -> list[str]:
     return removed
 
 
-def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = ()) -> None:
+def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = (), *,
+                 markers: tuple[str, ...] = (FOLDER_MARKER, MANIFEST),
+                 replaced: str = "its report.md, summary.json and figures would be replaced",
+                 option: str = "--out") -> None:
     """Refuse, before any job, a folder ``command`` may not write into.
 
-    Allowed: a new or empty folder, or one an earlier run marked. Refused: a link or special
-    file as the folder, a non-empty folder of someone else's (its report.md would be
+    Allowed: a new or empty folder, or one an earlier run marked (holding one of
+    ``markers``: reproduce's, or ``serve``'s study folder). Refused: a link or special file as
+    the folder, a non-empty folder of someone else's (what ``replaced`` says would be
     overwritten), any symbolic link or special file inside (a write would go through it), and
     a folder holding one of the command's inputs (its configs). Nothing is written here:
     `mark_folder` marks it once the work starts.
@@ -89,34 +93,33 @@ def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] 
     from soaprl.paths import check_output_folder, same_file
 
     out = Path(out)
-    check_output_folder(out, "the output folder")
+    check_output_folder(out, f"{option} (the {command} folder)")
     if out.is_dir():
         entries = list(out.iterdir())
-        ours = (out / FOLDER_MARKER).is_file() or (out / MANIFEST).is_file()
+        ours = any((out / m).is_file() and not (out / m).is_symlink() for m in markers)
         if entries and not ours:
             raise SoaprlError(f"{out}: is not empty and was not made by soaprl {command}; choose "
-                              "another --out (its report.md, summary.json and figures would be "
-                              "replaced)")
+                              f"another {option} ({replaced})")
         for entry in entries:
             mode = entry.lstat().st_mode
             if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
                 kind = "a symbolic link" if stat.S_ISLNK(mode) else "a device or special file"
-                raise SoaprlError(f"{entry}: is {kind} inside the output folder; soaprl {command} "
-                                  "never writes through one: remove it or choose another --out")
+                raise SoaprlError(f"{entry}: is {kind} inside the {command} folder; soaprl {command} "
+                                  f"never writes through one: remove it or choose another {option}")
         for source in inputs:
             if any(same_file(source, entry) for entry in entries):
                 raise SoaprlError(f"{source}: is an input of this command inside its output "
-                                  "folder; choose another --out")
+                                  f"folder; choose another {option}")
 
 
-def mark_folder(out: Path, command: str) -> None:
+def mark_folder(out: Path, command: str, marker: str = FOLDER_MARKER) -> None:
     """Create ``out`` and mark it as ``command``'s own (before its first file is written)."""
     from soaprl.errors import SoaprlError
 
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        (out / FOLDER_MARKER).write_text(f"made by soaprl {command}; it may replace the files "
+        (out / marker).write_text(f"made by soaprl {command}; it may replace the files "
                                          "it wrote here\n")
     except OSError as exc:
         raise SoaprlError(f"cannot write into {out}: {exc.strerror}") from None

@@ -62,19 +62,26 @@ def export(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Write every session of STUDY (ordinary soaprl session files) and its answers as CSV."""
+    from soaprl.cli.outdir import claim_folder
+    from soaprl.paths import check_output_folder
     from soaprl.server.app import ServerState, study_sessions
+    from soaprl.server.run import STUDY_MARKER
     from soaprl.server.store import StudyStore
     from soaprl.server.study import load_study
     from soaprl.store.sessions import verify_session
 
     loaded = load_study(study)
     folder = Path(root) if root is not None else Path("runs") / "studies" / loaded.name
-    if db is None and not (folder / "study.db").exists():
-        raise SoaprlError(f"{folder / 'study.db'}: no store of study {loaded.name} (give --db or --root)")
-    store = StudyStore(db or str(folder / "study.db"), loaded.name)
-    state = ServerState(study=loaded, store=store, root=folder, admin_hash="")
+    # Checked before anything is read or written: the folder read, the store, the output.
+    claim_folder(folder, "serve", markers=(STUDY_MARKER, "study.db"), option="--root",
+                 replaced="it is not a study's working folder")
+    check_output_folder(out, "the export folder")
     if out.exists() and any(out.iterdir()):
         raise SoaprlError(f"{out}: exists and is not empty; give a new folder")
+    if db is None and not (folder / "study.db").exists() and not (folder / "study.db").is_symlink():
+        raise SoaprlError(f"{folder / 'study.db'}: no store of study {loaded.name} (give --db or --root)")
+    store = StudyStore(db or str(folder / "study.db"), loaded.name, create=False)
+    state = ServerState(study=loaded, store=store, root=folder, admin_hash="")
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, data in study_sessions(state):

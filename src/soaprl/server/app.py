@@ -17,6 +17,7 @@ import asyncio
 import hmac
 import io
 import json
+import logging
 import secrets
 import time
 import zipfile
@@ -31,14 +32,42 @@ from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from soaprl.errors import SoaprlError
-from soaprl.server.live import Disconnected, LiveTeaching, ProtocolError, parse_message, session_path
+from soaprl.server.live import (
+    Disconnected,
+    LiveTeaching,
+    MessageGate,
+    ParticipantError,
+    ProtocolError,
+    parse_message,
+    session_path,
+)
 from soaprl.server.page import ADMIN_HTML, PARTICIPANT_HTML
-from soaprl.server.store import StudyStore, snapshot, token_hash
+from soaprl.server.store import StaleWriter, StudyStore, snapshot, token_hash
 from soaprl.server.study import Study
 from soaprl.task import get_task
 
 #: Largest request body the JSON routes read (bytes).
 MAX_BODY = 64 * 1024
+
+
+#: The close code of a connection another one took over (the page does not reconnect on it).
+TAKEN_OVER = 4001
+TAKEN_OVER_MESSAGE = "This study is open in another tab or window."
+
+
+@dataclass
+class Connection:
+    """One participant's socket: the task teaching over it, and whether another took over."""
+
+    teaching: asyncio.Task | None = None
+    taken_over: bool = False
+
+    def take_over(self) -> None:
+        """A newer connection of the participant takes over: this one stops teaching (its
+        session is closed as its task unwinds) and is told why."""
+        self.taken_over = True
+        if self.teaching is not None:
+            self.teaching.cancel()
 
 
 @dataclass
@@ -49,7 +78,11 @@ class ServerState:
     store: StudyStore
     root: Path
     admin_hash: str
-    live: dict[str, asyncio.Task] = field(default_factory=dict)
+    #: The one live connection of each participant (token hash -> connection).
+    live: dict[str, Connection] = field(default_factory=dict)
+    #: Held by the connection teaching a participant's sessions: the next waits for it, so a
+    #: session is opened only once the previous connection closed it.
+    locks: dict[str, asyncio.Lock] = field(default_factory=dict)
     stats: dict[str, int] = field(default_factory=dict)
 
     def sessions_dir(self) -> Path:
@@ -181,33 +214,41 @@ def build_app(state: ServerState) -> Starlette:
     async def socket(ws: WebSocket) -> None:
         p = _participant(state, ws.path_params["token"])
         await ws.accept()
-        if p is None:
-            await ws.send_json({"type": "error", "message": "unknown participant link"})
-            await ws.close(code=4404)
-            return
-        if not p["consented"]:
-            await ws.send_json({"type": "error", "message": "consent first"})
-            await ws.close(code=4403)
+        if p is None or not p["consented"]:
+            text = "unknown participant link" if p is None else "consent first"
+            await ws.send_json({"type": "error", "message": text, "fatal": True})
+            await ws.close(code=4404 if p is None else 4403)
             return
         hashed = p["token_hash"]
-        old = state.live.pop(hashed, None)
-        if old is not None:  # a reconnect takes over from a connection that has not noticed yet
-            old.cancel()
-            try:
-                await old
-            except (asyncio.CancelledError, Exception):  # noqa: BLE001
-                pass
+        conn = Connection()
+        # One live connection per participant: the newest takes over (registered before any
+        # await, so of many opened at once exactly the last one stays).
+        old = state.live.get(hashed)
+        state.live[hashed] = conn
+        if old is not None:
+            old.take_over()
+        lock = state.locks.setdefault(hashed, asyncio.Lock())
         inbox: asyncio.Queue = asyncio.Queue()
+        log = logging.getLogger("soaprl.server")
 
         async def send(msg: dict[str, Any]) -> None:
             await ws.send_text(json.dumps(msg))
 
         async def read() -> None:
+            gate = MessageGate()
+            loop = asyncio.get_running_loop()
             try:
                 while True:
                     raw = await ws.receive()
                     if raw["type"] == "websocket.disconnect":
                         break
+                    verdict = gate.admit(loop.time())
+                    if verdict != "read":
+                        if verdict == "warn":
+                            inbox.put_nowait(ProtocolError(
+                                f"too many messages (more than {gate.rate:g} a second); "
+                                f"{gate.dropped} dropped"))
+                        continue
                     text = raw.get("text")
                     if text is None:
                         text = raw.get("bytes") or b""
@@ -220,34 +261,60 @@ def build_app(state: ServerState) -> Starlette:
             finally:
                 inbox.put_nowait(None)
 
-        live = LiveTeaching(state.study, state.store, p, state.sessions_dir(), send, inbox,
-                            stats=state.stats)
-        reader = asyncio.create_task(read())
-        runner = asyncio.create_task(live.run())
-        state.live[hashed] = runner
-        try:
-            await runner
-            await ws.close()
-        except (Disconnected, WebSocketDisconnect, asyncio.CancelledError):
-            pass
-        except SoaprlError as exc:
+        async def teach() -> None:
+            async with lock:  # the previous connection's sessions are closed when it is free
+                if conn.taken_over:
+                    return
+                live = LiveTeaching(state.study, state.store, p, state.sessions_dir(), send, inbox,
+                                    stats=state.stats)
+                await live.run()
+
+        async def fatal(message: str, code: int = 1011) -> None:
             try:
-                await send({"type": "error", "message": str(exc), "fatal": True})
-                await ws.close(code=1011)
+                await send({"type": "error", "message": message, "fatal": True})
+                await ws.close(code=code)
             except Exception:  # noqa: BLE001 (the socket is gone already)
                 pass
-        except Exception:  # noqa: BLE001 (never a traceback in the page; the server logs it)
-            import logging
 
-            logging.getLogger("soaprl.server").exception("live teaching failed")
-            try:
-                await send({"type": "error", "message": "internal error; reload the page", "fatal": True})
-                await ws.close(code=1011)
-            except Exception:  # noqa: BLE001
+        reader = asyncio.create_task(read())
+        conn.teaching = asyncio.create_task(teach())
+        try:
+            await asyncio.wait({conn.teaching})  # the handler's own cancellation goes on below
+            task = conn.teaching
+            if task.cancelled():
+                if conn.taken_over:
+                    try:
+                        await send({"type": "taken_over", "message": TAKEN_OVER_MESSAGE})
+                        await ws.close(code=TAKEN_OVER)
+                    except Exception:  # noqa: BLE001 (the socket is gone already)
+                        pass
+                return
+            exc = task.exception()
+            if exc is None:
+                if conn.taken_over:  # taken over before it began
+                    await send({"type": "taken_over", "message": TAKEN_OVER_MESSAGE})
+                    await ws.close(code=TAKEN_OVER)
+                else:
+                    await ws.close()
+            elif isinstance(exc, Disconnected | WebSocketDisconnect):
                 pass
+            elif isinstance(exc, ParticipantError | StaleWriter):
+                log.warning("participant %s: %s", hashed[:16], exc)
+                await fatal(str(exc))
+            elif isinstance(exc, SoaprlError):
+                # Its words may name the server's files: the server's log has them, the page not.
+                log.error("participant %s: %s", hashed[:16], exc)
+                await fatal("the server could not continue your session; the researcher can see "
+                            "why in the server's log. Reload the page to try again.")
+            else:
+                log.error("live teaching failed", exc_info=exc)
+                await fatal("internal error; reload the page")
         finally:
+            if not conn.teaching.done():  # the handler itself was cancelled (server shutdown)
+                conn.teaching.cancel()
+                await asyncio.wait({conn.teaching})
             reader.cancel()
-            if state.live.get(hashed) is runner:
+            if state.live.get(hashed) is conn:
                 del state.live[hashed]
 
     def refuse() -> JSONResponse:

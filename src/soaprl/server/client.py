@@ -42,6 +42,12 @@ class ClientStats:
     """Episodes committed."""
     errors: list[str] = field(default_factory=list)
     """Error messages the server sent."""
+    pace: list[dict[str, Any]] = field(default_factory=list)
+    """The server's ``pace`` notices (lag started / ended)."""
+    taken_over: bool = False
+    """Another connection of this participant took over (the server closed this one, 4001)."""
+    prompts: list[tuple[str, int]] = field(default_factory=list)
+    """(kind, episode) of every question asked, in order."""
 
 
 def _http(url: str, body: dict | None = None) -> dict[str, Any]:
@@ -86,14 +92,15 @@ class SimulatedParticipant:
             body.setdefault(q["id"], 11 if q["kind"] == "scale" else "simulated")
         return _http(f"{self.base}/api/p/{self.token}/questionnaire", body)
 
-    async def teach(self, stop_after_frames: int | None = None) -> None:
-        """Connect and teach until the server says done (or ``stop_after_frames`` frames, then
-        drop the connection, as a closed laptop would)."""
+    async def teach(self, stop_after_frames: int | None = None, leave_at: str | None = None) -> None:
+        """Connect and teach until the server says done (or ``stop_after_frames`` frames, or
+        the first question of kind ``leave_at`` (``preference``, ``green_light``), then drop the
+        connection, as a closed laptop or tab would)."""
         import websockets
 
         ws_url = self.base.replace("http://", "ws://") + f"/ws/{self.token}"
         async with websockets.connect(ws_url, max_size=2**22) as ws:
-            await self._session(ws, stop_after_frames)
+            await self._session(ws, stop_after_frames, leave_at)
 
     async def _send(self, ws: Any, msg: dict[str, Any]) -> None:
         if self.latency <= 0:
@@ -111,7 +118,7 @@ class SimulatedParticipant:
         self._in_flight.add(task := asyncio.create_task(later(json.dumps(msg))))
         task.add_done_callback(self._in_flight.discard)
 
-    async def _session(self, ws: Any, stop_after: int | None) -> None:
+    async def _session(self, ws: Any, stop_after: int | None, leave_at: str | None = None) -> None:
         task = teacher = None
         period = 0.02
         first_time = None
@@ -119,6 +126,7 @@ class SimulatedParticipant:
         pending: list[tuple[float, int]] = []  # (sent time, frame id) of key events in flight
         episodes_done = 0
         prev_ep: Episode | None = None
+        last_ep: Episode | None = None  # committed when its steps ended; the previous one from the next
         ep_states: list[np.ndarray] = []
         ep_index = 0
         frames_seen = 0
@@ -127,6 +135,13 @@ class SimulatedParticipant:
             kind = msg["type"]
             if kind == "error":
                 self.stats.errors.append(msg["message"])
+                if msg.get("fatal"):
+                    return
+            elif kind == "taken_over":
+                self.stats.taken_over = True
+                return
+            elif kind == "pace":
+                self.stats.pace.append(msg)
             elif kind == "task":
                 task = get_task(self._ref(msg["task"]))
                 period = msg["dt"] / msg["speed"]
@@ -137,12 +152,14 @@ class SimulatedParticipant:
                 teacher = task.make_teacher(noise, rng, env)
                 dims = {tuple(v): k for k, v in msg["directions"].items()}
                 self._dims = dims
-                prev_ep = None
+                prev_ep = last_ep = None
             elif kind == "key_ack":
                 if pending:
                     sent, _ = pending.pop(0)
                     self.stats.round_trips_ms.append((time.perf_counter() - sent) * 1000.0)
             elif kind == "ready":
+                if last_ep is not None:
+                    prev_ep = last_ep
                 ep_index = msg["episode"]
                 first_time = None
                 pressed = {}
@@ -162,21 +179,28 @@ class SimulatedParticipant:
                 if msg["id"] == 0 and teacher is not None:
                     teacher.start_episode(ep_index, state)
                 await self._react(ws, msg, teacher, pressed, pending, now)
+            elif kind == "prompt" and msg["kind"] == leave_at:
+                self.stats.prompts.append((msg["kind"], msg["episode"]))
+                return
             elif kind == "prompt" and msg["kind"] == "preference":
                 assert teacher is not None
+                self.stats.prompts.append(("preference", msg["episode"]))
+                ep_index = msg["episode"]
                 ep = self._episode(ep_index, ep_states)
                 value = {1: "better", -1: "worse", 0: "cant_tell"}[int(teacher.preference(ep, prev_ep))
                                                                     if prev_ep is not None else 0]
                 await self._send(ws, {"type": "preference", "value": value})
             elif kind == "prompt" and msg["kind"] == "green_light":
                 assert teacher is not None
+                self.stats.prompts.append(("green_light", msg["episode"]))
+                ep_index = msg["episode"]
                 ep = self._episode(ep_index, ep_states)
                 enough = self.max_episodes is not None and ep_index + 1 >= self.max_episodes
                 green = enough or bool(teacher.green_light([ep]))
                 await self._send(ws, {"type": "green_light", "value": "finish" if green else "continue"})
             elif kind == "committed":
                 self.stats.episodes += 1
-                prev_ep = self._episode(ep_index, ep_states)
+                last_ep = self._episode(ep_index, ep_states)
             elif kind == "done":
                 return
 

@@ -4,10 +4,18 @@ One `TeachingSession` per participant and task, driven here at the
 task's dt times the condition's speed. Every frame carries an id (the step it shows); every
 keydown/keyup the page sends carries the id of the frame on screen when the key moved, so
 the correction is credited (COACH) from the frame the person saw however late the packet
-came, and the lag is recorded per key event in the episode's ``extra["keys"]``. After each
-episode: better / worse / can't tell, then continue or finish (the green light). A dropped
-connection drops the episode in progress; a reconnect continues after the last committed
-episode (the session file is resumed).
+came, and the lag is recorded per key event in the episode's ``extra["keys"]``.
+
+An episode is committed to its session file when its steps end (``committed``); its
+questions (better / worse / can't tell, then continue or finish: the green light) are then
+asked and each answer recorded on its own (``answer_saved``). A dropped connection drops
+only an episode still running; a participant who comes back is asked the open question of a
+committed episode first, then continues.
+
+Pace: the server steps every ``dt / speed`` seconds when it can; when the CPU cannot keep
+up it slows down rather than skip steps (every step is shown and can be corrected), records
+each episode's intended and achieved frame rate and its late frames (``extra["pace"]``),
+and tells the page while it lags (``pace``).
 
 Messages are JSON objects with a ``type`` (see ``docs/studies.md``, "The socket protocol").
 """
@@ -18,6 +26,8 @@ import asyncio
 import base64
 import io
 import json
+import logging
+from collections import deque
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -31,20 +41,41 @@ from soaprl.errors import SoaprlError
 from soaprl.server.store import StudyStore
 from soaprl.server.study import Condition, Study, StudyTask
 from soaprl.store.sessions import read_session
-from soaprl.task import Task, get_task
+from soaprl.task import Task, get_task, outcome_text
 from soaprl.teachers.keys import KeyMap, KeyState, key_code
 from soaprl.teachers.view import TaskView, generic_view
 from soaprl.teaching import TeachConfig, TeachingSession
 
 #: Largest socket message the server reads (bytes); a longer one is refused.
 MAX_MESSAGE = 1024
+#: Messages a connection may send per second, sustained, and in one burst; more are dropped
+#: (answered by one error a second). A person holding keys sends two per key press (down,
+#: up), a few per second; the page's own messages add a handful per episode.
+MAX_RATE = 100.0
+MAX_BURST = 200
+#: Key events kept per frame on show and per episode; more are ignored with an error. A person
+#: moves at most a few keys within one frame (20 ms at 50 Hz); a paused frame takes no more.
+MAX_KEYS_PER_FRAME = 8
+MAX_KEYS_PER_EPISODE = 4000
+#: An episode below this share of its intended frame rate is flagged ``below_pace``.
+PACE_FLAG = 0.9
+#: The page is told the server lags when the last second's frame rate falls below
+#: ``PACE_FLAG`` of the intended one, and that it caught up above ``PACE_RECOVER``.
+PACE_RECOVER = 0.95
 #: Tasks the page draws itself from the state (a few floats a frame); others get images.
 CANVAS_TASKS = {"cartpole"}
 ANSWERS = {"better": 1, "worse": -1, "cant_tell": 0}
+GREEN = {"continue": False, "finish": True}
+
+log = logging.getLogger("soaprl.server")
 
 
 class ProtocolError(SoaprlError):
     """A message the server cannot accept (malformed, out of order): reported, not fatal."""
+
+
+class ParticipantError(SoaprlError):
+    """A fatal error whose message is meant for the participant (no path, no secret in it)."""
 
 
 class Disconnected(Exception):  # noqa: N818 (a control-flow signal, not an error)
@@ -57,11 +88,121 @@ def parse_message(text: str | bytes) -> dict[str, Any]:
         raise ProtocolError(f"message too long ({len(text)} bytes, at most {MAX_MESSAGE})")
     try:
         msg = json.loads(text)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         raise ProtocolError("message is not JSON") from None
     if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
         raise ProtocolError("message must be a JSON object with a \"type\"")
     return msg
+
+
+class MessageGate:
+    """A token bucket over one connection's messages (`MAX_RATE` a second, bursts of
+    `MAX_BURST`): `admit` says whether a message is read, dropped, or dropped with the one
+    error a second the page gets about it."""
+
+    def __init__(self, rate: float = MAX_RATE, burst: int = MAX_BURST) -> None:
+        self.rate, self.burst = float(rate), float(burst)
+        self.tokens = self.burst
+        self.last: float | None = None
+        self.warned = -1.0e9
+        self.dropped = 0
+
+    def admit(self, now: float) -> str:
+        """``read``, ``drop`` or ``warn`` (drop, and tell the page) for a message at ``now``."""
+        if self.last is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
+        self.last = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return "read"
+        self.dropped += 1
+        if now - self.warned >= 1.0:
+            self.warned = now
+            return "warn"
+        return "drop"
+
+
+class PaceMeter:
+    """One episode's pace: frames shown against the intended rate, paused time excluded.
+
+    `frame` is called as each frame is sent; it returns True/False when the page should be
+    told that lag started/ended (over the last second of frames), else None. `record` is
+    what the episode's ``extra["pace"]`` keeps.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.intended_hz = 1.0 / period
+        self.frames = 0
+        self.late = 0
+        self.first: float | None = None
+        self.paused_total = 0.0
+        self._paused_at: float | None = None
+        self.window: deque[float] = deque(maxlen=max(5, int(round(self.intended_hz))))
+        self.lagging = False
+
+    def pause(self, now: float) -> None:
+        """The pause began."""
+        self._paused_at = now
+
+    def resume(self, now: float) -> None:
+        """The pause ended: its time is not the server's."""
+        if self._paused_at is not None:
+            self.paused_total += now - self._paused_at
+            self._paused_at = None
+        self.window.clear()
+
+    def frame(self, now: float, late: bool) -> bool | None:
+        """Count a frame sent at ``now`` (``late``: more than half a period after its schedule)."""
+        if self.first is None:
+            self.first = now
+        self.frames += 1
+        self.late += int(late)
+        self.window.append(now)
+        if len(self.window) < self.window.maxlen:
+            return None
+        span = self.window[-1] - self.window[0]
+        rate = (len(self.window) - 1) / span if span > 0 else self.intended_hz
+        if not self.lagging and rate < PACE_FLAG * self.intended_hz:
+            self.lagging = True
+            return True
+        if self.lagging and rate >= PACE_RECOVER * self.intended_hz:
+            self.lagging = False
+            return False
+        return None
+
+    def achieved_hz(self, end: float) -> float:
+        """Steps per second of the episode up to ``end`` (the steps' end), pauses left out."""
+        if self.first is None or self.frames < 2:
+            return self.intended_hz
+        active = end - self.first - self.paused_total
+        return self.frames / active if active > 0 else self.intended_hz
+
+    def window_hz(self) -> float:
+        """The frame rate of the last second."""
+        span = self.window[-1] - self.window[0] if len(self.window) > 1 else 0.0
+        return (len(self.window) - 1) / span if span > 0 else self.intended_hz
+
+    def record(self, end: float) -> dict[str, Any]:
+        """``extra["pace"]``: intended and achieved Hz, frames, late frames, ``below_pace``."""
+        achieved = self.achieved_hz(end)
+        return {"intended_hz": round(self.intended_hz, 3), "achieved_hz": round(achieved, 3),
+                "frames": self.frames, "late_frames": self.late,
+                "below_pace": bool(achieved < PACE_FLAG * self.intended_hz)}
+
+
+def below_pace(episode_extra: dict[str, Any]) -> bool:
+    """Whether an episode's recorded pace (``extra["pace"]``) fell below `PACE_FLAG`."""
+    pace = episode_extra.get("pace")
+    return bool(isinstance(pace, dict) and pace.get("below_pace"))
+
+
+def task_title(spec: StudyTask, task: Task) -> str:
+    """What the participant's page calls a task: the study file's ``title``, else its name in words."""
+    if spec.title:
+        return spec.title
+    return {"cartpole": "Cart-pole", "visual-servo": "Visual servoing"}.get(
+        task.name, task.name.replace("-", " ").replace("_", " ").capitalize())
 
 
 @dataclass
@@ -151,11 +292,14 @@ class LiveTeaching:
         self.stats.setdefault("late", 0)
         # The session file is opened, committed and closed on one thread of its own, so a
         # slow disk (fsync) or PostgreSQL upload never stalls the other participants' frames.
+        # One thread: work submitted runs in order (a close runs after the commit before it).
         self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="soaprl-session")
+        #: PostgreSQL: the version of the store's session copy this connection extends.
+        self._fence: int | None = None
 
     async def error(self, message: str) -> None:
-        """A clean error message to the page."""
-        await self.send({"type": "error", "message": message})
+        """A clean, non-fatal error message to the page."""
+        await self.send({"type": "error", "message": message, "fatal": False})
 
     async def next_message(self, timeout: float | None = None) -> dict[str, Any] | None:
         """The next valid client message (errors are answered and skipped); None on timeout."""
@@ -171,8 +315,16 @@ class LiveTeaching:
             return {"type": "_invalid"}
         return item
 
-    async def _io(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-        return await asyncio.get_running_loop().run_in_executor(self.io, lambda: fn(*args, **kwargs))
+    async def _io(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run ``fn`` on the session thread. If this connection is cancelled meanwhile (a new
+        one takes over), the work still runs to its end before the cancellation goes on, so
+        nothing is half done when the session is closed."""
+        future = asyncio.get_running_loop().run_in_executor(self.io, fn, *args)
+        try:
+            return await asyncio.shield(future)
+        except asyncio.CancelledError:
+            await asyncio.wait({future})
+            raise
 
     async def run(self) -> None:
         """Teach every task of the participant's order that is not finished yet."""
@@ -183,25 +335,28 @@ class LiveTeaching:
                 await self.teach_task(by_ref[ref], position)
             await self.send({"type": "done"})
         finally:
-            self.io.shutdown(wait=True)
+            self.io.shutdown(wait=False)  # its work is done: every _io was awaited to its end
 
     def _open(self, spec: StudyTask, position: int) -> tuple[TeachingSession | None, TaskRuntime]:
         task = get_task(spec.ref)
         path = session_path(self.root, self.hashed, task)
         if self.store.postgres:
-            # Another process may have taught this session further: take the store's copy.
+            # The store's copy is the session: another process may have taught it further (and
+            # a local file a stale commit refused there is replaced by it).
             copy = self.store.session_copy(self.hashed, spec.ref)
-            local = len(read_session(path, with_steps=False).episodes) if path.exists() else -1
-            if copy is not None and copy[0] > local:
+            self._fence = None
+            if copy is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(".db.part")
                 tmp.write_bytes(copy[1])
                 tmp.replace(path)
+                self._fence = copy[2]
         env = task.make_env(**task.default_env_options, render_mode="rgb_array")
         runtime = TaskRuntime.build(spec.ref, env, self.keymap)
         if path.exists():
             done = read_session(path, with_steps=False)
-            if done.episodes and (done.episodes[-1].green_light or len(done.episodes) >= spec.episodes):
+            if done.pending is None and done.episodes and (
+                    done.episodes[-1].green_light or len(done.episodes) >= spec.episodes):
                 return None, runtime
             return TeachingSession(TeachConfig(), path, simulated=False, env=env, resume=True), runtime
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -209,49 +364,70 @@ class LiveTeaching:
         meta = study_meta(self.study, self.condition, self.hashed, position)
         return TeachingSession(config, path, simulated=False, env=env, extra_meta=meta), runtime
 
+    async def _open_session(self, spec: StudyTask, position: int
+                            ) -> tuple[TeachingSession | None, TaskRuntime]:
+        future = asyncio.get_running_loop().run_in_executor(self.io, self._open, spec, position)
+        try:
+            return await asyncio.shield(future)
+        except asyncio.CancelledError:
+            # Cancelled while the file was being opened (a new connection takes over): the
+            # open goes on on its thread; close what it opened, so the session's lock is free.
+            await asyncio.wait({future})
+            if not future.cancelled() and future.exception() is None:
+                session = future.result()[0]
+                if session is not None:
+                    await asyncio.wait({asyncio.get_running_loop().run_in_executor(self.io, session.close)})
+            raise
+
     async def teach_task(self, spec: StudyTask, position: int) -> None:
         """Teach one task until the green light or its budget (resuming what is committed)."""
-        session, rt = await self._io(self._open, spec, position)
+        session, rt = await self._open_session(spec, position)
         if session is None:
             return
         try:
             await self.send({
-                "type": "task", "task": rt.task.name, "position": position,
-                "tasks": len(self.participant["task_order"]), "budget": spec.episodes,
-                "episodes_done": len(session.episodes), "dt": rt.task.dt, "speed": self.condition.speed,
+                "type": "task", "task": rt.task.name, "title": task_title(spec, rt.task),
+                "position": position, "tasks": len(self.participant["task_order"]),
+                "budget": spec.episodes, "episodes_done": session.writer.next_index,
+                "dt": rt.task.dt, "speed": self.condition.speed,
                 "render": "canvas" if rt.canvas else "image", "keys": rt.key_names(),
                 "directions": {k: list(v) for k, v in rt.view.directions.items()},
                 "hints": dict(rt.view.hints), "show_reward": self.condition.show_reward,
                 "params": _canvas_params(rt),
             })
             while not session.finished:
-                await self.episode(session, rt, spec)
+                if session.pending_question is None:
+                    await self.episode(session, rt, spec)
+                await self.questions(session, rt, spec)
         finally:
             # Shielded: a cancelled connection (a reconnect taking over) still closes its file
             # before the new one opens it.
             await asyncio.shield(self._io(session.close))
 
-    async def _wait_for(self, kinds: set[str], allowed: dict[str, set[str]] | None = None
-                        ) -> dict[str, Any]:
+    async def _wait_for(self, kind: str, allowed: dict[str, Any], why: str) -> Any:
+        """The value of the next ``kind`` message (one of ``allowed``); others are answered
+        with an error naming what is awaited (``why``)."""
         while True:
             msg = await self.next_message()
             assert msg is not None
-            if msg["type"] in kinds:
-                if allowed and str(msg.get("value")) not in allowed.get(msg["type"], set()):
-                    await self.error(f"{msg['type']}: value must be one of "
-                                     f"{', '.join(sorted(allowed[msg['type']]))}")
+            if msg["type"] == kind:
+                value = msg.get("value")
+                if not isinstance(value, str) or value not in allowed:
+                    await self.error(f"{kind}: value must be one of {', '.join(sorted(allowed))}")
                     continue
-                return msg
+                return allowed[value]
+            if msg["type"] == "_invalid":
+                continue
             if msg["type"] == "key":
-                continue  # keys between episodes correct nothing
-            if msg["type"] != "_invalid":
-                await self.error(f"unexpected message {msg['type']!r} now")
+                await self.error(f"key: no episode is running ({why})")
+            else:
+                await self.error(f"unexpected message {msg['type']!r} now ({why})")
 
     async def episode(self, session: TeachingSession, rt: TaskRuntime, spec: StudyTask) -> None:
-        """One episode: ready, live steps, the preference, the green light, the commit."""
+        """One episode: ready, live steps, committed when the steps end."""
         index = session.writer.next_index
-        await self.send({"type": "ready", "episode": index})
-        await self._wait_for({"start"})
+        await self.send({"type": "ready", "episode": index, "number": index + 1})
+        await self._start()
         session.begin_episode()
         run = session.run
         assert run is not None
@@ -261,28 +437,38 @@ class LiveTeaching:
         period = rt.task.dt / self.condition.speed
         loop = asyncio.get_running_loop()
         sent: dict[int, float] = {}
-        log: list[list[Any]] = []
+        keylog: list[list[Any]] = []
+        per_frame = [0]
+        pace = PaceMeter(period)
+        corrections = 0
         deadline = loop.time()
         while True:
             fid = run.t
             # The action is what the person sees the robot do (a simulated participant needs it).
             frame: dict[str, Any] = {"type": "frame", "id": fid, "episode": index,
                                      "action": [round(float(v), 4) for v in run.action],
-                                     "state": [round(float(v), 5) for v in run.state]}
+                                     "state": [round(float(v), 5) for v in run.state],
+                                     "corrections": corrections}
             if not rt.canvas:
                 frame["image"] = rt.picture(run.state)
             if self.condition.show_reward and np.any(w):
                 phi = features(rt.view.observe(run.state))
                 frame["reward"] = round(float(w @ phi), 4)
             now = loop.time()
+            late = now - deadline > period / 2
             self.stats["frames"] += 1
-            if now - deadline > period / 2:
-                self.stats["late"] += 1
+            self.stats["late"] += int(late)
             sent[fid] = now
             sent.pop(fid - MAX_LAG_STEPS - 1, None)
+            per_frame[0] = 0
             await self.send(frame)
+            change = pace.frame(now, late)
+            if change is not None:
+                await self.send({"type": "pace", "lagging": change,
+                                 "achieved_hz": round(pace.window_hz(), 2),
+                                 "intended_hz": round(pace.intended_hz, 2)})
             if now - deadline > period:
-                deadline = now  # fell behind: do not rush to catch up
+                deadline = now  # fell behind: slow down, do not rush to catch up (see docs)
             deadline += period
             while True:
                 if self.paused:
@@ -297,47 +483,90 @@ class LiveTeaching:
                 assert msg is not None
                 was_paused = self.paused
                 if msg["type"] == "key":
-                    await self._key(msg, keys, fid, index, sent, log, loop.time())
+                    await self._key(msg, keys, fid, index, sent, keylog, per_frame, loop.time())
                 elif msg["type"] == "pause":
                     await self._toggle_pause(keys)
                 elif msg["type"] != "_invalid":
                     await self.error(f"unexpected message {msg['type']!r} during an episode")
+                if not was_paused and self.paused:
+                    pace.pause(loop.time())
                 if was_paused and not self.paused:
+                    pace.resume(loop.time())
                     deadline = loop.time() + period  # the frame on show gets its full time
-            if session.step(keys.h(), keys.lag):
+            h = keys.h()
+            corrections += int(np.count_nonzero(h))
+            if session.step(h, keys.lag):
                 break
             keys.new_frame()
+        if pace.lagging:
+            await self.send({"type": "pace", "lagging": False, "achieved_hz": round(pace.window_hz(), 2),
+                             "intended_hz": round(pace.intended_hz, 2)})
+        self.paused = False
+        extra = {"keys": keylog, "pace": pace.record(loop.time())}
+        ep = await self._io(self._record, session, rt, spec, lambda: session.record_steps(extra))
+        await self.send({"type": "committed", "episode": ep.index, "number": ep.index + 1,
+                         "steps": ep.length, "corrections": ep.n_corrections,
+                         "outcome_text": outcome_text(rt.task, ep)})
+
+    async def _start(self) -> None:
+        while True:
+            msg = await self.next_message()
+            assert msg is not None
+            if msg["type"] == "start":
+                return
+            if msg["type"] == "key":
+                await self.error("key: no episode is running (press start first)")
+            elif msg["type"] != "_invalid":
+                await self.error(f"unexpected message {msg['type']!r} now (waiting for start)")
+
+    async def questions(self, session: TeachingSession, rt: TaskRuntime, spec: StudyTask) -> None:
+        """The committed episode's open questions: the preference (from the second episode
+        on), then the green light (not after the budget's last episode); each answer recorded."""
         ep = session.episode()
+        number = ep.index + 1
+        text = outcome_text(rt.task, ep)
         previous = session.previous
-        pref = 0
-        if previous is not None:
-            await self.send({"type": "prompt", "kind": "preference", "episode": index,
-                             "outcome": rt.view.outcome(ep), "previous": rt.view.outcome(previous),
-                             "corrections": ep.n_corrections})
-            answer = await self._wait_for({"preference"}, {"preference": set(ANSWERS)})
-            pref = ANSWERS[str(answer["value"])]
-        judged = session.end_episode(pref)
-        last = judged.index + 1 >= spec.episodes
+        if session.pending_question == "preference":
+            pref = 0
+            if previous is not None:
+                await self.send({"type": "prompt", "kind": "preference", "episode": ep.index,
+                                 "number": number, "outcome": rt.view.outcome(ep),
+                                 "outcome_text": text, "previous": rt.view.outcome(previous),
+                                 "previous_text": outcome_text(rt.task, previous),
+                                 "corrections": ep.n_corrections})
+                pref = await self._wait_for("preference", ANSWERS, "answer the question first")
+            await self._io(self._record, session, rt, spec, lambda: session.end_episode(pref))
+            if previous is not None:
+                await self.send({"type": "answer_saved", "episode": ep.index, "kind": "preference"})
+        last = ep.index + 1 >= spec.episodes
         green = True
         if not last:
-            await self.send({"type": "prompt", "kind": "green_light", "episode": index,
-                             "outcome": rt.view.outcome(ep), "corrections": ep.n_corrections})
-            answer = await self._wait_for({"green_light"}, {"green_light": {"continue", "finish"}})
-            green = answer["value"] == "finish"
-        committed = await self._io(self._commit, session, rt, spec, green, log)
+            await self.send({"type": "prompt", "kind": "green_light", "episode": ep.index,
+                             "number": number, "outcome": rt.view.outcome(ep), "outcome_text": text,
+                             "corrections": ep.n_corrections})
+            green = await self._wait_for("green_light", GREEN, "answer the question first")
+        await self._io(self._record, session, rt, spec, lambda: session.commit(green))
+        if not last:
+            await self.send({"type": "answer_saved", "episode": ep.index, "kind": "green_light"})
         if self.on_commit is not None:
             self.on_commit()
-        await self.send({"type": "committed", "episode": index, "green_light": committed.green_light,
-                         "steps": committed.length, "corrections": committed.n_corrections})
 
-    def _commit(self, session: TeachingSession, rt: TaskRuntime, spec: StudyTask, green: bool,
-                log: list) -> Any:
-        committed = session.commit(green, extra={"keys": log})
-        reward = float(session.reward_w @ rt.task.reward_features().summed(committed.states))
-        corrections = sum(e.n_corrections for e in session.episodes)
-        self.store.record_progress(self.hashed, spec.ref, len(session.episodes), corrections,
-                                   committed.green_light, reward, session.path)
-        return committed
+    def _record(self, session: TeachingSession, rt: TaskRuntime, spec: StudyTask,
+                write: Callable[[], Any]) -> Any:
+        """One commit to the session file (``write``), then the store's progress (and, with
+        PostgreSQL, the session's copy, fenced: a stale writer is refused)."""
+        result = write()
+        done = session.episodes
+        reward = None
+        if done:
+            reward = float(session.reward_w @ rt.task.reward_features().summed(done[-1].states))
+        pending = [] if session.pending_question is None else [session.episode()]
+        recorded = [*done, *pending]
+        self._fence = self.store.record_progress(
+            self.hashed, spec.ref, len(recorded), sum(e.n_corrections for e in recorded),
+            session.finished and session.green, reward, session.path, fence=self._fence,
+            below_pace=[e.index for e in recorded if below_pace(e.extra)])
+        return result
 
     async def _toggle_pause(self, keys: KeyState) -> None:
         self.paused = not self.paused
@@ -346,16 +575,28 @@ class LiveTeaching:
         await self.send({"type": "paused", "paused": self.paused})
 
     async def _key(self, msg: dict[str, Any], keys: KeyState, fid: int, index: int,
-                   sent: dict[int, float], log: list[list[Any]], now: float) -> None:
+                   sent: dict[int, float], keylog: list[list[Any]], per_frame: list[int],
+                   now: float) -> None:
         kind, name, frame = msg.get("kind"), msg.get("key"), msg.get("frame")
         if kind not in ("down", "up") or not isinstance(name, str) or len(name) > 32:
             await self.error("key: needs kind down/up and a key name")
             return
-        if not isinstance(frame, int) or isinstance(frame, bool) or msg.get("episode", index) != index:
-            await self.error("key: needs the id of the frame on screen (of this episode)")
+        episode = msg.get("episode")
+        if not isinstance(episode, int) or isinstance(episode, bool):
+            await self.error("key: needs the episode it was given in (\"episode\")")
             return
-        if frame > fid or frame < fid - MAX_LAG_STEPS:
-            await self.error(f"key: frame {frame} is out of order (showing frame {fid})")
+        if episode != index:
+            await self.error(f"key: episode {episode} is not the one running ({index})")
+            return
+        if not isinstance(frame, int) or isinstance(frame, bool):
+            await self.error("key: needs the id of the frame on screen (\"frame\")")
+            return
+        if frame < 0 or frame > fid:
+            await self.error(f"key: frame {frame} is out of order: not yet shown (showing frame {fid})")
+            return
+        if frame < fid - MAX_LAG_STEPS:
+            await self.error(f"key: frame {frame} is out of order: more than {MAX_LAG_STEPS} frames "
+                             f"old (showing frame {fid})")
             return
         try:
             action = key_action(self.keymap, name)
@@ -367,6 +608,12 @@ class LiveTeaching:
             return
         if action not in keys.directions:
             return
+        per_frame[0] += 1
+        if per_frame[0] > MAX_KEYS_PER_FRAME or len(keylog) >= MAX_KEYS_PER_EPISODE:
+            if per_frame[0] == MAX_KEYS_PER_FRAME + 1 or len(keylog) == MAX_KEYS_PER_EPISODE:
+                await self.error(f"key: too many key events (at most {MAX_KEYS_PER_FRAME} a frame, "
+                                 f"{MAX_KEYS_PER_EPISODE} an episode); the rest are ignored")
+            return
         lag = fid - frame
         if kind == "down":
             keys.down(action, lag)
@@ -375,7 +622,7 @@ class LiveTeaching:
         # Per key event: the step it acted at, the frame it was given on, ms since that frame
         # was sent (the page's reaction plus the network's round trip).
         ms = round((now - sent[frame]) * 1000.0, 2) if frame in sent else None
-        log.append([fid, frame, kind, action, ms])
+        keylog.append([fid, frame, kind, action, ms])
         # The page (and a simulated participant) learn the correction's round trip from this.
         await self.send({"type": "key_ack", "step": fid, "frame": frame, "lag": lag})
 

@@ -3,9 +3,13 @@
 Embedded SQLite by default (``runs/studies/<study>/study.db``); with a ``postgresql://`` URL
 (psycopg 3) several server processes or hosts share one store. Each participant-task pair is
 an ordinary soaprl session file, taught in the server's working folder; with PostgreSQL
-every committed episode also replaces that session's copy in the ``session_files`` table (one
-transaction), so another process can continue it and ``soaprl study export`` writes every
-session out. Tokens are never stored, only their SHA-256.
+every commit to it (an episode's steps, an answer) also replaces that session's copy in the
+``session_files`` table (one transaction), so another process can continue it and ``soaprl
+study export`` writes every session out. Those replacements are fenced: each names the
+``version`` of the copy it extends (the copy the connection started from, plus one per
+commit), and a writer whose copy was extended meanwhile by another process is refused
+(`StaleWriter`): no committed episode is ever replaced. Tokens are never stored, only their
+SHA-256.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import csv
 import hashlib
 import io
 import json
+import re
 import sqlite3
 import threading
 import time
@@ -23,6 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from soaprl.errors import SoaprlError
+
+
+class StaleWriter(SoaprlError):
+    """The session's copy in the store was extended by another process since this writer
+    started from it: this writer's commit is refused (the participant's page says so)."""
 
 STORE_SCHEMA = 1
 STORE_KIND = "soaprl-study"
@@ -39,10 +49,15 @@ _TABLES = (
     """CREATE TABLE IF NOT EXISTS progress (
         token_hash TEXT NOT NULL, task TEXT NOT NULL, episodes INTEGER NOT NULL,
         corrections INTEGER NOT NULL, green_light INTEGER NOT NULL, reward REAL,
-        updated REAL NOT NULL, PRIMARY KEY (token_hash, task))""",
+        updated REAL NOT NULL, below_pace TEXT NOT NULL DEFAULT '[]', PRIMARY KEY (token_hash, task))""",
     """CREATE TABLE IF NOT EXISTS session_files (
         token_hash TEXT NOT NULL, task TEXT NOT NULL, episodes INTEGER NOT NULL, data BLOB NOT NULL,
-        PRIMARY KEY (token_hash, task))""",
+        version INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (token_hash, task))""",
+)
+#: Columns added since a store's first release: (table, column, definition), added where missing.
+_ADDED_COLUMNS = (
+    ("progress", "below_pace", "TEXT NOT NULL DEFAULT '[]'"),
+    ("session_files", "version", "INTEGER NOT NULL DEFAULT 0"),
 )
 
 
@@ -70,6 +85,55 @@ class _Rows:
         return self.rows
 
 
+_SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]+)://")
+
+
+def check_store_file(url: str, *, create: bool = True) -> None:
+    """Refuse, before anything is made, a ``--db`` that is not a study store: a URL of another
+    scheme than postgresql://, and (through `soaprl.paths.check_output`) a link, a device, a
+    directory, a session, a results file or another program's SQLite; ``create`` False: a
+    missing file too."""
+    from soaprl.paths import check_output
+
+    scheme = _SCHEME.match(url)
+    if scheme:
+        raise SoaprlError(f"--db {mask_url(url)}: unknown URL scheme {scheme.group(1)!r}; give a "
+                          "postgresql:// URL or a file name")
+    path = Path(url)
+    check_output(path, "study store", exist_ok=True, kind=STORE_KIND)
+    if not create and not path.exists():
+        raise SoaprlError(f"{path}: no such study store")
+
+
+def mask_url(url: str) -> str:
+    """``url`` with its password (if any) replaced by ``***``: what a console line may show."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    try:
+        parts = urlsplit(url)
+    except ValueError:
+        return "<the --db URL>"
+    if parts.password is None:
+        return url
+    host = parts.hostname or ""
+    if parts.port is not None:
+        host = f"{host}:{parts.port}"
+    user = parts.username or ""
+    return urlunsplit(parts._replace(netloc=f"{user}:***@{host}"))
+
+
+def _without_secret(text: str, url: str) -> str:
+    from urllib.parse import unquote, urlsplit
+
+    try:
+        password = urlsplit(url).password
+    except ValueError:
+        password = None
+    for secret in {password, unquote(password or "")} - {None, ""}:
+        text = text.replace(secret, "***")
+    return text
+
+
 def token_hash(token: str) -> str:
     """SHA-256 of a token (what the store keeps)."""
     return hashlib.sha256(token.encode()).hexdigest()
@@ -78,7 +142,7 @@ def token_hash(token: str) -> str:
 class StudyStore:
     """One study's store (SQLite file or PostgreSQL database)."""
 
-    def __init__(self, url: str, study_name: str) -> None:
+    def __init__(self, url: str, study_name: str, *, create: bool = True) -> None:
         self.url = url
         # Live connections commit from their own threads: one statement or transaction at a time.
         self._lock = threading.RLock()
@@ -92,22 +156,31 @@ class StudyStore:
             try:
                 self._conn: Any = psycopg.connect(url, autocommit=True)
             except psycopg.Error as exc:
-                raise SoaprlError(f"cannot connect to {url}: {str(exc).strip().splitlines()[0]}") from None
+                why = _without_secret(str(exc).strip().splitlines()[0], url)
+                raise SoaprlError(f"cannot connect to {mask_url(url)}: {why}") from None
         else:
-            Path(url).parent.mkdir(parents=True, exist_ok=True)
-            self._conn = sqlite3.connect(url, isolation_level=None, check_same_thread=False,
-                                         timeout=30)
-            self._conn.execute("PRAGMA journal_mode=WAL")
+            check_store_file(url, create=create)
+            try:
+                Path(url).parent.mkdir(parents=True, exist_ok=True)
+                self._conn = sqlite3.connect(url, isolation_level=None, check_same_thread=False,
+                                             timeout=30)
+                self._conn.execute("PRAGMA journal_mode=WAL")
+            except (OSError, sqlite3.Error) as exc:
+                raise SoaprlError(f"cannot use study store {url}: {exc}") from None
         with self.transaction():
             for sql in _TABLES:
                 self._exec(sql.replace("BLOB", "BYTEA") if self.postgres else sql)
+            for table, column, definition in _ADDED_COLUMNS:
+                if column not in self._columns(table):
+                    self._exec(f"ALTER TABLE {table} ADD COLUMN {column} {definition}")
         recorded = self.meta("study")
         if recorded is None:
             self.set_meta("kind", STORE_KIND)
             self.set_meta("schema", STORE_SCHEMA)
             self.set_meta("study", study_name)
         elif recorded != study_name:
-            raise SoaprlError(f"{url}: the store belongs to study {recorded!r}, not {study_name!r}")
+            raise SoaprlError(f"{mask_url(url)}: the store belongs to study {recorded!r}, not "
+                              f"{study_name!r}")
 
     # --- plumbing -------------------------------------------------------------------------
 
@@ -119,6 +192,13 @@ class StudyStore:
             if cursor.description is not None:
                 return _Rows(cursor.fetchall())
             return cursor
+
+    def _columns(self, table: str) -> set[str]:
+        if self.postgres:
+            rows = self._exec("SELECT column_name FROM information_schema.columns WHERE table_name = ?",
+                              (table,)).fetchall()
+            return {r[0] for r in rows}
+        return {r[1] for r in self._exec(f"PRAGMA table_info({table})").fetchall()}
 
     @contextmanager
     def transaction(self) -> Iterator[None]:
@@ -190,12 +270,12 @@ class StudyStore:
         rows = self._exec("SELECT token_hash, position, condition, task_order, consented, finished "
                           "FROM participants ORDER BY position").fetchall()
         prog: dict[str, dict[str, dict]] = {}
-        for h, task, eps, corr, green, reward, updated in self._exec(
-                "SELECT token_hash, task, episodes, corrections, green_light, reward, updated "
-                "FROM progress").fetchall():
+        for h, task, eps, corr, green, reward, updated, slow in self._exec(
+                "SELECT token_hash, task, episodes, corrections, green_light, reward, updated, "
+                "below_pace FROM progress").fetchall():
             prog.setdefault(h, {})[task] = {"episodes": int(eps), "corrections": int(corr),
                                             "green_light": bool(green), "reward": reward,
-                                            "updated": updated}
+                                            "updated": updated, "below_pace": json.loads(slow)}
         return [{"token_hash": h, "position": int(p), "condition": c, "task_order": json.loads(o),
                  "consented": cons, "finished": fin, "progress": prog.get(h, {})}
                 for h, p, c, o, cons, fin in rows]
@@ -203,26 +283,47 @@ class StudyStore:
     # --- teaching -------------------------------------------------------------------------
 
     def record_progress(self, hashed: str, task: str, episodes: int, corrections: int,
-                        green: bool, reward: float | None, session_file: Path | None) -> None:
-        """After a committed episode: the dashboard's numbers, and (PostgreSQL) the session."""
+                        green: bool, reward: float | None, session_file: Path | None, *,
+                        fence: int | None = None, below_pace: Sequence[int] = ()) -> int | None:
+        """After a commit to a session: the dashboard's numbers (``below_pace``: the episodes
+        that fell below pace) and, with PostgreSQL, the session's copy.
+
+        The copy replaces the one of version ``fence`` (None: there was none) and becomes
+        version ``fence + 1``, returned (the next commit's fence); a copy of another version
+        means another process extended the session meanwhile: `StaleWriter`, and nothing is
+        changed. Without PostgreSQL: None.
+        """
         with self.transaction():
             self._exec("INSERT INTO progress (token_hash, task, episodes, corrections, green_light, "
-                       "reward, updated) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (token_hash, task) "
-                       "DO UPDATE SET episodes = excluded.episodes, corrections = excluded.corrections,"
-                       " green_light = excluded.green_light, reward = excluded.reward, "
-                       "updated = excluded.updated",
-                       (hashed, task, episodes, corrections, int(green), reward, time.time()))
-            if self.postgres and session_file is not None:
-                self._exec("INSERT INTO session_files (token_hash, task, episodes, data) VALUES "
-                           "(?, ?, ?, ?) ON CONFLICT (token_hash, task) DO UPDATE SET "
-                           "episodes = excluded.episodes, data = excluded.data",
-                           (hashed, task, episodes, snapshot(session_file)))
+                       "reward, updated, below_pace) VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT "
+                       "(token_hash, task) DO UPDATE SET episodes = excluded.episodes, corrections = "
+                       "excluded.corrections, green_light = excluded.green_light, reward = "
+                       "excluded.reward, updated = excluded.updated, below_pace = excluded.below_pace",
+                       (hashed, task, episodes, corrections, int(green), reward, time.time(),
+                        json.dumps(list(below_pace))))
+            if not (self.postgres and session_file is not None):
+                return None
+            data = snapshot(session_file)
+            version = 1 if fence is None else fence + 1
+            if fence is None:
+                cursor = self._exec("INSERT INTO session_files (token_hash, task, episodes, data, "
+                                    "version) VALUES (?, ?, ?, ?, ?) ON CONFLICT (token_hash, task) "
+                                    "DO NOTHING", (hashed, task, episodes, data, version))
+            else:
+                cursor = self._exec("UPDATE session_files SET episodes = ?, data = ?, version = ? "
+                                    "WHERE token_hash = ? AND task = ? AND version = ?",
+                                    (episodes, data, version, hashed, task, fence))
+            if cursor.rowcount != 1:
+                raise StaleWriter("this session was continued in another window or on another "
+                                  "server since this page started; reload the page to go on from "
+                                  "there (nothing you taught there is lost)")
+            return version
 
-    def session_copy(self, hashed: str, task: str) -> tuple[int, bytes] | None:
-        """(episodes, file bytes) of a session kept in PostgreSQL, or None."""
-        row = self._exec("SELECT episodes, data FROM session_files WHERE token_hash = ? AND task = ?",
-                         (hashed, task)).fetchone()
-        return None if row is None else (int(row[0]), bytes(row[1]))
+    def session_copy(self, hashed: str, task: str) -> tuple[int, bytes, int] | None:
+        """(episodes, file bytes, version) of a session kept in PostgreSQL, or None."""
+        row = self._exec("SELECT episodes, data, version FROM session_files WHERE token_hash = ? "
+                         "AND task = ?", (hashed, task)).fetchone()
+        return None if row is None else (int(row[0]), bytes(row[1]), int(row[2]))
 
     def session_copies(self) -> list[tuple[str, str, bytes]]:
         """(token hash, task, file bytes) of every session kept in the store."""

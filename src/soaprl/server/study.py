@@ -39,6 +39,8 @@ class StudyTask:
     """A registered task name or a task file's absolute path."""
     episodes: int
     """Episode budget (the green light comes at the latest after this many)."""
+    title: str = ""
+    """What the participant's page calls the task (empty: its name in words)."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,11 @@ class Study:
 
 _TOP = {"study", "task", "condition", "question", "keys"}
 _STUDY = {"name", "title", "participants", "instructions", "consent", "completion_code", "nasa_tlx"}
-_TASK = {"name", "episodes"}
+_TASK = {"name", "episodes", "title"}
+#: Bounds of a study file's numbers: links are made (and stored) one per participant up front,
+#: and every episode is a session row; a study beyond these is a typo, not a study.
+MAX_PARTICIPANTS = 100_000
+MAX_EPISODES = 10_000
 _CONDITION = {"name", "speed", "show_reward", "task_order"}
 _QUESTION = {"id", "text", "kind"}
 
@@ -164,8 +170,9 @@ def load_study(path: str | Path) -> Study:
     if not name or not all(ch.isalnum() or ch in "-_" for ch in name):
         raise SoaprlError(f"{path} [study]: name must be letters, digits, - or _, got {name!r}")
     participants = _typed(f"{path} [study]", st.get("participants", 1), int, "participants")
-    if participants < 1:
-        raise SoaprlError(f"{path} [study]: participants must be >= 1")
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise SoaprlError(f"{path} [study]: participants must be in 1..{MAX_PARTICIPANTS}, got "
+                          f"{participants}")
     tasks = []
     for i, t in enumerate(raw.get("task", [])):
         where = f"{path} [[task]] #{i + 1}"
@@ -175,15 +182,22 @@ def load_study(path: str | Path) -> Study:
             ref = str((path.parent / ref).resolve())
         from soaprl.task import get_task
 
-        get_task(ref)  # an unknown task fails now, not when the first participant arrives
+        task_name = get_task(ref).name  # an unknown task fails now, not at the first participant
         episodes = _typed(where, t.get("episodes", 20), int, "episodes")
-        if episodes < 1:
-            raise SoaprlError(f"{where}: episodes must be >= 1")
-        tasks.append(StudyTask(ref=ref, episodes=episodes))
+        if not 1 <= episodes <= MAX_EPISODES:
+            raise SoaprlError(f"{where}: episodes must be in 1..{MAX_EPISODES}, got {episodes}")
+        title = _typed(where, t.get("title", ""), str, "title")
+        if len(title) > 200:
+            raise SoaprlError(f"{where}: title must be at most 200 characters")
+        # A session file is named by the task's name: two tasks of one name (a file and the
+        # built-in, two files) would share it, and the second would never be taught.
+        for j, earlier in enumerate(tasks):
+            if get_task(earlier.ref).name == task_name:
+                raise SoaprlError(f"{where}: task {task_name!r} is already listed (#{j + 1}); each "
+                                  "task of a study needs its own name")
+        tasks.append(StudyTask(ref=ref, episodes=episodes, title=title))
     if not tasks:
         raise SoaprlError(f"{path}: a study needs at least one [[task]]")
-    if len({t.ref for t in tasks}) != len(tasks):
-        raise SoaprlError(f"{path}: a task is listed twice")
     conditions = []
     for i, c in enumerate(raw.get("condition", [{"name": "default"}])):
         where = f"{path} [[condition]] #{i + 1}"

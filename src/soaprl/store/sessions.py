@@ -9,6 +9,14 @@ its own fields (``checksum``) and of its steps' texts (``steps_checksum``), and 
 table a ``meta_checksum`` over its other rows. A flipped byte is reported as corruption
 naming the episode (or the metadata), never read back as data. Files of schema 1 (no
 checksums) are still read, with every value checked for its type instead.
+
+Schema 3 commits an episode when its steps end and records the teacher's answers to it (the
+preference, the green light) as rows of their own in ``answers``, each with the SOAP weights
+after it and its own checksum: closing a window or a browser tab at a question loses no
+finished episode. An episode whose answers are not all given yet is the session's
+``pending`` episode: readers leave it out of ``episodes`` (nothing has judged it), and a
+resumed session asks its questions first. Schema 2 files (the answers in the episode rows)
+are still read and continued in their own format.
 """
 
 from __future__ import annotations
@@ -18,7 +26,8 @@ import json
 import os
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,14 +38,14 @@ from soaprl.paths import new_file_mode
 from soaprl.store.sqlite import connect_readonly, is_sqlite
 from soaprl.trajectory import Episode, Session
 
-SESSION_SCHEMA_VERSION = 2
+SESSION_SCHEMA_VERSION = 3
 SESSION_KIND = "soaprl-session"
 #: The meta key holding the checksum of every other meta row.
 META_CHECKSUM = "meta_checksum"
 #: Kinds of other soaprl SQLite files, for a message that says what the file is instead.
 OTHER_KINDS = {"soaprl-results": "a soaprl results file (of train or reproduce)"}
 
-_SCHEMA = """
+_SCHEMA_V2 = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE episodes (
     idx INTEGER PRIMARY KEY,
@@ -63,6 +72,22 @@ CREATE TABLE steps (
     PRIMARY KEY (episode, t)
 ) WITHOUT ROWID;
 """
+#: Schema 3: the answers to each episode, rows of their own (the episode row's preference and
+#: green_light columns are 0 there).
+_ANSWERS_TABLE = """
+CREATE TABLE answers (
+    episode INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    value INTEGER NOT NULL,
+    w TEXT NOT NULL,
+    answered_at REAL NOT NULL,
+    checksum TEXT NOT NULL,
+    PRIMARY KEY (episode, kind)
+) WITHOUT ROWID;
+"""
+_SCHEMA = _SCHEMA_V2 + _ANSWERS_TABLE
+#: The answers an episode gets, in the order they are given.
+ANSWER_KINDS = ("preference", "green_light")
 
 _EPISODE_FIELDS = ("idx, length, baseline_return, terminated, preference, green_light, n_corrections, "
                    "extra, w, theta, psi, finished_at")
@@ -99,6 +124,11 @@ class _StepsDigest:
         return self._h.hexdigest()
 
 
+def _answer_checksum(fields: tuple) -> str:
+    """SHA-256 of an answer row's values (episode, kind, value, w, answered_at) as stored."""
+    return hashlib.sha256(json.dumps(list(fields), default=repr).encode()).hexdigest()
+
+
 def _meta_checksum(rows: dict[str, str]) -> str:
     """SHA-256 of the meta rows (key and stored text) other than the checksum itself."""
     body = sorted((k, v) for k, v in rows.items() if k != META_CHECKSUM)
@@ -114,8 +144,8 @@ def session_temp_name(path: Path) -> str:
 class SessionWriter:
     """Appends finished episodes to a session file, one transaction each."""
 
-    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int, schema: int = 2,
-                 lock: int | None = None) -> None:
+    def __init__(self, path: Path, conn: sqlite3.Connection, next_index: int,
+                 schema: int = SESSION_SCHEMA_VERSION, lock: int | None = None) -> None:
         self.path = path
         self._conn = conn
         #: The descriptor holding the one-writer lock (see `_lock_writer`).
@@ -125,6 +155,9 @@ class SessionWriter:
         self.next_index = next_index
         #: Files of schema 1 have no checksum columns; episodes appended to them get none.
         self._checksums = schema >= 2
+        #: Files of schema 3 keep the answers in rows of their own.
+        self._answers = schema >= 3
+        self._schema = schema
 
     @classmethod
     def create(cls, path: str | Path, meta: dict[str, Any]) -> SessionWriter:
@@ -220,8 +253,52 @@ class SessionWriter:
             self._conn.execute("ROLLBACK")
             raise SoaprlError(f"could not record {key} in {self.path}: {exc}") from None
 
+    @property
+    def records_answers(self) -> bool:
+        """The file keeps answers as rows of their own (schema 3): an episode can be committed
+        when its steps end, before its answers."""
+        return self._answers
+
     def append(self, episode: Episode, w: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> None:
-        """Record a finished episode with the SOAP weights and models after it."""
+        """Record a finished, answered episode with the SOAP weights and models after it
+        (one transaction: its steps, its row and, in schema 3, its two answers)."""
+        self._transaction(episode.index, lambda: self._insert_episode(episode, w, theta, psi, answered=True))
+        self.next_index += 1
+
+    def append_steps(self, episode: Episode, w: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> None:
+        """Commit an episode whose steps ended, before its answers (schema 3): its steps, the
+        SOAP weights it was taught under, the policy and human model after it."""
+        if not self._answers:
+            raise SoaprlError(f"{self.path}: a schema {self._schema} session records an episode with "
+                              "its answers (append)")
+        self._transaction(episode.index, lambda: self._insert_episode(episode, w, theta, psi, answered=False))
+        self.next_index += 1
+
+    def answer(self, index: int, kind: str, value: int, w: np.ndarray) -> None:
+        """Record the answer ``kind`` (preference, green_light) to committed episode ``index``,
+        with the SOAP weights after it (schema 3; one transaction)."""
+        if not self._answers or index >= self.next_index:
+            raise SoaprlError(f"{self.path}: no committed episode {index} to answer")
+        self._transaction(index, lambda: self._insert_answer(index, kind, value, w))
+
+    def _transaction(self, index: int, body: Callable[[], None]) -> None:
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+            body()
+            self._conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            self._conn.execute("ROLLBACK")
+            raise SoaprlError(f"could not record episode {index} in {self.path}: {exc}") from None
+
+    def _insert_answer(self, index: int, kind: str, value: int, w: np.ndarray) -> None:
+        if kind not in ANSWER_KINDS:
+            raise SoaprlError(f"unknown answer {kind!r}; one of {', '.join(ANSWER_KINDS)}")
+        fields = (int(index), kind, int(value), _dumps(np.asarray(w).tolist()), time.time())
+        self._conn.execute("INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?)",
+                           (*fields, _answer_checksum(fields)))
+
+    def _insert_episode(self, episode: Episode, w: np.ndarray, theta: np.ndarray, psi: np.ndarray,
+                        answered: bool) -> None:
         if episode.index != self.next_index:
             raise SoaprlError(f"episode {episode.index} out of order (next is {self.next_index})")
         try:
@@ -236,8 +313,8 @@ class SessionWriter:
                 episode.length,
                 float(episode.baseline_return),
                 int(episode.terminated),
-                int(episode.preference),
-                int(episode.green_light),
+                0 if self._answers else int(episode.preference),
+                0 if self._answers else int(episode.green_light),
                 episode.n_corrections,
                 _dumps(episode.extra),
                 _dumps(np.asarray(w).tolist()),
@@ -251,25 +328,21 @@ class SessionWriter:
         for row in rows:
             digest.add(*row[1:])
         steps_sum = digest.hexdigest()
-        try:
-            self._conn.execute("BEGIN IMMEDIATE")
-            self._conn.executemany("INSERT INTO steps VALUES (?, ?, ?, ?, ?)", rows)
-            if self._checksums:
-                self._conn.execute(
-                    f"INSERT INTO episodes ({_EPISODE_FIELDS}, steps_checksum, checksum) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (*fields, steps_sum, _row_checksum(fields, steps_sum)),
-                )
-            else:
-                self._conn.execute(
-                    f"INSERT INTO episodes ({_EPISODE_FIELDS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    fields,
-                )
-            self._conn.execute("COMMIT")
-        except sqlite3.Error as exc:
-            self._conn.execute("ROLLBACK")
-            raise SoaprlError(f"could not record episode {episode.index} in {self.path}: {exc}") from None
-        self.next_index += 1
+        self._conn.executemany("INSERT INTO steps VALUES (?, ?, ?, ?, ?)", rows)
+        if self._checksums:
+            self._conn.execute(
+                f"INSERT INTO episodes ({_EPISODE_FIELDS}, steps_checksum, checksum) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (*fields, steps_sum, _row_checksum(fields, steps_sum)),
+            )
+        else:
+            self._conn.execute(
+                f"INSERT INTO episodes ({_EPISODE_FIELDS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                fields,
+            )
+        if self._answers and answered:
+            self._insert_answer(episode.index, "preference", episode.preference, w)
+            self._insert_answer(episode.index, "green_light", int(episode.green_light), w)
 
     def close(self, *, discard_empty: bool = False) -> None:
         """Close the file, leaving it as one self-contained file (no -wal/-shm beside it).
@@ -399,8 +472,18 @@ def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, st
         claimed = json.loads(raw.get("schema_version", "null"))
     except json.JSONDecodeError:
         claimed = raw.get("schema_version")
-    if isinstance(claimed, int) and not isinstance(claimed, bool) and claimed >= 2:
-        return  # checked as schema 2 (or refused as newer)
+    if isinstance(claimed, int) and not isinstance(claimed, bool) and claimed >= 3:
+        return  # checked as schema 3 (or refused as newer)
+    try:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.DatabaseError:
+        tables = set()
+    if "answers" in tables:
+        # Read as schema 2, the answers would be ignored and every preference read as 0.
+        raise _corrupt(path, "the session's metadata", f"it claims schema {claimed!r}, but the "
+                       "file holds schema 3 answers")
+    if isinstance(claimed, int) and not isinstance(claimed, bool) and claimed == 2:
+        return  # checked as schema 2
     try:
         columns = {r[1] for r in conn.execute("PRAGMA table_info(episodes)")}
     except sqlite3.DatabaseError:
@@ -475,12 +558,34 @@ def _stack(path: Path, idx: object, texts: list, what: str, dtype: type) -> np.n
     return _json_array(path, idx, "[" + ",".join(texts) + "]", what, dtype)
 
 
+def _read_answers(path: Path, conn: sqlite3.Connection) -> dict[int, dict[str, tuple[int, str]]]:
+    """Schema 3's answers, checked against their checksums: episode -> kind -> (value, w text)."""
+    out: dict[int, dict[str, tuple[int, str]]] = {}
+    for row in conn.execute("SELECT episode, kind, value, w, answered_at, checksum FROM answers "
+                            "ORDER BY episode").fetchall():
+        episode, kind, value, w, _at, checksum = row
+        if _answer_checksum(row[:5]) != checksum:
+            raise _corrupt(path, f"the answers to episode {episode}", "checksum")
+        if (not isinstance(episode, int) or kind not in ANSWER_KINDS or not isinstance(value, int)
+                or not isinstance(w, str)):
+            raise _corrupt(path, f"the answers to episode {episode}", "a row")
+        if (kind == "preference" and value not in (-1, 0, 1)) or (kind == "green_light"
+                                                                   and value not in (0, 1)):
+            raise _corrupt(path, f"the answers to episode {episode}", f"{kind} {value}")
+        out.setdefault(episode, {})[kind] = (value, w)
+    return out
+
+
 def _iter_episodes(path: Path, conn: sqlite3.Connection, meta: dict[str, Any],
-                   with_steps: bool) -> Iterator[tuple[Episode, np.ndarray, tuple]]:
-    """Each episode checked against its checksums, with its w and raw row."""
+                   with_steps: bool) -> Iterator[tuple[Episode, np.ndarray, tuple, bool]]:
+    """Each episode checked against its checksums, with its w (after its last answer), raw row
+    and whether every answer to it was given."""
     checked = int(meta["schema_version"]) >= 2
+    answers = _read_answers(path, conn) if int(meta["schema_version"]) >= 3 else None
     cols = _EPISODE_FIELDS + (", steps_checksum, checksum" if checked else "")
     ep_rows = conn.execute(f"SELECT {cols} FROM episodes ORDER BY idx").fetchall()
+    if answers and max(answers) >= len(ep_rows):
+        raise _corrupt(path, f"the answers to episode {max(answers)}", "no such episode")
     state_size = int(meta.get("state_size", 0))
     action_dim = int(meta.get("action_dim", 1))
     for position, row in enumerate(ep_rows):
@@ -493,6 +598,15 @@ def _iter_episodes(path: Path, conn: sqlite3.Connection, meta: dict[str, Any],
                 or not isinstance(ret, int | float) or idx != position or length < 0
                 or pref not in (-1, 0, 1)):
             raise _corrupt(path, f"episode {position}", "its row")
+        complete = True
+        if answers is not None:
+            given = answers.get(idx, {})
+            if "green_light" in given and "preference" not in given:
+                raise _corrupt(path, f"the answers to episode {idx}", "a green light without a preference")
+            complete = "green_light" in given
+            pref = given.get("preference", (0, w))[0]
+            green = given.get("green_light", (0, w))[0]
+            w = given.get("green_light", given.get("preference", (0, w)))[1]
         if with_steps:
             steps = conn.execute(
                 "SELECT t, state, action, h FROM steps WHERE episode = ? ORDER BY t", (idx,)
@@ -538,23 +652,47 @@ def _iter_episodes(path: Path, conn: sqlite3.Connection, meta: dict[str, Any],
             green_light=bool(green),
             extra=extra_value,
         )
-        yield ep, _json_array(path, idx, w, "w", np.float64), row
+        yield ep, _json_array(path, idx, w, "w", np.float64), row, complete
 
 
-def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
-    """Read a session file into a typed [`Session`][soaprl.trajectory.Session] (finished episodes only).
+@dataclass(frozen=True)
+class PendingEpisode:
+    """A committed episode whose answers are not all given yet (schema 3): what a resumed
+    session asks first."""
 
-    Every episode read is checked against its checksums (schema 2): a changed byte is a
-    one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming the episode, never data.
-    """
-    path = Path(path)
+    episode: Episode
+    """The episode (its ``preference`` is the recorded one, if ``"preference"`` is answered)."""
+    w: np.ndarray
+    """The SOAP weights after its last recorded answer (before any: those it was taught under)."""
+    theta: np.ndarray
+    """The policy after its steps (COACH moved it while it ran)."""
+    psi: np.ndarray
+    """The human-feedback model after its steps."""
+    answered: tuple[str, ...]
+    """The answers already recorded (a subset of `ANSWER_KINDS`, in order)."""
+
+
+def _read(path: Path, with_steps: bool) -> tuple[Session, PendingEpisode | None]:
     conn = _connect_readonly(path)
     try:
         meta = _parse_meta(path, _read_meta_rows(path, conn))
         episodes, weights = [], []
         digest = hashlib.sha256()
         last = None
-        for ep, w, row in _iter_episodes(path, conn, meta, with_steps):
+        pending = None
+        for ep, w, row, complete in _iter_episodes(path, conn, meta, with_steps):
+            if pending is not None:
+                raise _corrupt(path, f"episode {pending.episode.index}", "unanswered, yet followed by "
+                               f"episode {ep.index}")
+            if not complete:
+                answered = ("preference",) if conn.execute(
+                    "SELECT 1 FROM answers WHERE episode = ? AND kind = 'preference'",
+                    (ep.index,)).fetchone() else ()
+                pending = PendingEpisode(
+                    episode=ep, w=w, answered=answered,
+                    theta=_json_array(path, row[0], row[9], "theta", np.float64),
+                    psi=_json_array(path, row[0], row[10], "psi", np.float64))
+                continue
             episodes.append(ep)
             weights.append(w)
             for arr in (ep.states, ep.actions, ep.corrections):
@@ -565,7 +703,7 @@ def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
         raise SoaprlError(f"{path}: unreadable session file ({exc})") from None
     finally:
         conn.close()
-    return Session(
+    session = Session(
         task=str(meta.get("task", "")),
         episodes=tuple(episodes),
         weights=tuple(weights),
@@ -576,13 +714,32 @@ def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
         config=meta,
         content_hash=digest.hexdigest(),
         path=str(path),
+        pending=None if pending is None else pending.episode,
     )
+    return session, pending
+
+
+def read_session(path: str | Path, *, with_steps: bool = True) -> Session:
+    """Read a session file into a typed [`Session`][soaprl.trajectory.Session].
+
+    ``episodes`` are the answered episodes (what every learner reads); an episode committed
+    but not yet answered (schema 3: the teacher left at its question) is ``pending``.
+    Every episode read is checked against its checksums (schema 2 and 3): a changed byte is a
+    one-line [`SoaprlError`][soaprl.errors.SoaprlError] naming the episode, never data.
+    """
+    return _read(Path(path), with_steps)[0]
+
+
+def read_pending(path: str | Path) -> PendingEpisode | None:
+    """The session's committed episode that awaits its answers, with what resuming needs, or None."""
+    return _read(Path(path), True)[1]
 
 
 def verify_session(path: str | Path) -> dict[str, Any]:
     """Check a whole session file: SQLite's integrity check, the metadata and every episode.
 
-    Returns ``{"ok": True, "episodes": n, "checksums": bool}``; any damage is a one-line
+    Returns ``{"ok": True, "episodes": n, "checksums": bool, "pending": index or None}``; any
+    damage is a one-line
     [`SoaprlError`][soaprl.errors.SoaprlError] naming what is damaged.
     """
     path = Path(path)
@@ -601,7 +758,9 @@ def verify_session(path: str | Path) -> dict[str, Any]:
         (n_steps,) = conn.execute("SELECT COUNT(*) FROM steps").fetchone()
     finally:
         conn.close()
-    if n_steps != sum(e.length for e in session.episodes):
+    pending = 0 if session.pending is None else session.pending.length
+    if n_steps != sum(e.length for e in session.episodes) + pending:
         raise SoaprlError(f"{path}: the steps table holds rows of no recorded episode")
     return {"ok": True, "episodes": len(session.episodes),
-            "checksums": int(session.config["schema_version"]) >= 2}
+            "checksums": int(session.config["schema_version"]) >= 2,
+            "pending": None if session.pending is None else session.pending.index}

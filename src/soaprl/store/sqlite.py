@@ -43,6 +43,41 @@ def is_sqlite(path: Path, what: str) -> bool:
         raise SoaprlError(f"{path}: cannot read it ({exc.strerror})") from None
 
 
+#: What each soaprl SQLite file calls itself (its meta table's ``kind``), in words.
+KINDS = {"soaprl-session": "a soaprl session file", "soaprl-results": "a soaprl results file",
+         "soaprl-study": "a soaprl study store"}
+
+
+def sqlite_kind(path: Path) -> str | None:
+    """The ``kind`` an existing SQLite file records in its meta table (``""``: it records
+    none, another program's file), or None when the file is not SQLite (or empty). Reads
+    without writing anything, beside the file included."""
+    if not is_sqlite(path, "file"):
+        return None
+    try:
+        conn = connect_readonly(path)
+    except sqlite3.Error:
+        return ""
+    try:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        row = None
+        if "meta" in tables:
+            row = conn.execute("SELECT value FROM meta WHERE key = 'kind'").fetchone()
+    except (sqlite3.Error, UnicodeDecodeError):
+        return ""
+    finally:
+        conn.close()
+    if row is None or not isinstance(row[0], str):
+        return ""
+    import json
+
+    try:
+        value = json.loads(row[0])  # sessions and study stores keep JSON, results plain text
+    except ValueError:
+        value = row[0]
+    return value if isinstance(value, str) else ""
+
+
 def _is_busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc).lower()
     return "locked" in text or "busy" in text

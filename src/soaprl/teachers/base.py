@@ -37,17 +37,23 @@ class Teacher(Protocol):
 class TeachingStopped(SoaprlError):
     """The teacher ended the session early (a person pressed Esc); finished episodes are saved.
 
-    ``episode`` is the index of the episode that was running (and is not kept) or, when the
-    teacher stopped between episodes, of the episode that would have come next.
+    ``episode`` is the index of the episode that was running (and is not kept), of the
+    episode whose questions were left open (``at_question``: it is kept, and resuming asks
+    them), or, when the teacher stopped between episodes, of the episode that would have come
+    next.
     """
 
-    def __init__(self, episode: int, during_episode: bool) -> None:
+    def __init__(self, episode: int, during_episode: bool, at_question: bool = False) -> None:
         self.episode = episode
         self.during_episode = during_episode
-        saved = ("no episode is saved yet" if episode == 0 else "episode 0 is saved" if episode == 1
-                 else f"episodes 0-{episode - 1} are saved")
+        #: Stopped at a question after ``episode``, which is saved (its questions come back).
+        self.at_question = at_question
+        kept = episode + 1 if at_question else episode
+        saved = ("no episode is saved yet" if kept == 0 else "episode 0 is saved" if kept == 1
+                 else f"episodes 0-{kept - 1} are saved")
         where = (f"during episode {episode}, which is not kept" if during_episode
-                 else f"before episode {episode}")
+                 else f"at the questions after episode {episode}, which are asked again on resume"
+                 if at_question else f"before episode {episode}")
         super().__init__(
             f"teaching ended by the teacher {where}; {saved}; continue with --resume SESSION.db"
         )

@@ -16,7 +16,9 @@ also how tests and the screenshot script drive it: `ScriptedKeys` posts ``KEYDOW
 from the per-frame ``on_frame`` hook.
 
 Ending early: Esc (or closing the window) raises `TeachingStopped`. The session file
-already holds every finished episode; ``soaprl teach ... --resume SESSION.db`` continues it.
+already holds every finished episode (one whose questions were left open too: the loop
+commits an episode when its steps end); ``soaprl teach ... --resume SESSION.db`` continues
+it, asking an open question first.
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ class Frame:
     """What the window is showing, passed to the ``on_frame`` hook every frame."""
 
     phase: str
-    """``ready``, ``step``, ``paused``, ``preference``, ``confirm_quit`` or ``green_light``."""
+    """``ready``, ``step``, ``paused``, ``preference`` or ``green_light``."""
     episode: int
     """Index of the current (or just finished) episode."""
     step: int
@@ -341,25 +343,18 @@ class KeyboardTeacher:
             f"[{k.label('cant_tell')}] can't tell",
         ]
         answers = {"better": 1, "worse": -1, "cant_tell": 0}
-        while True:
-            got = self._ask("preference", lines, {*answers, "quit"})
-            if got in answers:
-                return answers[got]
-            if got == "close":
-                raise TeachingStopped(episode.index, during_episode=True)
-            # Esc here would lose a finished episode: make the person say so twice.
-            confirm = [lines[0],
-                       f"{k.label('quit')} again ends now and drops this episode;",
-                       "answer to keep it: " + lines[-1]]
-            got = self._ask("confirm_quit", confirm, {*answers, "quit"})
-            if got in answers:
-                return answers[got]
-            raise TeachingStopped(episode.index, during_episode=True)
+        self._show_episode_end(episode)
+        got = self._ask("preference", lines, {*answers, "quit"})
+        if got in answers:
+            return answers[got]
+        # Esc or the close box: the episode is already in the session file; --resume asks again.
+        raise TeachingStopped(episode.index, during_episode=False, at_question=True)
 
     def green_light(self, episodes: Sequence[Episode]) -> bool:
         """Ask: another episode, or finish (True: the policy is good enough)?"""
         k = self.keymap
         last = episodes[-1]
+        self._show_episode_end(last)
         lines = [
             f"Episode {last.index}: {self.view.outcome(last)}, {last.n_corrections} corrections",
             f"[{k.label('continue')}] teach another episode    "
@@ -372,6 +367,14 @@ class KeyboardTeacher:
             self._stop_before_next = True
             return False
         return got == "finish"
+
+    def _show_episode_end(self, episode: Episode) -> None:
+        # A resumed session asks an open question before anything was drawn: show where the
+        # episode ended under it.
+        if self._task_surface is None and episode.length:
+            self.open()
+            self.episode = episode.index
+            self._set_state(np.asarray(episode.states[-1], dtype=np.float64))
 
     # --- drawing --------------------------------------------------------------------------
 

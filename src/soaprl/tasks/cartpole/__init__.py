@@ -21,7 +21,7 @@ def make_task() -> Task:
     from soaprl.tasks.cartpole.rollout import make_cartpole_rollout
     from soaprl.tasks.cartpole.scenarios import SCENARIOS
     from soaprl.tasks.cartpole.teacher import make_cartpole_teacher
-    from soaprl.tasks.cartpole.view import cartpole_view
+    from soaprl.tasks.cartpole.view import cartpole_outcome, cartpole_view
 
     return Task(
         name="cartpole",
@@ -37,6 +37,7 @@ def make_task() -> Task:
         make_rollout=make_cartpole_rollout,
         reference_reward=REFERENCE,
         keyboard_view=cartpole_view,
+        outcome_text=cartpole_outcome,
         configs=Path(__file__).parent / "configs",
         max_steps=DEFAULT_MAX_STEPS,
         train_batch=_train_batch,

@@ -21,3 +21,10 @@ def cartpole_view(env: Any) -> TaskView:
         hints={"horizontal": "push the cart"},
         outcome=lambda ep: f"balanced {ep.length} steps",
     )
+
+
+def cartpole_outcome(episode: Any) -> str:
+    """How a cart-pole episode ended, in the words of the person who taught it."""
+    if episode.terminated:
+        return f"The pole fell after {episode.length} steps."
+    return f"Balanced for the whole episode ({episode.length} steps)."
