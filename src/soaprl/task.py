@@ -156,6 +156,17 @@ class Task:
     """How an episode ended, in plain words for the person who taught it (the study page's
     prompt: "The pole fell after 35 steps."); None: `outcome_text`'s default from the length
     and whether the episode ended early."""
+    coach: Mapping[str, Any] = field(default_factory=dict)
+    """COACH's settings for this task (`soaprl.coach.CoachConfig` fields: ``step_rule``,
+    ``error_magnitude``, ``beta``); empty: CoachConfig's defaults (the paper's plain step,
+    e = 5, the built-in tasks' setting). A task file's default is the normalized step
+    (`soaprl.coach.TASK_FILE_COACH`)."""
+    alone_seeds: tuple[int, ...] = ()
+    """Reset seeds (besides the task's own start) from which `soaprl.teaching.check_alone` rolls
+    the taught policy out without its teacher."""
+    green_light_alone: bool = False
+    """The simulated teacher's green light counts only when the policy also does the task
+    alone from every start of `soaprl.teaching.check_alone` (else teaching goes on)."""
 
     def scenario(self, name: str | None = None) -> Scenario:
         """The scenario called ``name`` (default: the first), or a one-line error."""

@@ -68,6 +68,9 @@ KEYS: dict[str, tuple[tuple[type, ...], bool]] = {
     "soap_update": ((str,), False),
     "soap_green_light": ((bool,), False),
     "outcome": ((dict,), False),
+    "coach": ((dict,), False),
+    "alone_seeds": ((list,), False),
+    "green_light_alone": ((bool,), False),
 }
 
 _CACHE: dict[tuple[str, str], Task] = {}

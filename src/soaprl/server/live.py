@@ -296,6 +296,8 @@ class LiveTeaching:
         self.io = ThreadPoolExecutor(max_workers=1, thread_name_prefix="soaprl-session")
         #: PostgreSQL: the version of the store's session copy this connection extends.
         self._fence: int | None = None
+        #: (index, last frame id) of the episode whose steps ended last (see `_late`).
+        self._ended: tuple[int, int] | None = None
 
     async def error(self, message: str) -> None:
         """A clean, non-fatal error message to the page."""
@@ -419,7 +421,8 @@ class LiveTeaching:
             if msg["type"] == "_invalid":
                 continue
             if msg["type"] == "key":
-                await self.error(f"key: no episode is running ({why})")
+                if not self._late(msg):
+                    await self.error(f"key: no episode is running ({why})")
             else:
                 await self.error(f"unexpected message {msg['type']!r} now ({why})")
 
@@ -502,11 +505,22 @@ class LiveTeaching:
             await self.send({"type": "pace", "lagging": False, "achieved_hz": round(pace.window_hz(), 2),
                              "intended_hz": round(pace.intended_hz, 2)})
         self.paused = False
+        self._ended = (index, run.t - 1)
         extra = {"keys": keylog, "pace": pace.record(loop.time())}
         ep = await self._io(self._record, session, rt, spec, lambda: session.record_steps(extra))
         await self.send({"type": "committed", "episode": ep.index, "number": ep.index + 1,
                          "steps": ep.length, "corrections": ep.n_corrections,
                          "outcome_text": outcome_text(rt.task, ep)})
+
+    def _late(self, msg: dict[str, Any]) -> bool:
+        """A key event of the episode that just ended, given on one of its last frames, that
+        arrived after its end: late (the network, a slow reaction), not wrong; ignored."""
+        if self._ended is None:
+            return False
+        index, last = self._ended
+        frame = msg.get("frame")
+        return (msg.get("episode") == index and isinstance(frame, int) and not isinstance(frame, bool)
+                and 0 <= last - frame <= MAX_LAG_STEPS)
 
     async def _start(self) -> None:
         while True:
@@ -515,7 +529,8 @@ class LiveTeaching:
             if msg["type"] == "start":
                 return
             if msg["type"] == "key":
-                await self.error("key: no episode is running (press start first)")
+                if not self._late(msg):
+                    await self.error("key: no episode is running (press start first)")
             elif msg["type"] != "_invalid":
                 await self.error(f"unexpected message {msg['type']!r} now (waiting for start)")
 
