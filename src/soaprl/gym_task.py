@@ -57,7 +57,7 @@ from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 from soaprl.limits import MAX_FEATURES, MAX_STEPS, check_int
 from soaprl.objectives.learners import RECOMMENDED_SOAP
-from soaprl.task import ReferenceReward, Scenario, Task
+from soaprl.task import ReferenceReward, Scenario, Task, outcome_templates
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode
 
@@ -543,9 +543,11 @@ def gym_task(
     absorbing: bool | None = None,
     soap_update: str | None = None,
     soap_green_light: bool | None = None,
+    outcome: Mapping[str, str] | None = None,
     coach: Mapping[str, Any] | None = None,
     alone_seeds: Sequence[int] = (),
     green_light_alone: bool = False,
+    search: Mapping[str, Any] | None = None,
     source: str = "python",
     source_hash: str | None = None,
     folder: Path | None = None,
@@ -641,6 +643,7 @@ def gym_task(
     r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size, names)
     reference = _reference(reference_reward, size, folder)
     directions = _keys(keys, n_act)
+    outcome_hook = None if outcome is None else outcome_templates(outcome)
     defaults: dict[str, Any] = {} if init_state is None else {"init_state": init_state}
 
     def make_env(*, init_state: Sequence[float] | None = None, seed: int | None = None,
@@ -657,7 +660,7 @@ def gym_task(
     else:
         threshold = float(success_return)  # type: ignore[arg-type]
         solved = lambda ep: ep.baseline_return >= threshold  # noqa: E731
-    outcome: Callable[[Episode], float] = (
+    score: Callable[[Episode], float] = (
         (lambda ep: _score(preference_fn, "preference", ep)) if preference_fn is not None
         else (lambda ep: ep.baseline_return))
 
@@ -665,7 +668,7 @@ def gym_task(
         # A myopic teacher weighs the env's per-step rewards; episodes are deterministic (one
         # reset seed), so replaying an episode's actions gives them (only when it asks).
         replay = _replay_rewards(env) if preference_fn is None else None
-        return ReferenceTeacher(teacher_action, noise, rng, outcome=outcome, satisfied=solved,
+        return ReferenceTeacher(teacher_action, noise, rng, outcome=score, satisfied=solved,
                                 step_rewards=replay)
 
     nominal_text = description or f"{name}: the teaching env"
@@ -703,7 +706,9 @@ def gym_task(
         max_steps=int(steps),
         source=source,
         source_hash=source_hash,
+        outcome_text=outcome_hook,
         coach=_coach(coach),
+        search_defaults=_search(search),
         alone_seeds=tuple(_ints(list(alone_seeds), "alone_seeds")) if alone_seeds else (),
         green_light_alone=_bool(green_light_alone, "green_light_alone"),
         **_reward_learning(absorbing, soap_update, soap_green_light, r_spec),
@@ -714,6 +719,28 @@ def _bool(value: Any, key: str) -> bool:
     if not isinstance(value, bool):
         raise SoaprlError(f"{key}: expected true or false, got {value!r}")
     return value
+
+
+#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike).
+SEARCH_KEYS = ("sigma", "sigma_min")
+
+
+def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto) and
+    ``sigma_min`` (default: auto with an auto sigma, else the method's own)."""
+    table = dict(value or {})
+    unknown = sorted(set(table) - set(SEARCH_KEYS))
+    if unknown:
+        raise SoaprlError(f"search: unknown key {unknown[0]!r}; allowed: {', '.join(SEARCH_KEYS)}")
+    for key, v in table.items():
+        if v != "auto" and (isinstance(v, bool) or not isinstance(v, int | float)
+                            or not (math.isfinite(v) and v > 0)):
+            raise SoaprlError(f"search.{key}: expected a positive number or \"auto\", got {v!r}")
+    sigma = table.get("sigma", "auto")
+    chosen = {"sigma": sigma}
+    if "sigma_min" in table or sigma == "auto":
+        chosen["sigma_min"] = table.get("sigma_min", "auto")
+    return {"power": dict(chosen), "cem": dict(chosen)}
 
 
 #: The COACH settings a task file's ``[coach]`` table may hold.

@@ -28,25 +28,31 @@ def serve(
     root: Path = typer.Option(None, help="Working folder (default runs/studies/<study>)."),
     admin_token: str = typer.Option(None, envvar="SOAPRL_ADMIN_TOKEN",
                                     help="Admin token (default: made and printed on first start)."),
+    public_url: str = typer.Option(None, help="The address participants open, e.g. "
+                                   "https://study.example.org (behind a proxy): used for the links "
+                                   "and accepted by the Origin check."),
 ) -> None:
     """Serve STUDY to participants in their browsers (live teaching, questionnaire, dashboard)."""
     _need_server()
-    from soaprl.server.run import check_port, open_state
+    from soaprl.server.run import check_port, local_base, open_state, public_base
     from soaprl.server.run import serve as run
 
     if not 0 < port < 65536:
         raise SoaprlError(f"--port must be in 1..65535, got {port}")
+    base = public_base(public_url) if public_url is not None else None
     check_port(host, port)
-    shown = "localhost" if host in ("127.0.0.1", "::1") else host
-    state, links, admin = open_state(study, db, root, admin_token, f"http://{shown}:{port}")
+    if base is None:
+        base = local_base(host, port)
+    state, links, admin = open_state(study, db, root, admin_token, base)
     err_console.print(f"study {state.study.name}: {state.store.count()} participants; "
                       f"links in {state.root / 'links.txt'}")
     for link in links:
         err_console.print(f"  new participant: {link}")
+    if state.study.recruitment is not None:
+        err_console.print(f"panel entry link: {base}/join?{state.study.recruitment.id_params[0]}=...")
     if admin is not None:
-        err_console.print(f"admin dashboard: http://{shown}:{port}/admin?token={admin}  "
-                          "(shown once; keep it)")
-    run(state, host, port)
+        err_console.print(f"admin dashboard: {base}/admin?token={admin}  (shown once; keep it)")
+    run(state, host, port, base if public_url is not None else None)
 
 
 study_app = typer.Typer(help="Study data: export sessions and answers.", no_args_is_help=True)
@@ -62,19 +68,26 @@ def export(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Write every session of STUDY (ordinary soaprl session files) and its answers as CSV."""
+    from soaprl.cli.outdir import claim_folder
+    from soaprl.paths import check_output_folder
     from soaprl.server.app import ServerState, study_sessions
+    from soaprl.server.run import STUDY_MARKER
     from soaprl.server.store import StudyStore
     from soaprl.server.study import load_study
     from soaprl.store.sessions import verify_session
 
     loaded = load_study(study)
     folder = Path(root) if root is not None else Path("runs") / "studies" / loaded.name
-    if db is None and not (folder / "study.db").exists():
-        raise SoaprlError(f"{folder / 'study.db'}: no store of study {loaded.name} (give --db or --root)")
-    store = StudyStore(db or str(folder / "study.db"), loaded.name)
-    state = ServerState(study=loaded, store=store, root=folder, admin_hash="")
+    # Checked before anything is read or written: the folder read, the store, the output.
+    claim_folder(folder, "serve", markers=(STUDY_MARKER, "study.db"), option="--root",
+                 replaced="it is not a study's working folder")
+    check_output_folder(out, "the export folder")
     if out.exists() and any(out.iterdir()):
         raise SoaprlError(f"{out}: exists and is not empty; give a new folder")
+    if db is None and not (folder / "study.db").exists() and not (folder / "study.db").is_symlink():
+        raise SoaprlError(f"{folder / 'study.db'}: no store of study {loaded.name} (give --db or --root)")
+    store = StudyStore(db or str(folder / "study.db"), loaded.name, create=False)
+    state = ServerState(study=loaded, store=store, root=folder, admin_hash="")
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, data in study_sessions(state):

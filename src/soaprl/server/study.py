@@ -40,6 +40,8 @@ class StudyTask:
     """A registered task name or a task file's absolute path."""
     episodes: int
     """Episode budget (the green light comes at the latest after this many)."""
+    title: str = ""
+    """What the participant's page calls the task (empty: its name in words)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,23 @@ class Question:
     """What the page asks."""
     kind: str = "scale"
     """``scale`` (1..21, NASA-TLX style) or ``text``."""
+
+
+@dataclass(frozen=True)
+class Recruitment:
+    """How a recruiting panel (Prolific, MTurk, SONA) sends participants: ``[recruitment]``."""
+
+    id_params: tuple[str, ...]
+    """The query parameter(s) carrying the panel's participant id (the first one present is
+    used), e.g. ``PROLIFIC_PID``, ``workerId``, ``id``."""
+    completion_url: str = ""
+    """Where a participant goes after the questionnaire (the panel's completion link)."""
+
+
+#: What a panel's participant id may look like (Prolific: 24 hex digits; MTurk: letters and
+#: digits; SONA: digits); anything else is refused at ``/join``.
+PANEL_ID_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_.@:")
+PANEL_ID_MAX = 64
 
 
 @dataclass(frozen=True)
@@ -98,6 +117,8 @@ class Study:
     """The parsed TOML, recorded in the store."""
     keys: dict[str, Any] = field(default_factory=dict)
     """Key rebindings, the keyboard window's ``[keys]`` table (action -> key name(s))."""
+    recruitment: Recruitment | None = None
+    """The ``[recruitment]`` table (panel id parameter, completion URL), if any."""
 
     def keymap(self) -> Any:
         """The study's `KeyMap` (defaults with ``[keys]`` applied)."""
@@ -126,9 +147,14 @@ class Study:
         raise SoaprlError(f"study {self.name}: no condition {name!r}")
 
 
-_TOP = {"study", "task", "condition", "question", "keys"}
+_TOP = {"study", "task", "condition", "question", "keys", "recruitment"}
+_RECRUITMENT = {"id_param", "completion_url"}
 _STUDY = {"name", "title", "participants", "instructions", "consent", "completion_code", "nasa_tlx"}
-_TASK = {"name", "episodes"}
+_TASK = {"name", "episodes", "title"}
+#: Bounds of a study file's numbers: links are made (and stored) one per participant up front,
+#: and every episode is a session row; a study beyond these is a typo, not a study.
+MAX_PARTICIPANTS = 100_000
+MAX_EPISODES = 10_000
 _CONDITION = {"name", "speed", "show_reward", "task_order"}
 _QUESTION = {"id", "text", "kind"}
 
@@ -148,6 +174,26 @@ def _typed(where: str, value: Any, kind: type | tuple[type, ...], what: str) -> 
     return value
 
 
+def _recruitment(where: str, table: Any) -> Recruitment:
+    from urllib.parse import urlsplit
+
+    _check_keys(where, table, _RECRUITMENT)
+    params = table.get("id_param")
+    params = [params] if isinstance(params, str) else params
+    if (not isinstance(params, list) or not params
+            or not all(isinstance(p, str) and p and len(p) <= 64 and p.isascii()
+                       and all(ch.isalnum() or ch in "-_." for ch in p) for p in params)):
+        raise SoaprlError(f"{where}: id_param must be a query parameter name (letters, digits, "
+                          f"- _ .) or a list of them, e.g. \"PROLIFIC_PID\"; got {params!r}")
+    url = _typed(where, table.get("completion_url", ""), str, "completion_url")
+    if url:
+        parts = urlsplit(url)
+        if (parts.scheme not in ("http", "https") or not parts.netloc or len(url) > 2000
+                or any(ch.isspace() or ord(ch) < 32 for ch in url)):
+            raise SoaprlError(f"{where}: completion_url must be an http(s) URL, got {url!r}")
+    return Recruitment(id_params=tuple(params), completion_url=url)
+
+
 def load_study(path: str | Path) -> Study:
     """Read and check a study file; a one-line [`SoaprlError`][soaprl.errors.SoaprlError] for anything
     wrong."""
@@ -165,8 +211,9 @@ def load_study(path: str | Path) -> Study:
     if not name or not all(ch.isalnum() or ch in "-_" for ch in name):
         raise SoaprlError(f"{path} [study]: name must be letters, digits, - or _, got {name!r}")
     participants = _typed(f"{path} [study]", st.get("participants", 1), int, "participants")
-    if participants < 1:
-        raise SoaprlError(f"{path} [study]: participants must be >= 1")
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise SoaprlError(f"{path} [study]: participants must be in 1..{MAX_PARTICIPANTS}, got "
+                          f"{participants}")
     tasks = []
     for i, t in enumerate(raw.get("task", [])):
         where = f"{path} [[task]] #{i + 1}"
@@ -176,15 +223,22 @@ def load_study(path: str | Path) -> Study:
             ref = str((path.parent / ref).resolve())
         from soaprl.task import get_task
 
-        get_task(ref)  # an unknown task fails now, not when the first participant arrives
+        task_name = get_task(ref).name  # an unknown task fails now, not at the first participant
         episodes = _typed(where, t.get("episodes", 20), int, "episodes")
-        if episodes < 1:
-            raise SoaprlError(f"{where}: episodes must be >= 1")
-        tasks.append(StudyTask(ref=ref, episodes=episodes))
+        if not 1 <= episodes <= MAX_EPISODES:
+            raise SoaprlError(f"{where}: episodes must be in 1..{MAX_EPISODES}, got {episodes}")
+        title = _typed(where, t.get("title", ""), str, "title")
+        if len(title) > 200:
+            raise SoaprlError(f"{where}: title must be at most 200 characters")
+        # A session file is named by the task's name: two tasks of one name (a file and the
+        # built-in, two files) would share it, and the second would never be taught.
+        for j, earlier in enumerate(tasks):
+            if get_task(earlier.ref).name == task_name:
+                raise SoaprlError(f"{where}: task {task_name!r} is already listed (#{j + 1}); each "
+                                  "task of a study needs its own name")
+        tasks.append(StudyTask(ref=ref, episodes=episodes, title=title))
     if not tasks:
         raise SoaprlError(f"{path}: a study needs at least one [[task]]")
-    if len({t.ref for t in tasks}) != len(tasks):
-        raise SoaprlError(f"{path}: a task is listed twice")
     conditions = []
     for i, c in enumerate(raw.get("condition", [{"name": "default"}])):
         where = f"{path} [[condition]] #{i + 1}"
@@ -234,6 +288,8 @@ def load_study(path: str | Path) -> Study:
         source_hash=hashlib.sha256(data).hexdigest(),
         raw=raw,
         keys=keys,
+        recruitment=(_recruitment(f"{path} [recruitment]", raw["recruitment"])
+                     if "recruitment" in raw else None),
     )
     study.keymap()  # a bad binding fails now, in one line
     return study
