@@ -155,3 +155,13 @@ def test_a_recovered_file_reads_at_its_committed_state(crashed) -> None:
                     ".execute('PRAGMA quick_check')", str(crashed)], check=True, timeout=60)
     assert not crashed.with_name("s.db-journal").exists()
     assert len(read_session(crashed).episodes) == 3
+
+
+
+def test_each_schema_version_allows_its_own_ddls_objects() -> None:
+    """Derived per version: schema 3's ``answers`` table is allowed in a schema 3 file only."""
+    from soaprl.store.sessions import _allowed_objects
+
+    tables = {v: {n for t, n, _ in _allowed_objects(v) if t == "table"} for v in (1, 2, 3)}
+    assert tables[1] == tables[2] == {"meta", "episodes", "steps"}
+    assert tables[3] == tables[2] | {"answers"}

@@ -475,11 +475,11 @@ def _claimed_version(raw: dict[str, str]) -> object:
 
 @functools.cache
 def _allowed_objects(version: int) -> frozenset[SchemaObject]:
-    """What sqlite_master may list in a session of schema ``version``: the objects `_SCHEMA`
-    creates. Derived from the DDL, not listed: every version's tables are among the current
-    DDL's (a version only adds tables or columns), so a table a new version adds is allowed
-    with it."""
-    return schema_objects(_SCHEMA)
+    """What sqlite_master may list in a session of schema ``version``: the objects that
+    version's DDL creates (schemas 1 and 2: `_SCHEMA_V2`, whose tables schema 1 shares; 3:
+    `_SCHEMA`, which adds ``answers``). Derived from the DDL, not listed: a table a new
+    version adds to `_SCHEMA` is allowed with it."""
+    return schema_objects(_SCHEMA_V2 if version <= 2 else _SCHEMA)
 
 
 def _refuse_weaker_claim(path: Path, conn: sqlite3.Connection, raw: dict[str, str]) -> None:
