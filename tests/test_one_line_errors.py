@@ -333,3 +333,28 @@ def test_the_warning_format_is_the_hosts_again_after_main(capsys) -> None:
         main(["tasks"])
     assert warnings.showwarning is shown
     assert os.getcwd()  # and the working directory is still there
+
+
+# --- a learned reward on another task's env ------------------------------------------------------
+
+def test_learned_reward_refuses_the_env_of_another_task() -> None:
+    """A pendulum reward (2-entry state) on MountainCar (a 2-entry observation too)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from soaprl.features import RBFSpec
+    from soaprl.objectives.reward import LinearReward
+    from soaprl.wrappers import LearnedReward
+
+    pendulum = Path(__file__).resolve().parents[1] / "examples" / "pendulum" / "pendulum.toml"
+    spec = RBFSpec.from_dict({"kind": "rbf-grid", "dims": [0, 1], "centers": [[-3.0, 3.0], [-8.0, 8.0]],
+                              "widths": [3.0, 8.0], "state_size": 2, "normalized": True, "names": []})
+    reward = LinearReward(spec=spec, w=np.zeros(spec.n_features), task="pendulum",
+                          config={"teach": {"task": str(pendulum)}})
+    with pytest.raises(SoaprlError, match="over env Pendulum-v1, the env is MountainCarContinuous-v0"):
+        LearnedReward(gym.make("MountainCarContinuous-v0"), reward)
+    # Its own env (observed as the task's state, (theta, thetadot)): accepted.
+    angle = gym.wrappers.TransformObservation(
+        gym.make("Pendulum-v1"), lambda o: np.array([np.arctan2(o[1], o[0]), o[2]]),
+        gym.spaces.Box(-np.inf, np.inf, (2,)))
+    LearnedReward(angle, reward)

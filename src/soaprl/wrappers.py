@@ -32,6 +32,37 @@ def check_reward_env(env: Any, reward: Any, what: str, env_type: type, task_of: 
     task = task_of(env) if task_of is not None else _wrapper_attr(env, "soaprl_task")
     if isinstance(task, str) and reward.task and task != reward.task:
         raise SoaprlError(f"{what}: the reward is for task {reward.task!r}, the env is task {task!r}'s")
+    if task is None:  # a plain gymnasium env: compare its id with the reward's task file's env
+        made, wanted = _env_id(env), reward_env_id(reward)
+        if made and wanted and made != wanted:
+            raise SoaprlError(f"{what}: the reward is for task {reward.task!r} over env {wanted}, the "
+                              f"env is {made}")
+
+
+def _env_id(env: Any) -> str | None:
+    for holder in (env, getattr(env, "unwrapped", None)):
+        spec_id = getattr(getattr(holder, "spec", None), "id", None)
+        if isinstance(spec_id, str):
+            return spec_id
+    return None
+
+
+def reward_env_id(reward: LinearReward) -> str | None:
+    """The gymnasium id of the env a reward's task file teaches on, read from the file's TOML
+    (no code of it runs), or None: a built-in task, a factory, a file no longer there."""
+    from soaprl.limits import load_toml
+
+    teach = reward.config.get("teach") if isinstance(reward.config, dict) else None
+    source = teach.get("task") if isinstance(teach, dict) else None
+    if not isinstance(source, str) or not source.endswith(".toml"):
+        return None
+    try:
+        from pathlib import Path
+
+        env = load_toml(Path(source).read_text(encoding="utf-8")).get("env")
+    except (OSError, ValueError, SoaprlError):
+        return None
+    return env if isinstance(env, str) and ":" not in env else None
 
 
 def _wrapper_attr(env: Any, name: str) -> Any:
