@@ -382,6 +382,15 @@ class TrainResult:
         return np.array([r.eval_env_returns[-1] for r in self.runs])
 
 
+def _rerun_by_a_worker() -> bool:
+    """True while a spawned worker imports the parent's script (as ``__mp_main__``)."""
+    import multiprocessing
+
+    # multiprocessing marks a spawned child as inheriting until the parent's main is imported
+    # (the flag its own "bootstrapping phase" check reads).
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
 def train(
     task: TaskLike,
     *,
@@ -434,10 +443,22 @@ def train(
     from soaprl.limits import MAX_RUNS, check_int
 
     check_int(runs, "runs", high=MAX_RUNS)
+    if workers != 1 and _rerun_by_a_worker():
+        # A worker process soaprl spawned is re-running the calling script, which has no
+        # ``if __name__ == "__main__":`` guard: stop here, quietly; the parent says why.
+        raise SystemExit(3)
     config = train_config(task, reward=reward, scenario=scenario, episodes=episodes, engine=engine,
                           method=method, init_policy=init_policy, seed=seed, eval_every=eval_every,
                           max_steps=max_steps, options=options)
-    results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
-                                recompute=recompute)
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
+                                    recompute=recompute)
+    except BrokenProcessPool:
+        raise SoaprlError(
+            f"soaprl.train(workers={workers}): the worker processes could not start. Workers "
+            "are spawned and import the calling script again; put the call under "
+            "'if __name__ == \"__main__\":' (or use workers=1)") from None
     return TrainResult(config=config, runs=tuple(results), skipped=int(stats.get("skipped", 0)))
 

@@ -35,8 +35,11 @@ STEP_RULES = ("plain", "normalized")
 #: normalized step, whose e is in action units, chosen on the cart-pole and the >= 6-D examples
 #: (benchmarks/coach_step_rule.py, examples/README.md).
 TASK_FILE_COACH = {"step_rule": "normalized", "error_magnitude": 0.2, "beta": 0.4}
-#: Corrections whose mean action move (in the policy's [-1, 1] units) falls below this over
+#: Corrections whose median action move (in the policy's [-1, 1] units) falls below this over
 #: `STALL_WINDOW` corrections get a warning: the teacher corrects and the action does not follow.
+#: Measured (noisy teacher, 30 episodes): 0.004 on the cart-pole under the plain step (which
+#: teaches it), 0.0013 on a 729-feature 6-D grid under the plain step (which never taught the
+#: double pendulum), 0.1 under the normalized step.
 STALL_MOVE = 0.002
 STALL_WINDOW = 200
 
@@ -144,6 +147,7 @@ class Coach:
         self._normalized = config.step_rule == "normalized"
         # How far recent corrections moved the action (for `stall_warning`).
         self._moves: deque[float] = deque(maxlen=STALL_WINDOW)
+        self._n_corrections = 0
         self.stalled = False
 
     def start_episode(self) -> None:
@@ -193,8 +197,9 @@ class Coach:
             self.policy.theta[i] += alpha * hi * cfg.error_magnitude * g
             # The action at the credited features moved by this much (before clipping).
             self._moves.append(alpha * cfg.error_magnitude * float(g @ f))
+        self._n_corrections += 1
         if (not self.stalled and len(self._moves) == STALL_WINDOW
-                and float(np.mean(self._moves)) < STALL_MOVE):
+                and self._n_corrections % 50 == 0 and float(np.median(self._moves)) < STALL_MOVE):
             self.stalled = True
         return True
 
@@ -203,7 +208,7 @@ class Coach:
         if not self.stalled:
             return None
         return (f"warning: COACH's corrections moved the action by less than {STALL_MOVE} "
-                f"(of the [-1, 1] range) on average over {STALL_WINDOW} corrections: the teacher "
+                f"(of the [-1, 1] range; median of {STALL_WINDOW} corrections): the teacher "
                 f"corrects and the action does not follow (step rule {self.config.step_rule!r}, "
                 f"error_magnitude {self.config.error_magnitude:g}); use "
                 "--step-rule normalized (a task file's coach table: step_rule) or a larger "

@@ -21,7 +21,8 @@ def learn_reward(
                              help="Where to write the reward (.json)."),
     task_file: str = typer.Option(
         None, "--task", metavar="TASK.toml",
-        help="The task file the sessions were taught on, if it moved since."
+        help="The task file the sessions were taught on: needed for every session of a task file "
+        "(a task file is code, so soaprl runs only one named here), wherever it is now."
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),

@@ -1,0 +1,87 @@
+"""Teach a task file with default settings, then RL from the taught policy: does it keep it?
+
+For seeds 0..N-1: the `noisy` simulated teacher teaches the task (its defaults: the task file's
+COACH settings, its green light, at most ``--budget`` episodes); the final policy is rolled out
+alone (`soaprl.teaching.check_alone`); then PoWER runs from the taught policy under the env's
+reward and under the session's SOAP reward (the default learned reward) with the task's default
+exploration, ``--episodes`` episodes, evaluating the mean policy every ``--eval-every``. A run
+*keeps* the policy when every evaluation's env return is at least the taught policy's own minus
+10% of its magnitude (>= 90% of a positive score). Writes JSON (every run) and prints a table.
+
+    python benchmarks/scale_tasks.py examples/double_pendulum/double_pendulum.toml \\
+        --out benchmarks/results/scale_double_pendulum.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import soaprl
+
+
+def kept(evals: list[float], taught: float) -> bool:
+    """Every evaluation within 10% of the taught score's magnitude below it."""
+    return min(evals) >= taught - 0.1 * abs(taught)
+
+
+def main() -> None:
+    """Teach, train, write the JSON, print the table."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("task")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--budget", type=int, default=60)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--eval-every", type=int, default=10)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(args.seeds):
+            t0 = time.time()
+            session = Path(tmp) / f"s{seed}.db"
+            taught = soaprl.teach(args.task, teacher="noisy", seed=seed, session=session,
+                                  max_episodes=args.budget)
+            reward_path = Path(tmp) / f"soap{seed}.json"
+            taught.reward.save(reward_path)
+            row = {"seed": seed, "episodes": len(taught.session.episodes),
+                   "green_light": taught.session.config.get("approved_episode") is not None,
+                   "alone": taught.alone.to_dict(), "teach_s": round(time.time() - t0, 1),
+                   "rl": {}}
+            for name, reward in (("env", None), ("soap", reward_path)):
+                t1 = time.time()
+                result = soaprl.train(args.task, reward=reward, init_policy=session, runs=1,
+                                      episodes=args.episodes, eval_every=args.eval_every, seed=seed)
+                run = result.runs[0]
+                evals = [float(v) for v in run.eval_env_returns]
+                row["rl"][name] = {"evals": evals, "taught": evals[0],
+                                   "kept": kept(evals, evals[0]),
+                                   "sigma": result.config.run_search_options["sigma"],
+                                   "seconds": round(time.time() - t1, 1)}
+            rows.append(row)
+            print(json.dumps({k: row[k] for k in ("seed", "episodes", "green_light")}
+                             | {"alone": row["alone"]["n_solved"],
+                                "kept": {k: v["kept"] for k, v in row["rl"].items()},
+                                "min_eval": {k: min(v["evals"]) for k, v in row["rl"].items()},
+                                "taught": row["rl"]["env"]["taught"]}), flush=True)
+    green = [r for r in rows if r["green_light"]]
+    summary = {
+        "task": args.task, "seeds": args.seeds, "budget": args.budget, "episodes": args.episodes,
+        "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
+        "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),
+        "kept": {k: sum(r["rl"][k]["kept"] for r in green) for k in ("env", "soap")},
+        "mean_eval_last": {k: float(np.mean([r["rl"][k]["evals"][-1] for r in green] or [np.nan]))
+                           for k in ("env", "soap")},
+    }
+    print(json.dumps(summary))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"summary": summary, "runs": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
