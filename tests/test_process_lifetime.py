@@ -18,7 +18,8 @@ import pytest
 from soaprl.experiments.runner import BATCH_SIZE
 from soaprl.store.sessions import read_session
 
-pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+pytestmark = [pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc"),
+              pytest.mark.processes(3)]  # the command, its workers
 
 
 def _stat(pid: int) -> tuple[str, int] | None:

@@ -49,6 +49,7 @@ def _open(path: str, kind: str) -> str:
     return ""
 
 
+@pytest.mark.processes(4)
 def test_many_processes_create_one_file_at_once(tmp_path: Path) -> None:
     kind = "results"
     # Four processes race to create and switch each fresh file to WAL; before the retry,

@@ -22,6 +22,7 @@ import soaprl
 '''
 
 
+@pytest.mark.processes(3)
 @pytest.mark.parametrize("guarded", [False, True])
 def test_train_with_workers_from_a_script(tmp_path, guarded):
     task = str(REPO / "examples" / "pendulum" / "pendulum.toml")

@@ -218,6 +218,8 @@ class RayExecutor:
             raise SoaprlError("the ray backend needs the 'ray' extra: pip install 'soaprl[ray]'") from None
         self._ray = ray
         self._started = False
+        #: The signal handlers before ray.init, which installs its own: put back at close().
+        self._handlers = _signal_handlers()
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {
                 "include_dashboard": False,
@@ -274,6 +276,25 @@ class RayExecutor:
         if self._started:
             self._ray.shutdown()
             self._started = False
+            _restore_signal_handlers(self._handlers)
+
+
+def _signal_handlers() -> dict[int, Any]:
+    import signal
+
+    return {int(s): signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signal_handlers(handlers: dict[int, Any]) -> None:
+    """Put back handlers Ray replaced (a host forking after it would hand them to children)."""
+    import signal
+
+    for signum, handler in handlers.items():
+        if handler is not None and signal.getsignal(signum) is not handler:
+            try:
+                signal.signal(signum, handler)
+            except (ValueError, OSError):  # not the main thread
+                pass
 
 
 #: How many times Ray runs a task again after its worker process or host died.

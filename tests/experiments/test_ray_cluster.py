@@ -51,6 +51,7 @@ def _missing() -> str | None:
 MISSING = _missing()
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.processes(4),  # Ray's raylets, workers and a second host
     pytest.mark.skipif(MISSING is not None, reason=f"the Ray cluster test needs {MISSING}"),
 ]
 

@@ -64,6 +64,7 @@ def _numbers(results) -> list[np.ndarray]:
     return [a for r in results for c in r.curves for a in (c.steps, c.returns, c.eval_steps)]
 
 
+@pytest.mark.processes(4)
 def test_same_numbers_on_one_and_two_workers_and_ray(tmp_path):
     cfg = load_config(_small(tmp_path))
     one = _numbers(run_sweep([cfg], tmp_path / "w1", LocalExecutor(1)))

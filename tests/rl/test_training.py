@@ -47,6 +47,7 @@ def test_run_keys_ignore_nothing_that_shapes_the_numbers() -> None:
     assert TrainConfig.from_dict(SMALL.to_dict()).config_hash() == SMALL.config_hash()
 
 
+@pytest.mark.processes(2)
 def test_one_and_two_workers_give_identical_curves() -> None:
     one = train_runs(SMALL, 4, workers=1)[0]
     two = train_runs(SMALL, 4, workers=2)[0]
@@ -119,6 +120,7 @@ def _write_runs(path: str, indices: list[int]) -> int:
     return train_runs(SMALL, indices, out=path)[1]["ran"]
 
 
+@pytest.mark.processes(2)
 def test_concurrent_writers_claim_runs_and_never_compute_one_twice(tmp_path: Path) -> None:
     path = str(tmp_path / "shared.db")
     ctx = multiprocessing.get_context("spawn")

@@ -49,6 +49,7 @@ def test_each_teaching_run_ends_within_2x_of_the_reference(tmp_path):
     assert all((tmp_path / "t" / name).is_file() for name in result["rewards"].values())
 
 
+@pytest.mark.processes(2)
 def test_quick_reproduction_is_identical_on_one_and_two_workers(tmp_path):
     one = reproduce_visual_servo(tmp_path / "one", quick=True, workers=1, progress=None)
     for name in ("report.md", "summary.json", "fig6.png", "fig6.svg", "fig7a.png", "fig7a.svg",
