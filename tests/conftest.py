@@ -27,6 +27,9 @@ def _calibration_work() -> float:
     return time.perf_counter() - start
 
 
+_SCALE_KEY = pytest.StashKey[float]()
+
+
 def machine_scale() -> float:
     """How many times slower than the reference machine this one runs tests now (>= 1).
 
@@ -45,7 +48,13 @@ def machine_scale() -> float:
     return min(10.0, max(1.0, measured, load))
 
 
+#: This session's `machine_scale` (1 until pytest is configured), for timeouts inside tests.
+SCALE = 1.0
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    global SCALE
+    SCALE = config.stash[_SCALE_KEY] = machine_scale()
     config.addinivalue_line(
         "markers", "processes(n): the test runs n busy processes at once; its time limit grows "
         "by n / cores where n exceeds the cores")
@@ -60,9 +69,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         return
     if config.getoption("timeout", None) is not None:
         default = float(config.getoption("timeout"))
-    scale = machine_scale()
+    scale = config.stash[_SCALE_KEY]
     cores = os.cpu_count() or 1
-    config.stash[_SCALE_KEY] = scale
     for item in items:
         marker = item.get_closest_marker("timeout")
         base = float(marker.args[0]) if marker and marker.args else default
@@ -73,22 +81,22 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         item.add_marker(pytest.mark.timeout(round(base * scale * extra, 1)), append=False)
 
 
-_SCALE_KEY = pytest.StashKey[float]()
-
-
 def pytest_report_header(config: pytest.Config) -> str | None:
     scale = config.stash.get(_SCALE_KEY, None)
     return None if scale is None else f"time limits scaled x{scale:.2f} to this machine's load"
 
 
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 300, env: dict | None = None):
-    """Run ``python -m soaprl ARGS`` in a subprocess; returns the CompletedProcess."""
+    """Run ``python -m soaprl ARGS`` in a subprocess; returns the CompletedProcess.
+
+    ``timeout`` is for an idle machine: scaled by this session's `SCALE` (a loaded one is
+    slower, not hung)."""
     return subprocess.run(
         [sys.executable, "-m", "soaprl", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
-        timeout=timeout,
+        timeout=timeout * SCALE,
         env={**os.environ, **(env or {})},
     )
 
