@@ -12,6 +12,7 @@ import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.context import SpawnContext, SpawnProcess
 from typing import Any, Protocol
 
 from soaprl.errors import SoaprlError
@@ -102,6 +103,40 @@ def _watch_parent(parent: int, every_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="soaprl-parent-watch", daemon=True).start()
 
 
+class _QuietStart(SpawnProcess):
+    """A spawned worker that starts with Ctrl-C ignored.
+
+    `_worker_init` ignores it too, but only once the new interpreter has imported its way
+    there; a Ctrl-C that reached the process group before (a loaded machine takes seconds)
+    printed a worker's KeyboardInterrupt traceback beside the one ``interrupted:`` line. An
+    ignored signal stays ignored across exec, so the parent ignores it for the instant it
+    starts each worker. (A module-level class: spawn pickles the process object.)
+    """
+
+    @staticmethod
+    def _Popen(process_obj: Any) -> Any:  # noqa: N802 (multiprocessing's name)
+        import signal
+
+        try:
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: the initializer's ignore must do
+            return SpawnProcess._Popen(process_obj)
+        try:
+            return SpawnProcess._Popen(process_obj)
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+
+class _SpawnContext(SpawnContext):
+    """The spawn start method, with `_QuietStart` workers."""
+
+    Process = _QuietStart
+
+
+def _spawn_context() -> SpawnContext:
+    return _SpawnContext()
+
+
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """End the workers now (an interruption): waiting for running jobs could take minutes."""
     processes = getattr(pool, "_processes", None) or {}
@@ -160,11 +195,10 @@ class LocalExecutor:
             for i, p in enumerate(payloads):
                 yield i, fn(p)
             return
-        import multiprocessing
 
         old = pin_threads()
         try:
-            ctx = multiprocessing.get_context("spawn")
+            ctx = _spawn_context()
             with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx,
                                      initializer=_worker_init, initargs=(os.getpid(),)) as pool:
                 pending: dict[Future, int] = {}
