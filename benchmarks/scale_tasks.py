@@ -38,8 +38,13 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=60)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--eval-every", type=int, default=10)
+    parser.add_argument("--learner", action="append", default=None,
+                        help="learned rewards to train under besides the env's (repeatable; "
+                        "default: soap, the session's own online SOAP reward; others are learned "
+                        "from the session by soaprl.learn_reward)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    learners = args.learner or ["soap"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.seeds):
@@ -47,13 +52,18 @@ def main() -> None:
             session = Path(tmp) / f"s{seed}.db"
             taught = soaprl.teach(args.task, teacher="noisy", seed=seed, session=session,
                                   max_episodes=args.budget)
-            reward_path = Path(tmp) / f"soap{seed}.json"
-            taught.reward.save(reward_path)
+            rewards: list[tuple[str, Path | None]] = [("env", None)]
+            for name in learners:
+                path = Path(tmp) / f"{name}{seed}.json"
+                learned = taught.reward if name == "soap" else soaprl.learn_reward(
+                    session, method=name, task=args.task)
+                learned.save(path)
+                rewards.append((name, path))
             row = {"seed": seed, "episodes": len(taught.session.episodes),
                    "green_light": taught.session.config.get("approved_episode") is not None,
                    "alone": taught.alone.to_dict(), "teach_s": round(time.time() - t0, 1),
                    "rl": {}}
-            for name, reward in (("env", None), ("soap", reward_path)):
+            for name, reward in rewards:
                 t1 = time.time()
                 result = soaprl.train(args.task, reward=reward, init_policy=session, runs=1,
                                       episodes=args.episodes, eval_every=args.eval_every, seed=seed)
@@ -61,6 +71,7 @@ def main() -> None:
                 evals = [float(v) for v in run.eval_env_returns]
                 row["rl"][name] = {"evals": evals, "taught": evals[0],
                                    "kept": kept(evals, evals[0]),
+                                   "final_no_worse": evals[-1] >= evals[0],
                                    "sigma": result.config.run_search_options["sigma"],
                                    "seconds": round(time.time() - t1, 1)}
             rows.append(row)
@@ -68,15 +79,19 @@ def main() -> None:
                              | {"alone": row["alone"]["n_solved"],
                                 "kept": {k: v["kept"] for k, v in row["rl"].items()},
                                 "min_eval": {k: min(v["evals"]) for k, v in row["rl"].items()},
-                                "taught": row["rl"]["env"]["taught"]}), flush=True)
+                                "taught": row["rl"]["env"]["taught"],
+                                "final": {k: v["evals"][-1] for k, v in row["rl"].items()}}),
+                  flush=True)
     green = [r for r in rows if r["green_light"]]
     summary = {
         "task": args.task, "seeds": args.seeds, "budget": args.budget, "episodes": args.episodes,
         "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
         "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),
-        "kept": {k: sum(r["rl"][k]["kept"] for r in green) for k in ("env", "soap")},
+        "kept": {k: sum(r["rl"][k]["kept"] for r in green) for k in ("env", *learners)},
+        "final_no_worse": {k: sum(r["rl"][k]["final_no_worse"] for r in green)
+                           for k in ("env", *learners)},
         "mean_eval_last": {k: float(np.mean([r["rl"][k]["evals"][-1] for r in green] or [np.nan]))
-                           for k in ("env", "soap")},
+                           for k in ("env", *learners)},
     }
     print(json.dumps(summary))
     args.out.parent.mkdir(parents=True, exist_ok=True)

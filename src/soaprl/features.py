@@ -19,6 +19,12 @@ with the state dimension (a 10-D state with 7 centres each: 70 features, against
 grid). Normalized, each dimension's block sums to 1 / n_dims, so the whole sums to 1 as a
 normalized grid does (an absorbing end needs that). `rbf_sum_into` is its kernel;
 `features_into` dispatches between the two families for the compiled rollouts.
+
+A reward's spec can read the **action** too (``action_size`` > 0): its input is then the state
+followed by the action in the policy's [-1, 1] units, [s, a], and ``dims`` at or past
+``state_size`` cover action entries (Gaussians over a in [-1, 1] price effort: a reward over
+them can learn that large pushes cost). `features_input` builds that input from an episode's
+states and actions; a spec without action entries keeps its numbers and JSON as before.
 """
 
 from __future__ import annotations
@@ -58,14 +64,24 @@ class RBFSpec:
     additive: bool = False
     """Per-dimension Gaussians side by side (sum of the counts) instead of the tensor grid
     (their product); see the module docstring."""
+    action_size: int = 0
+    """Action entries after the state in the input ([s, a]); 0: the features read the state only."""
+
+    @property
+    def input_size(self) -> int:
+        """Length of the vector the features read: the state, then `action_size` action entries."""
+        return self.state_size + self.action_size
 
     def __post_init__(self) -> None:
         if not self.dims:
             raise SoaprlError("an RBF grid needs at least one dimension")
         if len(self.centers) != len(self.dims) or len(self.widths) != len(self.dims):
             raise SoaprlError("RBF spec: dims, centers and widths must have the same length")
-        if any(d < 0 or d >= self.state_size for d in self.dims):
-            raise SoaprlError(f"RBF spec: dims {self.dims} out of range for state size {self.state_size}")
+        if self.action_size < 0:
+            raise SoaprlError(f"RBF spec: action_size must be >= 0, got {self.action_size}")
+        if any(d < 0 or d >= self.state_size + self.action_size for d in self.dims):
+            raise SoaprlError(f"RBF spec: dims {self.dims} out of range for state size {self.state_size}"
+                              + (f" + {self.action_size} action entries" if self.action_size else ""))
         if any(len(c) == 0 for c in self.centers):
             raise SoaprlError("RBF spec: every dimension needs at least one center")
         if not all(np.isfinite(v) for c in self.centers for v in c):
@@ -109,6 +125,7 @@ class RBFSpec:
         names: Sequence[str] = (),
         periodic: Sequence[bool] = (),
         additive: bool = False,
+        action_size: int = 0,
     ) -> RBFSpec:
         """Evenly spaced centers from low to high; width = spacing * width_scale.
 
@@ -139,6 +156,7 @@ class RBFSpec:
             tuple(names),
             tuple(periods),
             bool(additive),
+            int(action_size),
         )
 
     @property
@@ -186,8 +204,9 @@ class RBFSpec:
     def batch(self, states: np.ndarray) -> np.ndarray:
         """Features of many states, shape (n_states, n_features)."""
         states = np.ascontiguousarray(states, dtype=np.float64)
-        if states.ndim != 2 or states.shape[1] != self.state_size:
-            raise SoaprlError(f"expected states of shape (n, {self.state_size}), got {states.shape}")
+        if states.ndim != 2 or states.shape[1] != self.input_size:
+            what = "states" if not self.action_size else "state-action rows"
+            raise SoaprlError(f"expected {what} of shape (n, {self.input_size}), got {states.shape}")
         out = np.empty((states.shape[0], self.n_features))
         dims, centers, counts, widths = self._arrays
         if self.additive:
@@ -230,6 +249,8 @@ class RBFSpec:
             out["periods"] = list(self.periods)
         if self.additive:
             out["additive"] = True
+        if self.action_size:
+            out["action_size"] = self.action_size
         return out
 
     @classmethod
@@ -247,6 +268,7 @@ class RBFSpec:
                 tuple(str(n) for n in data.get("names", ())),
                 tuple(float(p) for p in data.get("periods", ())),
                 _flag(data.get("additive", False)),
+                int(data.get("action_size", 0)),
             )
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise SoaprlError(f"malformed feature spec: {exc}") from None
@@ -263,6 +285,22 @@ class RBFSpec:
     def same_as(self, other: RBFSpec) -> bool:
         """True when both specs produce identical features."""
         return self.to_dict() == other.to_dict()
+
+
+def features_input(spec: RBFSpec, states: np.ndarray, actions: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """What ``spec`` reads for these steps: the states, or [state, action] rows when the spec
+    has action entries (``actions`` in the policy's [-1, 1] units, one row per state)."""
+    states = np.asarray(states, dtype=np.float64)
+    if not spec.action_size:
+        return states
+    if actions is None:
+        raise SoaprlError("these reward features read the action too; give the actions taken")
+    actions = np.asarray(actions, dtype=np.float64).reshape(len(states), -1)
+    if actions.shape[1] != spec.action_size:
+        raise SoaprlError(f"the reward features read {spec.action_size} action entries, the "
+                          f"episode has {actions.shape[1]}")
+    return np.hstack([states.reshape(len(states), -1), actions])
 
 
 def _flag(value: Any) -> bool:

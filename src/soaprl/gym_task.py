@@ -75,7 +75,7 @@ DIRECTIONS = ("left", "right", "up", "down")
 #: gymnasium's own "module:EnvName-v0" form (import the module, then make the id) is an id.
 _ENV_ID = re.compile(r":[\w./-]+-v\d+$")
 FEATURE_KEYS = ("dims", "lows", "highs", "counts", "periodic", "width_scale", "normalized", "names",
-                "additive")
+                "additive", "action_counts")
 
 
 # --- "module:attribute" references ---------------------------------------------------------------
@@ -272,8 +272,12 @@ def _state_space(obs_space: gym.Space, binding: EnvBinding) -> gym.spaces.Box:
 
 
 def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
-              names: Sequence[str] = ()) -> RBFSpec:
-    """An RBF grid from an `RBFSpec` or a table of `FEATURE_KEYS`."""
+              names: Sequence[str] = (), action_dim: int | None = None) -> RBFSpec:
+    """An RBF grid from an `RBFSpec` or a table of `FEATURE_KEYS`.
+
+    ``action_counts`` (reward features only, ``action_dim`` given) adds Gaussians over each
+    action entry in [-1, 1] after the state dims: the features then read [s, a].
+    """
     if isinstance(value, RBFSpec):
         spec = value
     else:
@@ -320,9 +324,27 @@ def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
             grid_names = [names[d] for d in dims] if names else []
         if not isinstance(grid_names, list | tuple) or (grid_names and len(grid_names) != n):
             raise SoaprlError(f"{key}.names: expected {n} names")
+        action_size = 0
+        if "action_counts" in value:
+            if action_dim is None:
+                raise SoaprlError(f"{key}.action_counts: only reward features can read the action")
+            a_counts = _ints(value["action_counts"], f"{key}.action_counts", action_dim)
+            if any(c < 2 for c in a_counts):
+                raise SoaprlError(f"{key}.action_counts: need at least 2 centers per action entry")
+            action_size = action_dim
+            dims = [*dims, *(state_size + i for i in range(action_dim))]
+            lows, highs = [*lows, *([-1.0] * action_dim)], [*highs, *([1.0] * action_dim)]
+            counts = [*counts, *a_counts]
+            periodic = [*periodic, *([False] * action_dim)]
+            if grid_names:
+                grid_names = [*grid_names, *(f"a{i}" for i in range(action_dim))]
+            total = sum(counts) if additive else math.prod(counts)
+            if total > MAX_FEATURES:
+                raise SoaprlError(f"{key}: {total:,} features with the action's, more than soaprl "
+                                  f"allows ({MAX_FEATURES:,})")
         spec = RBFSpec.grid(dims, lows, highs, counts, state_size, width_scale=float(scale),
                             normalized=normalized, names=[str(x) for x in grid_names],
-                            periodic=periodic, additive=additive)
+                            periodic=periodic, additive=additive, action_size=action_size)
     if spec.state_size != state_size:
         raise SoaprlError(f"{key}: the grid is over a state of {spec.state_size} entries, the "
                           f"task's state has {state_size}")
@@ -640,7 +662,8 @@ def gym_task(
     if names and len(names) != size:
         raise SoaprlError(f"state_names: expected {size} names, got {len(names)}")
     p_spec = make_grid(policy_features, "policy_features", size, names)
-    r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size, names)
+    r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size,
+                                                              names, action_dim=n_act)
     reference = _reference(reference_reward, size, folder)
     directions = _keys(keys, n_act)
     outcome_hook = None if outcome is None else outcome_templates(outcome)

@@ -453,8 +453,8 @@ class TeachingSession:
                 raise SoaprlError(f"a preference must be -1, 0 or +1, got {preference}")
             self.w = soap_update(
                 self.w,
-                episode_phi(self.reward_spec, self.previous.states, self.horizon),
-                episode_phi(self.reward_spec, ep.states, self.horizon),
+                episode_phi(self.reward_spec, self.previous.states, self.horizon, self.previous.actions),
+                episode_phi(self.reward_spec, ep.states, self.horizon, ep.actions),
                 pref,
                 self.config.soap_alpha,
                 self.update,
@@ -474,8 +474,8 @@ class TeachingSession:
         assert ep is not None
         approved = bool(green_light)
         if approved and self.green_pairs:
-            phi = [episode_phi(self.reward_spec, e.states, self.horizon) for e in self.episodes]
-            self.w = green_light_update(self.w, phi, episode_phi(self.reward_spec, ep.states, self.horizon),
+            phi = [episode_phi(self.reward_spec, e.states, self.horizon, e.actions) for e in self.episodes]
+            self.w = green_light_update(self.w, phi, episode_phi(self.reward_spec, ep.states, self.horizon, ep.actions),
                                         self.config.soap_alpha, self.update)
         green = approved or ep.index + 1 >= self.config.max_episodes
         ep = replace(ep, green_light=green)

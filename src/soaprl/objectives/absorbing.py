@@ -19,14 +19,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec
+from soaprl.features import RBFSpec, features_input
 from soaprl.objectives.reward import check_absorbing_spec
 from soaprl.trajectory import Session
 
 
-def episode_phi(spec: RBFSpec, states: np.ndarray, horizon: int | None) -> np.ndarray:
-    """Phi(zeta) = sum_t phi(s_t), with the absorbing count H - t_end appended when ``horizon`` is set."""
-    phi = spec.summed(states)
+def episode_phi(spec: RBFSpec, states: np.ndarray, horizon: int | None,
+                actions: np.ndarray | None = None) -> np.ndarray:
+    """Phi(zeta) = sum_t phi(s_t) (phi(s_t, a_t) for features that read the action), with the
+    absorbing count H - t_end appended when ``horizon`` is set."""
+    phi = spec.summed(features_input(spec, states, actions))
     if horizon is None:
         return phi
     return np.append(phi, float(max(int(horizon) - len(states), 0)))

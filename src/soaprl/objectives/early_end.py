@@ -29,7 +29,9 @@ def early_end_check(reward: LinearReward, sessions: Sequence[Session]) -> dict[s
     """Reward per step over the sessions' visited states against the reward of having ended."""
     states = np.concatenate([np.asarray(ep.states, dtype=np.float64)
                              for s in sessions for ep in s.episodes])
-    r = reward.batch(states)
+    actions = np.concatenate([np.asarray(ep.actions, dtype=np.float64).reshape(ep.length, -1)
+                              for s in sessions for ep in s.episodes])
+    r = reward.batch(states, actions if reward.spec.action_size else None)
     end = reward.scale * reward.w_abs if reward.absorbing else 0.0
     return {
         "can_end_early": any(ep.terminated for s in sessions for ep in s.episodes)

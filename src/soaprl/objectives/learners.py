@@ -186,7 +186,7 @@ def trajectory_features(sessions: Sequence[Session], spec: RBFSpec,
     if horizon is not None:
         t_ref = max(t_ref, int(horizon))
     feats = tuple(
-        np.stack([episode_phi(spec, ep.states, horizon) for ep in s.episodes]) / t_ref
+        np.stack([episode_phi(spec, ep.states, horizon, ep.actions) for ep in s.episodes]) / t_ref
         for s in sessions
     )
     return TrajectoryFeatures(feats, int(t_ref))

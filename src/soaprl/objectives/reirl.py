@@ -85,7 +85,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec
+from soaprl.features import RBFSpec, features_input
 from soaprl.objectives.absorbing import resolve_horizon, split_weights
 from soaprl.objectives.learners import check_sessions, trajectory_features
 from soaprl.objectives.reward import LinearReward
@@ -336,7 +336,7 @@ def hoeffding_eps(
     hi = np.full(spec.n_features, -np.inf)
     for s in sessions:
         for ep in s.episodes:
-            phi = spec.batch(ep.states)
+            phi = spec.batch(features_input(spec, ep.states, ep.actions))
             lo = np.minimum(lo, phi.min(axis=0))
             hi = np.maximum(hi, phi.max(axis=0))
     if horizon is not None:
@@ -462,7 +462,8 @@ def heldout_log_likelihood(sessions: Sequence[Session], spec: RBFSpec, learner: 
     scores = []
     for i, held in enumerate(sessions):
         reward = learner.learn([s for j, s in enumerate(sessions) if j != i], spec)
-        returns = np.array([reward.episode_return(ep.states) for ep in held.episodes])
+        returns = np.array([reward.episode_return(ep.states, actions=ep.actions)
+                            for ep in held.episodes])
         scores.append(float(returns[-1] - logsumexp(returns)))
     return float(np.mean(scores))
 

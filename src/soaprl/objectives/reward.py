@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec
+from soaprl.features import RBFSpec, features_input
 from soaprl.jsonio import read_artifact, write_artifact
 
 REWARD_KIND = "soaprl-linear-reward"
@@ -99,12 +99,13 @@ class LinearReward:
         return self.scale * self.w
 
     def __call__(self, state: np.ndarray) -> float:
-        """r(s) for one state."""
+        """r(s) for one state (one [s, a] row for features that read the action)."""
         return float(self.effective_w @ self.spec(state))
 
-    def batch(self, states: np.ndarray) -> np.ndarray:
-        """r(s) for each row of ``states``."""
-        return self.spec.batch(states) @ self.effective_w
+    def batch(self, states: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """r(s) for each row of ``states`` (r(s, a) with ``actions``, for features that read
+        the action: `soaprl.features.features_input`)."""
+        return self.spec.batch(features_input(self.spec, states, actions)) @ self.effective_w
 
     def step_reward(self, states: np.ndarray) -> np.ndarray:
         """Per-step reward RL is run on: (w - w_abs) . phi(s) with an absorbing end, else r(s).
@@ -116,9 +117,11 @@ class LinearReward:
         """
         return self.spec.batch(states) @ self.step_weights()[0]
 
-    def episode_return(self, states: np.ndarray, horizon: int | None = None) -> float:
-        """Sum of r over a trajectory's states, plus its absorbing steps up to the horizon."""
-        ret = float(self.batch(states).sum()) if len(states) else 0.0
+    def episode_return(self, states: np.ndarray, horizon: int | None = None,
+                       actions: np.ndarray | None = None) -> float:
+        """Sum of r over a trajectory's states (and actions, for features that read them), plus
+        its absorbing steps up to the horizon."""
+        ret = float(self.batch(states, actions).sum()) if len(states) else 0.0
         if self.w_abs is not None:
             h = self.horizon if horizon is None else int(horizon)
             ret += self.scale * self.w_abs * max(h - len(states), 0)

@@ -96,9 +96,9 @@ def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray, *,
     """
     w = np.array(w_start, dtype=np.float64)
     out = [w]
-    phis = [episode_phi(spec, session.episodes[0].states, horizon)]
+    phis = [episode_phi(spec, session.episodes[0].states, horizon, session.episodes[0].actions)]
     for ep in session.episodes[1:]:
-        phi_cur = episode_phi(spec, ep.states, horizon)
+        phi_cur = episode_phi(spec, ep.states, horizon, ep.actions)
         w = soap_update(w, phis[-1], phi_cur, ep.preference, session.soap_alpha, update)
         phis.append(phi_cur)
         out.append(w)

@@ -45,7 +45,7 @@ from soaprl.trajectory import Episode
 def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,  # noqa: ANN001
                        p_normalized, p_additive, f, theta, mid, half, action,
                        r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized, r_additive,
-                       phi, w):
+                       phi, w, xa):
     """One step's compiled part; returns r(s) (0 without ``w``), NaN for a non-finite state.
 
     Writes the env action mid + half * clip(theta . f(s), -1, 1) into ``action`` and the
@@ -78,7 +78,15 @@ def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, 
     if r_dims.shape[0] == 0:
         feats = f
     else:
-        features_into(row, r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized,
+        x = row
+        if xa.shape[0] > n:
+            # Features that read the action: [s, a], a in the policy's [-1, 1] units.
+            for i in range(n):
+                xa[i] = row[i]
+            for k in range(action.shape[0]):
+                xa[n + k] = (action[k] - mid[k]) / half[k]
+            x = xa
+        features_into(x, r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized,
                       r_additive, phi)
         feats = phi
     r = 0.0
@@ -164,6 +172,11 @@ class GymRollout:
         self._f = np.zeros(self.policy_spec.n_features)
         self._phi = np.zeros(reward.spec.n_features if reward is not None else 0)
         self._states = np.zeros((self.max_steps, state_size))
+        reads_action = reward is not None and reward.spec.action_size > 0
+        if reads_action and reward.spec.action_size != self.action_dim:
+            raise SoaprlError(f"the reward's features read {reward.spec.action_size} action entries, "
+                              f"the env acts in {self.action_dim}")
+        self._xa = np.zeros(state_size + (self.action_dim if reads_action else 0))
         # float64 whatever the env's action dtype: Box envs read the values, and converting
         # would allocate every step.
         self._action = np.zeros(self.action_dim)
@@ -190,6 +203,7 @@ class GymRollout:
         r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, r_add = self._r
         inner, step = self._inner, self._inner.step
         state_fn, states, f, phi, w = self._state_fn, self._states, self._f, self._phi, self._w
+        xa = self._xa
         mid, half, action = self._mid, self._half, self._action
         obs = self.reset()
         learned = 0.0
@@ -201,7 +215,7 @@ class GymRollout:
             r = policy_reward_step(s, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,
                                    p_norm, p_add, f, theta, mid, half, action,
                                    r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, r_add,
-                                   phi, w)
+                                   phi, w, xa)
             if r != r:  # NaN: the state does not fit or is not finite
                 self._bad_state(s, t)
             learned += r

@@ -117,6 +117,9 @@ def run_sb3(config: TrainConfig, run_index: int, reward: LinearReward | None) ->
     A pure function of the config and the run index, like the linear engine's runs.
     """
     require_sb3(config.engine)
+    if reward is not None and reward.spec.action_size:
+        raise SoaprlError(f"the {config.engine} engine runs rewards over states; this reward's "
+                          "features read the action too: train it with the linear engine")
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
