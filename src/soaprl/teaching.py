@@ -475,8 +475,8 @@ class TeachingSession:
         approved = bool(green_light)
         if approved and self.green_pairs:
             phi = [episode_phi(self.reward_spec, e.states, self.horizon, e.actions) for e in self.episodes]
-            self.w = green_light_update(self.w, phi, episode_phi(self.reward_spec, ep.states, self.horizon, ep.actions),
-                                        self.config.soap_alpha, self.update)
+            approved_phi = episode_phi(self.reward_spec, ep.states, self.horizon, ep.actions)
+            self.w = green_light_update(self.w, phi, approved_phi, self.config.soap_alpha, self.update)
         green = approved or ep.index + 1 >= self.config.max_episodes
         ep = replace(ep, green_light=green)
         if self.writer.records_answers:

@@ -26,11 +26,13 @@ def test_the_task_file_and_its_lqr_teacher():
         env = task.make_env(seed=seed)
         teacher = task.make_teacher(preset("oracle"), np.random.default_rng(0), env)
         s, _ = env.reset()
-        for t in range(1000):
+        steps = 0
+        while True:
             s, _, terminated, truncated, _ = env.step(teacher.controller(s))
+            steps += 1
             if terminated or truncated:
                 break
-        assert not terminated and t == 999
+        assert not terminated and steps == 1000
 
 
 def test_a_few_corrected_episodes_make_the_policy_hold_longer(tmp_path):
