@@ -135,7 +135,8 @@ def teach(
 
     Returns:
         The [`TeachResult`][soaprl.teaching.TeachResult]: the session as recorded, the SOAP reward,
-        the taught policy and whether the teacher was satisfied.
+        the taught policy, whether the teacher was satisfied, the final policy's rollouts
+        without the teacher (``alone``) and any ``warnings``.
     """
     from soaprl.teaching import teach as run_teach
 
@@ -429,7 +430,9 @@ def train(
         seed: Root seed.
         eval_every: Evaluate the policy every this many episodes.
         max_steps: Step cap of an episode (None: the task's).
-        options: Overrides of the engine's settings (search settings, or SB3 keyword arguments).
+        options: Overrides of the engine's settings (search settings, or SB3 keyword arguments);
+            ``{"sigma": "auto", "sigma_min": "auto"}`` scales PoWER's/CEM's exploration to the
+            policy's features (a task file's default; docs/rl.md).
         workers: Processes (None: one per core). A task registered in Python exists only in
             this process: keep 1 for such a task, or give it as a task file.
         out: A results store (SQLite): finished runs are read back, new ones stored.
