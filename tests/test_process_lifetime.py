@@ -82,9 +82,9 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _start(args: list[str], cwd: Path) -> subprocess.Popen:
+def _start(args: list[str], cwd: Path, flags: tuple[str, ...] = ()) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "soaprl", *args], cwd=cwd, stdout=subprocess.DEVNULL,
+        [sys.executable, *flags, "-m", "soaprl", *args], cwd=cwd, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, text=True, start_new_session=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"}, preexec_fn=_default_sigint,
     )
@@ -212,9 +212,16 @@ def test_sigterm_of_teach_keeps_the_episodes_and_exits_143(tmp_path):
 def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
     # Interrupted while the task is still being built: no session file, and the line says so.
     session = tmp_path / "s.db"
+    # -X importtime: a line on stderr as each module is imported. The delay counts from the
+    # end of the package's own import (runpy imports it before soaprl's code runs, as a
+    # console script does: no handler of soaprl's can exist before), not from the start of
+    # the interpreter, which a loaded machine can take seconds to reach.
     proc = _start(["teach", "cartpole", "--teacher", "oracle", "--max-episodes", "60", "--session",
-                   str(session)], tmp_path)
+                   str(session)], tmp_path, flags=("-X", "importtime"))
     try:
+        for line in proc.stderr:
+            if line.rstrip().endswith("| soaprl"):
+                break
         time.sleep(delay)  # still importing, or building the task: before the session exists
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
@@ -228,7 +235,7 @@ def test_ctrl_c_before_the_session_exists_names_no_file(tmp_path, delay):
         assert session.exists() and read_session(session).episodes and "Traceback" not in err, err
         return
     assert proc.returncode == 130 and "Traceback" not in err, err
-    last = [ln for ln in err.splitlines() if ln.strip()][-1]
+    last = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("import time:")][-1]
     assert last.startswith("interrupted: "), err
     if not session.exists():
         assert str(session) not in last, err
