@@ -33,8 +33,12 @@ SETTINGS = (("plain", 5.0), ("normalized", 0.1), ("normalized", 0.2), ("normaliz
 def one(task: str, rule: str, e: float, seed: int, budget: int, tmp: Path) -> dict:
     """Teach once; episodes, green light, and the final policy's teacher-free rollout."""
     spec = get_task(task)
-    cfg = TeachConfig(task=task, teacher="noisy", seed=seed, max_episodes=budget,
-                      coach=CoachConfig.for_task(spec.coach, step_rule=rule, error_magnitude=e))
+    if rule == "d-coach":  # the neural policy (soaprl.neural), e in action units
+        cfg = TeachConfig(task=task, teacher="noisy", seed=seed, max_episodes=budget,
+                          policy="mlp", neural={"error_magnitude": e})
+    else:
+        cfg = TeachConfig(task=task, teacher="noisy", seed=seed, max_episodes=budget,
+                          coach=CoachConfig.for_task(spec.coach, step_rule=rule, error_magnitude=e))
     r = teach(cfg, tmp / f"{rule}-{e}-{seed}.db")
     env = spec.make_env(**spec.default_env_options)
     alone = run_episode(env, r.policy.copy(), None, None, 0)
@@ -51,7 +55,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--budget", type=int, default=60)
     parser.add_argument("--setting", action="append", default=None,
-                        help="RULE:E (repeatable; default: the built-in list)")
+                        help="RULE:E (repeatable; default: the built-in list); RULE d-coach: "
+                        "the neural policy taught by D-COACH")
     parser.add_argument("--alone", action="store_true",
                         help="the green light also needs the policy to do the task alone "
                         "(green_light_alone; for a registered task such as the cart-pole)")

@@ -93,6 +93,8 @@ def teach(
     step_rule: str | None = None,
     error_magnitude: float | None = None,
     coach_beta: float | None = None,
+    policy: str = "linear",
+    neural: Mapping[str, Any] | None = None,
     soap_alpha: float = 1.0,
     on_episode: EpisodeCallback | None = None,
     speed: float = 0.5,
@@ -126,6 +128,11 @@ def teach(
             the features); None: the task's (a task file's default is ``normalized``).
         error_magnitude: COACH's e (None: the task's).
         coach_beta: The learning rate of COACH's human-feedback model (None: the task's).
+        policy: ``linear`` (COACH on the task's features) or ``mlp``: a neural policy over the
+            raw state taught by D-COACH (`soaprl.neural`; needs torch).
+        neural: ``mlp`` only: ``hidden``, ``activation`` and D-COACH's settings
+            (``error_magnitude``, ``learning_rate``, ``buffer_size``, ``batch_size``,
+            ``replay_every``).
         soap_alpha: SOAP's step size alpha (eq. 5).
         on_episode: Called with each finished episode and the SOAP weights after it.
         speed: Playback speed of the keyboard teacher's window (1 = real time).
@@ -155,9 +162,14 @@ def teach(
         spec.make_env(**{**spec.default_env_options, **options})
     except TypeError as exc:
         raise SoaprlError(f"bad env option for {spec.name}: {exc}") from None
+    if policy not in ("linear", "mlp"):
+        raise SoaprlError(f"policy: expected linear or mlp, got {policy!r}")
+    if neural and policy != "mlp":
+        raise SoaprlError("neural: settings of the mlp policy; give policy='mlp'")
     config = TeachConfig(task=ref, teacher=preset, seed=seed, env_options=options,
                          max_episodes=100 if max_episodes is None else max_episodes,
-                         soap_alpha=soap_alpha, coach=coach, criterion=criterion)
+                         soap_alpha=soap_alpha, coach=coach, criterion=criterion,
+                         policy=policy, neural=dict(neural or {}))
     reward0 = _reward(init_reward, spec) if init_reward is not None else None
     # A session, not a bare policy: teaching continues its human-feedback model too.
     session0 = _as_session(init_policy) if init_policy is not None else None
@@ -355,16 +367,37 @@ def train_config(
     if reward is not None and not (isinstance(reward, str) and reward == "baseline"):
         loaded = _reward(reward, spec)
         body, name = loaded.to_dict(), loaded.method
-    theta = None
+    theta, actor = None, None
     if init_policy is not None:
         if not chosen.reuse:
             raise SoaprlError(f"--init-policy cannot start scenario {chosen.name!r}: "
                               "the taught policy does not fit its action space")
-        theta = tuple(float(v) for v in policy_weights(init_policy, spec))
+        actor = neural_actor(init_policy, spec)
+        if actor is None:
+            theta = tuple(float(v) for v in policy_weights(init_policy, spec))
+        elif engine == "linear":
+            raise SoaprlError("--init-policy: the session taught a neural policy (D-COACH); it "
+                              "starts the sb3 engines: --engine sb3-sac or sb3-ppo")
     return TrainConfig(task=ref, scenario=chosen.name, reward=body, reward_name=name,
                        init_theta=theta, method=method, search=dict(options or {}),
                        episodes=episodes, eval_every=eval_every, max_steps=max_steps, seed=seed,
-                       engine=engine)
+                       engine=engine, init_actor=actor)
+
+
+def neural_actor(source: PolicyLike, task: Task) -> dict[str, Any] | None:
+    """``{"arch", "theta"}`` of a session that taught a neural policy (D-COACH), else None."""
+    if isinstance(source, str | Path) and Path(source).suffix != ".json" and Path(source).is_file():
+        source = read_session(source, with_steps=False)
+    if isinstance(source, TeachResult):
+        source = source.session
+    if not isinstance(source, Session) or "policy_arch" not in source.config:
+        return None
+    task.check_identity({"task": source.task, "task_hash": source.config.get("task_hash")},
+                        "--init-policy")
+    if source.policy_theta is None:
+        raise SoaprlError("--init-policy: the session has no finished episode, so no taught policy")
+    return {"arch": dict(source.config["policy_arch"]),
+            "theta": [float(v) for v in np.asarray(source.policy_theta).reshape(-1)]}
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,12 @@ class TeachConfig:
     """SOAP's step, ``paper`` or ``bounded`` (None: the task's ``soap_update``)."""
     soap_green_light: bool | None = None
     """At the green light, prefer the approved episode to every earlier one (None: the task's)."""
+    policy: str = "linear"
+    """``linear`` (COACH on the task's RBF features) or ``mlp`` (D-COACH on a neural policy over
+    the raw state, `soaprl.neural`)."""
+    neural: dict[str, Any] = field(default_factory=dict)
+    """``mlp`` only: ``hidden``, ``activation`` (`soaprl.neural.MLPArch`) and D-COACH's settings
+    (`soaprl.neural.DCoachConfig`)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -299,7 +305,20 @@ class TeachingSession:
         self.reward_spec = reward_spec
         # The env decides the action size: a task's env options may change the active joints.
         action_dim = int(np.prod(env.action_space.shape))
-        policy = LinearPolicy(policy_spec, action_dim=action_dim)
+        state_size = int(np.prod(env.observation_space.shape))
+
+        def make_policy(theta: np.ndarray | None) -> Any:
+            # The one place a teaching session makes its policy (fresh, continued, as saved).
+            if config.policy == "mlp":
+                from soaprl.neural import mlp_policy
+
+                return mlp_policy(config, state_size, action_dim, theta)
+            if theta is None:
+                return LinearPolicy(policy_spec, action_dim=action_dim)
+            return LinearPolicy(policy_spec, np.array(theta, dtype=np.float64))
+
+        self._make_policy = make_policy
+        policy = make_policy(None)
         psi = None
         self.horizon, self.update, self.green_pairs = soap_settings(config, task)
         w = np.zeros(reward_spec.n_features + (self.horizon is not None))
@@ -313,7 +332,7 @@ class TeachingSession:
             if init_policy.task != task.name or init_policy.policy_theta is None:
                 raise SoaprlError("--init-policy needs a finished session of the same task")
             task.check_identity(init_policy.config, "--init-policy")
-            policy = LinearPolicy(policy_spec, init_policy.policy_theta.copy())
+            policy = make_policy(init_policy.policy_theta)
             if policy.action_dim != action_dim:
                 raise SoaprlError(
                     f"--init-policy has {policy.action_dim} action dims, this env has {action_dim}"
@@ -325,12 +344,12 @@ class TeachingSession:
         self._answered: tuple[str, ...] = ()
         if resume:
             if pending is not None:  # left at a question: the models as its steps left them
-                policy = LinearPolicy(policy_spec, pending.theta.copy())
+                policy = make_policy(pending.theta)
                 psi = pending.psi
                 w = pending.w.copy()
                 self._pending, self._answered = pending.episode, pending.answered
             elif done.episodes:
-                policy = LinearPolicy(policy_spec, done.policy_theta.copy())
+                policy = make_policy(done.policy_theta)
                 psi = done.psi
                 w = done.weights[-1].copy()
             else:
@@ -347,7 +366,12 @@ class TeachingSession:
         # A person reacts late; an anticipating simulated teacher corrects the present state.
         reacts_late = self.noise is None or self.noise.corrections_lag
         coach = config.coach if config.coach is not None else CoachConfig.for_task(task.coach)
-        self.coach = Coach(policy, coach.resolved(task.dt, reacts_late), psi)
+        if config.policy == "mlp":
+            from soaprl.neural import dcoach
+
+            self.coach: Any = dcoach(policy, config)
+        else:
+            self.coach = Coach(policy, coach.resolved(task.dt, reacts_late), psi)
         # Built before the session file exists, so a bad teacher setting leaves no file behind;
         # seeded by (seed, episodes done) so a resumed session is reproducible too.
         self._teacher = None if self.noise is None else task.make_teacher(
@@ -365,7 +389,9 @@ class TeachingSession:
                      "soap_update": self.update, "soap_green_light": self.green_pairs,
                      "init_reward": init_reward.sessions if init_reward else None,
                      "init_policy": init_policy.content_hash if init_policy else None,
-                     "coach_resolved": self.coach.config.to_dict(), **(extra_meta or {})}
+                     "coach_resolved": self.coach.config.to_dict(),
+                     **({"policy_arch": policy.arch.to_dict()} if config.policy == "mlp" else {}),
+                     **(extra_meta or {})}
             self.writer = SessionWriter.create(session_path,
                                                _session_meta(config, task, w, action_dim, extra))
         self.theta_start = policy.theta.copy()
@@ -508,7 +534,7 @@ class TeachingSession:
         policy = self.policy
         if stopped is not None or self.run is not None:
             # COACH already moved the policy during a dropped episode: return what was saved.
-            policy = LinearPolicy(task.policy_features(), self._saved_theta.copy())
+            policy = self._make_policy(self._saved_theta)
         init = self.init_reward
         w, w_abs = split_weights(self.w, self.horizon)
         reward = LinearReward(

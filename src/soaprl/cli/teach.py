@@ -77,6 +77,10 @@ def teach(
     coach_beta: float = typer.Option(
         None, help="Learning rate of COACH's human-feedback model (default: the task's, 0.4).",
     ),
+    policy: str = typer.Option(
+        "linear", help="linear: COACH on the task's features; mlp: a neural policy over the raw "
+        "state taught by D-COACH (needs torch; --error-magnitude is then D-COACH's e).",
+    ),
     env: list[str] = typer.Option([], help="Env parameter KEY=VALUE, e.g. masspole=0.2."),
     speed: float = typer.Option(0.5, help="Keyboard teacher: playback speed (1 = real time)."),
     keys: Path = typer.Option(
@@ -172,7 +176,10 @@ def teach(
         max_episodes=max_episodes if resume is None or _given(ctx, "max_episodes") else None,
         env_options=env_options, init_reward=reward0, init_policy=policy0,
         resume=resume is not None, criterion=criterion, credit_assignment=credit_assignment,
-        step_rule=step_rule, error_magnitude=error_magnitude, coach_beta=coach_beta,
+        step_rule=None if policy == "mlp" else step_rule,
+        error_magnitude=None if policy == "mlp" else error_magnitude,
+        coach_beta=coach_beta, policy=policy,
+        neural={"error_magnitude": error_magnitude} if policy == "mlp" and error_magnitude else None,
         on_episode=progress, speed=speed, keys=keys,
     )
     result.reward.save(reward_path)

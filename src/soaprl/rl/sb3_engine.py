@@ -111,6 +111,39 @@ def evaluate(model: Any, env: gym.Env, reward: Any, cap: int) -> tuple[int, floa
     return steps, ret, env_ret
 
 
+def actor_layers(model: Any) -> list[Any]:
+    """The actor's linear layers, input to output: SAC's latent_pi then mu; PPO's policy net
+    then action_net (the deterministic action is tanh of SAC's last layer, PPO's clipped)."""
+    import torch
+
+    policy = model.policy
+    if hasattr(policy, "actor"):  # SAC
+        body, head = policy.actor.latent_pi, policy.actor.mu
+    else:  # PPO
+        body, head = policy.mlp_extractor.policy_net, policy.action_net
+    return [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
+
+
+def load_actor(model: Any, arch: Any, theta: np.ndarray) -> None:
+    """Put a taught MLP's weights (`soaprl.neural.MLPPolicy.theta` order) into the actor."""
+    import torch
+
+    layers = actor_layers(model)
+    shapes = [(arch.sizes[i + 1], arch.sizes[i]) for i in range(len(arch.sizes) - 1)]
+    if [tuple(m.weight.shape) for m in layers] != shapes:
+        raise SoaprlError(f"the taught network {arch.sizes} does not fit the actor "
+                          f"{[tuple(m.weight.shape) for m in layers]}")
+    start = 0
+    with torch.no_grad():
+        for m in layers:
+            for p in (m.weight, m.bias):
+                n = p.numel()
+                p.copy_(torch.from_numpy(theta[start:start + n].reshape(p.shape)).to(p.dtype))
+                start += n
+    if start != theta.size:
+        raise SoaprlError(f"the taught network has {theta.size} parameters, the actor {start}")
+
+
 def run_sb3(config: TrainConfig, run_index: int, reward: LinearReward | None) -> SearchCurves:
     """Train run ``run_index`` of ``config`` under ``reward`` (None: the env's); both curves.
 
@@ -171,14 +204,24 @@ def run_sb3(config: TrainConfig, run_index: int, reward: LinearReward | None) ->
         venv = LearnedRewardVecEnv(venv, reward)
     log = EpisodeLog(venv)
     algorithm = {"SAC": SAC, "PPO": PPO}[ALGORITHMS[config.engine]]
+    policy_kwargs: dict[str, Any] = {"net_arch": net_arch}
+    if config.init_actor is not None:
+        # The taught network is the actor's start: its shape decides the actor's.
+        from soaprl.neural import MLPArch
+
+        arch = MLPArch.from_dict(config.init_actor["arch"])
+        policy_kwargs = {"net_arch": list(arch.hidden),
+                         "activation_fn": torch.nn.ReLU if arch.activation == "relu" else torch.nn.Tanh}
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # many one-thread workers fill the cores (see executors)
     try:
         try:
             model = algorithm("MlpPolicy", log, seed=seed, device="cpu", verbose=0,
-                              policy_kwargs={"net_arch": net_arch}, **options)
+                              policy_kwargs=policy_kwargs, **options)
         except TypeError as exc:
             raise SoaprlError(f"bad {config.engine} setting: {exc}") from None
+        if config.init_actor is not None:
+            load_actor(model, arch, np.asarray(config.init_actor["theta"], dtype=np.float64))
         # SB3's default logger makes an empty SB3-<timestamp> folder in the temp dir per run.
         from stable_baselines3.common.logger import Logger
 

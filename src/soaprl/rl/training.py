@@ -114,6 +114,9 @@ class TrainConfig:
     engine: str = "linear"
     """``linear`` (policy search, ``method``) or ``sb3-sac``/``sb3-ppo`` (``search`` then holds
     SB3 settings, see `soaprl.rl.sb3_engine`)."""
+    init_actor: dict[str, Any] | None = None
+    """SB3 engines: a taught neural policy as the actor's start, ``{"arch":
+    MLPArch.to_dict(), "theta": [flat parameters]}`` (`soaprl.neural`); None: from scratch."""
 
     def __post_init__(self) -> None:
         task = get_task(self.task)
@@ -125,8 +128,12 @@ class TrainConfig:
 
             require_sb3(self.engine)
             if self.init_theta is not None:
-                raise SoaprlError(f"the {self.engine} engine trains a neural policy from scratch; "
-                                  "--init-policy starts the linear engine only")
+                raise SoaprlError(f"the {self.engine} engine trains a neural policy from scratch or "
+                                  "from a taught network (D-COACH); a linear taught policy starts "
+                                  "the linear engine only")
+        elif self.init_actor is not None:
+            raise SoaprlError("a taught neural policy (D-COACH) starts the sb3 engines: "
+                              "--engine sb3-sac or sb3-ppo")
         if self.method not in METHODS:
             raise SoaprlError(f"unknown search method {self.method!r}; choose from "
                               f"{', '.join(METHODS)}")
@@ -227,6 +234,8 @@ class TrainConfig:
             d["sigma_resolved"] = self.resolved_sigma()  # only for "auto" (other hashes unchanged)
         if self.engine == "linear":
             del d["engine"]  # so configs (and results keys) from before engines keep their hash
+        if self.init_actor is None:
+            del d["init_actor"]  # only runs from a taught network have it (other hashes unchanged)
         return d
 
     @classmethod
