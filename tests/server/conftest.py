@@ -69,8 +69,9 @@ class Server:
     """A ``soaprl serve`` process."""
 
     def __init__(self, study: Path, root: Path, db: str | None = None,
-                 args: list[str] | None = None) -> None:
+                 args: list[str] | None = None, nice: int = 0) -> None:
         self.study, self.root, self.db = study, root, db
+        self.nice = nice  # run the server at this niceness (a CPU hog then takes its cores)
         self.args = list(args or [])
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -84,7 +85,9 @@ class Server:
             cmd += ["--db", self.db]
         cmd += self.args
         self.log = open(self.root.parent / f"server-{self.port}.log", "a")
-        self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        niced = (lambda: os.nice(self.nice)) if self.nice else None
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT,
+                                     preexec_fn=niced)
         deadline = time.time() + 60
         while time.time() < deadline:
             try:

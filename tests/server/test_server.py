@@ -405,3 +405,147 @@ def test_closing_the_tab_at_the_preference_keeps_the_episode_and_the_prompt_come
     assert done.pending is None and [e.index for e in done.episodes] == [0, 1, 2]
     np.testing.assert_array_equal(done.episodes[1].states, session.pending.states)
     assert done.episodes[-1].green_light
+
+
+def test_postgresql_refuses_a_stale_writer_and_never_loses_a_committed_episode(
+        server_factory, postgres_url, tmp_path):
+    import websockets
+
+    from tests.server.conftest import Server, write_study
+
+    study = write_study(tmp_path, participants=1, episodes=4)
+    a = server_factory(study=study, db=postgres_url)
+    b = Server(study, tmp_path / "host-b", postgres_url).start()
+    token = a.tokens()[0]
+    SimulatedParticipant(a.url, token).consent()
+
+    async def until(ws, kind):
+        while True:
+            m = json.loads(await asyncio.wait_for(ws.recv(), 60))
+            if m["type"] == kind:
+                return m
+
+    async def scenario():
+        stale = await websockets.connect(a.url.replace("http://", "ws://") + f"/ws/{token}")
+        await until(stale, "ready")
+        await stale.send(json.dumps({"type": "start"}))
+        await until(stale, "committed")  # episode 0, taught on A
+        await until(stale, "prompt")
+        await stale.send(json.dumps({"type": "green_light", "value": "continue"}))
+        await until(stale, "answer_saved")
+        await until(stale, "ready")
+        await stale.send(json.dumps({"type": "start"}))
+        await until(stale, "frame")
+        await stale.send(json.dumps({"type": "pause"}))  # A's connection stays open, mid-episode
+        await until(stale, "paused")
+        # The participant's next connection lands on B, which teaches episodes 1-3 to the end.
+        q = SimulatedParticipant(b.url, token, teacher="noisy", seed=1, max_episodes=4)
+        await q.teach()
+        assert q.stats.episodes == 3 and not q.stats.errors
+        # A's stale connection finishes its own "episode 1": refused, the connection ends.
+        await stale.send(json.dumps({"type": "pause"}))
+        fatal = await until(stale, "error")
+        try:
+            await asyncio.wait_for(stale.recv(), 30)
+        except websockets.ConnectionClosed:
+            pass
+        return fatal, stale.close_code
+
+    try:
+        fatal, code = asyncio.run(scenario())
+    finally:
+        b.stop()
+    assert fatal["fatal"] is True and "continued in another window or on another server" in fatal["message"]
+    assert code == 1011
+    out = tmp_path / "export"
+    done = subprocess.run([sys.executable, "-m", "soaprl", "study", "export", str(study), "--db",
+                           postgres_url, "-o", str(out), "--root", str(tmp_path / "x")],
+                          capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert done.returncode == 0, done.stderr
+    (file,) = sorted(out.glob("*.db"))
+    verify_session(file)
+    s = read_session(file)
+    # B's episodes 1-3 are all there: A's stale commit replaced nothing.
+    assert [e.index for e in s.episodes] == [0, 1, 2, 3] and s.episodes[-1].green_light
+    local_b = read_session(next((tmp_path / "host-b" / "sessions").glob("*.db")))
+    for x, y in zip(s.episodes, local_b.episodes, strict=True):
+        np.testing.assert_array_equal(x.states, y.states)
+
+
+def test_a_cpu_hog_beside_the_server_is_recorded_and_flagged_in_session_dashboard_and_export(
+        tmp_path):
+    import csv
+
+    from tests.server.conftest import Server, write_study
+
+    study = write_study(tmp_path, participants=1, episodes=2, speed=4.0)  # 200 frames a second
+    # The server yields to the hog (niceness 15): a spinner per core takes the CPU it needs.
+    server = Server(study, tmp_path / "root", nice=15).start()
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(os.cpu_count() or 2)]
+    try:
+        p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy", timeline=[])
+        p.consent()
+        asyncio.run(p.teach())
+        rows = _progress(server)["participants"]
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+        server.stop()
+    assert p.stats.episodes == 2 and not p.stats.errors
+    (file,) = _sessions(server)
+    session = read_session(file)
+    paces = [e.extra["pace"] for e in session.episodes]
+    assert all(x["intended_hz"] == 200.0 and x["frames"] == e.length
+               for x, e in zip(paces, session.episodes, strict=True))
+    slow = [e.index for e in session.episodes if e.extra["pace"]["below_pace"]]
+    assert slow and all(session.episodes[i].extra["pace"]["achieved_hz"] < 180 for i in slow)
+    assert any(m["lagging"] for m in p.stats.pace)  # the page was told while it lagged
+    assert rows[0]["progress"]["cartpole"]["below_pace"] == slow  # the dashboard's flag
+    out = tmp_path / "export"
+    done = subprocess.run([sys.executable, "-m", "soaprl", "study", "export", str(study), "--root",
+                           str(tmp_path / "root"), "-o", str(out), "--json"],
+                          capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["below_pace"] == {file.name: slow}
+    table = list(csv.DictReader((out / "episodes.csv").open()))
+    assert [int(r["episode"]) for r in table if r["below_pace"] == "True"] == slow
+
+
+def test_a_key_flood_while_paused_is_bounded_in_what_is_stored(server_factory):
+    import websockets
+
+    server = server_factory(participants=1, episodes=2)
+    token = server.tokens()[0]
+    SimulatedParticipant(server.url, token).consent()
+
+    async def flood():
+        async with websockets.connect(server.url.replace("http://", "ws://") + f"/ws/{token}") as ws:
+            async def until(kind):
+                while True:
+                    m = json.loads(await asyncio.wait_for(ws.recv(), 60))
+                    if m["type"] == kind:
+                        return m
+
+            await until("ready")
+            await ws.send(json.dumps({"type": "start"}))
+            frame = await until("frame")
+            await ws.send(json.dumps({"type": "pause"}))
+            await until("paused")
+            for i in range(30_000):
+                await ws.send(json.dumps({"type": "key", "kind": "down" if i % 2 == 0 else "up",
+                                          "key": "left", "frame": frame["id"], "episode": 0}))
+            await asyncio.sleep(1.1)  # the bucket refills: the pause gets through
+            await ws.send(json.dumps({"type": "pause"}))
+            await until("committed")
+            await until("prompt")
+
+    asyncio.run(flood())
+    (file,) = _sessions(server)
+    episode = read_session(file).pending
+    assert episode is not None and episode.index == 0
+    assert 0 < len(episode.extra["keys"]) <= 8  # of 30,000: at most MAX_KEYS_PER_FRAME on one frame
+    assert file.stat().st_size < 200_000

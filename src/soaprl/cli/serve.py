@@ -96,6 +96,20 @@ def export(
         verify_session(path)  # a copy that does not verify is reported, not passed on
         written.append(str(path))
     (out / "answers.csv").write_text(store.answers_csv())
+    # Per episode, with its pace: the episodes the server could not show at full pace are flagged.
+    (out / "episodes.csv").write_text(store.episodes_csv([Path(p) for p in written]))
     store.close()
-    emit({"sessions": written, "answers": str(out / "answers.csv")}, as_json,
-         f"{len(written)} sessions and answers.csv written to {out}")
+    from soaprl.server.store import below_pace
+    from soaprl.store.sessions import read_session
+
+    slow = {}
+    for path in written:
+        s = read_session(path)
+        flagged = [e.index for e in (*s.episodes, *([s.pending] if s.pending else []))
+                   if below_pace(e.extra)]
+        if flagged:
+            slow[Path(path).name] = flagged
+    emit({"sessions": written, "answers": str(out / "answers.csv"),
+          "episodes": str(out / "episodes.csv"), "below_pace": slow}, as_json,
+         f"{len(written)} sessions, answers.csv and episodes.csv written to {out}"
+         + (f"; episodes below pace in {len(slow)} sessions (see episodes.csv)" if slow else ""))

@@ -38,7 +38,7 @@ import numpy as np
 
 from soaprl.coach import MAX_LAG_STEPS
 from soaprl.errors import SoaprlError
-from soaprl.server.store import StudyStore, participant_id
+from soaprl.server.store import StudyStore, below_pace, participant_id
 from soaprl.server.study import Condition, Study, StudyTask
 from soaprl.store.sessions import read_session
 from soaprl.task import Task, get_task, outcome_text
@@ -59,8 +59,9 @@ MAX_KEYS_PER_FRAME = 8
 MAX_KEYS_PER_EPISODE = 4000
 #: An episode below this share of its intended frame rate is flagged ``below_pace``.
 PACE_FLAG = 0.9
-#: The page is told the server lags when the last second's frame rate falls below
-#: ``PACE_FLAG`` of the intended one, and that it caught up above ``PACE_RECOVER``.
+#: The page is told the server lags when the frame rate of the last quarter second (at full
+#: pace; 5 to 50 frames) falls below ``PACE_FLAG`` of the intended one, and that it caught
+#: up above ``PACE_RECOVER``.
 PACE_RECOVER = 0.95
 #: Tasks the page draws itself from the state (a few floats a frame); others get images.
 CANVAS_TASKS = {"cartpole"}
@@ -138,7 +139,9 @@ class PaceMeter:
         self.first: float | None = None
         self.paused_total = 0.0
         self._paused_at: float | None = None
-        self.window: deque[float] = deque(maxlen=max(5, int(round(self.intended_hz))))
+        # The last quarter second's frames at full pace (5 to 50 of them): long enough that one
+        # late frame is no lag, short enough that the notice comes within an episode.
+        self.window: deque[float] = deque(maxlen=min(50, max(5, int(round(self.intended_hz / 4)))))
         self.lagging = False
 
     def pause(self, now: float) -> None:
@@ -179,7 +182,7 @@ class PaceMeter:
         return self.frames / active if active > 0 else self.intended_hz
 
     def window_hz(self) -> float:
-        """The frame rate of the last second."""
+        """The frame rate over the last frames (see the window's length above)."""
         span = self.window[-1] - self.window[0] if len(self.window) > 1 else 0.0
         return (len(self.window) - 1) / span if span > 0 else self.intended_hz
 
@@ -189,12 +192,6 @@ class PaceMeter:
         return {"intended_hz": round(self.intended_hz, 3), "achieved_hz": round(achieved, 3),
                 "frames": self.frames, "late_frames": self.late,
                 "below_pace": bool(achieved < PACE_FLAG * self.intended_hz)}
-
-
-def below_pace(episode_extra: dict[str, Any]) -> bool:
-    """Whether an episode's recorded pace (``extra["pace"]``) fell below `PACE_FLAG`."""
-    pace = episode_extra.get("pace")
-    return bool(isinstance(pace, dict) and pace.get("below_pace"))
 
 
 def task_title(spec: StudyTask, task: Task) -> str:

@@ -71,6 +71,13 @@ _ADDED_COLUMNS = (
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
+def below_pace(episode_extra: dict[str, Any]) -> bool:
+    """Whether an episode's recorded pace (``extra["pace"]``, see `soaprl.server.live.PaceMeter`)
+    fell below 90% of the intended frame rate."""
+    pace = episode_extra.get("pace")
+    return bool(isinstance(pace, dict) and pace.get("below_pace"))
+
+
 def snapshot(path: Path) -> bytes:
     """A consistent copy of a SQLite session file being written (its WAL included)."""
     conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
@@ -387,6 +394,33 @@ class StudyStore:
                 "LEFT JOIN recruitment r ON r.position = p.position "
                 "ORDER BY p.position, a.item").fetchall():
             writer.writerow([csv_cell(v) for v in (participant_id(hashed), *rest, panel or "")])
+        return out.getvalue()
+
+    def episodes_csv(self, sessions: Sequence[Path]) -> str:
+        """One row per episode of the given session files: participant, condition, task,
+        episode, whether it is answered, steps, corrections, preference, green light and its
+        pace (intended and achieved Hz, late frames, ``below_pace``: under 90% of intended)."""
+        from soaprl.store.sessions import read_session
+
+        out = io.StringIO()
+        writer = csv.writer(out)
+        writer.writerow(["participant", "condition", "task", "episode", "answered", "steps",
+                         "corrections", "preference", "green_light", "intended_hz", "achieved_hz",
+                         "late_frames", "below_pace"])
+        for path in sessions:
+            session = read_session(path)
+            study = session.config.get("study", {})
+            episodes = [(e, True) for e in session.episodes]
+            if session.pending is not None:
+                episodes.append((session.pending, False))
+            for ep, answered in episodes:
+                pace = ep.extra["pace"] if isinstance(ep.extra.get("pace"), dict) else {}
+                row = [study.get("participant", ""), study.get("condition", ""), session.task,
+                       ep.index, answered, ep.length, ep.n_corrections,
+                       ep.preference if answered else "", ep.green_light if answered else "",
+                       pace.get("intended_hz", ""), pace.get("achieved_hz", ""),
+                       pace.get("late_frames", ""), below_pace(ep.extra)]
+                writer.writerow([csv_cell(v) for v in row])
         return out.getvalue()
 
     # --- consent declined, recruitment ------------------------------------------------------
