@@ -5,7 +5,8 @@ Starts ``soaprl serve`` (SQLite, or PostgreSQL with ``--db``), runs N simulated 
 N: the share of frames on time (at most 1.5 periods, 30 ms, after the frame before), the
 key round trip (a key event sent -> the server's acknowledgement) p50 / p99, and
 the server's CPU (share of one core); and, as the server counts them, the share of frames it
-sent within half a period of their schedule. The largest N with >= 95% of frames on time
+sent within half a period of their schedule and the committed episodes it flagged
+``below_pace`` (shown at under 90% of their intended frame rate). The largest N with >= 95% of frames on time
 (received, the stricter of the two) is the capacity. The clients share the machine with the
 server (``--client-procs`` spreads them over processes), so the numbers are a lower bound.
 
@@ -63,7 +64,8 @@ def measure(n: int, seconds: float, db: str | None, procs: int = 1) -> dict[str,
             import psycopg
 
             with psycopg.connect(db, autocommit=True) as conn:
-                for table in ("meta", "participants", "answers", "progress", "session_files"):
+                for table in ("meta", "participants", "answers", "progress", "session_files",
+                              "declined", "recruitment"):
                     conn.execute(f"DROP TABLE IF EXISTS {table}")
         server = Server(study, folder / "root", db).start()
         try:
@@ -80,7 +82,12 @@ def measure(n: int, seconds: float, db: str | None, procs: int = 1) -> dict[str,
             cpu = (_cpu_seconds(server.proc.pid) - cpu0) / (time.perf_counter() - t0)
             req = urllib.request.Request(server.url + "/admin/api/progress",
                                          headers={"authorization": f"Bearer {ADMIN}"})
-            sent = json.loads(urllib.request.urlopen(req).read())["frames"]
+            progress = json.loads(urllib.request.urlopen(req).read())
+            sent = progress["frames"]
+            # Committed episodes, and those the server could not show at 90% of their pace.
+            done = [t for row in progress["participants"] for t in row["progress"].values()]
+            committed = sum(t["episodes"] for t in done)
+            slow = sum(len(t.get("below_pace", [])) for t in done)
         finally:
             server.stop()
     frames = sum(st["frames"] for st in stats)
@@ -90,7 +97,7 @@ def measure(n: int, seconds: float, db: str | None, procs: int = 1) -> dict[str,
             "sent_on_time": 1 - sent["late"] / max(sent["frames"], 1),
             "rtt_p50": float(np.percentile(rtt, 50)) if rtt.size else float("nan"),
             "rtt_p99": float(np.percentile(rtt, 99)) if rtt.size else float("nan"),
-            "cpu": cpu}
+            "cpu": cpu, "episodes": committed, "below_pace": slow}
 
 
 def main() -> None:
@@ -120,13 +127,14 @@ def run_levels(args: argparse.Namespace) -> None:
     print(f"store {store}, {os.cpu_count()} cores, {args.seconds:g} s per level, 50 Hz frames, "
           f"{args.client_procs} client process(es)")
     print(f"{'N':>4} {'frames':>7} {'sent on time':>12} {'received on time':>16} {'rtt p50':>8} "
-          f"{'rtt p99':>8} {'server CPU':>10}")
+          f"{'rtt p99':>8} {'server CPU':>10} {'episodes below pace':>20}")
     best = 0
     for n in (int(v) for v in args.n.split(",")):
         r = measure(n, args.seconds, args.db, args.client_procs)
         print(f"{n:>4} {r['frames']:>7} {r['sent_on_time']:>12.1%} {r['on_time']:>16.1%} "
               f"{r['rtt_p50']:>6.1f}ms "
-              f"{r['rtt_p99']:>6.1f}ms {r['cpu']:>9.0%}", flush=True)
+              f"{r['rtt_p99']:>6.1f}ms {r['cpu']:>9.0%} "
+              f"{r['below_pace']:>11} of {r['episodes']:<5}", flush=True)
         if r["on_time"] >= 0.95:
             best = n
     print(f"largest N with >= 95% frames on time: {best}")

@@ -413,7 +413,14 @@ def test_postgresql_refuses_a_stale_writer_and_never_loses_a_committed_episode(
 
     from tests.server.conftest import Server, write_study
 
+    import psycopg
+
     study = write_study(tmp_path, participants=1, episodes=4)
+    # A database of its own (the PostgreSQL server is shared by the session's tests).
+    with psycopg.connect(postgres_url, autocommit=True) as conn:
+        conn.execute("DROP DATABASE IF EXISTS stale_writer")
+        conn.execute("CREATE DATABASE stale_writer")
+    postgres_url = postgres_url.rsplit("/", 1)[0] + "/stale_writer"
     a = server_factory(study=study, db=postgres_url)
     b = Server(study, tmp_path / "host-b", postgres_url).start()
     token = a.tokens()[0]
@@ -480,8 +487,8 @@ def test_a_cpu_hog_beside_the_server_is_recorded_and_flagged_in_session_dashboar
     from tests.server.conftest import Server, write_study
 
     study = write_study(tmp_path, participants=1, episodes=2, speed=4.0)  # 200 frames a second
-    # The server yields to the hog (niceness 15): a spinner per core takes the CPU it needs.
-    server = Server(study, tmp_path / "root", nice=15).start()
+    # The server yields to the hog (niceness 10): a spinner per core takes the CPU it needs.
+    server = Server(study, tmp_path / "root", nice=10).start()
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(os.cpu_count() or 2)]
     try:

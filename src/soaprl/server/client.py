@@ -99,7 +99,9 @@ class SimulatedParticipant:
         import websockets
 
         ws_url = self.base.replace("http://", "ws://") + f"/ws/{self.token}"
-        async with websockets.connect(ws_url, max_size=2**22) as ws:
+        # No keepalive pings of our own: on loopback they add nothing, and a server starved of
+        # CPU (the pace test) would be cut off for a late pong instead of being measured.
+        async with websockets.connect(ws_url, max_size=2**22, ping_interval=None) as ws:
             await self._session(ws, stop_after_frames, leave_at)
 
     async def _send(self, ws: Any, msg: dict[str, Any]) -> None:
