@@ -35,11 +35,13 @@ state and the controller, so mistakes show before anything is recorded.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
 import importlib.util
 import math
+import os
 import re
 import sys
 import types
@@ -73,7 +75,7 @@ DIRECTIONS = ("left", "right", "up", "down")
 #: gymnasium's own "module:EnvName-v0" form (import the module, then make the id) is an id.
 _ENV_ID = re.compile(r":[\w./-]+-v\d+$")
 FEATURE_KEYS = ("dims", "lows", "highs", "counts", "periodic", "width_scale", "normalized", "names",
-                "additive")
+                "additive", "action_counts")
 
 
 # --- "module:attribute" references ---------------------------------------------------------------
@@ -91,11 +93,16 @@ def resolve(ref: Any, key: str, folder: Path | None = None) -> Any:
     module_name, sep, attr = ref.partition(":")
     if not sep or not module_name or not attr:
         raise SoaprlError(f"{key}: expected 'module:attribute', got {ref!r}")
+    cwd = _cwd()
     try:
         module = _import(module_name, folder)
-    except (Exception, SystemExit) as exc:  # whatever the user's module raises while importing
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # whatever the user's module raises while importing
         raise SoaprlError(f"{key}: {ref!r} cannot be imported: {type(exc).__name__}: "
                           f"{_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
     obj: Any = module
     for part in attr.split("."):
         if not hasattr(obj, part):
@@ -265,8 +272,12 @@ def _state_space(obs_space: gym.Space, binding: EnvBinding) -> gym.spaces.Box:
 
 
 def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
-              names: Sequence[str] = ()) -> RBFSpec:
-    """An RBF grid from an `RBFSpec` or a table of `FEATURE_KEYS`."""
+              names: Sequence[str] = (), action_dim: int | None = None) -> RBFSpec:
+    """An RBF grid from an `RBFSpec` or a table of `FEATURE_KEYS`.
+
+    ``action_counts`` (reward features only, ``action_dim`` given) adds Gaussians over each
+    action entry in [-1, 1] after the state dims: the features then read [s, a].
+    """
     if isinstance(value, RBFSpec):
         spec = value
     else:
@@ -313,9 +324,27 @@ def make_grid(value: RBFSpec | Mapping[str, Any], key: str, state_size: int,
             grid_names = [names[d] for d in dims] if names else []
         if not isinstance(grid_names, list | tuple) or (grid_names and len(grid_names) != n):
             raise SoaprlError(f"{key}.names: expected {n} names")
+        action_size = 0
+        if "action_counts" in value:
+            if action_dim is None:
+                raise SoaprlError(f"{key}.action_counts: only reward features can read the action")
+            a_counts = _ints(value["action_counts"], f"{key}.action_counts", action_dim)
+            if any(c < 2 for c in a_counts):
+                raise SoaprlError(f"{key}.action_counts: need at least 2 centers per action entry")
+            action_size = action_dim
+            dims = [*dims, *(state_size + i for i in range(action_dim))]
+            lows, highs = [*lows, *([-1.0] * action_dim)], [*highs, *([1.0] * action_dim)]
+            counts = [*counts, *a_counts]
+            periodic = [*periodic, *([False] * action_dim)]
+            if grid_names:
+                grid_names = [*grid_names, *(f"a{i}" for i in range(action_dim))]
+            total = sum(counts) if additive else math.prod(counts)
+            if total > MAX_FEATURES:
+                raise SoaprlError(f"{key}: {total:,} features with the action's, more than soaprl "
+                                  f"allows ({MAX_FEATURES:,})")
         spec = RBFSpec.grid(dims, lows, highs, counts, state_size, width_scale=float(scale),
                             normalized=normalized, names=[str(x) for x in grid_names],
-                            periodic=periodic, additive=additive)
+                            periodic=periodic, additive=additive, action_size=action_size)
     if spec.state_size != state_size:
         raise SoaprlError(f"{key}: the grid is over a state of {spec.state_size} entries, the "
                           f"task's state has {state_size}")
@@ -348,6 +377,7 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
     extra = dict(kwargs)
     if render_mode is not None:
         extra["render_mode"] = render_mode
+    cwd = _cwd()
     try:
         if isinstance(env, str):
             made = gym.make(env, max_episode_steps=max_steps, **extra)
@@ -367,9 +397,13 @@ def _make_raw(env: str | Callable[..., gym.Env], kwargs: Mapping[str, Any], max_
                           f"{_one_line(exc)}") from None
     except SoaprlError:
         raise
-    except (Exception, SystemExit) as exc:  # the user's factory (or the env's constructor)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # the user's factory (or the env's constructor)
         raise SoaprlError(f"env: making {getattr(env, '__name__', env)!r} raised "
                           f"{type(exc).__name__}: {_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
     if not isinstance(made, gym.Env):
         raise SoaprlError(f"env: {env!r} made a {type(made).__name__}, not a gymnasium.Env")
     return made
@@ -628,7 +662,8 @@ def gym_task(
     if names and len(names) != size:
         raise SoaprlError(f"state_names: expected {size} names, got {len(names)}")
     p_spec = make_grid(policy_features, "policy_features", size, names)
-    r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size, names)
+    r_spec = p_spec if reward_features is None else make_grid(reward_features, "reward_features", size,
+                                                              names, action_dim=n_act)
     reference = _reference(reference_reward, size, folder)
     directions = _keys(keys, n_act)
     outcome_hook = None if outcome is None else outcome_templates(outcome)
@@ -804,12 +839,29 @@ def _call(fn: Callable[..., Any], key: str, *args: Any) -> Any:
     """Call a task file's function; what it raises (``SystemExit`` included: a controller's
     ``sys.exit(0)`` must not end the command with success) becomes a one-line error naming
     ``key``. Ctrl-C still interrupts."""
+    cwd = _cwd()
     try:
         return fn(*args)
-    except SoaprlError:
+    except (SoaprlError, KeyboardInterrupt):
         raise
-    except (Exception, SystemExit) as exc:
+    except BaseException as exc:  # GeneratorExit, a bare BaseException: still the function's error
         raise SoaprlError(f"{key}: raised {type(exc).__name__}: {_one_line(exc)}") from None
+    finally:
+        _keep_cwd(cwd)
+
+
+def _cwd() -> str | None:
+    try:
+        return os.getcwd()
+    except OSError:
+        return None
+
+
+def _keep_cwd(cwd: str | None) -> None:
+    """Undo a task function's ``os.chdir``: the command's relative outputs stay where it said."""
+    if cwd is not None and _cwd() != cwd:
+        with contextlib.suppress(OSError):
+            os.chdir(cwd)
 
 
 def _numbers(value: Any, key: str) -> np.ndarray:
@@ -841,7 +893,10 @@ def _score(fn: Callable[[Episode], Any], key: str, episode: Episode) -> float:
     answer = _call(fn, key, episode)
     if isinstance(answer, bool) or not isinstance(answer, int | float | np.integer | np.floating):
         raise SoaprlError(f"{key}: must return a number, got {type(answer).__name__} {answer!r:.60}")
-    value = float(answer)
+    try:
+        value = float(answer)
+    except OverflowError:  # an int beyond float's range (10**400)
+        value = math.inf if answer > 0 else -math.inf
     if not math.isfinite(value):
         raise SoaprlError(f"{key}: returned {value} for episode {episode.index}; a score must be "
                           "finite to compare episodes")
