@@ -409,11 +409,10 @@ def test_closing_the_tab_at_the_preference_keeps_the_episode_and_the_prompt_come
 
 def test_postgresql_refuses_a_stale_writer_and_never_loses_a_committed_episode(
         server_factory, postgres_url, tmp_path):
+    import psycopg
     import websockets
 
     from tests.server.conftest import Server, write_study
-
-    import psycopg
 
     study = write_study(tmp_path, participants=1, episodes=4)
     # A database of its own (the PostgreSQL server is shared by the session's tests).
