@@ -42,8 +42,12 @@ def main() -> None:
                         help="learned rewards to train under besides the env's (repeatable; "
                         "default: soap, the session's own online SOAP reward; others are learned "
                         "from the session by soaprl.learn_reward)")
+    parser.add_argument("--sigma", type=float, default=None,
+                        help="a fixed PoWER sigma instead of the task's (its floor a tenth), to "
+                        "compare with sigma = auto")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    search = None if args.sigma is None else {"sigma": args.sigma, "sigma_min": args.sigma / 10}
     learners = args.learner or ["soap"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -66,7 +70,8 @@ def main() -> None:
             for name, reward in rewards:
                 t1 = time.time()
                 result = soaprl.train(args.task, reward=reward, init_policy=session, runs=1,
-                                      episodes=args.episodes, eval_every=args.eval_every, seed=seed)
+                                      episodes=args.episodes, eval_every=args.eval_every, seed=seed,
+                                      options=search)
                 run = result.runs[0]
                 evals = [float(v) for v in run.eval_env_returns]
                 row["rl"][name] = {"evals": evals, "taught": evals[0],
@@ -84,7 +89,8 @@ def main() -> None:
                   flush=True)
     green = [r for r in rows if r["green_light"]]
     summary = {
-        "task": args.task, "seeds": args.seeds, "budget": args.budget, "episodes": args.episodes,
+        "task": args.task, "seeds": args.seeds, "sigma": args.sigma or "auto",
+        "budget": args.budget, "episodes": args.episodes,
         "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
         "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),
         "kept": {k: sum(r["rl"][k]["kept"] for r in green) for k in ("env", *learners)},
