@@ -48,3 +48,24 @@ def test_taught_read_back_rewarded_and_handed_to_sac(tmp_path):
                            eval_every=1, options={"learning_starts": 1000})
     # The first evaluation is the taught network itself (float32 in the actor).
     assert trained.runs[0].eval_env_returns[0] == pytest.approx(r.alone.returns[0], rel=1e-3)
+
+
+def test_teach_policy_mlp_on_the_command_line(tmp_path, capsys, monkeypatch):
+    import json
+
+    from soaprl.cli.main import main as cli_main
+
+    monkeypatch.chdir(tmp_path)
+    task = str(_write(tmp_path, BASE))
+    with pytest.raises(SystemExit) as done:
+        cli_main(["teach", task, "--policy", "mlp", "--teacher", "oracle", "--max-episodes", "2",
+                  "--session", "s.db", "--error-magnitude", "0.2", "--json"])
+    assert done.value.code in (0, None)
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    assert read_session(tmp_path / "s.db").config["coach_resolved"]["error_magnitude"] == 0.2
+    for bad in (["--policy", "tree"], ["--policy", "mlp", "--step-rule", "normalized"]):
+        with pytest.raises(SystemExit) as done:
+            cli_main(["teach", task, "--session", "t.db", *bad])
+        err = capsys.readouterr().err.strip()
+        assert done.value.code == 2 and err.startswith("error:") and "\n" not in err
+        assert not (tmp_path / "t.db").exists()
