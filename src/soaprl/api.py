@@ -12,6 +12,7 @@ Everything else in the package is internal: its names may change between minor v
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -416,6 +417,13 @@ class TrainResult:
         return np.array([r.eval_env_returns[-1] for r in self.runs])
 
 
+def _unguarded_note(pid: int) -> Path:
+    """Where a worker that re-ran an unguarded script tells the parent process ``pid``."""
+    import tempfile
+
+    return Path(tempfile.gettempdir()) / f"soaprl-unguarded-script-{pid}"
+
+
 def _rerun_by_a_worker() -> bool:
     """True while a spawned worker imports the parent's script (as ``__mp_main__``)."""
     import multiprocessing
@@ -481,17 +489,23 @@ def train(
     check_int(runs, "runs", high=MAX_RUNS)
     if workers != 1 and _rerun_by_a_worker():
         # A worker process soaprl spawned is re-running the calling script, which has no
-        # ``if __name__ == "__main__":`` guard: stop here, quietly; the parent says why.
+        # ``if __name__ == "__main__":`` guard: stop here, quietly, and leave the parent a note
+        # (its pool sees only a worker that died) so it can say why.
+        _unguarded_note(os.getppid()).touch()
         raise SystemExit(3)
     config = train_config(task, reward=reward, scenario=scenario, episodes=episodes, engine=engine,
                           method=method, init_policy=init_policy, seed=seed, eval_every=eval_every,
                           max_steps=max_steps, options=options)
     from concurrent.futures.process import BrokenProcessPool
 
+    note = _unguarded_note(os.getpid())
     try:
         results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
                                     recompute=recompute)
-    except BrokenProcessPool:
+    except (BrokenProcessPool, SoaprlError):
+        if not note.exists():
+            raise
+        note.unlink(missing_ok=True)
         raise SoaprlError(
             f"soaprl.train(workers={workers}): the worker processes could not start. Workers "
             "are spawned and import the calling script again; put the call under "
