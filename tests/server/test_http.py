@@ -338,14 +338,31 @@ def test_a_bad_public_url_is_one_line_and_exit_2(tmp_path, url):
     assert not (tmp_path / "root").exists()  # refused before anything was made
 
 
-def test_panel_claims_race_for_slots_without_losing_one(tmp_path):
-    store = StudyStore(str(tmp_path / "study.db"), "pilot")
+def _fresh_postgres(url: str) -> str:
+    """A new empty database on the test's PostgreSQL server; its URL."""
+    import secrets
+
+    import psycopg
+
+    name = "recruit_" + secrets.token_hex(4)
+    with psycopg.connect(url, autocommit=True) as conn:
+        conn.execute(f"CREATE DATABASE {name}")
+    return url.rsplit("/", 1)[0] + "/" + name
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_panel_claims_race_for_slots_without_losing_one(tmp_path, backend, request):
+    url = (str(tmp_path / "study.db") if backend == "sqlite"
+           else _fresh_postgres(request.getfixturevalue("postgres_url")))
+    store = StudyStore(url, "pilot")
     for i in range(6):
         store.add_participant(f"token-{i}-" + "x" * 16, "c", ["cartpole"])
     tokens: dict[str, str | None] = {}
+    # Two connections, as two server processes would have.
+    other = StudyStore(url, "pilot")
 
     def claim(i):
-        tokens[f"panel-{i}"] = store.claim_slot(f"panel-{i}")
+        tokens[f"panel-{i}"] = (store, other)[i % 2].claim_slot(f"panel-{i}")
 
     threads = [threading.Thread(target=claim, args=(i,)) for i in range(8)]
     for t in threads:
@@ -355,5 +372,6 @@ def test_panel_claims_race_for_slots_without_losing_one(tmp_path):
     given = [t for t in tokens.values() if t is not None]
     assert len(given) == 6 and len(set(given)) == 6  # six slots, six ids, two turned away
     assert all(store.participant(t) is not None for t in given)
-    assert sorted(store.claim_slot(k) == v for k, v in tokens.items()) == [True] * 8
+    assert sorted(other.claim_slot(k) == v for k, v in tokens.items()) == [True] * 8
     store.close()
+    other.close()
