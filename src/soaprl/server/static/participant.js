@@ -336,14 +336,15 @@
     if (m.kind === "preference") {
       phase = "preference";
       const prev = m.previous_text || m.previous;
-      overlay([text("Episode " + n + " is over" + (said ? ": " + said : ".")),
-               text("Was it better or worse than episode " + (n - 1) + (prev ? " (" + prev + ")" : "") + "?"),
+      overlay([text("Episode " + n + " is over." + (said ? " " + said : "")),
+               ...(prev ? [text("Episode " + (n - 1) + ": " + prev)] : []),
+               text("Was episode " + n + " better or worse than episode " + (n - 1) + "?"),
                button("better", withKey("Better", "better"), () => answer("preference", "better")),
                button("worse", withKey("Worse", "worse"), () => answer("preference", "worse")),
                button("cant_tell", withKey("Can't tell", "cant_tell"), () => answer("preference", "cant_tell"), true)]);
     } else if (m.kind === "green_light") {
       phase = "green_light";
-      overlay([text("Episode " + n + (said ? ": " + said : " is over.")),
+      overlay([text("Episode " + n + " is over." + (said ? " " + said : "")),
                text("Teach the robot another episode, or finish if it is good enough now."),
                button("continue", withKey("Teach another episode", "continue"), () => answer("green_light", "continue")),
                button("finish", withKey("Finish: the robot is good enough", "finish"), () => answer("green_light", "finish"), true)]);
