@@ -134,6 +134,40 @@ def _wait_corrections(driver, timeout=30.0):
     raise AssertionError(f"no correction counted; page: {_body(driver)}")
 
 
+def _hold_and_shoot(driver, key, name):
+    """Hold ``key`` in the episode that just started; with SOAPRL_SCREENSHOTS=1 also save the
+    teaching stage with the key held, paused for the picture (a full-page screenshot takes
+    longer than the pole takes to fall), then resume."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    if not SHOTS:
+        ActionChains(driver).key_down(key).perform()
+        return
+    try:
+        _wait_phase(driver, "step")
+        _keys(driver, Keys.SPACE)
+        _wait_text(driver, "#overlay", "Paused", timeout=5)
+        ActionChains(driver).key_down(key).perform()
+        _keys(driver, Keys.SPACE)
+        _wait_corrections(driver, timeout=5)
+        _keys(driver, Keys.SPACE)
+        _wait_text(driver, "#overlay", "Paused", timeout=5)
+    except AssertionError:
+        return  # the episode ended first (a loaded machine): no picture this time
+    _shot(driver, name)
+    _keys(driver, Keys.SPACE)
+
+
+def _wait_phase(driver, phase, timeout=30.0):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if driver.execute_script("return window.soaprlPage.phase()") == phase:
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"the page never reached {phase}; page: {_body(driver)}")
+
+
 def _pixel(driver, x, y):
     return driver.execute_script(
         "const c = document.getElementById('screen');"
@@ -189,7 +223,8 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
 
     import soaprl
 
-    server = server_factory(participants=2, episodes=3, speed=1.0)
+    # Screenshots at quarter speed: the pole stays up long enough to be photographed.
+    server = server_factory(participants=2, episodes=3, speed=0.25 if SHOTS else 1.0)
     driver = browser()
     driver.get(f"{server.url}/p/{server.tokens()[0]}")
     _wait(driver, "#agree")
@@ -213,8 +248,11 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
         if episode == 1:
             # The connection drops mid-episode: the page reconnects, and the participant
             # continues after the last committed episode (episode 2 again).
+            # Paused at once, so the drop comes before the pole can fall.
             start.click()
-            _wait_text(driver, "#episode-count", "Episode 2")
+            _wait_phase(driver, "step")
+            _keys(driver, Keys.SPACE)
+            _wait_text(driver, "#overlay", "Paused")
             driver.execute_script("window.soaprlPage.drop()")
             _wait_text(driver, "#overlay", "Connection lost")
             assert _wait(driver, "#start-episode").text.startswith("Start episode 2")
@@ -223,10 +261,11 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
         else:
             _wait(driver, "#start-episode").click()
         # Hold right, then left, while the episode runs (real keydown/keyup events).
-        ActionChains(driver).key_down(Keys.ARROW_RIGHT).perform()
-        _wait_corrections(driver)
         if episode == 2:
-            _shot(driver, "teaching")
+            _hold_and_shoot(driver, Keys.ARROW_RIGHT, "teaching")
+        else:
+            ActionChains(driver).key_down(Keys.ARROW_RIGHT).perform()
+        _wait_corrections(driver)
         keys = ActionChains(driver)
         keys.pause(0.25).key_up(Keys.ARROW_RIGHT).pause(0.1)
         keys.key_down(Keys.ARROW_LEFT).perform()
@@ -300,7 +339,7 @@ def test_the_stages_fit_a_phone_and_a_declined_consent_ends_the_study(server_fac
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.keys import Keys
 
-    server = server_factory(participants=2, episodes=2, speed=1.0)
+    server = server_factory(participants=2, episodes=2, speed=0.25 if SHOTS else 1.0)
     a, b = server.tokens()
     driver = browser(PHONE)
     driver.get(f"{server.url}/p/{a}")
@@ -329,10 +368,11 @@ def test_the_stages_fit_a_phone_and_a_declined_consent_ends_the_study(server_fac
             assert _no_horizontal_scroll(driver)
             _shot(driver, "ready")
         _wait(driver, "#start-episode").click()
-        ActionChains(driver).key_down(Keys.ARROW_LEFT).perform()
-        _wait_corrections(driver)
         if episode == 1:
-            _shot(driver, "teaching")
+            _hold_and_shoot(driver, Keys.ARROW_LEFT, "teaching")
+        else:
+            ActionChains(driver).key_down(Keys.ARROW_LEFT).perform()
+        _wait_corrections(driver)
         ActionChains(driver).pause(0.2).key_up(Keys.ARROW_LEFT).perform()
         if episode == 0:
             _wait(driver, "#continue")
@@ -435,3 +475,52 @@ def test_a_hostile_study_file_runs_nothing_and_shows_its_texts_literally(server_
     # The answers come back as data: the formula behind a leading quote.
     got = {r["item"]: r["answer"] for r in _answers(server)}
     assert got == {PAYLOAD: "1", PAYLOAD + " 2": "'" + formula}
+
+
+def test_two_tabs_one_live_the_other_shows_the_takeover_message(server_factory, browser):
+    server = server_factory(participants=1, episodes=2, speed=1.0)
+    token = server.tokens()[0]
+    SimulatedParticipant(server.url, token).consent()
+    driver = browser()
+    link = f"{server.url}/p/{token}"
+    driver.get(link)
+    _wait(driver, "#begin").click()
+    _wait(driver, "#start-episode")
+    first = driver.current_window_handle
+    driver.switch_to.new_window("tab")  # a second real tab of the same participant
+    second = driver.current_window_handle
+    driver.get(link)
+    _wait(driver, "#begin").click()
+    _wait(driver, "#start-episode")
+    driver.switch_to.window(first)
+    message = _wait(driver, "#takeover-h")
+    assert message.text == "This study is open in another tab or window."
+    _shot(driver, "takeover")
+    _shot(driver, "takeover", width=PHONE[0])
+    # No automatic reconnect: the first tab stays out, the second keeps its live connection.
+    deadline = time.time() + 3
+    while time.time() < deadline:
+        assert driver.find_element("id", "stage-takeover").is_displayed()
+        time.sleep(0.1)
+    driver.switch_to.window(second)
+    assert driver.find_element("id", "start-episode").is_displayed()
+    assert not driver.find_element("id", "stage-takeover").is_displayed()
+    # The first tab takes it back and teaches to the questionnaire; the second is told.
+    driver.switch_to.window(first)
+    _wait(driver, "#take-back").click()
+    for episode in range(2):
+        _wait(driver, "#start-episode").click()
+        if episode == 0:
+            _wait(driver, "#continue", timeout=60).click()
+        else:
+            _wait(driver, "#better", timeout=60).click()
+    _wait(driver, "#q-0")
+    driver.switch_to.window(second)
+    _wait(driver, "#takeover-h")
+    session = sorted((server.root / "sessions").glob("*.db"))[0]
+    verify_session(session)
+    assert len(read_session(session).episodes) == 2
+    # No lock is left: another connection of the participant is served at once.
+    p = SimulatedParticipant(server.url, token)
+    asyncio.run(p.teach())
+    assert not p.stats.errors

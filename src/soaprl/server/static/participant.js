@@ -570,7 +570,7 @@
   }
 
   // For tests and debugging: drop the live connection as a network failure would.
-  window.soaprlPage = {drop: () => { if (ws) ws.close(); }};
+  window.soaprlPage = {drop: () => { if (ws) ws.close(); }, phase: () => phase};
 
   load();
 })();
