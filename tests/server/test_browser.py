@@ -320,6 +320,16 @@ def test_a_participant_teaches_and_answers_by_keyboard_in_headless_chromium(serv
     _wait_text(driver, "#table tbody", "finished")
     assert driver.current_url.endswith("/admin")  # the token left the address bar
     assert _no_horizontal_scroll(driver)
+    # The table says what the progress API says: stage, and the below-pace episodes (1-based).
+    rows = json.loads(urllib.request.urlopen(urllib.request.Request(
+        server.url + "/admin/api/progress", headers=_auth())).read())["participants"]
+    want = [(", ".join(str(i + 1) for i in r["progress"].get(t, {}).get("below_pace", [])),
+             "finished" if r["finished"] else "") for r in rows for t in r["tasks"]]
+    shown = driver.execute_script(
+        "return [...document.querySelectorAll('#table tbody tr')]"
+        ".map((r) => [r.cells[9].textContent, r.cells[10].textContent]);")
+    assert [(pace.removeprefix("episodes "), stage) for pace, stage in shown] == want
+    assert want[0][1] == "finished" and want[1][1] == ""
     _shot(driver, "dashboard")
     _shot(driver, "dashboard", width=PHONE[0])
     session = sorted((server.root / "sessions").glob("*.db"))[0]
