@@ -534,3 +534,55 @@ def test_two_tabs_one_live_the_other_shows_the_takeover_message(server_factory, 
     p = SimulatedParticipant(server.url, token)
     asyncio.run(p.teach())
     assert not p.stats.errors
+
+
+def _answer_prompts(driver):
+    """Answer the prompts after an episode's steps: worse, then teach another (if asked)."""
+    found = _wait(driver, "#worse, #continue", timeout=60)
+    if found.get_attribute("id") == "worse":
+        found.click()
+        found = _wait(driver, "#continue, #q-0", timeout=60)  # the budget's last: no green light
+    if found.get_attribute("id") == "continue":
+        found.click()
+
+
+def test_the_page_shows_the_pace_notice_while_a_cpu_hog_slows_the_server(tmp_path, browser):
+    import subprocess
+    import sys
+
+    from tests.server.conftest import Server, write_study
+
+    study = write_study(tmp_path, participants=1, episodes=3, speed=4.0)  # 200 frames a second
+    server = Server(study, tmp_path / "root", nice=10).start()  # the hog takes its cores
+    hogs = []
+    try:
+        token = server.tokens()[0]
+        SimulatedParticipant(server.url, token).consent()
+        driver = browser()
+        driver.get(f"{server.url}/p/{token}")
+        _wait(driver, "#begin").click()
+        # Count every time the notice is shown (an episode may end before a poll sees it).
+        driver.execute_script(
+            "window.__paceShown = 0; const n = document.getElementById('pace-notice');"
+            "new MutationObserver(() => { if (!n.hidden) window.__paceShown += 1; })"
+            ".observe(n, {attributes: true});")
+        hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                for _ in range(os.cpu_count() or 2)]
+        for _episode in range(3):
+            _wait(driver, "#start-episode", timeout=60).click()
+            _answer_prompts(driver)
+            if driver.execute_script("return window.__paceShown") > 0:
+                break
+        for hog in hogs:
+            hog.kill()
+        assert driver.execute_script("return window.__paceShown") > 0
+        # Hidden again once the server caught up (it says so at the latest when the steps end).
+        assert not driver.find_element("id", "pace-notice").is_displayed()
+        rows = json.loads(urllib.request.urlopen(urllib.request.Request(
+            server.url + "/admin/api/progress", headers=_auth())).read())["participants"]
+        assert rows[0]["progress"]["cartpole"]["below_pace"]
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+        server.stop()
