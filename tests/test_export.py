@@ -104,8 +104,9 @@ def test_cli_export_and_its_bad_input(cli, taught, tmp_path, capsys):
     bad = tmp_path / "bad"
     unfinished = tmp_path / "unfinished.db"
     unfinished.write_bytes(src.read_bytes())
-    with sqlite3.connect(unfinished) as conn:
-        conn.execute("UPDATE episodes SET green_light = 0")
+    with sqlite3.connect(unfinished) as conn:  # the last green light not given (schema 3)
+        conn.execute("DELETE FROM answers WHERE kind = 'green_light' AND "
+                     "episode = (SELECT MAX(episode) FROM answers)")
     corrupt = tmp_path / "corrupt.db"
     corrupt.write_bytes(src.read_bytes()[:100])  # an SQLite header and nothing else
     garbage = tmp_path / "garbage.db"

@@ -133,7 +133,7 @@ def _scheme(path: Path | str) -> str:
 
 def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...] | list = (),
                  force: bool = False, exist_ok: bool = False, longest: str | None = None,
-                 force_hint: str = "--force", kind: str | None = None) -> None:
+                 force_hint: str = "--force") -> None:
     """The one check of every output a command writes, before any work starts.
 
     Refuses, in one line: a symbolic link at ``path`` (dangling or not: soaprl never writes
@@ -141,11 +141,8 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
     replaced), the file of one of the command's own ``inputs`` (the same inode, whatever its
     name: even ``force`` does not make an input its own output), an existing file unless
     ``force`` (or ``exist_ok``, for a file the command continues, like a results store), and
-    everything `check_new_file` refuses.
-
-    ``kind`` (a store the command continues, e.g. ``soaprl-study``): an existing file must be
-    an SQLite file of that kind; a session, a results file, another program's SQLite or any
-    other file is refused, naming what it is.
+    everything `check_new_file` refuses. (A store the command continues is then checked for
+    its kind by `soaprl.store.sqlite.refuse_other_kind`.)
     """
     path = Path(path)
     if looks_like_url(path):
@@ -169,15 +166,6 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
                               "to another file (an input is never overwritten, not even with "
                               f"{force_hint})")
     check_new_file(path, what, longest=longest, overwrite=force or exist_ok, force_hint=force_hint)
-    if kind is not None and st is not None and stat.S_ISREG(st.st_mode) and st.st_size:
-        from soaprl.store.sqlite import KINDS, sqlite_kind
-
-        found = sqlite_kind(path)
-        if found != kind:
-            it = ("not an SQLite file" if found is None else KINDS.get(found, "another program's "
-                                                                             "SQLite file"))
-            raise SoaprlError(f"{path}: is {it}, not {KINDS.get(kind, kind)}; give the {what} "
-                              "its own file")
 
 
 def check_output_folder(folder: Path, what: str) -> None:
@@ -231,3 +219,53 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+#: The file that marks a folder as reproduce's own (the only kind it writes into when not empty).
+FOLDER_MARKER = ".soaprl-reproduce"
+#: The list of image files reproduce wrote in its folder.
+MANIFEST = ".soaprl-figures.json"
+
+
+def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = (), *,
+                 markers: tuple[str, ...] = (FOLDER_MARKER, MANIFEST),
+                 replaced: str = "its report.md, summary.json and figures would be replaced",
+                 option: str = "--out") -> None:
+    """Refuse, before any job, a folder ``command`` may not write into.
+
+    Allowed: a new or empty folder, or one an earlier run marked (holding one of
+    ``markers``: reproduce's, or ``serve``'s study folder). Refused: a link or special file as
+    the folder, a non-empty folder of someone else's (what ``replaced`` says would be
+    overwritten), any symbolic link or special file inside (a write would go through it), and
+    a folder holding one of the command's inputs (its configs). Nothing is written here:
+    `mark_folder` marks it once the work starts.
+    """
+    out = Path(out)
+    check_output_folder(out, f"{option} (the {command} folder)")
+    if out.is_dir():
+        entries = list(out.iterdir())
+        ours = any((out / m).is_file() and not (out / m).is_symlink() for m in markers)
+        if entries and not ours:
+            raise SoaprlError(f"{out}: is not empty and was not made by soaprl {command}; choose "
+                              f"another {option} ({replaced})")
+        for entry in entries:
+            mode = entry.lstat().st_mode
+            if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+                kind = "a symbolic link" if stat.S_ISLNK(mode) else "a device or special file"
+                raise SoaprlError(f"{entry}: is {kind} inside the {command} folder; soaprl {command} "
+                                  f"never writes through one: remove it or choose another {option}")
+        for source in inputs:
+            if any(same_file(source, entry) for entry in entries):
+                raise SoaprlError(f"{source}: is an input of this command inside its output "
+                                  f"folder; choose another {option}")
+
+
+def mark_folder(out: Path, command: str, marker: str = FOLDER_MARKER) -> None:
+    """Create ``out`` and mark it as ``command``'s own (before its first file is written)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / marker).write_text(f"made by soaprl {command}; it may replace the files "
+                                         "it wrote here\n")
+    except OSError as exc:
+        raise SoaprlError(f"cannot write into {out}: {exc.strerror}") from None

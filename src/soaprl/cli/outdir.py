@@ -4,7 +4,7 @@ Reproduce writes report.md, summary.json, figures and its results store into its
 It does so only into a folder it made (marked by `FOLDER_MARKER`, or the figures
 manifest of earlier versions) or an empty one, and never where an entry is a symbolic link:
 a user's own report.md there is not overwritten, nor a file outside written through a link
-(`claim_folder`).
+(`soaprl.paths.claim_folder`).
 
 ``reproduce --figure 2`` into a folder of an earlier full run rewrites report.md with one
 figure; the other figures' images would stay beside it and look current. A manifest
@@ -22,11 +22,8 @@ from pathlib import Path
 
 from soaprl.errors import SoaprlError
 from soaprl.limits import load_json
+from soaprl.paths import MANIFEST
 
-#: The list of image files reproduce wrote in its folder.
-MANIFEST = ".soaprl-figures.json"
-#: The file that marks a folder as reproduce's own (the only kind it writes into when not empty).
-FOLDER_MARKER = ".soaprl-reproduce"
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
 _LINK = re.compile(r"\]\(([^)\s]+)\)")
 
@@ -75,54 +72,3 @@ def prune_stale_figures(out: Path, report_name: str = "report.md") -> list[str]:
     except OSError:
         tmp.unlink(missing_ok=True)
     return removed
-
-
-def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = (), *,
-                 markers: tuple[str, ...] = (FOLDER_MARKER, MANIFEST),
-                 replaced: str = "its report.md, summary.json and figures would be replaced",
-                 option: str = "--out") -> None:
-    """Refuse, before any job, a folder ``command`` may not write into.
-
-    Allowed: a new or empty folder, or one an earlier run marked (holding one of
-    ``markers``: reproduce's, or ``serve``'s study folder). Refused: a link or special file as
-    the folder, a non-empty folder of someone else's (what ``replaced`` says would be
-    overwritten), any symbolic link or special file inside (a write would go through it), and
-    a folder holding one of the command's inputs (its configs). Nothing is written here:
-    `mark_folder` marks it once the work starts.
-    """
-    import stat
-
-    from soaprl.errors import SoaprlError
-    from soaprl.paths import check_output_folder, same_file
-
-    out = Path(out)
-    check_output_folder(out, f"{option} (the {command} folder)")
-    if out.is_dir():
-        entries = list(out.iterdir())
-        ours = any((out / m).is_file() and not (out / m).is_symlink() for m in markers)
-        if entries and not ours:
-            raise SoaprlError(f"{out}: is not empty and was not made by soaprl {command}; choose "
-                              f"another {option} ({replaced})")
-        for entry in entries:
-            mode = entry.lstat().st_mode
-            if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-                kind = "a symbolic link" if stat.S_ISLNK(mode) else "a device or special file"
-                raise SoaprlError(f"{entry}: is {kind} inside the {command} folder; soaprl {command} "
-                                  f"never writes through one: remove it or choose another {option}")
-        for source in inputs:
-            if any(same_file(source, entry) for entry in entries):
-                raise SoaprlError(f"{source}: is an input of this command inside its output "
-                                  f"folder; choose another {option}")
-
-
-def mark_folder(out: Path, command: str, marker: str = FOLDER_MARKER) -> None:
-    """Create ``out`` and mark it as ``command``'s own (before its first file is written)."""
-    from soaprl.errors import SoaprlError
-
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / marker).write_text(f"made by soaprl {command}; it may replace the files "
-                                         "it wrote here\n")
-    except OSError as exc:
-        raise SoaprlError(f"cannot write into {out}: {exc.strerror}") from None

@@ -104,7 +104,7 @@ def reproduce_sweep(configs: list[Any], out: Path, backend: str, address: str | 
 
     executor = make_executor(backend, workers=workers, address=address)
     if mark is not None:
-        from soaprl.cli.outdir import mark_folder
+        from soaprl.paths import mark_folder
 
         try:
             mark_folder(out, mark)
@@ -148,8 +148,9 @@ def reproduce(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Re-run a task's study with simulated teachers; figures, report.md and numbers."""
-    from soaprl.cli.outdir import claim_folder, prune_stale_figures
+    from soaprl.cli.outdir import prune_stale_figures
     from soaprl.cli.progress import ConsoleProgress
+    from soaprl.paths import claim_folder
     from soaprl.task import get_task
 
     if workers is not None and workers < 1:

@@ -68,8 +68,7 @@ def export(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary on stdout."),
 ) -> None:
     """Write every session of STUDY (ordinary soaprl session files) and its answers as CSV."""
-    from soaprl.cli.outdir import claim_folder
-    from soaprl.paths import check_output_folder
+    from soaprl.paths import check_output_folder, claim_folder
     from soaprl.server.app import ServerState, study_sessions
     from soaprl.server.run import STUDY_MARKER
     from soaprl.server.store import StudyStore

@@ -17,7 +17,7 @@ def open_state(study_file: str | Path, db: str | None, root: str | Path | None,
     ``db``: a PostgreSQL URL, or None for ``<root>/study.db``; ``root`` (default
     ``runs/studies/<study>``) holds the sessions being taught and ``links.txt``.
     """
-    from soaprl.cli.outdir import mark_folder
+    from soaprl.paths import mark_folder
     from soaprl.server.app import ServerState, ensure_participants
 
     study: Study = load_study(study_file)
@@ -62,8 +62,7 @@ def claim_study_folder(folder: Path, command: str) -> None:
     """Refuse, writing nothing, a ``--root`` that is not a study's own folder (or new or empty),
     and a ``links.txt``, ``study.db`` or ``sessions/`` in it that is not what it should be
     (a link, a device, a directory, another kind of file)."""
-    from soaprl.cli.outdir import claim_folder
-    from soaprl.paths import check_output, check_output_folder
+    from soaprl.paths import check_output, check_output_folder, claim_folder
     from soaprl.server.store import check_store_file
     from soaprl.store.sqlite import is_sqlite
 

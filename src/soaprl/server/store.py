@@ -116,8 +116,11 @@ def check_store_file(url: str, *, create: bool = True) -> None:
     if scheme:
         raise SoaprlError(f"--db {mask_url(url)}: unknown URL scheme {scheme.group(1)!r}; give a "
                           "postgresql:// URL or a file name")
+    from soaprl.store.sqlite import refuse_other_kind
+
     path = Path(url)
-    check_output(path, "study store", exist_ok=True, kind=STORE_KIND)
+    check_output(path, "study store", exist_ok=True)
+    refuse_other_kind(path, STORE_KIND, "study store")
     if not create and not path.exists():
         raise SoaprlError(f"{path}: no such study store")
 

@@ -83,6 +83,20 @@ def sqlite_kind(path: Path) -> str | None:
     return value if isinstance(value, str) else ""
 
 
+def refuse_other_kind(path: Path, kind: str, what: str) -> None:
+    """Refuse an existing, non-empty file at ``path`` that is not an SQLite file of ``kind``
+    (a session, a results file, another program's SQLite, any other file), naming what it is.
+    Run after `soaprl.paths.check_output`, for a store a command continues."""
+    from soaprl.errors import SoaprlError
+
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    found = sqlite_kind(path)
+    if found != kind:
+        it = "not an SQLite file" if found is None else KINDS.get(found, "another program's SQLite file")
+        raise SoaprlError(f"{path}: is {it}, not {KINDS.get(kind, kind)}; give the {what} its own file")
+
+
 def _is_busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc).lower()
     return "locked" in text or "busy" in text
