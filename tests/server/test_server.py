@@ -555,3 +555,23 @@ def test_a_key_flood_while_paused_is_bounded_in_what_is_stored(server_factory):
     assert episode is not None and episode.index == 0
     assert 0 < len(episode.extra["keys"]) <= 8  # of 30,000: at most MAX_KEYS_PER_FRAME on one frame
     assert file.stat().st_size < 200_000
+
+
+def test_a_server_error_reaches_the_page_without_a_path_and_the_log_has_it(server_factory):
+    from soaprl.server.store import participant_id, token_hash
+
+    server = server_factory(participants=1, episodes=2)
+    token = server.tokens()[0]
+    SimulatedParticipant(server.url, token).consent()
+    broken = server.root / "sessions" / f"{participant_id(token_hash(token))}-cartpole.db"
+    broken.parent.mkdir(parents=True, exist_ok=True)
+    broken.write_bytes(b"not a session at all" * 10)
+
+    async def first(ws):
+        return json.loads(await asyncio.wait_for(ws.recv(), 30))
+
+    msg = asyncio.run(_raw(server.url, token, first))
+    assert msg["type"] == "error" and msg["fatal"] is True
+    assert str(server.root) not in msg["message"] and "sessions" not in msg["message"]
+    assert "reload the page" in msg["message"].lower()
+    assert str(broken) in server.log_text()  # the researcher sees what went wrong

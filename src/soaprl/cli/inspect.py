@@ -44,6 +44,8 @@ def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str
         "preferences": [e.preference for e in eps],
         "corrections": [e.n_corrections for e in eps],
         "finished": bool(eps) and eps[-1].green_light,
+        # An episode committed when its steps ended whose questions were left open (schema 3).
+        "pending": None if s.pending is None else s.pending.index,
         "content_hash": s.content_hash,
     }
     lines = [
@@ -54,6 +56,10 @@ def session_summary(path: Path, task_file: str | None = None) -> tuple[dict, str
         "  ep  steps  corrections  preference",
     ]
     lines += [f"  {e.index:2d}  {e.length:5d}  {e.n_corrections:11d}  {e.preference:+d}" for e in eps]
+    if s.pending is not None:
+        e = s.pending
+        lines.append(f"  {e.index:2d}  {e.length:5d}  {e.n_corrections:11d}  awaiting its answers "
+                     "(--resume asks them)")
     return summary, "\n".join(lines)
 
 
