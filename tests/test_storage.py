@@ -143,3 +143,50 @@ def test_schema_1_files_without_checksums_are_still_read(tmp_path):
     conn.close()
     with pytest.raises(SoaprlError, match="episode 0"):
         read_session(path)
+
+
+def test_schema_2_sessions_read_and_continue_as_before(tmp_path, monkeypatch):
+    """A schema 2 file (answers in the episode rows) reads with the same preferences and weights
+    as the schema 3 file of the same run, and a resumed one is continued in its own format."""
+    import sqlite3
+
+    import soaprl.store.sessions as sessions
+    from soaprl.store.sessions import verify_session
+    from soaprl.teaching import TeachConfig, TeachingSession, teach
+
+    config = TeachConfig(task="cartpole", teacher="noisy", seed=5, max_episodes=3)
+    new = teach(config, tmp_path / "v3.db").session
+
+    def by_hand(session, episodes):
+        teacher = session.simulated_teacher()
+        for _ in range(episodes):
+            obs = session.begin_episode()
+            teacher.start_episode(session.run.index, obs)
+            while not session.step(teacher.correction(session.run.state, session.run.action)):
+                pass
+            ep = session.record_steps()
+            pref = 0 if session.previous is None else teacher.preference(ep, session.previous)
+            judged = session.end_episode(pref)
+            session.commit(teacher.green_light([*session.episodes, judged]))
+
+    with monkeypatch.context() as m:  # what an earlier soaprl wrote
+        m.setattr(sessions, "SESSION_SCHEMA_VERSION", 2)
+        m.setattr(sessions, "_SCHEMA", sessions._SCHEMA_V2)
+        first = TeachingSession(config, tmp_path / "v2.db", simulated=True)
+        by_hand(first, 2)
+        first.close()
+    old = read_session(tmp_path / "v2.db")
+    assert old.config["schema_version"] == 2 and len(old.episodes) == 2
+    resumed = TeachingSession(config, tmp_path / "v2.db", simulated=True, resume=True)
+    assert not resumed.writer.records_answers
+    by_hand(resumed, 1)
+    resumed.close()
+    old = read_session(tmp_path / "v2.db")
+    with sqlite3.connect(tmp_path / "v2.db") as conn:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    conn.close()
+    assert old.config["schema_version"] == 2 and "answers" not in tables
+    assert [e.preference for e in old.episodes] == [e.preference for e in new.episodes]
+    assert [e.green_light for e in old.episodes] == [e.green_light for e in new.episodes]
+    np.testing.assert_array_equal(np.array(old.weights[:2]), np.array(new.weights[:2]))
+    verify_session(tmp_path / "v2.db")

@@ -221,7 +221,7 @@ class SessionWriter:
                 raise
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
             raise SoaprlError(f"cannot create session file {path}: {reason}") from None
-        writer = cls(path, conn, 0, lock=lock)
+        writer = cls(path, conn, 0, schema=SESSION_SCHEMA_VERSION, lock=lock)
         writer._created = True
         return writer
 
