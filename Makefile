@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[dev,ray,sb3,minari,docs,server]"
+	$(PY) -m pip install -q -e ".[dev,ray,sb3,minari,docs,server,neural,mujoco]"
 	touch $(STAMP)
 
 demo: setup
