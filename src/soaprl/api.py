@@ -12,6 +12,7 @@ Everything else in the package is internal: its names may change between minor v
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -93,6 +94,8 @@ def teach(
     step_rule: str | None = None,
     error_magnitude: float | None = None,
     coach_beta: float | None = None,
+    policy: str = "linear",
+    neural: Mapping[str, Any] | None = None,
     soap_alpha: float = 1.0,
     on_episode: EpisodeCallback | None = None,
     speed: float = 0.5,
@@ -126,6 +129,11 @@ def teach(
             the features); None: the task's (a task file's default is ``normalized``).
         error_magnitude: COACH's e (None: the task's).
         coach_beta: The learning rate of COACH's human-feedback model (None: the task's).
+        policy: ``linear`` (COACH on the task's features) or ``mlp``: a neural policy over the
+            raw state taught by D-COACH (`soaprl.neural`; needs torch).
+        neural: ``mlp`` only: ``hidden``, ``activation`` and D-COACH's settings
+            (``error_magnitude``, ``learning_rate``, ``buffer_size``, ``batch_size``,
+            ``replay_every``).
         soap_alpha: SOAP's step size alpha (eq. 5).
         on_episode: Called with each finished episode and the SOAP weights after it.
         speed: Playback speed of the keyboard teacher's window (1 = real time).
@@ -135,7 +143,8 @@ def teach(
 
     Returns:
         The [`TeachResult`][soaprl.teaching.TeachResult]: the session as recorded, the SOAP reward,
-        the taught policy and whether the teacher was satisfied.
+        the taught policy, whether the teacher was satisfied, the final policy's rollouts
+        without the teacher (``alone``) and any ``warnings``.
     """
     from soaprl.teaching import teach as run_teach
 
@@ -154,9 +163,14 @@ def teach(
         spec.make_env(**{**spec.default_env_options, **options})
     except TypeError as exc:
         raise SoaprlError(f"bad env option for {spec.name}: {exc}") from None
+    if policy not in ("linear", "mlp"):
+        raise SoaprlError(f"policy: expected linear or mlp, got {policy!r}")
+    if neural and policy != "mlp":
+        raise SoaprlError("neural: settings of the mlp policy; give policy='mlp'")
     config = TeachConfig(task=ref, teacher=preset, seed=seed, env_options=options,
                          max_episodes=100 if max_episodes is None else max_episodes,
-                         soap_alpha=soap_alpha, coach=coach, criterion=criterion)
+                         soap_alpha=soap_alpha, coach=coach, criterion=criterion,
+                         policy=policy, neural=dict(neural or {}))
     reward0 = _reward(init_reward, spec) if init_reward is not None else None
     # A session, not a bare policy: teaching continues its human-feedback model too.
     session0 = _as_session(init_policy) if init_policy is not None else None
@@ -354,16 +368,37 @@ def train_config(
     if reward is not None and not (isinstance(reward, str) and reward == "baseline"):
         loaded = _reward(reward, spec)
         body, name = loaded.to_dict(), loaded.method
-    theta = None
+    theta, actor = None, None
     if init_policy is not None:
         if not chosen.reuse:
             raise SoaprlError(f"--init-policy cannot start scenario {chosen.name!r}: "
                               "the taught policy does not fit its action space")
-        theta = tuple(float(v) for v in policy_weights(init_policy, spec))
+        actor = neural_actor(init_policy, spec)
+        if actor is None:
+            theta = tuple(float(v) for v in policy_weights(init_policy, spec))
+        elif engine == "linear":
+            raise SoaprlError("--init-policy: the session taught a neural policy (D-COACH); it "
+                              "starts the sb3 engines: --engine sb3-sac or sb3-ppo")
     return TrainConfig(task=ref, scenario=chosen.name, reward=body, reward_name=name,
                        init_theta=theta, method=method, search=dict(options or {}),
                        episodes=episodes, eval_every=eval_every, max_steps=max_steps, seed=seed,
-                       engine=engine)
+                       engine=engine, init_actor=actor)
+
+
+def neural_actor(source: PolicyLike, task: Task) -> dict[str, Any] | None:
+    """``{"arch", "theta"}`` of a session that taught a neural policy (D-COACH), else None."""
+    if isinstance(source, str | Path) and Path(source).suffix != ".json" and Path(source).is_file():
+        source = read_session(source, with_steps=False)
+    if isinstance(source, TeachResult):
+        source = source.session
+    if not isinstance(source, Session) or "policy_arch" not in source.config:
+        return None
+    task.check_identity({"task": source.task, "task_hash": source.config.get("task_hash")},
+                        "--init-policy")
+    if source.policy_theta is None:
+        raise SoaprlError("--init-policy: the session has no finished episode, so no taught policy")
+    return {"arch": dict(source.config["policy_arch"]),
+            "theta": [float(v) for v in np.asarray(source.policy_theta).reshape(-1)]}
 
 
 @dataclass(frozen=True)
@@ -380,6 +415,22 @@ class TrainResult:
     def final_env_returns(self) -> np.ndarray:
         """Each run's final evaluation: the env's return of the policy without exploration."""
         return np.array([r.eval_env_returns[-1] for r in self.runs])
+
+
+def _unguarded_note(pid: int) -> Path:
+    """Where a worker that re-ran an unguarded script tells the parent process ``pid``."""
+    import tempfile
+
+    return Path(tempfile.gettempdir()) / f"soaprl-unguarded-script-{pid}"
+
+
+def _rerun_by_a_worker() -> bool:
+    """True while a spawned worker imports the parent's script (as ``__mp_main__``)."""
+    import multiprocessing
+
+    # multiprocessing marks a spawned child as inheriting until the parent's main is imported
+    # (the flag its own "bootstrapping phase" check reads).
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
 
 
 def train(
@@ -420,7 +471,9 @@ def train(
         seed: Root seed.
         eval_every: Evaluate the policy every this many episodes.
         max_steps: Step cap of an episode (None: the task's).
-        options: Overrides of the engine's settings (search settings, or SB3 keyword arguments).
+        options: Overrides of the engine's settings (search settings, or SB3 keyword arguments);
+            ``{"sigma": "auto", "sigma_min": "auto"}`` scales PoWER's/CEM's exploration to the
+            policy's features (a task file's default; docs/rl.md).
         workers: Processes (None: one per core). A task registered in Python exists only in
             this process: keep 1 for such a task, or give it as a task file.
         out: A results store (SQLite): finished runs are read back, new ones stored.
@@ -434,10 +487,28 @@ def train(
     from soaprl.limits import MAX_RUNS, check_int
 
     check_int(runs, "runs", high=MAX_RUNS)
+    if workers != 1 and _rerun_by_a_worker():
+        # A worker process soaprl spawned is re-running the calling script, which has no
+        # ``if __name__ == "__main__":`` guard: stop here, quietly, and leave the parent a note
+        # (its pool sees only a worker that died) so it can say why.
+        _unguarded_note(os.getppid()).touch()
+        raise SystemExit(3)
     config = train_config(task, reward=reward, scenario=scenario, episodes=episodes, engine=engine,
                           method=method, init_policy=init_policy, seed=seed, eval_every=eval_every,
                           max_steps=max_steps, options=options)
-    results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
-                                recompute=recompute)
+    from concurrent.futures.process import BrokenProcessPool
+
+    note = _unguarded_note(os.getpid())
+    try:
+        results, stats = train_runs(config, runs, workers=workers, out=out, progress=progress,
+                                    recompute=recompute)
+    except (BrokenProcessPool, SoaprlError):
+        if not note.exists():
+            raise
+        note.unlink(missing_ok=True)
+        raise SoaprlError(
+            f"soaprl.train(workers={workers}): the worker processes could not start. Workers "
+            "are spawned and import the calling script again; put the call under "
+            "'if __name__ == \"__main__\":' (or use workers=1)") from None
     return TrainResult(config=config, runs=tuple(results), skipped=int(stats.get("skipped", 0)))
 

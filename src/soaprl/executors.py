@@ -11,6 +11,8 @@ import os
 import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.context import SpawnContext, SpawnProcess
 from typing import Any, Protocol
 
 from soaprl.errors import SoaprlError
@@ -101,6 +103,40 @@ def _watch_parent(parent: int, every_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="soaprl-parent-watch", daemon=True).start()
 
 
+class _QuietStart(SpawnProcess):
+    """A spawned worker that starts with Ctrl-C ignored.
+
+    `_worker_init` ignores it too, but only once the new interpreter has imported its way
+    there; a Ctrl-C that reached the process group before (a loaded machine takes seconds)
+    printed a worker's KeyboardInterrupt traceback beside the one ``interrupted:`` line. An
+    ignored signal stays ignored across exec, so the parent ignores it for the instant it
+    starts each worker. (A module-level class: spawn pickles the process object.)
+    """
+
+    @staticmethod
+    def _Popen(process_obj: Any) -> Any:  # noqa: N802 (multiprocessing's name)
+        import signal
+
+        try:
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: the initializer's ignore must do
+            return SpawnProcess._Popen(process_obj)
+        try:
+            return SpawnProcess._Popen(process_obj)
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+
+class _SpawnContext(SpawnContext):
+    """The spawn start method, with `_QuietStart` workers."""
+
+    Process = _QuietStart
+
+
+def _spawn_context() -> SpawnContext:
+    return _SpawnContext()
+
+
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """End the workers now (an interruption): waiting for running jobs could take minutes."""
     processes = getattr(pool, "_processes", None) or {}
@@ -110,6 +146,17 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
         except (OSError, AttributeError):
             pass
     pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_died(index: int, payloads: Sequence[Any], finished: int) -> SoaprlError:
+    """One line for a pool whose worker process died (killed, ``os._exit``, out of memory)."""
+    payload = payloads[index]
+    inner = payload.get("payload", payload) if isinstance(payload, dict) else None
+    kind = f" ({inner['kind']})" if isinstance(inner, dict) and isinstance(inner.get("kind"), str) else ""
+    return SoaprlError(
+        f"a worker process died while running job {index + 1} of {len(payloads)}{kind} (killed by "
+        f"a signal, out of memory, or the job's code ended its process); the {finished} job(s) "
+        "finished before are kept: run the same command again to finish the rest")
 
 
 class Executor(Protocol):
@@ -148,11 +195,10 @@ class LocalExecutor:
             for i, p in enumerate(payloads):
                 yield i, fn(p)
             return
-        import multiprocessing
 
         old = pin_threads()
         try:
-            ctx = multiprocessing.get_context("spawn")
+            ctx = _spawn_context()
             with ProcessPoolExecutor(max_workers=min(self.workers, len(payloads)), mp_context=ctx,
                                      initializer=_worker_init, initargs=(os.getpid(),)) as pool:
                 pending: dict[Future, int] = {}
@@ -161,12 +207,18 @@ class LocalExecutor:
                     pending[pool.submit(fn, p)] = i
                     if len(pending) >= 2 * self.workers:
                         break
+                finished = 0
                 try:
                     while pending:
                         done, _ = wait(pending, return_when=FIRST_COMPLETED)
                         for fut in done:
                             i = pending.pop(fut)
-                            yield i, fut.result()
+                            try:
+                                result = fut.result()
+                            except BrokenProcessPool:
+                                raise _worker_died(i, payloads, finished) from None
+                            finished += 1
+                            yield i, result
                             nxt = next(todo, None)
                             if nxt is not None:
                                 pending[pool.submit(fn, nxt[1])] = nxt[0]
@@ -200,6 +252,8 @@ class RayExecutor:
             raise SoaprlError("the ray backend needs the 'ray' extra: pip install 'soaprl[ray]'") from None
         self._ray = ray
         self._started = False
+        #: The signal handlers before ray.init, which installs its own: put back at close().
+        self._handlers = _signal_handlers()
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {
                 "include_dashboard": False,
@@ -256,6 +310,25 @@ class RayExecutor:
         if self._started:
             self._ray.shutdown()
             self._started = False
+            _restore_signal_handlers(self._handlers)
+
+
+def _signal_handlers() -> dict[int, Any]:
+    import signal
+
+    return {int(s): signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signal_handlers(handlers: dict[int, Any]) -> None:
+    """Put back handlers Ray replaced (a host forking after it would hand them to children)."""
+    import signal
+
+    for signum, handler in handlers.items():
+        if handler is not None and signal.getsignal(signum) is not handler:
+            try:
+                signal.signal(signum, handler)
+            except (ValueError, OSError):  # not the main thread
+                pass
 
 
 #: How many times Ray runs a task again after its worker process or host died.

@@ -15,6 +15,7 @@ writes through a temporary file renamed into place.
 from __future__ import annotations
 
 import os
+import re
 import stat
 from collections.abc import Callable
 from pathlib import Path
@@ -94,6 +95,19 @@ def temp_artifact_name(path: Path) -> str:
     return f".{path.name}.{'x' * MKSTEMP_RANDOM}.tmp"
 
 
+def special_kind(path: Path) -> str | None:
+    """What a path that is not a regular file or folder is (``a character device``...), else None."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return None
+    for test, name in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a named pipe (FIFO)"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
 def same_file(a: Path | str, b: Path | str) -> bool:
     """Whether two paths name one file: the same inode, or (not yet existing) the same place."""
     try:
@@ -101,6 +115,20 @@ def same_file(a: Path | str, b: Path | str) -> bool:
     except OSError:
         return os.path.realpath(a) == os.path.realpath(b)
     return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+:/")
+
+
+def looks_like_url(path: Path | str) -> bool:
+    """Whether a path given on the command line is a URL (``mysql://host/db``; a Path folds
+    its ``//``): soaprl would otherwise make a folder named ``mysql:``."""
+    return bool(_URL.match(str(path)))
+
+
+def _scheme(path: Path | str) -> str:
+    # Only the scheme is echoed: the rest of a URL may hold a password.
+    return str(path).split(":", 1)[0]
 
 
 def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...] | list = (),
@@ -113,9 +141,13 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
     replaced), the file of one of the command's own ``inputs`` (the same inode, whatever its
     name: even ``force`` does not make an input its own output), an existing file unless
     ``force`` (or ``exist_ok``, for a file the command continues, like a results store), and
-    everything `check_new_file` refuses.
+    everything `check_new_file` refuses. (A store the command continues is then checked for
+    its kind by `soaprl.store.sqlite.refuse_other_kind`.)
     """
     path = Path(path)
+    if looks_like_url(path):
+        raise SoaprlError(f"{_scheme(path)}://...: looks like a URL, not a file name; give the {what} "
+                          "a path")
     if path.is_symlink():
         target = os.readlink(path)
         raise SoaprlError(f"{path}: is a symbolic link (to {target}); soaprl neither writes "
@@ -139,6 +171,8 @@ def check_output(path: Path, what: str, *, inputs: tuple[Path | str | None, ...]
 def check_output_folder(folder: Path, what: str) -> None:
     """`check_folder_writable`, and no symbolic link or special file as the folder."""
     folder = Path(folder)
+    if looks_like_url(folder):
+        raise SoaprlError(f"{_scheme(folder)}://...: looks like a URL, not a folder; give {what} a path")
     if folder.is_symlink():
         raise SoaprlError(f"{folder}: is a symbolic link (to {os.readlink(folder)}); give "
                           f"{what} a real path")
@@ -185,3 +219,53 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+#: The file that marks a folder as reproduce's own (the only kind it writes into when not empty).
+FOLDER_MARKER = ".soaprl-reproduce"
+#: The list of image files reproduce wrote in its folder.
+MANIFEST = ".soaprl-figures.json"
+
+
+def claim_folder(out: Path, command: str, inputs: list[Path] | tuple[Path, ...] = (), *,
+                 markers: tuple[str, ...] = (FOLDER_MARKER, MANIFEST),
+                 replaced: str = "its report.md, summary.json and figures would be replaced",
+                 option: str = "--out") -> None:
+    """Refuse, before any job, a folder ``command`` may not write into.
+
+    Allowed: a new or empty folder, or one an earlier run marked (holding one of
+    ``markers``: reproduce's, or ``serve``'s study folder). Refused: a link or special file as
+    the folder, a non-empty folder of someone else's (what ``replaced`` says would be
+    overwritten), any symbolic link or special file inside (a write would go through it), and
+    a folder holding one of the command's inputs (its configs). Nothing is written here:
+    `mark_folder` marks it once the work starts.
+    """
+    out = Path(out)
+    check_output_folder(out, f"{option} (the {command} folder)")
+    if out.is_dir():
+        entries = list(out.iterdir())
+        ours = any((out / m).is_file() and not (out / m).is_symlink() for m in markers)
+        if entries and not ours:
+            raise SoaprlError(f"{out}: is not empty and was not made by soaprl {command}; choose "
+                              f"another {option} ({replaced})")
+        for entry in entries:
+            mode = entry.lstat().st_mode
+            if stat.S_ISLNK(mode) or not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+                kind = "a symbolic link" if stat.S_ISLNK(mode) else "a device or special file"
+                raise SoaprlError(f"{entry}: is {kind} inside the {command} folder; soaprl {command} "
+                                  f"never writes through one: remove it or choose another {option}")
+        for source in inputs:
+            if any(same_file(source, entry) for entry in entries):
+                raise SoaprlError(f"{source}: is an input of this command inside its output "
+                                  f"folder; choose another {option}")
+
+
+def mark_folder(out: Path, command: str, marker: str = FOLDER_MARKER) -> None:
+    """Create ``out`` and mark it as ``command``'s own (before its first file is written)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / marker).write_text(f"made by soaprl {command}; it may replace the files "
+                                         "it wrote here\n")
+    except OSError as exc:
+        raise SoaprlError(f"cannot write into {out}: {exc.strerror}") from None

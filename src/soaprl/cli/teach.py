@@ -50,12 +50,16 @@ def teach(
         None, help="Start state of every episode, comma-separated (cartpole: x,xdot,theta,thetadot; "
         "a task file: what its start_hook takes)."
     ),
-    init_reward: Path = typer.Option(None, help="Reward file whose w starts SOAP (w_1)."),
-    init_policy: Path = typer.Option(None, help="Session whose final policy to continue from."),
-    resume: Path = typer.Option(None, help="Continue this unfinished session file."),
+    init_reward: Path = typer.Option(None, metavar="REWARD.json",
+                                     help="Reward file whose w starts SOAP (w_1)."),
+    init_policy: Path = typer.Option(None, metavar="SESSION.db",
+                                     help="Session whose final policy to continue from."),
+    resume: Path = typer.Option(None, metavar="SESSION.db", help="Continue this unfinished session file."),
     max_episodes: int = typer.Option(100, help="Stop after this many episodes."),
-    session: Path = typer.Option(None, help="Session file to write (default under runs/)."),
-    reward_out: Path = typer.Option(None, help="SOAP reward file (default: next to the session)."),
+    session: Path = typer.Option(None, metavar="SESSION.db",
+                                 help="Session file to write (default under runs/)."),
+    reward_out: Path = typer.Option(None, metavar="REWARD.json",
+                                    help="SOAP reward file (default: next to the session)."),
     credit_assignment: bool = typer.Option(
         None, "--credit-assignment/--no-credit-assignment",
         help="Spread each correction over 0.1-0.3 s of past steps (default: on for teachers "
@@ -72,6 +76,10 @@ def teach(
     ),
     coach_beta: float = typer.Option(
         None, help="Learning rate of COACH's human-feedback model (default: the task's, 0.4).",
+    ),
+    policy: str = typer.Option(
+        "linear", help="linear: COACH on the task's features; mlp: a neural policy over the raw "
+        "state taught by D-COACH (needs torch; --error-magnitude is then D-COACH's e).",
     ),
     env: list[str] = typer.Option([], help="Env parameter KEY=VALUE, e.g. masspole=0.2."),
     speed: float = typer.Option(0.5, help="Keyboard teacher: playback speed (1 = real time)."),
@@ -108,6 +116,11 @@ def teach(
         default = spec_task.default_env_options.get("init_state")
         size = len(default) if default is not None else None
         env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
+    if policy not in ("linear", "mlp"):
+        raise SoaprlError(f"--policy must be linear or mlp, got {policy!r}")
+    if policy == "mlp" and (step_rule is not None or coach_beta is not None):
+        raise SoaprlError("--step-rule and --coach-beta are COACH's (the linear policy's); "
+                          "D-COACH (--policy mlp) takes --error-magnitude")
     coach = coach_config(spec_task, credit_assignment, step_rule=step_rule,
                          error_magnitude=error_magnitude, beta=coach_beta)
     # Build the env once up front so bad parameters fail before any file is written.
@@ -168,7 +181,10 @@ def teach(
         max_episodes=max_episodes if resume is None or _given(ctx, "max_episodes") else None,
         env_options=env_options, init_reward=reward0, init_policy=policy0,
         resume=resume is not None, criterion=criterion, credit_assignment=credit_assignment,
-        step_rule=step_rule, error_magnitude=error_magnitude, coach_beta=coach_beta,
+        step_rule=None if policy == "mlp" else step_rule,
+        error_magnitude=None if policy == "mlp" else error_magnitude,
+        coach_beta=coach_beta, policy=policy,
+        neural={"error_magnitude": error_magnitude} if policy == "mlp" and error_magnitude else None,
         on_episode=progress, speed=speed, keys=keys,
     )
     result.reward.save(reward_path)

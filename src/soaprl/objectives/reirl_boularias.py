@@ -336,6 +336,11 @@ class BoulariasLearner:
               rng: np.random.Generator | None = None) -> LinearReward:
         """Sample, weight, solve the dual; w = theta over phi, w_abs its absorbing entry, scale 1."""
         task = check_sessions(sessions, spec)
+        if spec.action_size:
+            # The rollouts' counts read states only; state-action features would need the
+            # sampled actions recorded beside them (not built).
+            raise SoaprlError("REIRL (Boularias) learns over state features; this reward spec also "
+                              f"reads {spec.action_size} action entries")
         problem, info = self.build(sessions, spec, rng)
         theta, report = solve_dual(problem, self.config.solver())
         diagnostics = {

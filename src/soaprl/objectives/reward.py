@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.features import RBFSpec
+from soaprl.features import RBFSpec, features_input
 from soaprl.jsonio import read_artifact, write_artifact
 
 REWARD_KIND = "soaprl-linear-reward"
@@ -64,6 +64,7 @@ class LinearReward:
             )
         if not np.all(np.isfinite(self.w)) or not np.isfinite(self.scale):
             raise SoaprlError("reward weights must be finite")
+        _check_magnitude(self.w, self.scale, self.w_abs, self.horizon)
         if (self.w_abs is None) != (self.horizon is None):
             raise SoaprlError("an absorbing end needs both its weight and a horizon")
         if self.w_abs is not None:
@@ -98,12 +99,13 @@ class LinearReward:
         return self.scale * self.w
 
     def __call__(self, state: np.ndarray) -> float:
-        """r(s) for one state."""
+        """r(s) for one state (one [s, a] row for features that read the action)."""
         return float(self.effective_w @ self.spec(state))
 
-    def batch(self, states: np.ndarray) -> np.ndarray:
-        """r(s) for each row of ``states``."""
-        return self.spec.batch(states) @ self.effective_w
+    def batch(self, states: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """r(s) for each row of ``states`` (r(s, a) with ``actions``, for features that read
+        the action: `soaprl.features.features_input`)."""
+        return self.spec.batch(features_input(self.spec, states, actions)) @ self.effective_w
 
     def step_reward(self, states: np.ndarray) -> np.ndarray:
         """Per-step reward RL is run on: (w - w_abs) . phi(s) with an absorbing end, else r(s).
@@ -115,9 +117,11 @@ class LinearReward:
         """
         return self.spec.batch(states) @ self.step_weights()[0]
 
-    def episode_return(self, states: np.ndarray, horizon: int | None = None) -> float:
-        """Sum of r over a trajectory's states, plus its absorbing steps up to the horizon."""
-        ret = float(self.batch(states).sum()) if len(states) else 0.0
+    def episode_return(self, states: np.ndarray, horizon: int | None = None,
+                       actions: np.ndarray | None = None) -> float:
+        """Sum of r over a trajectory's states (and actions, for features that read them), plus
+        its absorbing steps up to the horizon."""
+        ret = float(self.batch(states, actions).sum()) if len(states) else 0.0
         if self.w_abs is not None:
             h = self.horizon if horizon is None else int(horizon)
             ret += self.scale * self.w_abs * max(h - len(states), 0)
@@ -180,7 +184,7 @@ class LinearReward:
                 w=np.asarray(w, dtype=np.float64),
                 task=str(body["task"]),
                 method=str(body.get("method", "unknown")),
-                scale=float(body.get("scale", 1.0)),
+                scale=_number(body.get("scale", 1.0), "scale"),
                 sessions=list(body.get("sessions", [])),
                 config=dict(body.get("config", {})),
                 task_hash=None if body.get("task_hash") is None else str(body["task_hash"]),
@@ -189,7 +193,7 @@ class LinearReward:
             )
         except SoaprlError:
             raise
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise SoaprlError(f"malformed reward ({exc})") from None
 
     def save(self, path: str | Path) -> Path:
@@ -213,6 +217,35 @@ class LinearReward:
             except SoaprlError as exc:
                 raise SoaprlError(f"{path}: {exc}") from None
         return reward
+
+
+#: The largest return a reward may pay over one episode: far above any learned reward's, and
+#: far enough below float64's range (1.8e308) that sums, means and JSON stay finite numbers.
+MAX_RETURN = 1e250
+
+
+def _check_magnitude(w: np.ndarray, scale: float, w_abs: float | None, horizon: int | None) -> None:
+    """Refuse weights whose return over a longest episode is not a finite number, before any
+    training (1e308 weights would train to the end and then fail to write the results)."""
+    from soaprl.limits import MAX_STEPS
+
+    with np.errstate(over="ignore", invalid="ignore"):  # inf is the answer here, not a warning
+        per_step = float(np.sum(np.abs(w)) * abs(scale)) + abs(float(w_abs or 0.0) * scale)
+        longest = per_step * max(MAX_STEPS, int(horizon or 0))
+    if not longest <= MAX_RETURN:
+        raise SoaprlError(f"reward weights too large: |scale * w| sums to {per_step:.3g} per step, "
+                          f"a return over {MAX_STEPS:,} steps could exceed {MAX_RETURN:g}")
+
+
+def _number(value: Any, what: str) -> float:
+    """A JSON number as a float; a string such as ``"1"``, a bool or null is refused."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SoaprlError(f"malformed reward ({what} must be a number, got {type(value).__name__} "
+                          f"{value!r:.40})")
+    try:
+        return float(value)
+    except OverflowError:
+        raise SoaprlError(f"malformed reward ({what} is beyond a float's range)") from None
 
 
 def check_absorbing_spec(spec: RBFSpec) -> None:
