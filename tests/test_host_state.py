@@ -86,3 +86,20 @@ def test_in_process_main_leaves_the_host_as_it_found_it(tmp_path: Path) -> None:
     assert report["terminate_s"] < 1.0, report
     assert (tmp_path / "res.db").is_file() and (tmp_path / "r.png").is_file()  # the commands ran
 
+
+
+def test_the_cpu_hog_spins_every_core_and_ends_with_its_deadline(tmp_path: Path) -> None:
+    """`.ci/run`'s hog: its spinners are gone when it stops, none is left on the machine."""
+    import shutil
+    import time
+
+    # A copy under this test's folder: its name tells its spinners from a hog CI runs meanwhile.
+    script = tmp_path / "cpu_hog.py"
+    shutil.copy(Path(__file__).resolve().parents[1] / "scripts" / "cpu_hog.py", script)
+    start = time.monotonic()
+    proc = subprocess.run([sys.executable, str(script), "--procs", "2", "--seconds", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "2 spinners" in proc.stderr, proc.stderr
+    assert time.monotonic() - start >= 1.0  # it spun until its deadline
+    hogs = subprocess.run(["pgrep", "-f", str(script)], capture_output=True, text=True)
+    assert hogs.stdout.strip() == "", "a spinner outlived the hog"
