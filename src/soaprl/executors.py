@@ -270,6 +270,9 @@ class RayExecutor:
             try:
                 ray.init(**kwargs)
             except Exception as exc:  # ray raises ConnectionError, RuntimeError, ValueError...
+                # A failed init may have installed Ray's handlers and started processes.
+                ray.shutdown()
+                _restore_signal_handlers(self._handlers)
                 msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 raise SoaprlError(f"cannot connect to Ray at {address or 'local'}: {msg}") from None
             self._started = True

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -114,7 +115,7 @@ class Cluster:
     hosts do.
     """
 
-    def __init__(self, tmp: Path, workers: int) -> None:
+    def __init__(self, tmp: Path, workers: int, token: str) -> None:
         tag = os.getpid() % 10000
         self.bridge = f"sqbr{tag}"
         self.names = [f"soaprl-w{tag}-{k}" for k in range(workers)]
@@ -136,7 +137,10 @@ class Cluster:
         self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "TMPDIR": str(self.ray_tmp),
                     # Notice a dead host in about a second, not the default 15 s.
                     "RAY_health_check_period_ms": "500", "RAY_health_check_timeout_ms": "1000",
-                    "RAY_health_check_failure_threshold": "2"}
+                    "RAY_health_check_failure_threshold": "2",
+                    # Ray >= 2.5x starts clusters with token authentication: every node and the
+                    # driver carry the cluster's token (docs/cluster.md).
+                    "RAY_AUTH_TOKEN": token}
         self.ray = str(RAY if RAY.is_file() else shutil.which("ray"))
 
     def start(self) -> None:
@@ -259,6 +263,21 @@ class Cluster:
             shutil.rmtree(folder, ignore_errors=True)
 
 
+def _driver_token() -> str:
+    """The cluster's token: the one this machine's Ray uses (``RAY_AUTH_TOKEN``, else
+    ~/.ray/auth_token, made here as a bare ``ray.init()`` would make it). One token for the test
+    cluster and any local Ray of the suite: Ray keeps the token a process loaded first."""
+    if os.environ.get("RAY_AUTH_TOKEN"):
+        return os.environ["RAY_AUTH_TOKEN"]
+    saved = Path.home() / ".ray" / "auth_token"
+    if not (saved.is_file() and saved.read_text().strip()):
+        saved.parent.mkdir(mode=0o700, exist_ok=True)
+        fd = os.open(saved, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(secrets.token_hex(32))
+    return saved.read_text().strip()
+
+
 @pytest.fixture
 def cluster(tmp_path):
     probe = f"soaprl-probe-{os.getpid()}"
@@ -267,7 +286,7 @@ def cluster(tmp_path):
         pytest.skip(f"the Ray cluster test needs permission to create network namespaces "
                     f"({made.stderr.strip()})")
     subprocess.run(["ip", "netns", "del", probe], capture_output=True)
-    hosts = Cluster(tmp_path, workers=2)
+    hosts = Cluster(tmp_path, workers=2, token=_driver_token())
     try:
         hosts.start()
         yield hosts

@@ -247,7 +247,9 @@ def test_variant_curves_are_learned_from_the_same_sessions(tmp_path):
     from soaprl.experiments.sweep import teaching_jobs
     from soaprl.objectives.reward import LinearReward
 
-    assert tuple(VARIANT_LEARNERS) == VARIANT_REWARDS
+    from soaprl.experiments.config import BOULARIAS_REWARDS
+
+    assert tuple(VARIANT_LEARNERS) == (*VARIANT_REWARDS, *BOULARIAS_REWARDS)
     path = tmp_path / "variants.toml"
     path.write_text(VARIANTS)
     cfg = load_config(path)  # variant rewards (and claims naming them) pass validation
