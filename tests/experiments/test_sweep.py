@@ -242,12 +242,11 @@ args = { a = "soap", b = "bt" }
 
 
 def test_variant_curves_are_learned_from_the_same_sessions(tmp_path):
+    from soaprl.experiments.config import BOULARIAS_REWARDS
     from soaprl.experiments.jobs import VARIANT_LEARNERS
     from soaprl.experiments.report import write_report
     from soaprl.experiments.sweep import teaching_jobs
     from soaprl.objectives.reward import LinearReward
-
-    from soaprl.experiments.config import BOULARIAS_REWARDS
 
     assert tuple(VARIANT_LEARNERS) == (*VARIANT_REWARDS, *BOULARIAS_REWARDS)
     path = tmp_path / "variants.toml"
