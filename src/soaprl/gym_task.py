@@ -744,17 +744,22 @@ def _bool(value: Any, key: str) -> bool:
     return value
 
 
-#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike).
+#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike),
+#: and PoWER's own (`soaprl.rl.search.PowerConfig`).
 SEARCH_KEYS = ("sigma", "sigma_min")
+POWER_KEYS = ("floor_at_start",)
 
 
 def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
-    """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto) and
-    ``sigma_min`` (default: auto with an auto sigma, else the method's own)."""
+    """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto),
+    ``sigma_min`` (default: auto with an auto sigma, else the method's own) and PoWER's
+    ``floor_at_start`` (true or false; default PoWER's, off)."""
     table = dict(value or {})
-    unknown = sorted(set(table) - set(SEARCH_KEYS))
+    unknown = sorted(set(table) - set(SEARCH_KEYS) - set(POWER_KEYS))
     if unknown:
-        raise SoaprlError(f"search: unknown key {unknown[0]!r}; allowed: {', '.join(SEARCH_KEYS)}")
+        raise SoaprlError(f"search: unknown key {unknown[0]!r}; allowed: "
+                          f"{', '.join(SEARCH_KEYS + POWER_KEYS)}")
+    power_only = {key: _bool(table.pop(key), f"search.{key}") for key in POWER_KEYS if key in table}
     for key, v in table.items():
         if v != "auto" and (isinstance(v, bool) or not isinstance(v, int | float)
                             or not (math.isfinite(v) and v > 0)):
@@ -763,7 +768,7 @@ def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
     chosen = {"sigma": sigma}
     if "sigma_min" in table or sigma == "auto":
         chosen["sigma_min"] = table.get("sigma_min", "auto")
-    return {"power": dict(chosen), "cem": dict(chosen)}
+    return {"power": {**chosen, **power_only}, "cem": dict(chosen)}
 
 
 #: The COACH settings a task file's ``[coach]`` table may hold.

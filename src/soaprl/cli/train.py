@@ -32,14 +32,21 @@ def build_config(
     eval_every: int,
     engine: str = "linear",
     sigma: str | None = None,
+    floor_at_start: bool | None = None,
 ) -> Any:
     """Validate the options into a `TrainConfig` (one-line errors)."""
     from soaprl.api import train_config
+    from soaprl.errors import SoaprlError
 
+    options = sigma_options(sigma, method, engine)
+    if floor_at_start is not None:
+        if engine != "linear" or method != "power":
+            raise SoaprlError("--floor-at-start is a rule of PoWER's memory (--method power, the "
+                              "linear engine)")
+        options["floor_at_start"] = bool(floor_at_start)
     return train_config(task, reward=None if reward == "baseline" else Path(reward),
                         scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
-                        method=method, eval_every=eval_every, engine=engine,
-                        options=sigma_options(sigma, method, engine))
+                        method=method, eval_every=eval_every, engine=engine, options=options)
 
 
 def sigma_options(sigma: str | None, method: str, engine: str) -> dict[str, Any]:
@@ -113,6 +120,12 @@ def train(
         "a number, or auto (it moves the action by about 0.5; from a taught policy at most the "
         "taught weights' rms; docs/rl.md). Default: the task's (a task file's: auto; the "
         "built-in tasks' tuned values)."),
+    floor_at_start: bool = typer.Option(
+        None, "--floor-at-start/--no-floor-at-start",
+        help="PoWER admits to its memory only rollouts at least as good as the first (from a "
+        "taught policy: the taught policy's own rollout), so RL cannot average in explorations "
+        "worse than the start (docs/rl.md). Default: the task's (a task file's [search] "
+        "floor_at_start; off)."),
     out: Path = typer.Option(DEFAULT_OUT, metavar="RESULTS.db",
                              help="Results file (SQLite); finished runs are skipped."),
     force: bool = typer.Option(False, "--force", help="Recompute runs stored by another engine version."),
@@ -130,7 +143,7 @@ def train(
     check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
                  exist_ok=True, longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
-                          engine, sigma)
+                          engine, sigma, floor_at_start)
     if reward != "baseline":
         from soaprl.objectives.early_end import early_end_warning
         from soaprl.objectives.reward import LinearReward

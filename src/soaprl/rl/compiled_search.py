@@ -32,13 +32,15 @@ from numba import njit
 from soaprl.errors import SoaprlError
 
 #: Per-run scalars in ``st``.
-ST_FIELDS = ("best", "worst", "best_failed", "restarts", "arrivals", "kept", "hist_len", "seen_failure")
-BEST, WORST, BEST_FAILED, RESTARTS, ARRIVALS, KEPT, HIST_LEN, SEEN_FAILURE = range(len(ST_FIELDS))
+ST_FIELDS = ("best", "worst", "best_failed", "restarts", "arrivals", "kept", "hist_len", "seen_failure",
+             "floor")
+BEST, WORST, BEST_FAILED, RESTARTS, ARRIVALS, KEPT, HIST_LEN, SEEN_FAILURE, FLOOR = range(len(ST_FIELDS))
 #: Per-run settings in ``cfg``.
 CFG_FIELDS = ("method", "sigma0", "sigma_min", "sigma_decay", "adapt", "n_best", "transform",
-              "beta", "population", "n_elite", "smoothing", "patience", "tol", "cap_ties")
+              "beta", "population", "n_elite", "smoothing", "patience", "tol", "cap_ties",
+              "floor_at_start")
 (METHOD, SIGMA0, SIGMA_MIN, SIGMA_DECAY, ADAPT, N_BEST, TRANSFORM, BETA, POPULATION, N_ELITE,
- SMOOTHING, PATIENCE, TOL, CAP_TIES) = range(len(CFG_FIELDS))
+ SMOOTHING, PATIENCE, TOL, CAP_TIES, FLOOR_AT_START) = range(len(CFG_FIELDS))
 POWER = 0.0
 CEM = 1.0
 
@@ -51,6 +53,7 @@ def config_row(method: str, options: dict[str, Any], patience: int, tol: float) 
     if method == "power":
         row[METHOD] = POWER
         row[CAP_TIES] = 1.0 if options.get("cap_ties") else 0.0
+        row[FLOOR_AT_START] = 1.0 if options.get("floor_at_start") else 0.0
         row[SIGMA0] = options["sigma"]
         row[SIGMA_MIN] = options["sigma_min"]
         row[SIGMA_DECAY] = options["sigma_decay"]
@@ -93,6 +96,7 @@ def start(r, cfg, theta0, mean, sigma, st, hist):  # noqa: ANN001
     st[r, KEPT] = 0.0
     st[r, HIST_LEN] = 0.0
     st[r, SEEN_FAILURE] = 0.0
+    st[r, FLOOR] = -np.inf
 
 
 @njit(cache=True, error_model="numpy")
@@ -121,7 +125,11 @@ def _power_tell(r, theta, ret, terminated, cfg, mean, sigma, mem_theta, mem_ret,
         for i in range(kept):
             if mem_arrival[r, i] == math.floor(mem_arrival[r, i]):
                 all_capped = False
-    if kept < n_best:
+    if cfg[r, FLOOR_AT_START] > 0.0 and arrival == 0.0:
+        st[r, FLOOR] = ret
+    if ret < st[r, FLOOR]:
+        slot = -1  # floor_at_start: worse than the first rollout, discarded
+    elif kept < n_best:
         slot = kept
         kept += 1
         st[r, KEPT] = kept

@@ -100,6 +100,14 @@ class PowerConfig:
     are unchanged); a learned reward gives capped rollouts different returns and, under the
     plain rule (False), its mean freezes among them (docs/claims.md). Tasks whose episodes
     never fail (fixed duration) are unchanged."""
+    floor_at_start: bool = False
+    """Admit to the memory only rollouts whose return is at least the first rollout's (the first
+    told after a (re)start). A reuse run rolls the taught policy out first (the reuse protocol),
+    so the memory then holds the taught policy and only rollouts that did at least as well under
+    the optimized reward, and the mean, their weighted average, stays among policies no worse
+    than the taught one instead of averaging in the worse explorations while the memory fills
+    (an elitist rule, a trust region in return; docs/rl.md, "Reusing a taught policy"). Off by
+    default: a task file turns it on in ``[search]``, ``soaprl train --floor-at-start`` too."""
 
     def __post_init__(self) -> None:
         if not (self.sigma > 0 and self.sigma_min > 0 and 0 < self.sigma_decay <= 1):
@@ -125,7 +133,9 @@ class Power(_GaussianSearch):
     - ``ret < W``: the rollout is discarded;
     - except with ``cap_ties`` (`PowerConfig`): once any told rollout was terminated,
       a rollout that was not (it ran to the cap) replaces the kept entry with the smallest
-      arrival index when every kept entry also ran to the cap, whatever the returns.
+      arrival index when every kept entry also ran to the cap, whatever the returns;
+    - and with ``floor_at_start``, before all of the above: a rollout (other than the first,
+      arrival index 0) whose return is below the first rollout's is discarded.
 
     Then u = `return_weights` of the kept returns, normalized to sum 1, and the mean is
     sum_i u_i theta_i over the kept entries (in any order: it is a sum). Admitting ties is
@@ -146,6 +156,12 @@ class Power(_GaussianSearch):
         # cap_ties: arrival index -> ran to the cap (not terminated); a failure seen yet.
         self._capped: dict[int, bool] = {}
         self._failed = False
+        self._floor = -math.inf  # floor_at_start: the first rollout's return
+
+    @property
+    def floor(self) -> float:
+        """The return a rollout needs to enter the memory (-inf without ``floor_at_start``)."""
+        return self._floor
 
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
         """Keep the rollout if it ranks among the best, then re-average and adapt sigma."""
@@ -155,7 +171,11 @@ class Power(_GaussianSearch):
         if cfg.cap_ties:
             self._capped[item[1]] = not terminated
             self._failed = self._failed or bool(terminated)
-        if len(self._memory) < cfg.n_best:
+        if cfg.floor_at_start and item[1] == 0:
+            self._floor = item[0]
+        if item[0] < self._floor:
+            pass  # floor_at_start: worse than the first rollout (the taught policy's), discarded
+        elif len(self._memory) < cfg.n_best:
             heapq.heappush(self._memory, item)
         elif cfg.cap_ties and self._failed and not terminated and all(
                 self._capped[m[1]] for m in self._memory):

@@ -223,6 +223,9 @@ class TrainConfig:
         d = asdict(self)
         d["init_theta"] = None if self.init_theta is None else list(self.init_theta)
         d["search"] = self.search_options
+        if d["search"].get("floor_at_start") is False:
+            # Only runs with the floor record it (configs from before it keep their hash).
+            d["search"] = {k: v for k, v in d["search"].items() if k != "floor_at_start"}
         d["scenario"] = get_task(self.task).scenario(self.scenario).name
         d["roll_out_start"] = self.start_rolled_out
         d["task_hash"] = get_task(self.task).source_hash
