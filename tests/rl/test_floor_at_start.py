@@ -72,6 +72,12 @@ def test_task_file_and_command_line(tmp_path, capsys, monkeypatch):
     assert "floor_at_start" not in on.search_defaults["cem"]
     with pytest.raises(SoaprlError, match="search.floor_at_start"):
         get_task(str(_write(tmp_path, BASE + "[search]\nfloor_at_start = 1\n", "bad.toml")))
+    # Off against a task file that turns it on survives the config's round trip (jobs, workers).
+    on_path = str(tmp_path / "on.toml")
+    off_there = TrainConfig(task=on_path, search={"floor_at_start": False})
+    assert TrainConfig.from_dict(off_there.to_dict()).run_search_options["floor_at_start"] is False
+    assert TrainConfig.from_dict(TrainConfig(task=on_path).to_dict()).run_search_options[
+        "floor_at_start"] is True
     path = str(_write(tmp_path, BASE))
     off = TrainConfig(task=path)
     assert "floor_at_start" not in off.to_dict()["search"]  # hashes from before the option hold

@@ -223,8 +223,10 @@ class TrainConfig:
         d = asdict(self)
         d["init_theta"] = None if self.init_theta is None else list(self.init_theta)
         d["search"] = self.search_options
-        if d["search"].get("floor_at_start") is False:
-            # Only runs with the floor record it (configs from before it keep their hash).
+        if (d["search"].get("floor_at_start") is False
+                and "floor_at_start" not in get_task(self.task).search_defaults.get(self.method, {})):
+            # Off where the task leaves it off: not recorded (configs from before it keep their
+            # hash); off against a task that turns it on is recorded, so from_dict keeps it off.
             d["search"] = {k: v for k, v in d["search"].items() if k != "floor_at_start"}
         d["scenario"] = get_task(self.task).scenario(self.scenario).name
         d["roll_out_start"] = self.start_rolled_out
