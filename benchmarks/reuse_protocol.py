@@ -20,6 +20,10 @@ taught policy has to be relearned (300 episodes, evaluated every 10).
 ``example``: the same on the examples' transfer scenarios (the pendulum's push and heavy
 gravity, the mountain car's left start), 100 episodes, evaluated every 10 (env return).
 
+``--variants x0.3,x0.3f --keep-variants x0.3,x0.3f`` compares the default with PoWER's floor at
+the start (``floor_at_start``: the memory admits only rollouts at least as good as the taught
+policy's own).
+
 ``keep``: on every task's teaching env (the scenario ``nominal``), the mean policy after 30
 episodes against the taught policy's own score (the evaluation at episode 0), under each
 reward, for the old runs and the protocol's default. A run keeps it when its score after 30
@@ -52,15 +56,17 @@ REWARDS = ("baseline", "soap", "reirl", "reirlp")
 TRANSFER = ("heavy-pole", "cart-position")
 #: The examples' transfer scenarios (task, scenario), for the ``example`` part.
 EXAMPLE_TRANSFER = (("pendulum", "push"), ("pendulum", "heavy-gravity"), ("mountain-car", "left-start"))
-#: The settings compared: label -> (roll_out_start, reuse_exploration). ``old``: no roll-out
-#: of the start, scratch exploration (the runs before the protocol); ``xS``: the taught policy
-#: rolled out first, exploration S x scratch.
+#: The settings compared: label -> (roll_out_start, reuse_exploration, floor_at_start). ``old``:
+#: no roll-out of the start, scratch exploration (the runs before the protocol); ``xS``: the
+#: taught policy rolled out first, exploration S x scratch; ``x0.3f``: the default with PoWER's
+#: floor at the start (`soaprl.rl.search.PowerConfig.floor_at_start`).
 VARIANTS = {
-    "old": (False, 1.0),
-    "x1": (True, 1.0),
-    "x0.5": (True, 0.5),
-    "x0.3": (True, 0.3),
-    "x0.1": (True, 0.1),
+    "old": (False, 1.0, False),
+    "x1": (True, 1.0, False),
+    "x0.5": (True, 0.5, False),
+    "x0.3": (True, 0.3, False),
+    "x0.1": (True, 0.1, False),
+    "x0.3f": (True, 0.3, True),
 }
 
 
@@ -118,6 +124,8 @@ def main() -> None:
     parser.add_argument("--part", default="curve,transfer,example,keep")
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--keep-variants", default="old,x1,x0.3")
+    parser.add_argument("--variants", default="old,x1,x0.5,x0.3,x0.1",
+                        help="the settings of the curve, transfer and example parts")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=REPO / "runs" / "reuse_protocol")
     args = parser.parse_args()
@@ -141,25 +149,27 @@ def main() -> None:
 
         def add(tag: tuple, task: str, scenario: str, reward: str, episodes: int, every: int,
                 variant: str) -> None:
-            ros, scale = VARIANTS[variant]
+            ros, scale, floor = VARIANTS[variant]
             for j in range(args.runs):
                 theta, rewards = stages[(task, j % args.seeds)]
                 config = TrainConfig(task=TASKS[task], scenario=scenario, reward=rewards.get(reward),
                                      reward_name=reward, init_theta=theta, episodes=episodes,
-                                     eval_every=every, roll_out_start=ros, reuse_exploration=scale)
+                                     eval_every=every, roll_out_start=ros, reuse_exploration=scale,
+                                     search={"floor_at_start": True} if floor else {})
                 payload = train_payload(config, j)
                 jobs[(*tag, j)] = {"key": job_key(payload), "payload": payload, "files": {}}
 
+        variants = args.variants.split(",")
         if "curve" in parts:
-            for v in VARIANTS:
+            for v in variants:
                 add(("curve", v), "cartpole", "heavy-pole-teach-start", "baseline", args.curve_episodes, 5, v)
         if "transfer" in parts:
             for scen in TRANSFER:
-                for v in VARIANTS:
+                for v in variants:
                     add(("transfer", scen, v), "cartpole", scen, "baseline", args.transfer_episodes, 10, v)
         if "example" in parts:
             for task, scen in EXAMPLE_TRANSFER:
-                for v in VARIANTS:
+                for v in variants:
                     add(("example", task, scen, v), task, scen, "baseline", 100, 10, v)
         keep_variants = args.keep_variants.split(",")
         if "keep" in parts:
@@ -177,7 +187,7 @@ def main() -> None:
               f"mean over {args.runs} runs\n")
         print("| setting | " + " | ".join(f"ep {e}" for e in at) + " |")
         print("|---|" + "---|" * len(at))
-        for v in VARIANTS:
+        for v in variants:
             ev = np.array([rows[("curve", v, j)]["eval_steps"] for j in range(args.runs)], dtype=float)
             idx = [list(rows[("curve", v, 0)]["eval_episodes"]).index(e) for e in at]
             print(f"| {v} | " + " | ".join(f"{ev[:, i].mean():.0f}" for i in idx) + " |")
@@ -188,7 +198,7 @@ def main() -> None:
         print("| scenario | setting | " + " | ".join(f"ep {e}" for e in at) + " |")
         print("|---|---|" + "---|" * len(at))
         for scen in TRANSFER:
-            for v in VARIANTS:
+            for v in variants:
                 ev = np.array([rows[("transfer", scen, v, j)]["eval_steps"] for j in range(args.runs)],
                               dtype=float)
                 idx = [list(rows[("transfer", scen, v, 0)]["eval_episodes"]).index(e) for e in at]
@@ -200,7 +210,7 @@ def main() -> None:
         print("| task | scenario | setting | " + " | ".join(f"ep {e}" for e in at) + " |")
         print("|---|---|---|" + "---|" * len(at))
         for task, scen in EXAMPLE_TRANSFER:
-            for v in VARIANTS:
+            for v in variants:
                 ev = np.array([rows[("example", task, scen, v, j)]["eval_env_returns"]
                                for j in range(args.runs)], dtype=float)
                 idx = [list(rows[("example", task, scen, v, 0)]["eval_episodes"]).index(e) for e in at]

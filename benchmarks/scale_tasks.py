@@ -35,6 +35,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("task")
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="seeds first-seed .. first-seed + seeds - 1 (the issue's measure is "
+                        "0-4; others check a setting chosen on them)")
     parser.add_argument("--budget", type=int, default=60)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--eval-every", type=int, default=10)
@@ -45,13 +48,17 @@ def main() -> None:
     parser.add_argument("--sigma", type=float, default=None,
                         help="a fixed PoWER sigma instead of the task's (its floor a tenth), to "
                         "compare with sigma = auto")
+    parser.add_argument("--floor-at-start", choices=("on", "off"), default=None,
+                        help="PoWER's floor_at_start on or off instead of the task's (its [search])")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     search = None if args.sigma is None else {"sigma": args.sigma, "sigma_min": args.sigma / 10}
+    if args.floor_at_start is not None:
+        search = {**(search or {}), "floor_at_start": args.floor_at_start == "on"}
     learners = args.learner or ["soap"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             t0 = time.time()
             session = Path(tmp) / f"s{seed}.db"
             taught = soaprl.teach(args.task, teacher="noisy", seed=seed, session=session,
@@ -78,6 +85,8 @@ def main() -> None:
                                    "kept": kept(evals, evals[0]),
                                    "final_no_worse": evals[-1] >= evals[0],
                                    "sigma": result.config.run_search_options["sigma"],
+                                   "floor_at_start": bool(result.config.run_search_options.get(
+                                       "floor_at_start", False)),
                                    "seconds": round(time.time() - t1, 1)}
             rows.append(row)
             print(json.dumps({k: row[k] for k in ("seed", "episodes", "green_light")}
@@ -89,7 +98,8 @@ def main() -> None:
                   flush=True)
     green = [r for r in rows if r["green_light"]]
     summary = {
-        "task": args.task, "seeds": args.seeds, "sigma": args.sigma or "auto",
+        "task": args.task, "seeds": args.seeds, "first_seed": args.first_seed, "sigma": args.sigma or "auto",
+        "floor_at_start": args.floor_at_start or "the task's",
         "budget": args.budget, "episodes": args.episodes,
         "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
         "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),

@@ -1,10 +1,13 @@
 """Reacher-v5 (MuJoCo) for soaprl: a two-joint arm reaching a target, 10-D state, 2 torques.
 
-The observation is the state soaprl sees: cos q1, cos q2, sin q1, sin q2, the target's x and
-y, the joint rates, and the fingertip's offset from the target (x, y). The env's reward per
-step is -|offset| - 0.1 |a|^2: control effort is part of the cost. Each reset seed places the
-target somewhere else in a disc of radius 0.2 m and shakes the arm's start; with the task's
-fixed reset seed every episode reaches for the same target.
+The state soaprl sees is the observation (cos q1, cos q2, sin q1, sin q2, the target's x and
+y, the joint rates, and the fingertip's offset from the target, x and y) followed by the
+fingertip's distance to the target, |offset| (`with_distance`): the learned rewards are over
+that distance, the policy over the observation. The env's reward per step is -|offset| - |a|^2
+(Reacher-v5's `reward_control_weight` is 1 in its code, though its docs say 0.1): control
+effort is a third to a half of the cost. Each reset seed places the target somewhere else in a
+disc of radius 0.2 m and shakes the arm's start; with the task's fixed reset seed every
+episode reaches for the same target.
 
 The reference controller is a Jacobian-transpose PD law on the fingertip (links 0.1 m and
 0.11 m): tau = J(q)^T (-KP offset) - KD qdot, clipped to the actuators' [-1, 1]. With
@@ -21,6 +24,12 @@ KP, KD = 40.0, 0.06
 #: Reached: the fingertip within this distance (m) of the target over the last `HOLD` steps.
 REACHED = 0.02
 HOLD = 20
+
+
+def with_distance(env, obs) -> np.ndarray:  # noqa: ANN001
+    """The state: the observation, then the fingertip's distance to the target (11 entries)."""
+    o = np.asarray(obs, dtype=np.float64)
+    return np.append(o, np.hypot(o[8], o[9]))
 
 
 def jacobian_pd(state: np.ndarray) -> np.ndarray:

@@ -34,3 +34,19 @@ def test_taught_to_reach_alone(tmp_path):
     r = soaprl.teach(str(FOLDER / "reacher.toml"), teacher="noisy", seed=2,
                      session=tmp_path / "s.db", max_episodes=30)
     assert r.session.config.get("approved_episode") is not None and r.alone.all_solved
+
+
+def test_rl_under_the_learned_reward_keeps_the_taught_reach(tmp_path):
+    # Seed 3 taught in 9 episodes; over the offset (dx, dy) its SOAP reward peaked 10 cm off the
+    # target and RL fell from -7.7 to -13 within 20 episodes (issue 25). Over the distance, with
+    # PoWER's floor at the start (the task file's [search]), it keeps the taught score.
+    task = str(FOLDER / "reacher.toml")
+    assert get_task(task).search_defaults["power"]["floor_at_start"] is True
+    r = soaprl.teach(task, teacher="noisy", seed=3, session=tmp_path / "s.db", max_episodes=30)
+    w = r.reward.effective_w
+    assert np.argmax(w) == 0 and w[0] > w[3]  # it pays most at the target, less 15 cm off
+    r.reward.save(tmp_path / "soap.json")
+    result = soaprl.train(task, reward=tmp_path / "soap.json", init_policy=tmp_path / "s.db",
+                          episodes=30, eval_every=10, seed=3)
+    evals = result.runs[0].eval_env_returns
+    assert min(evals) >= evals[0] - 0.1 * abs(evals[0]) and evals[-1] >= evals[0]
