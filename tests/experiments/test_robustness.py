@@ -182,3 +182,27 @@ def test_zero_and_end_only_rewards_are_counted_apart_and_rows_round_trip(tmp_pat
     assert "reirl, of which: w = 0: keeps the start policy | off | 2/2" in text
     assert "end-only" not in text.split("\n")[2]  # the reward's own row counts all sessions: 4/4
     assert "| reirl | off | 4/4 |" in text
+
+
+def test_the_overview_sums_each_task_and_the_noisy_reuse_cells_and_names_the_zero_rewards() -> None:
+    from soaprl.experiments.robustness import overview, shares
+
+    def rows(solved: list[bool], kinds: list[str], condition: str, start: str) -> list[dict]:
+        return [{"condition": condition, "seed": s, "reward": "reirl", "absorbing": False, "start": start,
+                 "solved": ok, "length": 10, "env_return": 0.0, "reward_kind": kd,
+                 "taught_solved": True, "taught_episodes": [3]}
+                for s, (ok, kd) in enumerate(zip(solved, kinds, strict=True))]
+
+    cfg = {"conditions": ["mistake-0", "mistake-20"], "baseline": False, "learners": ["reirl"],
+           "starts": ["scratch", "reuse"], "absorbing": [False]}
+    a = (rows([True, False], ["learned", "learned"], "mistake-0", "scratch")
+         + rows([True, True], ["zero", "learned"], "mistake-0", "reuse")
+         + rows([False, True], ["zero", "end-only"], "mistake-20", "reuse"))
+    b = rows([True], ["learned"], "mistake-20", "reuse")
+    text = overview({"a": {"config": cfg, "shares": shares(a)}, "b": {"config": cfg, "shares": shares(b)}},
+                    noisy=["mistake-20"])
+    head, _, row = text.strip().split("\n")
+    assert head.split(" | ")[2:] == ["a scratch", "b scratch", "a reuse", "b reuse",
+                                    "reuse, mistake-20, all tasks |"]
+    # a's reuse: 3 of 4 solved, 3 sessions w = 0 of which 2 solved; b has no scratch cell.
+    assert row == "| reirl | off | 1/2 |  | 3/4 [w = 0: 2/3] | 1/1 | 2/3 [w = 0: 1/2] |"

@@ -526,3 +526,45 @@ def recompute(summary_path: Path, rows_path: Path) -> tuple[dict[str, Any], str]
     rows = read_rows(Path(rows_path))
     summary = {**summary, "shares": shares(rows), "rows": rows}
     return summary, table(summary)
+
+
+def overview(summaries: Mapping[str, Mapping[str, Any]], *, noisy: Sequence[str] = ()) -> str:
+    """One Markdown table over several tasks' studies: per reward x absorbing, each task x
+    start summed over its conditions, then (when `noisy` names conditions) the reuse start
+    under those conditions over every task.
+
+    A cell is ``solved/sessions``; where the row's learner gave some sessions a zero or an
+    end-only reward, ``[w = 0: k/m]`` follows: m such sessions, k of them did the task (they
+    keep or drift from the start policy whatever the reward says, so they are not the reward's).
+    """
+    tasks = list(summaries)
+    first = next(iter(summaries.values()))["config"]
+    rewards = ([BASELINE] if first["baseline"] else []) + list(first["learners"])
+    starts = list(first["starts"])
+
+    def cell(shares_: Sequence[Mapping[str, Any]]) -> str:
+        if not shares_:
+            return ""
+        solved, n = sum(s["solved"] for s in shares_), sum(s["sessions"] for s in shares_)
+        kinds = [s.get("by_kind") or {} for s in shares_]
+        z_solved = sum(k.get(kd, [0, 0])[0] for k in kinds for kd in ("zero", "end-only"))
+        z_n = sum(k.get(kd, [0, 0])[1] for k in kinds for kd in ("zero", "end-only"))
+        return f"{solved}/{n}" + (f" [w = 0: {z_solved}/{z_n}]" if z_n else "")
+
+    head = ["reward", "absorbing"] + [f"{t} {s}" for s in starts for t in tasks]
+    if noisy:
+        head.append(f"reuse, {', '.join(noisy)}, all tasks")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rw in rewards:
+        for a in ([False] if rw == BASELINE else first["absorbing"]):
+            cells = [rw, "-" if rw == BASELINE else ("on" if a else "off")]
+            for s in starts:
+                for t in tasks:
+                    cells.append(cell([x for x in summaries[t]["shares"] if x["reward"] == rw
+                                       and x["absorbing"] == a and x["start"] == s]))
+            if noisy:
+                cells.append(cell([x for t in tasks for x in summaries[t]["shares"]
+                                   if x["reward"] == rw and x["absorbing"] == a
+                                   and x["start"] == "reuse" and x["condition"] in noisy]))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
