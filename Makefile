@@ -45,9 +45,8 @@ docs: setup
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict -d site
 
 # The whole set of cart-pole and visual-servo studies on the current engine, and everything the
-# docs quote from them, into runs/rerun (13.5 min measured on 2 idle cores before the teacher
-# study; about 20 min with it, projected: README "Budget"): both paper studies with soaprl's
-# variant curves, the fixed-budget REIRL variant, the REIRL eps sweeps and transfer, the plateau
+# docs quote from them, into runs/rerun (12 min 54 s measured on 2 cores, README "Budget"):
+# both paper studies with soaprl's variant curves, the fixed-budget REIRL variant, the REIRL eps sweeps and transfer, the plateau
 # counts, the claims of 0.1.0, 0.2.0 and now, the cart-pole's robustness study (mistake rates,
 # then B-Pref's teachers), then the 20-teacher study.
 RERUN := runs/rerun
