@@ -206,3 +206,14 @@ def test_the_overview_sums_each_task_and_the_noisy_reuse_cells_and_names_the_zer
                                     "reuse, mistake-20, all tasks |"]
     # a's reuse: 3 of 4 solved, 3 sessions w = 0 of which 2 solved; b has no scratch cell.
     assert row == "| reirl | off | 1/2 |  | 3/4 [w = 0: 2/3] | 1/1 | 2/3 [w = 0: 1/2] |"
+
+
+@pytest.mark.parametrize("rows", sorted((Path(__file__).parents[2] / "docs/results/robustness").glob("*-rows.csv.gz")),
+                         ids=lambda p: p.name)
+def test_every_committed_robustness_table_is_recomputed_from_its_rows(rows: Path) -> None:
+    from soaprl.experiments.robustness import recompute
+
+    stem = rows.name.removesuffix("-rows.csv.gz")
+    summary, text = recompute(rows.with_name(f"{stem}.json"), rows)
+    assert text == rows.with_name(f"{stem}.md").read_text()
+    assert {r["reward_kind"] for r in summary["rows"]} <= {"learned", "zero", "end-only"}
