@@ -208,8 +208,10 @@ def test_the_overview_sums_each_task_and_the_noisy_reuse_cells_and_names_the_zer
     assert row == "| reirl | off | 1/2 |  | 3/4 [w = 0: 2/3] | 1/1 | 2/3 [w = 0: 1/2] |"
 
 
-@pytest.mark.parametrize("rows", sorted((Path(__file__).parents[2] / "docs/results/robustness").glob("*-rows.csv.gz")),
-                         ids=lambda p: p.name)
+COMMITTED = Path(__file__).parents[2] / "docs/results/robustness"
+
+
+@pytest.mark.parametrize("rows", sorted(COMMITTED.glob("*-rows.csv.gz")), ids=lambda p: p.name)
 def test_every_committed_robustness_table_is_recomputed_from_its_rows(rows: Path) -> None:
     from soaprl.experiments.robustness import recompute
 
