@@ -613,6 +613,7 @@ def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, 
 def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str], seconds: float,
             backend: str, n_ok: int, n_all: int) -> str:
     from soaprl._version import __version__
+    from soaprl.engine import ENGINE_VERSION
     from soaprl.experiments.report import PAPER_CURVE_NOTE
     from soaprl.tasks.visual_servo.rollout import VS_ROLL_OUT_START, VS_SEARCH_OPTIONS
 
@@ -623,7 +624,8 @@ def _report(exp: VisualServoExperiment, a: dict[str, Any], figures: Sequence[str
         f"**{n_ok} of {n_all} claims reproduced on the executed episodes; of the "
         f"{sum(c['reproduced_evaluated'] is not None for c in a['claims'])} checked on the evaluated mean "
         f"policy too, {sum(bool(c['reproduced_evaluated']) for c in a['claims'])} hold there.**", "",
-        f"soaprl {__version__}; teacher `{exp.teacher}` with seeds {list(exp.teacher_seeds)}; "
+        f"soaprl {__version__}, engine {ENGINE_VERSION}; teacher `{exp.teacher}` with seeds "
+        f"{list(exp.teacher_seeds)}; "
         f"{exp.runs} runs x {exp.episodes} episodes per reward (runs spread evenly over the teacher "
         f"seeds, run j of every reward with RL seed [{exp.rl_seed}, j]); policy search `{exp.method}` "
         f"{json.dumps(options, sort_keys=True)} over the `{exp.policy}` policy parameterization from a "
@@ -850,6 +852,7 @@ def write_study_report(results: Sequence[Any], out: Path, *, seconds: float, bac
     """The task's report hook ([`soaprl.task.Task.report`][soaprl.task.Task.report]): figures 6-7,
     `report.md`, `summary.json`."""
     from soaprl._version import __version__
+    from soaprl.engine import ENGINE_VERSION
 
     (result,) = results
     exp = experiment_of(result.config)
@@ -869,7 +872,8 @@ def write_study_report(results: Sequence[Any], out: Path, *, seconds: float, bac
     (out / "report.md").write_text(_report(exp, analysis, chosen, seconds, backend, n_ok, n_all))
     summary = {
         "kind": "soaprl-reproduction", "task": "visual-servo", "soaprl_version": __version__,
-        "quick": bool(quick), "seconds": seconds, "backend": backend, "figures": chosen,
+        "engine": ENGINE_VERSION, "quick": bool(quick), "seconds": seconds, "backend": backend,
+        "figures": chosen,
         "claims_reproduced": n_ok, "claims_reproduced_evaluated": n_eval, "claims": n_all,
         "experiment": exp.to_dict(),
         "config": result.config.to_dict(), "stats": stats or {},
