@@ -101,7 +101,8 @@ def test_feasible_when_the_experts_lie_among_the_samples() -> None:
     inside = problem.__class__(problem.samples, problem.log_q, problem.samples[:5].mean(axis=0), problem.eps)
     assert primal_feasibility(inside)["primal_feasible"] is True
     theta, report = solve_dual(inside, learner.config.solver())
-    assert report["reason"] in ("converged", "settled", "max_iter")
+    # A feasible dual has a finite maximum: the default cap lets the ascent reach it.
+    assert report["reason"] in ("converged", "settled"), report["reason"]
     assert report["effective_samples"] > 1.0
     # Far outside (a point mass on one feature, mass 1): infeasible at this eps.
     far = np.zeros_like(problem.f_hat)

@@ -621,8 +621,10 @@ def _diagnostics_cell(d: Any) -> str:
     feasible = {True: "feasible", False: "infeasible"}.get(d.get("primal_feasible"), "?")
     # Converged at theta = 0 before any step: the eps box holds the samples' mean, w = 0.
     zero = ", **w = 0**" if d.get("iterations") == 0 and d.get("stop_reason") == "converged" else ""
+    # An ascent stopped by its iteration cap has not converged: the cell says so.
+    capped = " (**cap: not converged**)" if d.get("stop_reason") == "max_iter" else ""
     return (f"{feasible}, ESS {d.get('effective_samples', float('nan')):.2f} of {d.get('n_samples')}, "
-            f"{d.get('iterations')} it.{zero}")
+            f"{d.get('iterations')} it.{capped}{zero}")
 
 
 def _p(x: float | None) -> str:

@@ -95,8 +95,11 @@ class BoulariasConfig:
     """Multiplies the Hoeffding eps (one value for every teacher seed)."""
     delta: float = 0.05
     """Confidence of the Hoeffding bound (as `ReirlConfig.delta`)."""
-    max_iter: int = 5000
-    """Iteration cap of the dual ascent."""
+    max_iter: int = 100_000
+    """Iteration cap of the dual ascent. The feasible duals of the cart-pole's sessions need
+    23,000-52,000 proximal steps to settle (teacher seeds 0-4, measured); at the paper
+    construction's cap of 5000 the weights had half their final norm and a cosine of 0.85-0.99
+    to them. A solve stays a few seconds."""
     tol: float = 1e-6
     """Relative subgradient tolerance of the ascent (`ReirlConfig.tol`)."""
 
