@@ -179,7 +179,7 @@ def test_zero_and_end_only_rewards_are_counted_apart_and_rows_round_trip(tmp_pat
     summary = {"config": {"conditions": ["mistake-0"], "baseline": False, "learners": ["reirl"],
                           "starts": ["reuse"], "absorbing": [False]}, "shares": shares(rows)}
     text = table(summary)
-    assert "reirl, of which: w = 0: keeps the start policy | off | 2/2" in text
+    assert "reirl, of which: w = 0: every rollout ties | off | 2/2" in text
     assert "end-only" not in text.split("\n")[2]  # the reward's own row counts all sessions: 4/4
     assert "| reirl | off | 4/4 |" in text
 

@@ -69,9 +69,9 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 #: paper update + green light, bounded step + green light) and Bradley-Terry in two.
 DEFAULT_REWARDS = ("soap-paper", "soap-paper-green", "soap-robust", "reirl", "reirlp", "perceptron",
                    "bt-plain", "bt-green")
-#: What a learned reward is, beside its row (`reward_kind`): a reward of all-zero weights
-#: leaves the policy alone (every rollout ties), one that pays only the absorbing end judges
-#: nothing but when an episode ends; counting them with the learned rows misattributes.
+#: What a learned reward is, beside its row (`reward_kind`): under all-zero weights every
+#: rollout ties (the policy stays or drifts by chance), one that pays only the absorbing end
+#: judges nothing but when an episode ends; counting them with the learned rows misattributes.
 REWARD_KINDS = ("learned", "zero", "end-only")
 
 
@@ -486,7 +486,7 @@ def table(summary: Mapping[str, Any]) -> str:
     # The sessions whose learner gave a zero or end-only reward, counted apart in rows of their own.
     kinds = {(r["reward"], r["absorbing"], r["start"], r["condition"], kd): tuple(n)
              for r in summary["shares"] for kd, n in (r.get("by_kind") or {}).items()}
-    labels = {"learned": "non-zero reward", "zero": "w = 0: keeps the start policy",
+    labels = {"learned": "non-zero reward", "zero": "w = 0: every rollout ties",
               "end-only": "w = 0 but the absorbing end: pays only for ending"}
     head = ["reward", "absorbing"]
     for start in cfg["starts"]:
