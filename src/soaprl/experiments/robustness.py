@@ -69,9 +69,9 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 #: paper update + green light, bounded step + green light) and Bradley-Terry in two.
 DEFAULT_REWARDS = ("soap-paper", "soap-paper-green", "soap-robust", "reirl", "reirlp", "perceptron",
                    "bt-plain", "bt-green")
-#: What a learned reward is, beside its row (`reward_kind`): a reward of all-zero weights
-#: leaves the policy alone (every rollout ties), one that pays only the absorbing end judges
-#: nothing but when an episode ends; counting them with the learned rows misattributes.
+#: What a learned reward is, beside its row (`reward_kind`): under all-zero weights every
+#: rollout ties (the policy stays or drifts by chance), one that pays only the absorbing end
+#: judges nothing but when an episode ends; counting them with the learned rows misattributes.
 REWARD_KINDS = ("learned", "zero", "end-only")
 
 
@@ -486,7 +486,7 @@ def table(summary: Mapping[str, Any]) -> str:
     # The sessions whose learner gave a zero or end-only reward, counted apart in rows of their own.
     kinds = {(r["reward"], r["absorbing"], r["start"], r["condition"], kd): tuple(n)
              for r in summary["shares"] for kd, n in (r.get("by_kind") or {}).items()}
-    labels = {"learned": "non-zero reward", "zero": "w = 0: keeps the start policy",
+    labels = {"learned": "non-zero reward", "zero": "w = 0: every rollout ties",
               "end-only": "w = 0 but the absorbing end: pays only for ending"}
     head = ["reward", "absorbing"]
     for start in cfg["starts"]:
@@ -526,3 +526,45 @@ def recompute(summary_path: Path, rows_path: Path) -> tuple[dict[str, Any], str]
     rows = read_rows(Path(rows_path))
     summary = {**summary, "shares": shares(rows), "rows": rows}
     return summary, table(summary)
+
+
+def overview(summaries: Mapping[str, Mapping[str, Any]], *, noisy: Sequence[str] = ()) -> str:
+    """One Markdown table over several tasks' studies: per reward x absorbing, each task x
+    start summed over its conditions, then (when `noisy` names conditions) the reuse start
+    under those conditions over every task.
+
+    A cell is ``solved/sessions``; where the row's learner gave some sessions a zero or an
+    end-only reward, ``[w = 0: k/m]`` follows: m such sessions, k of them did the task (they
+    keep or drift from the start policy whatever the reward says, so they are not the reward's).
+    """
+    tasks = list(summaries)
+    first = next(iter(summaries.values()))["config"]
+    rewards = ([BASELINE] if first["baseline"] else []) + list(first["learners"])
+    starts = list(first["starts"])
+
+    def cell(shares_: Sequence[Mapping[str, Any]]) -> str:
+        if not shares_:
+            return ""
+        solved, n = sum(s["solved"] for s in shares_), sum(s["sessions"] for s in shares_)
+        kinds = [s.get("by_kind") or {} for s in shares_]
+        z_solved = sum(k.get(kd, [0, 0])[0] for k in kinds for kd in ("zero", "end-only"))
+        z_n = sum(k.get(kd, [0, 0])[1] for k in kinds for kd in ("zero", "end-only"))
+        return f"{solved}/{n}" + (f" [w = 0: {z_solved}/{z_n}]" if z_n else "")
+
+    head = ["reward", "absorbing"] + [f"{t} {s}" for s in starts for t in tasks]
+    if noisy:
+        head.append(f"reuse, {', '.join(noisy)}, all tasks")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rw in rewards:
+        for a in ([False] if rw == BASELINE else first["absorbing"]):
+            cells = [rw, "-" if rw == BASELINE else ("on" if a else "off")]
+            for s in starts:
+                for t in tasks:
+                    cells.append(cell([x for x in summaries[t]["shares"] if x["reward"] == rw
+                                       and x["absorbing"] == a and x["start"] == s]))
+            if noisy:
+                cells.append(cell([x for t in tasks for x in summaries[t]["shares"]
+                                   if x["reward"] == rw and x["absorbing"] == a
+                                   and x["start"] == "reuse" and x["condition"] in noisy]))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
