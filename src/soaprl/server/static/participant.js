@@ -233,8 +233,9 @@
     $("episode-count").textContent = episode >= 0
       ? "Episode " + (episode + 1) + " of up to " + task.budget : "";
     $("correction-count").textContent = "Corrections this episode: " + corrections;
+    // Plain words for a participant who has never heard of a reward function.
     $("reward").textContent = task.show_reward && lastReward !== null
-      ? "Learned reward now: " + lastReward.toFixed(3) : "";
+      ? "The robot's score for this moment: " + lastReward.toFixed(2) + " (higher is better)" : "";
   }
 
   function taskLegend() {
