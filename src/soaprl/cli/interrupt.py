@@ -8,6 +8,7 @@ count at the moment of the interruption.
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable
 from types import FrameType
@@ -15,6 +16,8 @@ from types import FrameType
 _note: Callable[[], str] | None = None
 _received = False
 _signum = int(signal.SIGINT)
+#: Delay before a signal that landed in a finalizer is delivered again.
+_REDELIVER_S = 0.005
 
 
 def watch_ctrl_c() -> None:
@@ -37,11 +40,36 @@ def watch_ctrl_c() -> None:
         pass
 
 
+def _in_finalizer(frame: FrameType | None) -> bool:
+    """Whether ``frame`` runs inside an object's ``__del__`` or a ``weakref.finalize`` callback.
+
+    Python swallows an exception raised there ("Exception ignored in ...", a traceback on
+    stderr) and goes on: a Ctrl-C that lands while numba's llvmlite frees an object would be
+    lost, and the command would run to its end.
+    """
+    while frame is not None:
+        code = frame.f_code
+        finalize = code.co_name == "__call__" and code.co_filename.endswith("weakref.py")
+        if code.co_name == "__del__" or finalize:
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _on_sigint(signum: int, frame: FrameType | None) -> None:
     global _received, _signum
     if not _received:  # the first signal names the exit code
         _signum = int(signum)
     _received = True
+    if _in_finalizer(frame):
+        # Deliver it again a moment later (from a short-lived timer thread: a signal sent from
+        # here would re-enter this handler at once), by then after the finalizer has returned.
+        import threading
+
+        timer = threading.Timer(_REDELIVER_S, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        timer.start()
+        return
     raise KeyboardInterrupt
 
 
