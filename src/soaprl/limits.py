@@ -7,6 +7,9 @@ limit is far above what the paper's studies use; docs/troubleshooting.md lists t
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from soaprl.errors import SoaprlError
 
 #: RBF features of one grid: the product of its counts (a policy holds this many weights
@@ -70,21 +73,20 @@ def load_toml(text: str, where: str = "") -> dict:
     """
     import tomllib
 
-    try:
-        doc = tomllib.loads(text)
-    except RecursionError:
-        raise _too_deep(where) from None
-    if nesting_depth(doc) > MAX_NESTING:
-        raise _too_deep(where)
-    return doc
+    return _parsed(tomllib.loads, text, where)
 
 
 def load_json(text: str | bytes, where: str = "") -> object:
     """``json.loads`` with the nesting limit (``json.JSONDecodeError`` passes through)."""
     import json
 
+    return _parsed(json.loads, text, where)
+
+
+def _parsed(parse: Callable[[Any], Any], text: str | bytes, where: str) -> Any:
+    """``parse(text)``, refused in one line when it nests deeper than `MAX_NESTING`."""
     try:
-        doc = json.loads(text)
+        doc = parse(text)
     except RecursionError:
         raise _too_deep(where) from None
     if nesting_depth(doc) > MAX_NESTING:

@@ -77,7 +77,7 @@ iterations run, the final minimal-norm subgradient and how eps was derived.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -227,6 +227,19 @@ def _report(problem: ReirlProblem, theta: np.ndarray, reason: str, it: int, g: n
         "effective_samples": ess[-1],
         "expert_margin": float(problem.f_hat @ theta - scores.max()),
         "ess_trace": thin_trace(ess),
+    }
+
+
+def solve_diagnostics(problem: ReirlProblem, report: Mapping[str, Any]) -> dict[str, Any]:
+    """What every REIRL construction records of its dual: feasibility and how the ascent ended."""
+    return {
+        **primal_feasibility(problem),
+        "iterations": report["iterations"],
+        "stop_reason": report["reason"],
+        "subgradient_norm": report["subgradient_norm"],
+        "effective_samples": report["effective_samples"],
+        "n_samples": int(problem.samples.shape[0]),
+        "ess_per_iteration": report["ess_trace"],
     }
 
 
@@ -396,13 +409,7 @@ class ReirlLearner:
         theta, report = solve_dual(problem, self.config)
         horizon, n_experts = eps_horizon_and_experts(sessions)
         diagnostics = {
-            **primal_feasibility(problem),
-            "iterations": report["iterations"],
-            "stop_reason": report["reason"],
-            "subgradient_norm": report["subgradient_norm"],
-            "effective_samples": report["effective_samples"],
-            "n_samples": int(problem.samples.shape[0]),
-            "ess_per_iteration": report["ess_trace"],
+            **solve_diagnostics(problem, report),
             "eps": {
                 "rule": "per-trajectory Hoeffding (Boularias et al. 2011): scale x (b_i - a_i) x H x "
                         "sqrt(-ln(1 - delta) / (2 n)) / T_ref",

@@ -66,7 +66,7 @@ from soaprl.objectives.reirl import (
     effective_sample_size,
     logsumexp,
     preference_ranks,
-    primal_feasibility,
+    solve_diagnostics,
     solve_dual,
 )
 from soaprl.objectives.reward import LinearReward
@@ -347,13 +347,7 @@ class BoulariasLearner:
         problem, info = self.build(sessions, spec, rng)
         theta, report = solve_dual(problem, self.config.solver())
         diagnostics = {
-            **primal_feasibility(problem),
-            "iterations": report["iterations"],
-            "stop_reason": report["reason"],
-            "subgradient_norm": report["subgradient_norm"],
-            "effective_samples": report["effective_samples"],
-            "n_samples": int(problem.samples.shape[0]),
-            "ess_per_iteration": report["ess_trace"],
+            **solve_diagnostics(problem, report),
             "construction": "boularias",
             **info,
             "eps": {"rule": "Hoeffding for normalised counts: scale x (b_i - a_i) x "
