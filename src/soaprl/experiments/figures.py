@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -125,11 +126,17 @@ def plot_curves(
         right.set_xlabel("episodes done")
         fig.suptitle(title)
     fig.tight_layout()
-    path_stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
-    for p in paths:
-        fig.savefig(p, dpi=120)
+    paths = save_figure(fig, path_stem, dpi=120)
     plt.close(fig)
+    return paths
+
+
+def save_figure(fig: Any, stem: Path, dpi: int = 120) -> list[Path]:
+    """Write ``fig`` as ``stem.png`` and ``stem.svg`` (folders made); the two paths."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    for p in paths:
+        fig.savefig(p, dpi=dpi)
     return paths
 
 
@@ -157,9 +164,6 @@ def plot_claim_panels(
     axes[-1][1].set_xlabel("episodes done")
     fig.suptitle(title + " (median and IQR over runs)", fontsize=10)
     fig.tight_layout()
-    path_stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [path_stem.with_suffix(".png"), path_stem.with_suffix(".svg")]
-    for p in paths:
-        fig.savefig(p, dpi=72)
+    paths = save_figure(fig, path_stem, dpi=72)
     plt.close(fig)
     return paths

@@ -554,11 +554,9 @@ def plot_fig6(reward_path: Path, stem: Path) -> list[Path]:
         top.plot([x], [y], marker="x", color="red", ms=7)
     top.invert_yaxis()  # image y grows downward, as the camera shows it
     fig.suptitle("Fig. 6: SOAP reward over the image plane (frame dashed, via points as seen from home x)")
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
-    for p in paths:
-        fig.savefig(p, dpi=120)
-    return paths
+    from soaprl.experiments.figures import save_figure
+
+    return save_figure(fig, stem)
 
 
 def plot_fig7b(run: dict[str, Any], stem: Path) -> list[Path]:
@@ -579,11 +577,9 @@ def plot_fig7b(run: dict[str, Any], stem: Path) -> list[Path]:
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
-    for p in paths:
-        fig.savefig(p, dpi=120)
-    return paths
+    from soaprl.experiments.figures import save_figure
+
+    return save_figure(fig, stem)
 
 
 def write_figures(out: Path, analysis: dict[str, Any], teaching_dirs: dict[int, Path],
