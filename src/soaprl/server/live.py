@@ -96,6 +96,25 @@ def parse_message(text: str | bytes) -> dict[str, Any]:
     return msg
 
 
+async def to_the_end(future: asyncio.Future) -> Any:
+    """The result of ``future``, awaited to its end however often the awaiting task is
+    cancelled meanwhile; a cancellation is raised again once it has ended.
+
+    ``asyncio.shield`` alone is not enough: the shielded work goes on, but the awaiting task
+    leaves at the first cancellation (and releases what it holds, such as the participant's
+    lock) while a session file is still being written or closed.
+    """
+    cancelled = False
+    while not future.done():
+        try:
+            await asyncio.wait({future})  # wait() never cancels the future it waits for
+        except asyncio.CancelledError:
+            cancelled = True
+    if cancelled:
+        raise asyncio.CancelledError
+    return future.result()
+
+
 class MessageGate:
     """A token bucket over one connection's messages (`MAX_RATE` a second, bursts of
     `MAX_BURST`): `admit` says whether a message is read, dropped, or dropped with the one
@@ -318,12 +337,7 @@ class LiveTeaching:
         """Run ``fn`` on the session thread. If this connection is cancelled meanwhile (a new
         one takes over), the work still runs to its end before the cancellation goes on, so
         nothing is half done when the session is closed."""
-        future = asyncio.get_running_loop().run_in_executor(self.io, fn, *args)
-        try:
-            return await asyncio.shield(future)
-        except asyncio.CancelledError:
-            await asyncio.wait({future})
-            raise
+        return await to_the_end(asyncio.get_running_loop().run_in_executor(self.io, fn, *args))
 
     async def run(self) -> None:
         """Teach every task of the participant's order that is not finished yet."""
@@ -367,15 +381,14 @@ class LiveTeaching:
                             ) -> tuple[TeachingSession | None, TaskRuntime]:
         future = asyncio.get_running_loop().run_in_executor(self.io, self._open, spec, position)
         try:
-            return await asyncio.shield(future)
+            return await to_the_end(future)
         except asyncio.CancelledError:
             # Cancelled while the file was being opened (a new connection takes over): the
-            # open goes on on its thread; close what it opened, so the session's lock is free.
-            await asyncio.wait({future})
-            if not future.cancelled() and future.exception() is None:
+            # open went on to its end; close what it opened, so the session's lock is free.
+            if future.exception() is None:
                 session = future.result()[0]
                 if session is not None:
-                    await asyncio.wait({asyncio.get_running_loop().run_in_executor(self.io, session.close)})
+                    await self._io(session.close)
             raise
 
     async def teach_task(self, spec: StudyTask, position: int) -> None:
@@ -399,9 +412,9 @@ class LiveTeaching:
                     await self.episode(session, rt, spec)
                 await self.questions(session, rt, spec)
         finally:
-            # Shielded: a cancelled connection (a reconnect taking over) still closes its file
-            # before the new one opens it.
-            await asyncio.shield(self._io(session.close))
+            # A cancelled connection (a reconnect taking over, even one arriving while this
+            # closes after a disconnect) still closes its file before the new one opens it.
+            await self._io(session.close)
 
     async def _wait_for(self, kind: str, allowed: dict[str, Any], why: str) -> Any:
         """The value of the next ``kind`` message (one of ``allowed``); others are answered
