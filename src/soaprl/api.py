@@ -163,14 +163,13 @@ def teach(
         spec.make_env(**{**spec.default_env_options, **options})
     except TypeError as exc:
         raise SoaprlError(f"bad env option for {spec.name}: {exc}") from None
-    if policy not in ("linear", "mlp"):
-        raise SoaprlError(f"policy: expected linear or mlp, got {policy!r}")
-    if neural and policy != "mlp":
-        raise SoaprlError("neural: settings of the mlp policy; give policy='mlp'")
+    from soaprl.neural import check_policy_choice
+
+    neural = check_policy_choice(policy, None if neural is None else dict(neural))
     config = TeachConfig(task=ref, teacher=preset, seed=seed, env_options=options,
                          max_episodes=100 if max_episodes is None else max_episodes,
                          soap_alpha=soap_alpha, coach=coach, criterion=criterion,
-                         policy=policy, neural=dict(neural or {}))
+                         policy=policy, neural=neural)
     reward0 = _reward(init_reward, spec) if init_reward is not None else None
     # A session, not a bare policy: teaching continues its human-feedback model too.
     session0 = _as_session(init_policy) if init_policy is not None else None

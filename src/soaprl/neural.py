@@ -258,6 +258,45 @@ class DCoach:
 ARCH_KEYS = ("hidden", "activation")
 
 
+#: What a teaching config's ``policy`` may name: COACH's linear policy or D-COACH's MLP.
+POLICY_KINDS = ("linear", "mlp")
+
+
+def check_policy_choice(policy: Any, neural: Any, what: str = "policy") -> dict[str, Any]:
+    """``neural`` as a plain dict once ``policy`` (one of `POLICY_KINDS`) and ``neural`` (the
+    MLP's ``hidden``, ``activation`` and `DCoachConfig`'s settings) are valid; a one-line
+    SoaprlError otherwise, before any file exists. Needs no torch."""
+    if policy not in POLICY_KINDS:
+        raise SoaprlError(f"{what}: expected linear or mlp, got {policy!r}")
+    neural = {} if neural is None else neural
+    if not isinstance(neural, dict):
+        raise SoaprlError(f"neural: expected a table of D-COACH settings, got {neural!r}")
+    if neural and policy != "mlp":
+        raise SoaprlError("neural: settings of the mlp policy; give policy = \"mlp\"")
+    fields = set(DCoachConfig.__dataclass_fields__)
+    unknown = sorted(set(neural) - fields - set(ARCH_KEYS))
+    if unknown:
+        raise SoaprlError(f"neural: unknown setting {unknown[0]!r}; allowed: "
+                          f"{', '.join(sorted(fields | set(ARCH_KEYS)))}")
+    hidden = neural.get("hidden", (64, 64))
+    if (not isinstance(hidden, list | tuple) or not hidden
+            or not all(isinstance(h, int) and not isinstance(h, bool) for h in hidden)):
+        raise SoaprlError(f"neural: hidden must be a list of layer widths, got {hidden!r}")
+    MLPArch(1, 1, tuple(hidden), str(neural.get("activation", "relu")))
+    opts = {k: v for k, v in neural.items() if k not in ARCH_KEYS}
+    for key, value in opts.items():
+        number = (isinstance(value, int | float) and not isinstance(value, bool)) or (
+            key == "credit_delays" and isinstance(value, list | tuple))
+        if not number:
+            raise SoaprlError(f"neural: {key} must be a number, got {value!r}")
+    try:
+        DCoachConfig(**{**opts, **({"credit_delays": tuple(opts["credit_delays"])}
+                                   if "credit_delays" in opts else {})})
+    except TypeError as exc:
+        raise SoaprlError(f"bad D-COACH setting: {exc}") from None
+    return dict(neural)
+
+
 def mlp_policy(config: Any, state_size: int, action_dim: int, theta: np.ndarray | None = None
                ) -> MLPPolicy:
     """The MLP a teaching config asks for (``config.neural``), fresh (seeded) or with ``theta``."""

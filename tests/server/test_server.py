@@ -15,6 +15,7 @@ import pytest
 from soaprl.server.client import SimulatedParticipant
 from soaprl.store.sessions import read_session, verify_session
 from tests.server.conftest import ADMIN, ROOT
+from tests.server.conftest import STUDY as STUDY_TEXT
 
 
 def _sessions(server):
@@ -575,3 +576,38 @@ def test_a_server_error_reaches_the_page_without_a_path_and_the_log_has_it(serve
     assert str(server.root) not in msg["message"] and "sessions" not in msg["message"]
     assert "reload the page" in msg["message"].lower()
     assert str(broken) in server.log_text()  # the researcher sees what went wrong
+
+
+def test_a_study_task_taught_by_d_coach_in_the_browser_path(server_factory, tmp_path):
+    """A [[task]] with policy = "mlp": participants teach a neural policy over the socket; the
+    session records it and reads back, and a reward is learned from it."""
+    pytest.importorskip("torch")
+    from soaprl.neural import MLPArch, MLPPolicy
+
+    study = tmp_path / "study.toml"
+    study.write_text(STUDY_TEXT.format(participants=1, episodes=3, speed=4.0).replace(
+        "episodes = 3", 'episodes = 3\npolicy = "mlp"\nneural = { hidden = [16, 16], '
+        "error_magnitude = 0.5 }", 1))
+    server = server_factory(study)
+    p = SimulatedParticipant(server.url, server.tokens()[0], teacher="noisy")
+    p.consent()
+    asyncio.run(p.teach())
+    assert p.stats.episodes == 3 and not p.stats.errors
+    (path,) = _sessions(server)
+    verify_session(path)
+    s = read_session(path)
+    arch = MLPArch.from_dict(s.config["policy_arch"])
+    assert arch.hidden == (16, 16) and s.config["config"]["policy"] == "mlp"
+    assert s.config["coach_resolved"]["learner"] == "d-coach"
+    assert s.config["coach_resolved"]["error_magnitude"] == 0.5
+    taught = MLPPolicy(arch, s.policy_theta)
+    assert s.policy_theta.size == arch.n_params
+    # The corrections moved the network away from its seeded start.
+    fresh = MLPPolicy(arch, seed=0)
+    states = np.concatenate([e.states for e in s.episodes])
+    assert int(np.concatenate([e.corrections for e in s.episodes]).any(axis=-1).sum()) > 0
+    assert not np.allclose(np.stack([taught.predict(x) for x in states[:50]]),
+                           np.stack([fresh.predict(x) for x in states[:50]]))
+    import soaprl
+
+    assert soaprl.learn_reward(s, method="bt").w.shape[0] > 0

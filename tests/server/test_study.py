@@ -38,6 +38,19 @@ def test_a_study_file_is_read_and_checked(tmp_path):
     (lambda t: t.replace("[study]", "[study\n"), "not a valid TOML"),
     (lambda t: t + "[keys]\nleft = \"nosuchkey\"\n", "unknown key name"),
     (lambda t: t + "[keys]\nsideways = \"a\"\n", "unknown action"),
+    (lambda t: t.replace("episodes = 3", 'episodes = 3\npolicy = "cnn"'), "expected linear or mlp"),
+    (lambda t: t.replace("episodes = 3", "episodes = 3\nneural = { hidden = [8] }"),
+     "settings of the mlp policy"),
+    (lambda t: t.replace("episodes = 3", 'episodes = 3\npolicy = "mlp"\nneural = { hiden = [8] }'),
+     "unknown setting 'hiden'"),
+    (lambda t: t.replace("episodes = 3", 'episodes = 3\npolicy = "mlp"\nneural = { hidden = 8 }'),
+     "hidden must be a list"),
+    (lambda t: t.replace("episodes = 3",
+                         'episodes = 3\npolicy = "mlp"\nneural = { error_magnitude = -1 }'),
+     "D-COACH needs error_magnitude"),
+    (lambda t: t.replace("episodes = 3",
+                         'episodes = 3\npolicy = "mlp"\nneural = { learning_rate = "fast" }'),
+     "learning_rate must be a number"),
 ])
 def test_a_bad_study_file_is_refused_in_one_line(tmp_path, edit, words):
     path = tmp_path / "study.toml"

@@ -116,8 +116,9 @@ def teach(
         default = spec_task.default_env_options.get("init_state")
         size = len(default) if default is not None else None
         env_options["init_state"] = tuple(parse_floats(init_state, size, "--init-state"))
-    if policy not in ("linear", "mlp"):
-        raise SoaprlError(f"--policy must be linear or mlp, got {policy!r}")
+    from soaprl.neural import check_policy_choice
+
+    check_policy_choice(policy, None, "--policy")
     if policy == "mlp" and (step_rule is not None or coach_beta is not None):
         raise SoaprlError("--step-rule and --coach-beta are COACH's (the linear policy's); "
                           "D-COACH (--policy mlp) takes --error-magnitude")

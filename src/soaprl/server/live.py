@@ -373,7 +373,8 @@ class LiveTeaching:
                 return None, runtime
             return TeachingSession(TeachConfig(), path, simulated=False, env=env, resume=True), runtime
         path.parent.mkdir(parents=True, exist_ok=True)
-        config = TeachConfig(task=spec.ref, teacher="browser", max_episodes=spec.episodes)
+        config = TeachConfig(task=spec.ref, teacher="browser", max_episodes=spec.episodes,
+                             policy=spec.policy, neural=dict(spec.neural))
         meta = study_meta(self.study, self.condition, self.hashed, position)
         return TeachingSession(config, path, simulated=False, env=env, extra_meta=meta), runtime
 

@@ -17,6 +17,7 @@ from typing import Any
 
 from soaprl.errors import SoaprlError
 from soaprl.limits import load_toml
+from soaprl.neural import check_policy_choice
 
 #: The six NASA-TLX items (Hart & Staveland), on a 21-point scale ("very low" .. "very high";
 #: performance: "perfect" .. "failure").
@@ -42,6 +43,10 @@ class StudyTask:
     """Episode budget (the green light comes at the latest after this many)."""
     title: str = ""
     """What the participant's page calls the task (empty: its name in words)."""
+    policy: str = "linear"
+    """``linear`` (COACH on the task's features) or ``mlp`` (D-COACH, `soaprl.neural`)."""
+    neural: dict[str, Any] = field(default_factory=dict)
+    """``mlp`` only: the MLP's ``hidden``, ``activation`` and D-COACH's settings."""
 
 
 @dataclass(frozen=True)
@@ -150,7 +155,7 @@ class Study:
 _TOP = {"study", "task", "condition", "question", "keys", "recruitment"}
 _RECRUITMENT = {"id_param", "completion_url"}
 _STUDY = {"name", "title", "participants", "instructions", "consent", "completion_code", "nasa_tlx"}
-_TASK = {"name", "episodes", "title"}
+_TASK = {"name", "episodes", "title", "policy", "neural"}
 #: Bounds of a study file's numbers: links are made (and stored) one per participant up front,
 #: and every episode is a session row; a study beyond these is a typo, not a study.
 MAX_PARTICIPANTS = 100_000
@@ -236,7 +241,13 @@ def load_study(path: str | Path) -> Study:
             if get_task(earlier.ref).name == task_name:
                 raise SoaprlError(f"{where}: task {task_name!r} is already listed (#{j + 1}); each "
                                   "task of a study needs its own name")
-        tasks.append(StudyTask(ref=ref, episodes=episodes, title=title))
+        policy = t.get("policy", "linear")
+        try:
+            neural = check_policy_choice(policy, t.get("neural"))
+        except SoaprlError as exc:
+            raise SoaprlError(f"{where}: {exc}") from None
+        tasks.append(StudyTask(ref=ref, episodes=episodes, title=title, policy=policy,
+                               neural=neural))
     if not tasks:
         raise SoaprlError(f"{path}: a study needs at least one [[task]]")
     conditions = []
