@@ -50,11 +50,15 @@ def main() -> None:
                         "compare with sigma = auto")
     parser.add_argument("--floor-at-start", choices=("on", "off"), default=None,
                         help="PoWER's floor_at_start on or off instead of the task's (its [search])")
+    parser.add_argument("--success-rule", choices=("on", "off"), default=None,
+                        help="PoWER's success_rule on or off instead of the task's (its [search])")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     search = None if args.sigma is None else {"sigma": args.sigma, "sigma_min": args.sigma / 10}
     if args.floor_at_start is not None:
         search = {**(search or {}), "floor_at_start": args.floor_at_start == "on"}
+    if args.success_rule is not None:
+        search = {**(search or {}), "success_rule": args.success_rule == "on"}
     learners = args.learner or ["soap"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,6 +91,8 @@ def main() -> None:
                                    "sigma": result.config.run_search_options["sigma"],
                                    "floor_at_start": bool(result.config.run_search_options.get(
                                        "floor_at_start", False)),
+                                   "success_rule": bool(result.config.run_search_options.get(
+                                       "success_rule", False)),
                                    "seconds": round(time.time() - t1, 1)}
             rows.append(row)
             print(json.dumps({k: row[k] for k in ("seed", "episodes", "green_light")}
@@ -100,6 +106,7 @@ def main() -> None:
     summary = {
         "task": args.task, "seeds": args.seeds, "first_seed": args.first_seed, "sigma": args.sigma or "auto",
         "floor_at_start": args.floor_at_start or "the task's",
+        "success_rule": args.success_rule or "the task's",
         "budget": args.budget, "episodes": args.episodes,
         "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
         "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),

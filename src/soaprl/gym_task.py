@@ -747,13 +747,13 @@ def _bool(value: Any, key: str) -> bool:
 #: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike),
 #: and PoWER's own (`soaprl.rl.search.PowerConfig`).
 SEARCH_KEYS = ("sigma", "sigma_min")
-POWER_KEYS = ("floor_at_start",)
+POWER_KEYS = ("floor_at_start", "success_rule")
 
 
 def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
     """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto),
     ``sigma_min`` (default: auto with an auto sigma, else the method's own) and PoWER's
-    ``floor_at_start`` (true or false; default PoWER's, off)."""
+    ``floor_at_start`` and ``success_rule`` (true or false; default PoWER's, off)."""
     table = dict(value or {})
     unknown = sorted(set(table) - set(SEARCH_KEYS) - set(POWER_KEYS))
     if unknown:

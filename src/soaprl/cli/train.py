@@ -33,17 +33,19 @@ def build_config(
     engine: str = "linear",
     sigma: str | None = None,
     floor_at_start: bool | None = None,
+    success_rule: bool | None = None,
 ) -> Any:
     """Validate the options into a `TrainConfig` (one-line errors)."""
     from soaprl.api import train_config
     from soaprl.errors import SoaprlError
 
     options = sigma_options(sigma, method, engine)
-    if floor_at_start is not None:
+    for flag, value in (("floor-at-start", floor_at_start), ("success-rule", success_rule)):
+        if value is None:
+            continue
         if engine != "linear" or method != "power":
-            raise SoaprlError("--floor-at-start is a rule of PoWER's memory (--method power, the "
-                              "linear engine)")
-        options["floor_at_start"] = bool(floor_at_start)
+            raise SoaprlError(f"--{flag} is a rule of PoWER's (--method power, the linear engine)")
+        options[flag.replace("-", "_")] = bool(value)
     return train_config(task, reward=None if reward == "baseline" else Path(reward),
                         scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
                         method=method, eval_every=eval_every, engine=engine, options=options)
@@ -126,6 +128,12 @@ def train(
         "taught policy: the taught policy's own rollout), so RL cannot average in explorations "
         "worse than the start (docs/rl.md). Default: the task's (a task file's [search] "
         "floor_at_start; off)."),
+    success_rule: bool = typer.Option(
+        None, "--success-rule/--no-success-rule",
+        help="PoWER's exploration follows the 1/5 success rule: it shrinks while explorations "
+        "do not enter the memory (from a taught policy that does the task: nearly all), never "
+        "growing above the initial sigma (docs/rl.md). Default: the task's (a task file's "
+        "[search] success_rule; off)."),
     out: Path = typer.Option(DEFAULT_OUT, metavar="RESULTS.db",
                              help="Results file (SQLite); finished runs are skipped."),
     force: bool = typer.Option(False, "--force", help="Recompute runs stored by another engine version."),
@@ -143,7 +151,7 @@ def train(
     check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
                  exist_ok=True, longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
-                          engine, sigma, floor_at_start)
+                          engine, sigma, floor_at_start, success_rule)
     if reward != "baseline":
         from soaprl.objectives.early_end import early_end_warning
         from soaprl.objectives.reward import LinearReward

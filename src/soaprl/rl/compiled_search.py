@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from soaprl.errors import SoaprlError
+from soaprl.rl.search import SUCCESS_DOWN, SUCCESS_UP
 
 #: Per-run scalars in ``st``.
 ST_FIELDS = ("best", "worst", "best_failed", "restarts", "arrivals", "kept", "hist_len", "seen_failure",
@@ -38,9 +39,9 @@ BEST, WORST, BEST_FAILED, RESTARTS, ARRIVALS, KEPT, HIST_LEN, SEEN_FAILURE, FLOO
 #: Per-run settings in ``cfg``.
 CFG_FIELDS = ("method", "sigma0", "sigma_min", "sigma_decay", "adapt", "n_best", "transform",
               "beta", "population", "n_elite", "smoothing", "patience", "tol", "cap_ties",
-              "floor_at_start")
+              "floor_at_start", "success_rule")
 (METHOD, SIGMA0, SIGMA_MIN, SIGMA_DECAY, ADAPT, N_BEST, TRANSFORM, BETA, POPULATION, N_ELITE,
- SMOOTHING, PATIENCE, TOL, CAP_TIES, FLOOR_AT_START) = range(len(CFG_FIELDS))
+ SMOOTHING, PATIENCE, TOL, CAP_TIES, FLOOR_AT_START, SUCCESS_RULE) = range(len(CFG_FIELDS))
 POWER = 0.0
 CEM = 1.0
 
@@ -54,6 +55,7 @@ def config_row(method: str, options: dict[str, Any], patience: int, tol: float) 
         row[METHOD] = POWER
         row[CAP_TIES] = 1.0 if options.get("cap_ties") else 0.0
         row[FLOOR_AT_START] = 1.0 if options.get("floor_at_start") else 0.0
+        row[SUCCESS_RULE] = 1.0 if options.get("success_rule") else 0.0
         row[SIGMA0] = options["sigma"]
         row[SIGMA_MIN] = options["sigma_min"]
         row[SIGMA_DECAY] = options["sigma_decay"]
@@ -178,6 +180,9 @@ def _power_tell(r, theta, ret, terminated, cfg, mean, sigma, mem_theta, mem_ret,
     adapt = cfg[r, ADAPT] > 0.0 and kept >= n_best
     decay = cfg[r, SIGMA_DECAY]
     floor = cfg[r, SIGMA_MIN]
+    success = 1.0  # success_rule: exp(+-step) after every rollout but the first
+    if cfg[r, SUCCESS_RULE] > 0.0 and arrival > 0.0:
+        success = math.exp(SUCCESS_UP if slot >= 0 else -SUCCESS_DOWN)
     for k in range(n):
         old = mean[r, k]
         m = 0.0
@@ -191,6 +196,8 @@ def _power_tell(r, theta, ret, terminated, cfg, mean, sigma, mem_theta, mem_ret,
                 d = mem_theta[r, i, k] - old
                 v += u[i] * (d * d)
             s = min(s, math.sqrt(v))
+        if success != 1.0:
+            s = min(s * success, cfg[r, SIGMA0])
         sigma[r, k] = max(s, floor)
 
 

@@ -72,6 +72,11 @@ class _GaussianSearch:
         return self._mean + self.sigma * rng.standard_normal(self._mean.shape[0])
 
 
+#: The 1/5 success rule's steps in log sigma (`PowerConfig.success_rule`): up on a rollout that
+#: entered the memory, down on one that did not; 1/5 * UP = 4/5 * DOWN.
+SUCCESS_UP, SUCCESS_DOWN = 1.0 / 3.0, 1.0 / 12.0
+
+
 @dataclass(frozen=True)
 class PowerConfig:
     """PoWER with importance sampling over the best rollouts kept in memory."""
@@ -108,6 +113,15 @@ class PowerConfig:
     than the taught one instead of averaging in the worse explorations while the memory fills
     (an elitist rule, a trust region in return; docs/rl.md, "Reusing a taught policy"). Off by
     default: a task file turns it on in ``[search]``, ``soaprl train --floor-at-start`` too."""
+    success_rule: bool = False
+    """Rechenberg's 1/5 success rule on sigma: after every rollout but the first, sigma times
+    exp(1/3) if the rollout entered the memory, else times exp(-1/12) (so sigma holds still
+    when one in five gets in), never above the initial sigma. From a taught policy that does
+    the task almost every exploration is worse, so exploration shrinks to the size at which
+    the reward's ranking can be trusted near it (on the reacher a wide exploration the learned
+    reward ranked above the taught policy cost 13% of the env return; docs/rl.md); where the
+    taught policy fails, explorations get in and sigma stays. Off by default (a task file's
+    ``[search]``, ``soaprl train --success-rule``)."""
 
     def __post_init__(self) -> None:
         if not (self.sigma > 0 and self.sigma_min > 0 and 0 < self.sigma_decay <= 1):
@@ -138,7 +152,11 @@ class Power(_GaussianSearch):
       arrival index 0) whose return is below the first rollout's is discarded.
 
     Then u = `return_weights` of the kept returns, normalized to sum 1, and the mean is
-    sum_i u_i theta_i over the kept entries (in any order: it is a sum). Admitting ties is
+    sum_i u_i theta_i over the kept entries (in any order: it is a sum). Sigma: times
+    ``sigma_decay``; with ``adapt`` (once the memory is full) at most the u-weighted spread of
+    the kept thetas around the old mean; with ``success_rule`` (not on the first rollout) times
+    exp(`SUCCESS_UP`) if this rollout entered the memory, else times exp(-`SUCCESS_DOWN`), and
+    at most the initial sigma; then at least ``sigma_min``. Admitting ties is
     what keeps a capped return working: under +1 per step capped at 5000, once ``n_best``
     rollouts reach the cap a strictly-better rule admits nothing more and the mean freezes
     (issue 11); with ties admitted the mean becomes the average of the latest capped
@@ -173,8 +191,9 @@ class Power(_GaussianSearch):
             self._failed = self._failed or bool(terminated)
         if cfg.floor_at_start and item[1] == 0:
             self._floor = item[0]
+        admitted = True
         if item[0] < self._floor:
-            pass  # floor_at_start: worse than the first rollout (the taught policy's), discarded
+            admitted = False  # floor_at_start: worse than the first rollout (the taught policy's)
         elif len(self._memory) < cfg.n_best:
             heapq.heappush(self._memory, item)
         elif cfg.cap_ties and self._failed and not terminated and all(
@@ -188,6 +207,8 @@ class Power(_GaussianSearch):
             # >=, not >: a tie with the worst kept must get in, or capped returns freeze
             # the mean (see the class docstring).
             heapq.heapreplace(self._memory, item)
+        else:
+            admitted = False
         if cfg.cap_ties:
             self._capped = {m[1]: self._capped[m[1]] for m in self._memory}
         returns = np.array([m[0] for m in self._memory])
@@ -200,6 +221,9 @@ class Power(_GaussianSearch):
         if cfg.adapt and len(self._memory) >= cfg.n_best:
             spread = np.sqrt(u @ (thetas - old) ** 2)
             sigma = np.minimum(sigma, spread)
+        if cfg.success_rule and item[1] > 0:
+            sigma = np.minimum(sigma * math.exp(SUCCESS_UP if admitted else -SUCCESS_DOWN),
+                               cfg.sigma)
         self.sigma = np.maximum(sigma, cfg.sigma_min)
 
     def state(self) -> dict[str, Any]:

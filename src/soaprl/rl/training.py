@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from soaprl.errors import SoaprlError
+from soaprl.gym_task import POWER_KEYS
 from soaprl.objectives.reward import LinearReward
 from soaprl.rl.loop import run_policy_search
 from soaprl.rl.rollout import Rollout
@@ -223,11 +224,13 @@ class TrainConfig:
         d = asdict(self)
         d["init_theta"] = None if self.init_theta is None else list(self.init_theta)
         d["search"] = self.search_options
-        if (d["search"].get("floor_at_start") is False
-                and "floor_at_start" not in get_task(self.task).search_defaults.get(self.method, {})):
-            # Off where the task leaves it off: not recorded (configs from before it keep their
-            # hash); off against a task that turns it on is recorded, so from_dict keeps it off.
-            d["search"] = {k: v for k, v in d["search"].items() if k != "floor_at_start"}
+        task_search = get_task(self.task).search_defaults.get(self.method, {})
+        for flag in POWER_KEYS:
+            if d["search"].get(flag) is False and flag not in task_search:
+                # Off where the task leaves it off: not recorded (configs from before it keep
+                # their hash); off against a task that turns it on is recorded, so from_dict
+                # keeps it off.
+                d["search"] = {k: v for k, v in d["search"].items() if k != flag}
         d["scenario"] = get_task(self.task).scenario(self.scenario).name
         d["roll_out_start"] = self.start_rolled_out
         d["task_hash"] = get_task(self.task).source_hash

@@ -55,7 +55,8 @@ from soaprl.tasks.cartpole.lanes import (
 __all__ = ["NOISE_BLOCK", "run_training_batch", "run_training_pairs"]
 
 # numba caches these kernels by this file only: a change to compiled_search (engine 3: the cap
-# tie rule; PoWER's floor_at_start) reaches them once this file changes too or the cache is cleared.
+# tie rule; PoWER's floor_at_start, its success_rule) reaches them once this file changes too or the
+# cache is cleared.
 
 #: Exploration episodes of noise drawn per run at a time. Noise is held per lane, not per run
 #: (a run stays in its lane until it ends): LANES x block x 256 x 8 B = 1.6 MB.
