@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import soaprl
+from soaprl.objectives.ensemble import RESAMPLABLE
 
 
 def kept(evals: list[float], taught: float) -> bool:
@@ -52,11 +53,15 @@ def main() -> None:
                         help="PoWER's floor_at_start on or off instead of the task's (its [search])")
     parser.add_argument("--success-rule", choices=("on", "off"), default=None,
                         help="PoWER's success_rule on or off instead of the task's (its [search])")
+    parser.add_argument("--consensus", type=float, default=None,
+                        help="PoWER's consensus instead of the task's (its [search]; 0: off)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     search = None if args.sigma is None else {"sigma": args.sigma, "sigma_min": args.sigma / 10}
     if args.floor_at_start is not None:
         search = {**(search or {}), "floor_at_start": args.floor_at_start == "on"}
+    if args.consensus is not None:
+        search = {**(search or {}), "consensus": args.consensus}
     if args.success_rule is not None:
         search = {**(search or {}), "success_rule": args.success_rule == "on"}
     learners = args.learner or ["soap"]
@@ -70,8 +75,12 @@ def main() -> None:
             rewards: list[tuple[str, Path | None]] = [("env", None)]
             for name in learners:
                 path = Path(tmp) / f"{name}{seed}.json"
+                # A task that asks for consensus gets ensembles: teach's SOAP reward carries one,
+                # the other comparison learners draw as many.
+                members = (None if taught.reward.ensemble is None or name not in RESAMPLABLE
+                           else len(taught.reward.ensemble))
                 learned = taught.reward if name == "soap" else soaprl.learn_reward(
-                    session, method=name, task=args.task)
+                    session, method=name, task=args.task, ensemble=members)
                 learned.save(path)
                 rewards.append((name, path))
             row = {"seed": seed, "episodes": len(taught.session.episodes),
@@ -93,6 +102,8 @@ def main() -> None:
                                        "floor_at_start", False)),
                                    "success_rule": bool(result.config.run_search_options.get(
                                        "success_rule", False)),
+                                   "consensus": float(result.config.run_search_options.get(
+                                       "consensus", 0.0)),
                                    "seconds": round(time.time() - t1, 1)}
             rows.append(row)
             print(json.dumps({k: row[k] for k in ("seed", "episodes", "green_light")}
@@ -107,6 +118,7 @@ def main() -> None:
         "task": args.task, "seeds": args.seeds, "first_seed": args.first_seed, "sigma": args.sigma or "auto",
         "floor_at_start": args.floor_at_start or "the task's",
         "success_rule": args.success_rule or "the task's",
+        "consensus": "the task's" if args.consensus is None else args.consensus,
         "budget": args.budget, "episodes": args.episodes,
         "green_lit": len(green), "episodes_to_green": [r["episodes"] for r in green],
         "alone_all_starts": sum(r["alone"]["all_solved"] for r in rows),

@@ -249,6 +249,8 @@ def learn_reward(
     *,
     options: Mapping[str, Any] | None = None,
     task: TaskLike | None = None,
+    ensemble: int | None = None,
+    ensemble_seed: int = 0,
 ) -> LinearReward:
     """Learn a linear reward from taught sessions (in teaching order).
 
@@ -258,6 +260,10 @@ def learn_reward(
         method: ``soap``, ``reirl``, ``reirlp``, ``perceptron`` or ``bt`` (Bradley-Terry).
         options: The learner's settings (fields of its config dataclass).
         task: The task, where the sessions' recorded task file moved (default: the recorded one).
+        ensemble: Also draw this many bootstrap members (``soap`` and ``bt``: the same learner
+            on the comparisons resampled with replacement; `soaprl.objectives.ensemble`), which
+            PoWER's ``consensus`` reads. None: the reward alone.
+        ensemble_seed: Seed of the resampling (one seed, one ensemble).
 
     Returns:
         The [`LinearReward`][soaprl.objectives.reward.LinearReward] over the task's reward features;
@@ -286,7 +292,12 @@ def learn_reward(
             # Counting one session's episodes twice would weigh its preferences double.
             raise SoaprlError(f"{label}: the same session as {seen[s.content_hash]} (given twice)")
         seen[s.content_hash] = label
-    return learner.learn(loaded, spec)
+    reward = learner.learn(loaded, spec)
+    if ensemble is None:
+        return reward
+    from soaprl.objectives.ensemble import add_ensemble
+
+    return add_ensemble(learner, reward, loaded, spec, ensemble, ensemble_seed)
 
 
 def policy_weights(source: PolicyLike, task: Task) -> np.ndarray:

@@ -57,6 +57,7 @@ from soaprl.errors import SoaprlError
 from soaprl.features import RBFSpec
 from soaprl.limits import MAX_FEATURES, MAX_STEPS, check_int
 from soaprl.objectives.learners import RECOMMENDED_SOAP
+from soaprl.rl.search import POWER_KEYS
 from soaprl.task import ReferenceReward, Scenario, Task, outcome_templates
 from soaprl.teachers.base import ReferenceTeacher, TeacherNoise
 from soaprl.trajectory import Episode
@@ -744,22 +745,33 @@ def _bool(value: Any, key: str) -> bool:
     return value
 
 
-#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike),
-#: and PoWER's own (`soaprl.rl.search.PowerConfig`).
+#: The exploration settings a task file's ``[search]`` table may hold (PoWER's and CEM's alike);
+#: PoWER's own are `soaprl.rl.search.POWER_KEYS`.
 SEARCH_KEYS = ("sigma", "sigma_min")
-POWER_KEYS = ("floor_at_start", "success_rule")
+
+
+def _power_setting(key: str, value: Any) -> Any:
+    """A ``[search]`` setting of PoWER's own, checked: flags true or false, ``consensus`` a
+    share in [0, 1]."""
+    if key != "consensus":
+        return _bool(value, f"search.{key}")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+        raise SoaprlError(f"search.consensus: expected a share from 0 to 1 (0.9: nine members in "
+                          f"ten must agree), got {value!r}")
+    return float(value)
 
 
 def _search(value: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
     """The task's policy-search defaults: ``sigma`` (a number or ``"auto"``, default auto),
     ``sigma_min`` (default: auto with an auto sigma, else the method's own) and PoWER's
-    ``floor_at_start`` and ``success_rule`` (true or false; default PoWER's, off)."""
+    ``floor_at_start`` and ``success_rule`` (true or false) and ``consensus`` (a share; default
+    PoWER's, off)."""
     table = dict(value or {})
     unknown = sorted(set(table) - set(SEARCH_KEYS) - set(POWER_KEYS))
     if unknown:
         raise SoaprlError(f"search: unknown key {unknown[0]!r}; allowed: "
                           f"{', '.join(SEARCH_KEYS + POWER_KEYS)}")
-    power_only = {key: _bool(table.pop(key), f"search.{key}") for key in POWER_KEYS if key in table}
+    power_only = {key: _power_setting(key, table.pop(key)) for key in POWER_KEYS if key in table}
     for key, v in table.items():
         if v != "auto" and (isinstance(v, bool) or not isinstance(v, int | float)
                             or not (math.isfinite(v) and v > 0)):

@@ -551,6 +551,13 @@ class TeachingSession:
         )
         if session.episodes:
             reward.config["early_end"] = early_end_check(reward, [session])
+            if task.search_defaults.get("power", {}).get("consensus"):
+                # The task's RL trusts only what an ensemble agrees on: the reward carries one.
+                from soaprl.objectives.ensemble import DEFAULT_MEMBERS, add_ensemble
+                from soaprl.objectives.soap import SoapLearner
+
+                reward = add_ensemble(SoapLearner(), reward, [session], self.reward_spec,
+                                      DEFAULT_MEMBERS, seed=config.seed)
         last = session.episodes[-1] if session.episodes else None
         satisfied = getattr(teacher, "satisfied", None)
         if last is None:

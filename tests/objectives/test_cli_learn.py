@@ -133,3 +133,21 @@ def test_plot_reward(files) -> None:
     assert_one_line_error(
         run("plot-reward", str(reward), "--fixed", "xdot", "--out", str(png)), "--fixed"
     )
+
+
+def test_learn_reward_draws_an_ensemble_and_refuses_one_where_nothing_resamples(files, tmp_path):
+    out = tmp_path / "ens.json"
+    proc = run("learn-reward", str(files["run1"]), "--method", "bt", "--ensemble", "8",
+               "--ensemble-seed", "3", "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["ensemble"] == 8
+    reward = LinearReward.load(out)
+    assert reward.ensemble.shape[0] == 8 and reward.config["ensemble"]["seed"] == 3
+    for argv, words in (
+            (["--method", "reirl", "--ensemble", "8"], "not comparisons"),
+            (["--ensemble", "1"], "at least 2"),
+            (["--ensemble", "8", "--ensemble-seed", "-1"], "--ensemble-seed")):
+        bad = tmp_path / "bad.json"
+        assert_one_line_error(run("learn-reward", str(files["run1"]), *argv, "--out", str(bad)),
+                              *words.split("|"))
+        assert not bad.exists()

@@ -50,3 +50,22 @@ def test_rl_under_the_learned_reward_keeps_the_taught_reach(tmp_path):
                           episodes=30, eval_every=10, seed=3)
     evals = result.runs[0].eval_env_returns
     assert min(evals) >= evals[0] - 0.1 * abs(evals[0]) and evals[-1] >= evals[0]
+
+
+def test_consensus_keeps_the_reach_where_the_learned_reward_pays_for_leaving_it(tmp_path):
+    # Seed 8: its SOAP reward pays more 10 cm off the target than at it; RL from the taught
+    # policy under it fell from -6.4 to -14.9. Its bootstrap members do not all agree with
+    # such moves, and with the task file's consensus = 1.0 RL keeps the taught reach.
+    task = str(FOLDER / "reacher.toml")
+    r = soaprl.teach(task, teacher="noisy", seed=8, session=tmp_path / "s.db", max_episodes=30)
+    assert r.reward.ensemble is not None and len(r.reward.ensemble) == 32
+    w = r.reward.effective_w
+    assert np.argmax(w[:7]) > 0  # not at the target
+    r.reward.save(tmp_path / "soap.json")
+    evals = {}
+    for consensus in (0.0, 1.0):
+        result = soaprl.train(task, reward=tmp_path / "soap.json", init_policy=tmp_path / "s.db",
+                              episodes=30, eval_every=10, seed=8, options={"consensus": consensus})
+        evals[consensus] = result.runs[0].eval_env_returns
+    kept = {c: min(e) >= e[0] - 0.1 * abs(e[0]) for c, e in evals.items()}
+    assert kept == {0.0: False, 1.0: True}

@@ -33,6 +33,12 @@ def learn_reward(
                                      "(default: as taught)."),
     absorbing: bool = typer.Option(None, "--absorbing/--no-absorbing",
                                    help="An absorbing end of episode (default: as taught, else the task's)."),
+    ensemble: int = typer.Option(
+        None, "--ensemble", metavar="K",
+        help="soap, bt: also draw K bootstrap members (the learner on the comparisons resampled "
+        "with replacement), which RL's --consensus reads (docs/rl.md; 32 is the tasks' choice)."),
+    ensemble_seed: int = typer.Option(0, "--ensemble-seed", metavar="N",
+                                      help="Seed of the bootstrap."),
 ) -> None:
     """Learn a linear reward from recorded teaching sessions."""
     from soaprl.api import learn_reward as learn
@@ -45,6 +51,12 @@ def learn_reward(
     chosen = {k: v for k, v in (("update", update), ("green_light", green_light),
                                 ("absorbing", absorbing)) if v is not None}
     get_learner(method, chosen)  # an unknown method or option fails before any file is read
+    if ensemble is not None:
+        from soaprl.limits import check_int
+        from soaprl.objectives.ensemble import check_ensemble
+
+        check_ensemble(method, ensemble)
+        check_int(ensemble_seed, "--ensemble-seed", low=0, high=2**63 - 1)
     if out.suffix != ".json":
         raise SoaprlError(f"--out must be a .json file, got {out}")
     check_output(out, "reward file", inputs=(*sessions, task_file), longest=temp_artifact_name(out),
@@ -54,7 +66,8 @@ def learn_reward(
         raise SoaprlError("no sessions given: learning a reward needs at least one session file")
     # The recorded task file (or --task), checked against the first session's task and hash.
     task = task_for(loaded[0].config, f"{sessions[0]}: the session", task_file)
-    reward = learn(loaded, method, options=chosen, task=task)
+    reward = learn(loaded, method, options=chosen, task=task, ensemble=ensemble,
+                   ensemble_seed=ensemble_seed)
     path = reward.save(out)
     epic = epic_to_reference(reward, task)
     summary = {
@@ -68,6 +81,7 @@ def learn_reward(
         "stop": reward.config.get("stop"),
         "diagnostics": reward.config.get("diagnostics"),
         "epic_to_baseline": epic,
+        "ensemble": None if reward.ensemble is None else int(reward.ensemble.shape[0]),
         "warning": early_end_warning(reward, loaded),
     }
     stop = reward.config.get("stop")

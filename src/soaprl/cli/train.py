@@ -34,6 +34,7 @@ def build_config(
     sigma: str | None = None,
     floor_at_start: bool | None = None,
     success_rule: bool | None = None,
+    consensus: float | None = None,
 ) -> Any:
     """Validate the options into a `TrainConfig` (one-line errors)."""
     from soaprl.api import train_config
@@ -46,6 +47,12 @@ def build_config(
         if engine != "linear" or method != "power":
             raise SoaprlError(f"--{flag} is a rule of PoWER's (--method power, the linear engine)")
         options[flag.replace("-", "_")] = bool(value)
+    if consensus is not None:
+        if engine != "linear" or method != "power":
+            raise SoaprlError("--consensus is a rule of PoWER's (--method power, the linear engine)")
+        if not 0 <= consensus <= 1:
+            raise SoaprlError(f"--consensus must be a share from 0 to 1, got {consensus:g}")
+        options["consensus"] = float(consensus)
     return train_config(task, reward=None if reward == "baseline" else Path(reward),
                         scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
                         method=method, eval_every=eval_every, engine=engine, options=options)
@@ -134,6 +141,12 @@ def train(
         "do not enter the memory (from a taught policy that does the task: nearly all), never "
         "growing above the initial sigma (docs/rl.md). Default: the task's (a task file's "
         "[search] success_rule; off)."),
+    consensus: float = typer.Option(
+        None, "--consensus", metavar="Q",
+        help="PoWER admits a rollout only when at least this share of the reward's ensemble "
+        "members (learn-reward --ensemble) rank it no worse than the first (the taught "
+        "policy's own rollout); 0: off (docs/rl.md). Default: the task's (a task file's "
+        "[search] consensus; off)."),
     out: Path = typer.Option(DEFAULT_OUT, metavar="RESULTS.db",
                              help="Results file (SQLite); finished runs are skipped."),
     force: bool = typer.Option(False, "--force", help="Recompute runs stored by another engine version."),
@@ -151,7 +164,7 @@ def train(
     check_output(out, "results file", inputs=(None if reward == "baseline" else reward, init_policy),
                  exist_ok=True, longest=f"{out.name}-journal")
     config = build_config(task, reward, scenario, init_policy, episodes, seed, method, eval_every,
-                          engine, sigma, floor_at_start, success_rule)
+                          engine, sigma, floor_at_start, success_rule, consensus)
     if reward != "baseline":
         from soaprl.objectives.early_end import early_end_warning
         from soaprl.objectives.reward import LinearReward

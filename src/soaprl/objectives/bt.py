@@ -90,22 +90,12 @@ class BradleyTerryLearner:
 
     def learn(self, sessions: Sequence[Session], spec: RBFSpec) -> LinearReward:
         """w at the optimum of the penalized likelihood."""
-        from scipy.optimize import minimize  # scipy.optimize imports slowly: only when used
-
         task = check_sessions(sessions, spec)
         horizon = resolve_horizon(sessions, spec, self.config.absorbing)
         green = (taught_settings(sessions)[1] if self.config.green_light is None
                  else self.config.green_light)
-        tf = trajectory_features(sessions, spec, horizon)
-        rows = [f[a] - f[b] for s, f in zip(sessions, tf.features, strict=True)
-                for a, b in comparison_pairs(s, green)]
-        k = tf.features[0].shape[1]
-        # No comparison (every preference 0, no green light): the prior's optimum, w = 0.
-        diffs = np.stack(rows) if rows else np.zeros((0, k))
-        res = minimize(bt_loss, np.zeros(k), args=(diffs, self.config.l2), jac=True,
-                       method="L-BFGS-B", options={"maxiter": self.config.max_iter})
-        if not np.all(np.isfinite(res.x)):
-            raise SoaprlError("Bradley-Terry did not converge to finite weights")
+        tf, diffs = self._comparisons(sessions, spec, horizon, green)
+        res = self._fit(diffs)
         agree = int(np.count_nonzero(diffs @ res.x > 0))
         w, w_abs = split_weights(res.x, horizon)
         return LinearReward(
@@ -123,9 +113,41 @@ class BradleyTerryLearner:
                 "normalization": f"feature counts divided by T_ref = {tf.t_ref} steps "
                 "(longest episode); scale = 1 / T_ref",
                 "t_ref": tf.t_ref,
-                "comparisons": len(rows),
+                "comparisons": len(diffs),
                 "ranked_right": agree,
                 "fit": {"reason": str(res.message), "iterations": int(res.nit),
                          "loss": float(res.fun)},
             },
         )
+
+    def _comparisons(self, sessions: Sequence[Session], spec: RBFSpec, horizon: int | None,
+                     green: bool) -> tuple[Any, np.ndarray]:
+        """The sessions' normalized counts and the rows f(preferred) - f(other), one per pair."""
+        tf = trajectory_features(sessions, spec, horizon)
+        rows = [f[a] - f[b] for s, f in zip(sessions, tf.features, strict=True)
+                for a, b in comparison_pairs(s, green)]
+        k = tf.features[0].shape[1]
+        # No comparison (every preference 0, no green light): the prior's optimum, w = 0.
+        return tf, (np.stack(rows) if rows else np.zeros((0, k)))
+
+    def _fit(self, diffs: np.ndarray) -> Any:
+        """L-BFGS on the penalized likelihood of ``diffs``; a one-line error if it diverged."""
+        from scipy.optimize import minimize  # scipy.optimize imports slowly: only when used
+
+        res = minimize(bt_loss, np.zeros(diffs.shape[1]), args=(diffs, self.config.l2), jac=True,
+                       method="L-BFGS-B", options={"maxiter": self.config.max_iter})
+        if not np.all(np.isfinite(res.x)):
+            raise SoaprlError("Bradley-Terry did not converge to finite weights")
+        return res
+
+    def bootstrap(self, sessions: Sequence[Session], spec: RBFSpec, reward: LinearReward,
+                  members: int, rng: np.random.Generator) -> np.ndarray:
+        """``members`` refits on the comparison pairs drawn with replacement, as rows of
+        (w [, w_abs]) in ``reward``'s scale (what `learn` gave)."""
+        _, diffs = self._comparisons(sessions, spec, reward.horizon,
+                                     bool(reward.config.get("green_light")))
+        if len(diffs) == 0:
+            w = reward.w if reward.w_abs is None else np.append(reward.w, reward.w_abs)
+            return np.tile(w, (members, 1))
+        picks = rng.integers(0, len(diffs), size=(members, len(diffs)))
+        return np.stack([self._fit(diffs[idx]).x for idx in picks])

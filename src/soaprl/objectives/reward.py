@@ -27,7 +27,8 @@ from soaprl.jsonio import read_artifact, write_artifact
 
 REWARD_KIND = "soaprl-linear-reward"
 REWARD_FORMAT = 2
-"""2: optional ``absorbing`` {w, horizon}; 1 is read as a reward without an absorbing end."""
+"""2: optional ``absorbing`` {w, horizon} and ``ensemble``; 1 is read as a reward without an
+absorbing end."""
 
 
 @dataclass
@@ -55,6 +56,10 @@ class LinearReward:
     (None: no absorbing end, the paper's reward); scaled by ``scale`` like ``w``."""
     horizon: int | None = None
     """H, the step cap the absorbing end pads an episode up to (the teaching episodes' cap)."""
+    ensemble: np.ndarray | None = None
+    """Bootstrap members of the reward, (members, n_features [+ 1 with an absorbing end: its
+    weight last]), with ``scale``: the same learner on resampled comparisons
+    (`soaprl.objectives.ensemble`); None: the reward alone. RL's ``consensus`` reads them."""
 
     def __post_init__(self) -> None:
         self.w = np.asarray(self.w, dtype=np.float64).reshape(-1)
@@ -75,6 +80,18 @@ class LinearReward:
                 raise SoaprlError(f"the absorbing horizon must be an integer >= 1, got {self.horizon!r}")
             self.horizon = int(self.horizon)
             check_absorbing_spec(self.spec)
+        if self.ensemble is not None:
+            e = np.asarray(self.ensemble, dtype=np.float64)
+            width = self.spec.n_features + (self.w_abs is not None)
+            if e.ndim != 2 or e.shape[0] < 2 or e.shape[1] != width:
+                raise SoaprlError(f"reward ensemble must be (members >= 2, {width}), got "
+                                  f"{tuple(e.shape)}")
+            if not np.all(np.isfinite(e)):
+                raise SoaprlError("reward ensemble weights must be finite")
+            for row in e:
+                _check_magnitude(row[:self.spec.n_features], self.scale,
+                                 None if self.w_abs is None else row[-1], self.horizon)
+            self.ensemble = e
 
     @property
     def absorbing(self) -> bool:
@@ -92,6 +109,18 @@ class LinearReward:
             return self.effective_w, 0.0
         h = self.horizon if horizon is None else int(horizon)
         return self.scale * (self.w - self.w_abs), float(self.scale * self.w_abs * h)
+
+    def member_step_weights(self, horizon: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """`step_weights` of every ensemble member: ((members, n_features), (members,))."""
+        if self.ensemble is None:
+            raise SoaprlError("the reward has no ensemble (learn-reward --ensemble K)")
+        n = self.spec.n_features
+        if self.w_abs is None:
+            return self.scale * self.ensemble, np.zeros(self.ensemble.shape[0])
+        h = self.horizon if horizon is None else int(horizon)
+        w_abs = self.ensemble[:, n]
+        return (self.scale * (self.ensemble[:, :n] - w_abs[:, None]),
+                self.scale * w_abs * float(h))
 
     @property
     def effective_w(self) -> np.ndarray:
@@ -157,6 +186,8 @@ class LinearReward:
             # Only with an absorbing end, so format-1 bodies keep their identity hashes.
             **({"absorbing": {"w": self.w_abs, "horizon": self.horizon}}
                if self.w_abs is not None else {}),
+            # Only with an ensemble, so rewards without one keep their identity hashes.
+            **({"ensemble": self.ensemble.tolist()} if self.ensemble is not None else {}),
         }
 
     def identity_hash(self) -> str:
@@ -190,6 +221,7 @@ class LinearReward:
                 task_hash=None if body.get("task_hash") is None else str(body["task_hash"]),
                 w_abs=None if body.get("absorbing") is None else float(body["absorbing"]["w"]),
                 horizon=None if body.get("absorbing") is None else body["absorbing"]["horizon"],
+                ensemble=_ensemble(body.get("ensemble")),
             )
         except SoaprlError:
             raise
@@ -235,6 +267,19 @@ def _check_magnitude(w: np.ndarray, scale: float, w_abs: float | None, horizon: 
     if not longest <= MAX_RETURN:
         raise SoaprlError(f"reward weights too large: |scale * w| sums to {per_step:.3g} per step, "
                           f"a return over {MAX_STEPS:,} steps could exceed {MAX_RETURN:g}")
+
+
+def _ensemble(value: Any) -> np.ndarray | None:
+    """A body's ``ensemble`` (a list of lists of numbers) as an array; None when absent."""
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(
+            isinstance(row, list) and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                          for v in row) for row in value):
+        raise SoaprlError("malformed reward (ensemble must be a list of lists of numbers)")
+    if len({len(row) for row in value}) > 1:
+        raise SoaprlError("malformed reward (ensemble rows differ in length)")
+    return np.asarray(value, dtype=np.float64)
 
 
 def _number(value: Any, what: str) -> float:

@@ -84,6 +84,29 @@ def approved(session: Session) -> bool:
     return bool(last.green_light) and (budget is None or len(session.episodes) < int(budget))
 
 
+def soap_increments(session: Session, spec: RBFSpec, *, horizon: int | None = None,
+                    update: str = "paper", green_light: bool = False
+                    ) -> list[tuple[int, np.ndarray]]:
+    """Eq. 5's change of w at every episode after zeta_0, in order: (episode position, delta),
+    then, with ``green_light`` and an approved final episode, one (last position, delta) per
+    green-light comparison. A step never depends on w, so the weights after any prefix are
+    w_start plus its deltas (`soap_weights`), and a bootstrap resamples them
+    (`soaprl.objectives.ensemble`)."""
+    phis = [episode_phi(spec, session.episodes[0].states, horizon, session.episodes[0].actions)]
+    zero = np.zeros_like(phis[0])
+    out = []
+    for j, ep in enumerate(session.episodes[1:], start=1):
+        phi_cur = episode_phi(spec, ep.states, horizon, ep.actions)
+        out.append((j, soap_update(zero, phis[-1], phi_cur, ep.preference, session.soap_alpha,
+                                   update)))
+        phis.append(phi_cur)
+    if green_light and approved(session):
+        last = len(session.episodes) - 1
+        out.extend((last, soap_update(zero, phi, phis[-1], 1, session.soap_alpha, update))
+                   for phi in phis[:-1])
+    return out
+
+
 def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray, *,
                  horizon: int | None = None, update: str = "paper",
                  green_light: bool = False) -> list[np.ndarray]:
@@ -92,18 +115,18 @@ def soap_weights(session: Session, spec: RBFSpec, w_start: np.ndarray, *,
     Mirrors the online loop: w is unchanged after zeta_0, then updated after every later
     episode with its preference (p = 0 leaves it unchanged); ``horizon`` appends the
     absorbing count to every Phi (`episode_phi`);
-    ``green_light`` adds the approved final episode's comparisons to its weights.
+    ``green_light`` adds the approved final episode's comparisons to its weights. Adding a
+    delta of `soap_increments` is bit for bit the online ``soap_update`` (0 + x is x).
     """
     w = np.array(w_start, dtype=np.float64)
     out = [w]
-    phis = [episode_phi(spec, session.episodes[0].states, horizon, session.episodes[0].actions)]
-    for ep in session.episodes[1:]:
-        phi_cur = episode_phi(spec, ep.states, horizon, ep.actions)
-        w = soap_update(w, phis[-1], phi_cur, ep.preference, session.soap_alpha, update)
-        phis.append(phi_cur)
-        out.append(w)
-    if green_light and approved(session):
-        out[-1] = w = green_light_update(w, phis[:-1], phis[-1], session.soap_alpha, update)
+    for j, delta in soap_increments(session, spec, horizon=horizon, update=update,
+                                    green_light=green_light):
+        w = w + delta
+        if j < len(out):
+            out[j] = w  # the green light's comparisons: the approved episode's own weights
+        else:
+            out.append(w)
     return out
 
 
@@ -203,3 +226,21 @@ class SoapLearner:
                     "sessions": report,
                     "normalization": "none (raw feature sums, as taught online)"},
         )
+
+    def bootstrap(self, sessions: Sequence[Session], spec: RBFSpec, reward: LinearReward,
+                  members: int, rng: np.random.Generator) -> np.ndarray:
+        """``members`` rewards from the sessions' comparisons drawn with replacement: the start
+        plus resampled deltas of `soap_increments` (``reward``: what `learn` gave), as rows of
+        (w [, w_abs])."""
+        horizon = reward.horizon
+        taught_update, taught_green = taught_settings(sessions)
+        update = taught_update if self.config.update is None else self.config.update
+        green = taught_green if self.config.green_light is None else self.config.green_light
+        deltas = np.array([d for s in sessions for _, d in soap_increments(
+            s, spec, horizon=horizon, update=update, green_light=green)])
+        w = reward.w if reward.w_abs is None else np.append(reward.w, reward.w_abs)
+        if len(deltas) == 0:
+            return np.tile(w, (members, 1))
+        start = w - deltas.sum(axis=0)
+        counts = rng.multinomial(len(deltas), np.full(len(deltas), 1.0 / len(deltas)), size=members)
+        return start + counts @ deltas

@@ -45,12 +45,14 @@ from soaprl.trajectory import Episode
 def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,  # noqa: ANN001
                        p_normalized, p_additive, f, theta, mid, half, action,
                        r_dims, r_centers, r_counts, r_widths, r_periods, r_normalized, r_additive,
-                       phi, w, xa):
+                       phi, w, xa, phi_sum):
     """One step's compiled part; returns r(s) (0 without ``w``), NaN for a non-finite state.
 
     Writes the env action mid + half * clip(theta . f(s), -1, 1) into ``action`` and the
     state into row ``t`` of ``states``. An empty ``w`` means no learned reward; a reward on
-    the policy's own grid passes an empty ``r_dims`` and reuses f.
+    the policy's own grid passes an empty ``r_dims`` and reuses f. A non-empty ``phi_sum``
+    (a reward with an ensemble) gets the step's reward features added: the members' returns
+    are their weights times the episode's sum.
     """
     n = states.shape[1]
     if state.shape[0] != n:
@@ -92,6 +94,8 @@ def policy_reward_step(state, t, states, p_dims, p_centers, p_counts, p_widths, 
     r = 0.0
     for j in range(w.shape[0]):
         r += w[j] * feats[j]
+    for j in range(phi_sum.shape[0]):
+        phi_sum[j] += feats[j]
     return r
 
 
@@ -177,6 +181,14 @@ class GymRollout:
             raise SoaprlError(f"the reward's features read {reward.spec.action_size} action entries, "
                               f"the env acts in {self.action_dim}")
         self._xa = np.zeros(state_size + (self.action_dim if reads_action else 0))
+        # An ensemble: the members' per-step weights and constants (as step_weights gives the
+        # reward's own), applied to each episode's feature sum.
+        if reward is not None and reward.ensemble is not None:
+            self._members = reward.member_step_weights(self.max_steps)
+            self._phi_sum = np.zeros(reward.spec.n_features)
+        else:
+            self._members = None
+            self._phi_sum = np.zeros(0)
         # float64 whatever the env's action dtype: Box envs read the values, and converting
         # would allocate every step.
         self._action = np.zeros(self.action_dim)
@@ -205,6 +217,8 @@ class GymRollout:
         state_fn, states, f, phi, w = self._state_fn, self._states, self._f, self._phi, self._w
         xa = self._xa
         mid, half, action = self._mid, self._half, self._action
+        phi_sum = self._phi_sum
+        phi_sum[:] = 0.0
         obs = self.reset()
         learned = 0.0
         env_return = 0.0
@@ -215,7 +229,7 @@ class GymRollout:
             r = policy_reward_step(s, t, states, p_dims, p_centers, p_counts, p_widths, p_periods,
                                    p_norm, p_add, f, theta, mid, half, action,
                                    r_dims, r_centers, r_counts, r_widths, r_periods, r_norm, r_add,
-                                   phi, w, xa)
+                                   phi, w, xa, phi_sum)
             if r != r:  # NaN: the state does not fit or is not finite
                 self._bad_state(s, t)
             learned += r
@@ -228,12 +242,17 @@ class GymRollout:
         if self._failure is not None:
             failed = bool(self._failure(self._episode(t, env_return, bool(terminated))))
         ret = learned + self.return_offset if self.reward is not None else env_return
+        members = None
+        if self._members is not None:
+            weights, offsets = self._members
+            members = weights @ phi_sum + offsets
         return EpisodeOutcome(
             steps=t,
             ret=float(ret),
             terminated=failed,
             env_return=float(env_return),
             states=states[:t].copy() if record else None,
+            member_returns=members,
         )
 
     def _bad_state(self, s: Any, t: int) -> None:

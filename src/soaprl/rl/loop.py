@@ -90,7 +90,10 @@ def run_policy_search(
             break
         theta = search.mean.copy() if roll_out_start and episode == 0 else search.ask(rng)
         out = rollout.run(theta)
-        search.tell(theta, out.ret, out.terminated)
+        if out.member_returns is None:  # searches written before ensembles take three
+            search.tell(theta, out.ret, out.terminated)
+        else:
+            search.tell(theta, out.ret, out.terminated, out.member_returns)
         steps[episode], returns[episode], env_returns[episode] = out.steps, out.ret, out.measure
         if out.measured_return is not None:
             if measured is None:

@@ -33,6 +33,9 @@ class EpisodeOutcome:
     """Visited states s_0 .. s_{T-1}, when recorded."""
     measured_return: float | None = None
     """Return under a second reward the rollout scores alongside (None: none)."""
+    member_returns: np.ndarray | None = None
+    """(members,) returns under the optimized reward's ensemble members, when it has them
+    (`soaprl.objectives.ensemble`; PoWER's ``consensus`` reads them)."""
 
     @property
     def measure(self) -> float:

@@ -33,8 +33,10 @@ class PolicySearch(Protocol):
     def ask(self, rng: np.random.Generator) -> np.ndarray:
         """The parameters to roll out next (exploration included)."""
 
-    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
-        """Report a rollout of ``theta`` (from `ask`): its return, whether it failed."""
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False,
+             members: np.ndarray | None = None) -> None:
+        """Report a rollout of ``theta`` (from `ask`): its return, whether it failed, and its
+        returns under the reward's ensemble members (None: the reward has none)."""
 
     @property
     def mean(self) -> np.ndarray:
@@ -77,6 +79,11 @@ class _GaussianSearch:
 SUCCESS_UP, SUCCESS_DOWN = 1.0 / 3.0, 1.0 / 12.0
 
 
+#: PowerConfig's rules a task file's ``[search]`` may set (and `TrainConfig` records only when
+#: they differ from PoWER's default or the task's, so older configs keep their hashes).
+POWER_KEYS = ("floor_at_start", "success_rule", "consensus")
+
+
 @dataclass(frozen=True)
 class PowerConfig:
     """PoWER with importance sampling over the best rollouts kept in memory."""
@@ -113,6 +120,13 @@ class PowerConfig:
     than the taught one instead of averaging in the worse explorations while the memory fills
     (an elitist rule, a trust region in return; docs/rl.md, "Reusing a taught policy"). Off by
     default: a task file turns it on in ``[search]``, ``soaprl train --floor-at-start`` too."""
+    consensus: float = 0.0
+    """With a reward that carries an ensemble (`soaprl.objectives.ensemble`): admit a rollout
+    only when at least this share of the members give it a return at least their return of
+    the first rollout (a reuse run's taught policy), checked before the memory rule; 0: off
+    (the default). A learned reward's error is where its members disagree, so RL moves only
+    where the preferences it was learned from agree it is no worse (docs/rl.md). A task
+    file's ``[search] consensus``, ``soaprl train --consensus``."""
     success_rule: bool = False
     """Rechenberg's 1/5 success rule on sigma: after every rollout but the first, sigma times
     exp(1/3) if the rollout entered the memory, else times exp(-1/12) (so sigma holds still
@@ -128,6 +142,8 @@ class PowerConfig:
             raise SoaprlError("PoWER: sigma, sigma_min > 0 and 0 < sigma_decay <= 1 required")
         if self.n_best < 1 or self.beta <= 0 or self.transform not in ("exp", "shift"):
             raise SoaprlError("PoWER: n_best >= 1, beta > 0, transform exp|shift required")
+        if isinstance(self.consensus, bool) or not 0 <= self.consensus <= 1:
+            raise SoaprlError(f"PoWER: consensus must be a share in [0, 1], got {self.consensus!r}")
 
 
 class Power(_GaussianSearch):
@@ -149,7 +165,9 @@ class Power(_GaussianSearch):
       a rollout that was not (it ran to the cap) replaces the kept entry with the smallest
       arrival index when every kept entry also ran to the cap, whatever the returns;
     - and with ``floor_at_start``, before all of the above: a rollout (other than the first,
-      arrival index 0) whose return is below the first rollout's is discarded.
+      arrival index 0) whose return is below the first rollout's is discarded;
+    - and with ``consensus`` and members told, next: a rollout for which fewer than that share
+      of the members' returns are at least their returns of the first rollout is discarded.
 
     Then u = `return_weights` of the kept returns, normalized to sum 1, and the mean is
     sum_i u_i theta_i over the kept entries (in any order: it is a sum). Sigma: times
@@ -175,13 +193,15 @@ class Power(_GaussianSearch):
         self._capped: dict[int, bool] = {}
         self._failed = False
         self._floor = -math.inf  # floor_at_start: the first rollout's return
+        self._member_floor: np.ndarray | None = None  # consensus: its members' returns
 
     @property
     def floor(self) -> float:
         """The return a rollout needs to enter the memory (-inf without ``floor_at_start``)."""
         return self._floor
 
-    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False,
+             members: np.ndarray | None = None) -> None:
         """Keep the rollout if it ranks among the best, then re-average and adapt sigma."""
         cfg = self.config
         item = (float(ret), self._count, np.asarray(theta, dtype=np.float64))
@@ -191,9 +211,14 @@ class Power(_GaussianSearch):
             self._failed = self._failed or bool(terminated)
         if cfg.floor_at_start and item[1] == 0:
             self._floor = item[0]
+        if cfg.consensus > 0 and members is not None and item[1] == 0:
+            self._member_floor = np.asarray(members, dtype=np.float64).copy()
         admitted = True
         if item[0] < self._floor:
             admitted = False  # floor_at_start: worse than the first rollout (the taught policy's)
+        elif (cfg.consensus > 0 and members is not None and self._member_floor is not None
+              and float(np.mean(np.asarray(members) >= self._member_floor)) < cfg.consensus):
+            admitted = False  # consensus: too few members rank it at least as high as the first
         elif len(self._memory) < cfg.n_best:
             heapq.heappush(self._memory, item)
         elif cfg.cap_ties and self._failed and not terminated and all(
@@ -275,7 +300,8 @@ class CEM(_GaussianSearch):
         super().__init__(theta0, self.config.sigma)
         self._batch: list[tuple[float, np.ndarray]] = []
 
-    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False,
+             members: np.ndarray | None = None) -> None:
         """Collect the rollout; at the end of a generation refit to its elite."""
         cfg = self.config
         self._batch.append((float(ret), np.asarray(theta, dtype=np.float64)))
@@ -342,9 +368,13 @@ class Restarting:
         """Delegates to the wrapped search."""
         return self.search.ask(rng)
 
-    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False) -> None:
+    def tell(self, theta: np.ndarray, ret: float, terminated: bool = False,
+             members: np.ndarray | None = None) -> None:
         """Delegate, then restart if the search has stalled on failing rollouts."""
-        self.search.tell(theta, ret, terminated)
+        if members is None:  # searches written before ensembles take three
+            self.search.tell(theta, ret, terminated)
+        else:
+            self.search.tell(theta, ret, terminated, members)
         if ret > self._best:
             self._best = float(ret)
             self._best_failed = bool(terminated)

@@ -14,17 +14,23 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from soaprl.errors import SoaprlError
-from soaprl.gym_task import POWER_KEYS
 from soaprl.objectives.reward import LinearReward
 from soaprl.rl.loop import run_policy_search
 from soaprl.rl.rollout import Rollout
-from soaprl.rl.search import METHODS, CEMConfig, PowerConfig, RestartConfig, make_search
+from soaprl.rl.search import (
+    METHODS,
+    POWER_KEYS,
+    CEMConfig,
+    PowerConfig,
+    RestartConfig,
+    make_search,
+)
 from soaprl.store.results import canonical
 from soaprl.task import get_task
 
@@ -149,6 +155,8 @@ class TrainConfig:
         if scale is not None and (isinstance(scale, bool) or not isinstance(scale, int | float)
                                   or not (0 < scale < float("inf"))):
             raise SoaprlError(f"reuse_exploration must be a positive number, got {scale!r}")
+        if self.engine == "linear" and self.method == "power":
+            check_consensus(self.search_options.get("consensus", 0.0), self.reward, task)
 
     @property
     def search_options(self) -> dict[str, Any]:
@@ -225,8 +233,9 @@ class TrainConfig:
         d["init_theta"] = None if self.init_theta is None else list(self.init_theta)
         d["search"] = self.search_options
         task_search = get_task(self.task).search_defaults.get(self.method, {})
+        off = {f.name: f.default for f in fields(PowerConfig)}
         for flag in POWER_KEYS:
-            if d["search"].get(flag) is False and flag not in task_search:
+            if flag in d["search"] and d["search"][flag] == off[flag] and flag not in task_search:
                 # Off where the task leaves it off: not recorded (configs from before it keep
                 # their hash); off against a task that turns it on is recorded, so from_dict
                 # keeps it off.
@@ -328,6 +337,20 @@ class RunResult:
             "final_eval_env_return": float(self.eval_env_returns[-1]),
             "restarts": self.restarts,
         }
+
+
+def check_consensus(consensus: Any, reward: dict[str, Any] | None, task: Any) -> None:
+    """Refuse, in one line, PoWER's ``consensus`` where it cannot be judged: a learned reward
+    without an ensemble, or a task whose own compiled rollout scores no ensemble (the env's
+    reward is exact: nothing to agree on, so ``consensus`` leaves it alone)."""
+    if not consensus or reward is None:
+        return
+    if "ensemble" not in reward:
+        raise SoaprlError(f"consensus {consensus:g} needs a reward with an ensemble: soaprl "
+                          "learn-reward SESSION --ensemble 32 (or --consensus 0)")
+    if task.make_rollout is not None:
+        raise SoaprlError(f"consensus: the {task.name} task's compiled rollout scores no reward "
+                          "ensemble; it runs on tasks with the generic gymnasium rollout")
 
 
 def reward_from_config(config: TrainConfig) -> LinearReward | None:
