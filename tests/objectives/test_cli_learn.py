@@ -143,6 +143,7 @@ def test_learn_reward_draws_an_ensemble_and_refuses_one_where_nothing_resamples(
     assert json.loads(proc.stdout)["ensemble"] == 8
     reward = LinearReward.load(out)
     assert reward.ensemble.shape[0] == 8 and reward.config["ensemble"]["seed"] == 3
+    assert describe_reward(out)["ensemble"] == {"members": 8, "seed": 3}
     for argv, words in (
             (["--method", "reirl", "--ensemble", "8"], "not comparisons"),
             (["--ensemble", "1"], "at least 2"),

@@ -58,6 +58,9 @@ def describe_reward(path: str | Path) -> dict[str, Any]:
         "absorbing": None if not reward.absorbing else {
             "w": reward.scale * float(reward.w_abs), "horizon": reward.horizon},
         "warning": early_end_warning(reward),
+        "ensemble": None if reward.ensemble is None else {
+            "members": int(reward.ensemble.shape[0]),
+            "seed": reward.config.get("ensemble", {}).get("seed")},
     }
     stop = reward.config.get("stop")
     if isinstance(stop, dict):
