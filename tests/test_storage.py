@@ -190,3 +190,20 @@ def test_schema_2_sessions_read_and_continue_as_before(tmp_path, monkeypatch):
     assert [e.green_light for e in old.episodes] == [e.green_light for e in new.episodes]
     np.testing.assert_array_equal(np.array(old.weights[:2]), np.array(new.weights[:2]))
     verify_session(tmp_path / "v2.db")
+
+
+@pytest.mark.parametrize("where", ["chmod", "link"])
+def test_an_interrupt_while_the_session_file_is_created_leaves_no_temporary_file(
+        tmp_path, monkeypatch, where):
+    # A Ctrl-C landing inside create() (seen beside a CPU hog: the interrupt came while the
+    # file was being built) must not leave ".s.db.creating" beside the session.
+    import soaprl.store.sessions as sessions
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sessions.os, where, interrupt)
+    path = tmp_path / "s.db"
+    with pytest.raises(KeyboardInterrupt):
+        SessionWriter.create(path, {"task": "cartpole"})
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -69,6 +69,8 @@ def prune_stale_figures(out: Path, report_name: str = "report.md") -> list[str]:
     try:
         tmp.write_text(json.dumps(current, indent=1) + "\n", encoding="utf-8")
         os.replace(tmp, manifest)
-    except OSError:
+    except BaseException as exc:  # a Ctrl-C here too leaves no temporary manifest
         tmp.unlink(missing_ok=True)
+        if not isinstance(exc, OSError):
+            raise
     return removed

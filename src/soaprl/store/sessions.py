@@ -211,13 +211,16 @@ class SessionWriter:
             conn = sqlite3.connect(path, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA synchronous=NORMAL")
-        except (OSError, sqlite3.Error, SoaprlError) as exc:
+        except BaseException as exc:
+            # Whatever stopped it (a full disk, a Ctrl-C landing here): no temporary file is
+            # left behind, and only a file system's or SQLite's error becomes this one line.
             if conn is not None:
                 conn.close()
             if lock is not None:
                 os.close(lock)
             tmp.unlink(missing_ok=True)
-            if isinstance(exc, SoaprlError):
+            tmp.with_name(session_temp_name(path)).unlink(missing_ok=True)
+            if not isinstance(exc, OSError | sqlite3.Error):
                 raise
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
             raise SoaprlError(f"cannot create session file {path}: {reason}") from None
