@@ -50,9 +50,7 @@ def build_config(
     if consensus is not None:
         if engine != "linear" or method != "power":
             raise SoaprlError("--consensus is a rule of PoWER's (--method power, the linear engine)")
-        if not 0 <= consensus <= 1:
-            raise SoaprlError(f"--consensus must be a share from 0 to 1, got {consensus:g}")
-        options["consensus"] = float(consensus)
+        options["consensus"] = float(consensus)  # its range: checked by the config (check_consensus)
     return train_config(task, reward=None if reward == "baseline" else Path(reward),
                         scenario=scenario, init_policy=init_policy, episodes=episodes, seed=seed,
                         method=method, eval_every=eval_every, engine=engine, options=options)

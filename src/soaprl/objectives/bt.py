@@ -147,7 +147,6 @@ class BradleyTerryLearner:
         _, diffs = self._comparisons(sessions, spec, reward.horizon,
                                      bool(reward.config.get("green_light")))
         if len(diffs) == 0:
-            w = reward.w if reward.w_abs is None else np.append(reward.w, reward.w_abs)
-            return np.tile(w, (members, 1))
+            return np.tile(reward.stacked_w, (members, 1))
         picks = rng.integers(0, len(diffs), size=(members, len(diffs)))
         return np.stack([self._fit(diffs[idx]).x for idx in picks])

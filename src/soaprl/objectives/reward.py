@@ -110,6 +110,12 @@ class LinearReward:
         h = self.horizon if horizon is None else int(horizon)
         return self.scale * (self.w - self.w_abs), float(self.scale * self.w_abs * h)
 
+    @property
+    def stacked_w(self) -> np.ndarray:
+        """w, then w_abs with an absorbing end: the layout of a learner's solution and of the
+        `ensemble` rows."""
+        return self.w if self.w_abs is None else np.append(self.w, self.w_abs)
+
     def member_step_weights(self, horizon: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """`step_weights` of every ensemble member: ((members, n_features), (members,))."""
         if self.ensemble is None:

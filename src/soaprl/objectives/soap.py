@@ -174,9 +174,7 @@ class SoapLearner:
         """The SOAP reward after the last episode of the last session."""
         task = check_sessions(sessions, spec)
         horizon = resolve_horizon(sessions, spec, self.config.absorbing)
-        taught_update, taught_green = taught_settings(sessions)
-        update = taught_update if self.config.update is None else self.config.update
-        green = taught_green if self.config.green_light is None else self.config.green_light
+        update, green = self._settings(sessions)
         size = spec.n_features + (horizon is not None)
         w = None
         report = []
@@ -227,20 +225,22 @@ class SoapLearner:
                     "normalization": "none (raw feature sums, as taught online)"},
         )
 
+    def _settings(self, sessions: Sequence[Session]) -> tuple[str, bool]:
+        """(update, green_light): this config's, else as the sessions were taught."""
+        taught_update, taught_green = taught_settings(sessions)
+        return (taught_update if self.config.update is None else self.config.update,
+                taught_green if self.config.green_light is None else self.config.green_light)
+
     def bootstrap(self, sessions: Sequence[Session], spec: RBFSpec, reward: LinearReward,
                   members: int, rng: np.random.Generator) -> np.ndarray:
         """``members`` rewards from the sessions' comparisons drawn with replacement: the start
         plus resampled deltas of `soap_increments` (``reward``: what `learn` gave), as rows of
         (w [, w_abs])."""
-        horizon = reward.horizon
-        taught_update, taught_green = taught_settings(sessions)
-        update = taught_update if self.config.update is None else self.config.update
-        green = taught_green if self.config.green_light is None else self.config.green_light
+        update, green = self._settings(sessions)
         deltas = np.array([d for s in sessions for _, d in soap_increments(
-            s, spec, horizon=horizon, update=update, green_light=green)])
-        w = reward.w if reward.w_abs is None else np.append(reward.w, reward.w_abs)
+            s, spec, horizon=reward.horizon, update=update, green_light=green)])
         if len(deltas) == 0:
-            return np.tile(w, (members, 1))
-        start = w - deltas.sum(axis=0)
+            return np.tile(reward.stacked_w, (members, 1))
+        start = reward.stacked_w - deltas.sum(axis=0)
         counts = rng.multinomial(len(deltas), np.full(len(deltas), 1.0 / len(deltas)), size=members)
         return start + counts @ deltas

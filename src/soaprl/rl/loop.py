@@ -16,7 +16,7 @@ import numpy as np
 
 from soaprl.errors import SoaprlError
 from soaprl.rl.rollout import Rollout
-from soaprl.rl.search import PolicySearch
+from soaprl.rl.search import PolicySearch, tell
 
 
 @dataclass(frozen=True)
@@ -90,10 +90,7 @@ def run_policy_search(
             break
         theta = search.mean.copy() if roll_out_start and episode == 0 else search.ask(rng)
         out = rollout.run(theta)
-        if out.member_returns is None:  # searches written before ensembles take three
-            search.tell(theta, out.ret, out.terminated)
-        else:
-            search.tell(theta, out.ret, out.terminated, out.member_returns)
+        tell(search, theta, out.ret, out.terminated, out.member_returns)
         steps[episode], returns[episode], env_returns[episode] = out.steps, out.ret, out.measure
         if out.measured_return is not None:
             if measured is None:

@@ -43,6 +43,16 @@ class PolicySearch(Protocol):
         """The current policy without exploration."""
 
 
+def tell(search: PolicySearch, theta: np.ndarray, ret: float, terminated: bool,
+         members: np.ndarray | None) -> None:
+    """``search.tell`` with the members' returns only when there are some, so searches written
+    before reward ensembles (three arguments) keep working."""
+    if members is None:
+        search.tell(theta, ret, terminated)
+    else:
+        search.tell(theta, ret, terminated, members)
+
+
 def return_weights(returns: np.ndarray, transform: str, beta: float) -> np.ndarray:
     """Non-negative weights for ``returns`` (see the module docstring)."""
     returns = np.asarray(returns, dtype=np.float64)
@@ -371,10 +381,7 @@ class Restarting:
     def tell(self, theta: np.ndarray, ret: float, terminated: bool = False,
              members: np.ndarray | None = None) -> None:
         """Delegate, then restart if the search has stalled on failing rollouts."""
-        if members is None:  # searches written before ensembles take three
-            self.search.tell(theta, ret, terminated)
-        else:
-            self.search.tell(theta, ret, terminated, members)
+        tell(self.search, theta, ret, terminated, members)
         if ret > self._best:
             self._best = float(ret)
             self._best_failed = bool(terminated)

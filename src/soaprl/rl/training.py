@@ -340,9 +340,12 @@ class RunResult:
 
 
 def check_consensus(consensus: Any, reward: dict[str, Any] | None, task: Any) -> None:
-    """Refuse, in one line, PoWER's ``consensus`` where it cannot be judged: a learned reward
+    """Refuse, in one line, PoWER's ``consensus`` out of [0, 1] or where it cannot be judged: a learned reward
     without an ensemble, or a task whose own compiled rollout scores no ensemble (the env's
     reward is exact: nothing to agree on, so ``consensus`` leaves it alone)."""
+    if isinstance(consensus, bool) or not isinstance(consensus, int | float) or not (
+            0 <= consensus <= 1):
+        raise SoaprlError(f"consensus must be a share from 0 to 1, got {consensus!r}")
     if not consensus or reward is None:
         return
     if "ensemble" not in reward:
